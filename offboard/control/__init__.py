@@ -1,0 +1,1 @@
+"""Pure control math (numpy/scipy/stdlib only): envelopes, USDE, critic, controller composition, baselines."""

@@ -1,0 +1,6 @@
+"""sim_bridge: a software quadrotor (6-DOF plant + PX4 stand-in autopilot) speaking MAVLink like PX4 SITL.
+
+Imports nothing from ``offboard``: the plant must never borrow the controller's model.
+"""
+
+__version__ = "0.1.0"
