@@ -1,0 +1,576 @@
+"""Flight plans: frozen dataclasses validated in ``__post_init__``, loaded from TOML (stdlib ``tomllib``).
+
+A plan file has these tables (every key optional unless marked; units in the key name or noted here):
+
+``[plan]``        name (str, default: the file stem), description (str),
+                  takeoff_height_m (> 0), takeoff_duration_s (min-jerk climb time, > 0),
+                  duration_s (tracking time; default: the trajectory's own duration, required for hover),
+                  settle_s (hover at the takeoff point before the trajectory starts, >= 0),
+                  land ("auto": AUTO.LAND via MAV_CMD_NAV_LAND, then wait for disarm).
+``[trajectory]``  kind (required): "hover" | "waypoints" | "circle" | "figure8" | "paper_example2";
+                  positions are NED metres relative to the point reached after takeoff
+                  (the vehicle's start position ``takeoff_height_m`` up). Per kind:
+                  hover: position_ned_m;  waypoints: points_ned_m (list of [x,y,z]), speed_mps or segment_s;
+                  circle: center_ned_m, radius_m, period_s, laps;
+                  figure8: center_ned_m, size_x_m, size_y_m, period_s, laps;
+                  paper_example2: scale (dimensionless factor on eq. (58)'s p_d, default 1), time_scale
+                  (> 1 slows the reference down; default 1).
+``[controller]``  variant: "ppc" (default) | "paper" | "wppc" | "pid"; rate_hz (LOCAL_POSITION_NED rate and
+                  so the control rate, 1..250, default 50); k_p_per_s, k_v_per_s (3-vectors or scalars:
+                  position and velocity feedback gains, 1/s); usde_k_s (USDE filter constant, s);
+                  ``[controller.gains]``: further gains passed by name to the core controller's config.
+``[envelope.<ch>]`` for ch in px py pz (metres) and vx vy vz (m/s): l_low, l_up (dimensionless),
+                  th0, thinf (the channel's unit), a_per_s (decay rate, 1/s): bounds
+                  ``-l_low*th(t) < e < l_up*th(t)``, ``th(t) = (th0-thinf) exp(-a t) + thinf`` eq. (3)-(5)
+``[limits]``      tilt_max_deg (PX4 MPC_TILTMAX_AIR), hover_thrust (MPC_THR_HOVER), thr_min (MPC_THR_MIN),
+                  thr_max (MPC_THR_MAX), acc_decouple (bool, MPC_ACC_DECOUPLE), max_speed_xy_mps,
+                  max_speed_up_mps, max_speed_down_mps (plan sanity limits, checked by ``offboard check``).
+``[failsafe]``    stale_telemetry_s (default 0.5), connect_timeout_s (default 10), position_timeout_s
+                  (default 15), command_timeout_s (per try, default 0.5), command_retries (default 3),
+                  on_breach: "continue" (count, default) | "land" | "hold",
+                  land_timeout_s (from the land command to disarm, default 60).
+
+An unknown, mistyped or out-of-range key is a ConfigError naming the file, the table and the key.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import MISSING, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from offboard.errors import ConfigError
+
+CHANNELS = ("px", "py", "pz", "vx", "vy", "vz")
+TRAJECTORY_KINDS = ("hover", "waypoints", "circle", "figure8", "paper_example2")
+VARIANTS = ("ppc", "paper", "wppc", "pid")
+MAX_RATE_HZ = 250.0
+
+# PX4 1.14-1.16 parameter defaults and ranges (px4-offboard.md §5, §6).
+PX4_TILTMAX_AIR_DEG = 45.0
+PX4_TILTMAX_RANGE_DEG = (20.0, 89.0)
+PX4_THR_HOVER_RANGE = (0.1, 0.8)
+PX4_XY_VEL_MAX_MPS = 12.0
+PX4_Z_VEL_MAX_UP_MPS = 3.0
+PX4_Z_VEL_MAX_DN_MPS = 1.5
+PX4_COM_OF_LOSS_T_S = 1.0
+G_MPS2 = 9.80665
+
+
+class FieldError(ValueError):
+    """Raised inside ``__post_init__``: names the offending key; the loader adds file and table."""
+
+    def __init__(self, key: str, message: str) -> None:
+        super().__init__(f"{key}: {message}")
+        self.key = key
+        self.message = message
+
+
+def _req(cond: bool, key: str, message: str) -> None:
+    if not cond:
+        raise FieldError(key, message)
+
+
+def _finite(x: float) -> bool:
+    return math.isfinite(x)
+
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class PlanSection:
+    name: str = "plan"
+    description: str = ""
+    takeoff_height_m: float = 2.0
+    takeoff_duration_s: float = 4.0
+    duration_s: float | None = None
+    settle_s: float = 1.0
+    land: str = "auto"
+
+    def __post_init__(self) -> None:
+        _req(bool(self.name.strip()), "name", "must not be empty")
+        _req(
+            _finite(self.takeoff_height_m) and 0.3 <= self.takeoff_height_m <= 100.0,
+            "takeoff_height_m",
+            f"must be in [0.3, 100] m, got {self.takeoff_height_m}",
+        )
+        _req(
+            _finite(self.takeoff_duration_s) and 0.5 <= self.takeoff_duration_s <= 120.0,
+            "takeoff_duration_s",
+            f"must be in [0.5, 120] s, got {self.takeoff_duration_s}",
+        )
+        if self.duration_s is not None:
+            _req(
+                _finite(self.duration_s) and 0.0 < self.duration_s <= 3600.0,
+                "duration_s",
+                f"must be in (0, 3600] s, got {self.duration_s}",
+            )
+        _req(
+            _finite(self.settle_s) and 0.0 <= self.settle_s <= 60.0,
+            "settle_s",
+            f"must be in [0, 60] s, got {self.settle_s}",
+        )
+        _req(self.land in ("auto",), "land", f'must be "auto", got {self.land!r}')
+
+
+@dataclass(frozen=True)
+class TrajectorySection:
+    kind: str
+    position_ned_m: Vec3 = (0.0, 0.0, 0.0)
+    points_ned_m: tuple[Vec3, ...] = ()
+    speed_mps: float | None = None
+    segment_s: float | None = None
+    center_ned_m: Vec3 = (0.0, 0.0, 0.0)
+    radius_m: float = 2.0
+    size_x_m: float = 4.0
+    size_y_m: float = 2.0
+    period_s: float = 20.0
+    laps: int = 1
+    scale: float = 1.0
+    time_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        _req(
+            self.kind in TRAJECTORY_KINDS,
+            "kind",
+            f"must be one of {', '.join(TRAJECTORY_KINDS)}; got {self.kind!r}",
+        )
+        for key in ("position_ned_m", "center_ned_m"):
+            v = getattr(self, key)
+            _req(
+                all(_finite(c) and abs(c) <= 1000.0 for c in v),
+                key,
+                "components must be finite, |x| <= 1000 m",
+            )
+        if self.kind == "waypoints":
+            _req(len(self.points_ned_m) >= 1, "points_ned_m", "needs at least one [x, y, z] point")
+            for p in self.points_ned_m:
+                _req(
+                    all(_finite(c) and abs(c) <= 1000.0 for c in p),
+                    "points_ned_m",
+                    "components must be finite, |x| <= 1000 m",
+                )
+            _req(
+                (self.speed_mps is None) != (self.segment_s is None),
+                "speed_mps",
+                "give exactly one of speed_mps or segment_s",
+            )
+            if self.speed_mps is not None:
+                _req(
+                    _finite(self.speed_mps) and 0.05 <= self.speed_mps <= 20.0,
+                    "speed_mps",
+                    f"must be in [0.05, 20] m/s, got {self.speed_mps}",
+                )
+            if self.segment_s is not None:
+                _req(
+                    _finite(self.segment_s) and 0.5 <= self.segment_s <= 600.0,
+                    "segment_s",
+                    f"must be in [0.5, 600] s, got {self.segment_s}",
+                )
+        _req(
+            _finite(self.radius_m) and 0.1 <= self.radius_m <= 500.0,
+            "radius_m",
+            f"must be in [0.1, 500] m, got {self.radius_m}",
+        )
+        _req(
+            _finite(self.size_x_m) and 0.1 <= self.size_x_m <= 500.0,
+            "size_x_m",
+            f"must be in [0.1, 500] m, got {self.size_x_m}",
+        )
+        _req(
+            _finite(self.size_y_m) and 0.1 <= self.size_y_m <= 500.0,
+            "size_y_m",
+            f"must be in [0.1, 500] m, got {self.size_y_m}",
+        )
+        _req(
+            _finite(self.period_s) and 1.0 <= self.period_s <= 3600.0,
+            "period_s",
+            f"must be in [1, 3600] s, got {self.period_s}",
+        )
+        _req(1 <= self.laps <= 1000, "laps", f"must be in [1, 1000], got {self.laps}")
+        _req(
+            _finite(self.scale) and 0.01 <= self.scale <= 10.0,
+            "scale",
+            f"must be in [0.01, 10], got {self.scale}",
+        )
+        _req(
+            _finite(self.time_scale) and 0.1 <= self.time_scale <= 100.0,
+            "time_scale",
+            f"must be in [0.1, 100], got {self.time_scale}",
+        )
+
+
+@dataclass(frozen=True)
+class ControllerSection:
+    variant: str = "ppc"
+    rate_hz: float = 50.0
+    k_p_per_s: Vec3 | None = None
+    k_v_per_s: Vec3 | None = None
+    usde_k_s: float | None = None
+    gains: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        _req(
+            self.variant in VARIANTS, "variant", f"must be one of {', '.join(VARIANTS)}; got {self.variant!r}"
+        )
+        _req(
+            _finite(self.rate_hz) and 1.0 <= self.rate_hz <= MAX_RATE_HZ,
+            "rate_hz",
+            f"must be in [1, {MAX_RATE_HZ:g}] Hz, got {self.rate_hz}",
+        )
+        for key in ("k_p_per_s", "k_v_per_s"):
+            v = getattr(self, key)
+            if v is not None:
+                _req(all(_finite(c) and 0.0 < c <= 100.0 for c in v), key, "gains must be in (0, 100] 1/s")
+        if self.usde_k_s is not None:
+            _req(
+                _finite(self.usde_k_s) and 1e-4 <= self.usde_k_s <= 10.0,
+                "usde_k_s",
+                f"must be in [1e-4, 10] s, got {self.usde_k_s}",
+            )
+
+
+@dataclass(frozen=True)
+class EnvelopeChannel:
+    l_low: float
+    l_up: float
+    th0: float
+    thinf: float
+    a_per_s: float
+
+    def __post_init__(self) -> None:
+        for key in ("l_low", "l_up", "th0", "thinf", "a_per_s"):
+            v = getattr(self, key)
+            _req(_finite(v) and v > 0.0, key, f"must be a finite number > 0, got {v}")
+        _req(self.th0 >= self.thinf, "th0", f"must be >= thinf ({self.thinf}), got {self.th0}")
+
+    def theta(self, t_s: float) -> float:  # eq. (5)
+        return (self.th0 - self.thinf) * math.exp(-self.a_per_s * t_s) + self.thinf
+
+
+@dataclass(frozen=True)
+class EnvelopeSection:
+    channels: Mapping[str, EnvelopeChannel] = field(default_factory=dict)  # missing -> controller default
+
+
+@dataclass(frozen=True)
+class LimitsSection:
+    tilt_max_deg: float = PX4_TILTMAX_AIR_DEG
+    hover_thrust: float = 0.5
+    thr_min: float = 0.12
+    thr_max: float = 1.0
+    acc_decouple: bool = True
+    max_speed_xy_mps: float = PX4_XY_VEL_MAX_MPS
+    max_speed_up_mps: float = PX4_Z_VEL_MAX_UP_MPS
+    max_speed_down_mps: float = PX4_Z_VEL_MAX_DN_MPS
+
+    def __post_init__(self) -> None:
+        _req(
+            _finite(self.tilt_max_deg) and 1.0 <= self.tilt_max_deg <= 89.0,
+            "tilt_max_deg",
+            f"must be in [1, 89] deg, got {self.tilt_max_deg}",
+        )
+        _req(
+            _finite(self.hover_thrust) and 0.05 <= self.hover_thrust <= 0.95,
+            "hover_thrust",
+            f"must be in [0.05, 0.95], got {self.hover_thrust}",
+        )
+        _req(
+            _finite(self.thr_min) and 0.0 <= self.thr_min < self.hover_thrust,
+            "thr_min",
+            f"must be in [0, hover_thrust), got {self.thr_min}",
+        )
+        _req(
+            _finite(self.thr_max) and self.hover_thrust < self.thr_max <= 1.0,
+            "thr_max",
+            f"must be in (hover_thrust, 1], got {self.thr_max}",
+        )
+        for key in ("max_speed_xy_mps", "max_speed_up_mps", "max_speed_down_mps"):
+            v = getattr(self, key)
+            _req(_finite(v) and 0.1 <= v <= 50.0, key, f"must be in [0.1, 50] m/s, got {v}")
+
+
+@dataclass(frozen=True)
+class FailsafeSection:
+    stale_telemetry_s: float = 0.5
+    connect_timeout_s: float = 10.0
+    position_timeout_s: float = 15.0
+    command_timeout_s: float = 0.5
+    command_retries: int = 3
+    on_breach: str = "continue"
+    land_timeout_s: float = 60.0
+
+    def __post_init__(self) -> None:
+        _req(
+            _finite(self.stale_telemetry_s) and 0.02 <= self.stale_telemetry_s <= 10.0,
+            "stale_telemetry_s",
+            f"must be in [0.02, 10] s, got {self.stale_telemetry_s}",
+        )
+        _req(
+            _finite(self.connect_timeout_s) and 0.1 <= self.connect_timeout_s <= 600.0,
+            "connect_timeout_s",
+            f"must be in [0.1, 600] s, got {self.connect_timeout_s}",
+        )
+        _req(
+            _finite(self.position_timeout_s) and 0.1 <= self.position_timeout_s <= 600.0,
+            "position_timeout_s",
+            f"must be in [0.1, 600] s, got {self.position_timeout_s}",
+        )
+        _req(
+            _finite(self.command_timeout_s) and 0.05 <= self.command_timeout_s <= 10.0,
+            "command_timeout_s",
+            f"must be in [0.05, 10] s, got {self.command_timeout_s}",
+        )
+        _req(
+            0 <= self.command_retries <= 10,
+            "command_retries",
+            f"must be in [0, 10], got {self.command_retries}",
+        )
+        _req(
+            self.on_breach in ("continue", "land", "hold"),
+            "on_breach",
+            f'must be "continue", "land" or "hold", got {self.on_breach!r}',
+        )
+        _req(
+            _finite(self.land_timeout_s) and 1.0 <= self.land_timeout_s <= 3600.0,
+            "land_timeout_s",
+            f"must be in [1, 3600] s, got {self.land_timeout_s}",
+        )
+
+
+@dataclass(frozen=True)
+class FlightPlan:
+    plan: PlanSection
+    trajectory: TrajectorySection
+    controller: ControllerSection = field(default_factory=ControllerSection)
+    envelope: EnvelopeSection = field(default_factory=EnvelopeSection)
+    limits: LimitsSection = field(default_factory=LimitsSection)
+    failsafe: FailsafeSection = field(default_factory=FailsafeSection)
+    source: Path | None = None
+
+    def __post_init__(self) -> None:
+        if self.trajectory.kind == "hover" and self.plan.duration_s is None:
+            raise FieldError("duration_s", "is required for a hover plan")
+
+    @property
+    def name(self) -> str:
+        return self.plan.name
+
+    def flatten(self) -> dict[str, str]:
+        """The plan as flat ``table.key -> str`` pairs (the log's "config" metadata record)."""
+        out: dict[str, str] = {}
+        for sec_name in ("plan", "trajectory", "controller", "limits", "failsafe"):
+            sec = getattr(self, sec_name)
+            for f in fields(sec):
+                v = getattr(sec, f.name)
+                if f.name == "gains":
+                    for gk, gv in dict(v).items():
+                        out[f"controller.gains.{gk}"] = str(gv)
+                else:
+                    out[f"{sec_name}.{f.name}"] = str(v)
+        for ch, env in self.envelope.channels.items():
+            for f in fields(env):
+                out[f"envelope.{ch}.{f.name}"] = str(getattr(env, f.name))
+        if self.source is not None:
+            out["source"] = str(self.source)
+        return out
+
+
+# --- loading ----------------------------------------------------------------------------------------------
+
+
+def _type_name(v: object) -> str:
+    return {bool: "boolean", int: "integer", float: "float", str: "string", list: "array", dict: "table"}.get(
+        type(v), type(v).__name__
+    )
+
+
+class _Loader:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def fail(self, table: str, key: str | None, message: str) -> ConfigError:
+        where = f"[{table}]" + (f" {key}" if key else "")
+        return ConfigError(f"{self.path}: {where}: {message}")
+
+    def number(self, table: str, key: str, v: object) -> float:
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise self.fail(table, key, f"expected a number, got {_type_name(v)} {v!r}")
+        return float(v)
+
+    def integer(self, table: str, key: str, v: object) -> int:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.fail(table, key, f"expected an integer, got {_type_name(v)} {v!r}")
+        return v
+
+    def string(self, table: str, key: str, v: object) -> str:
+        if not isinstance(v, str):
+            raise self.fail(table, key, f"expected a string, got {_type_name(v)} {v!r}")
+        return v
+
+    def boolean(self, table: str, key: str, v: object) -> bool:
+        if not isinstance(v, bool):
+            raise self.fail(table, key, f"expected true or false, got {_type_name(v)} {v!r}")
+        return v
+
+    def vec3(self, table: str, key: str, v: object, scalar_ok: bool = False) -> Vec3:
+        if scalar_ok and not isinstance(v, list):
+            x = self.number(table, key, v)
+            return (x, x, x)
+        if not isinstance(v, list) or len(v) != 3:
+            raise self.fail(table, key, f"expected an array of 3 numbers, got {v!r}")
+        a, b, c = (self.number(table, key, x) for x in v)
+        return (a, b, c)
+
+    def section(self, table: str, data: object, cls: type, spec: Mapping[str, str]) -> Any:
+        """Build ``cls`` from a TOML table; ``spec`` maps each allowed key to its kind."""
+        if not isinstance(data, dict):
+            raise self.fail(table, None, f"expected a table, got {_type_name(data)}")
+        kwargs: dict[str, Any] = {}
+        for key, v in data.items():
+            kind = spec.get(key)
+            if kind is None:
+                raise self.fail(table, key, f"unknown key (allowed: {', '.join(sorted(spec))})")
+            kwargs[key] = self.convert(table, key, kind, v)
+        for f in fields(cls):
+            if f.name not in kwargs and f.default is MISSING and f.default_factory is MISSING:
+                raise self.fail(table, f.name, "missing required key")
+        try:
+            return cls(**kwargs)
+        except FieldError as exc:
+            raise self.fail(table, exc.key, exc.message) from None
+
+    def convert(self, table: str, key: str, kind: str, v: object) -> Any:
+        if kind == "float":
+            return self.number(table, key, v)
+        if kind == "int":
+            return self.integer(table, key, v)
+        if kind == "str":
+            return self.string(table, key, v)
+        if kind == "bool":
+            return self.boolean(table, key, v)
+        if kind == "vec3":
+            return self.vec3(table, key, v)
+        if kind == "vec3s":
+            return self.vec3(table, key, v, scalar_ok=True)
+        if kind == "points":
+            if not isinstance(v, list):
+                raise self.fail(table, key, f"expected an array of [x, y, z] points, got {v!r}")
+            return tuple(self.vec3(table, key, p) for p in v)
+        if kind == "gains":
+            if not isinstance(v, dict):
+                raise self.fail(table, key, f"expected a table, got {_type_name(v)}")
+            out: dict[str, Any] = {}
+            for gk, gv in v.items():
+                if isinstance(gv, list):
+                    out[gk] = tuple(self.number(f"{table}.gains", gk, x) for x in gv)
+                else:
+                    out[gk] = self.number(f"{table}.gains", gk, gv)
+            return out
+        raise AssertionError(kind)
+
+
+_SPEC_PLAN = {
+    "name": "str",
+    "description": "str",
+    "takeoff_height_m": "float",
+    "takeoff_duration_s": "float",
+    "duration_s": "float",
+    "settle_s": "float",
+    "land": "str",
+}
+_SPEC_TRAJ = {
+    "kind": "str",
+    "position_ned_m": "vec3",
+    "points_ned_m": "points",
+    "speed_mps": "float",
+    "segment_s": "float",
+    "center_ned_m": "vec3",
+    "radius_m": "float",
+    "size_x_m": "float",
+    "size_y_m": "float",
+    "period_s": "float",
+    "laps": "int",
+    "scale": "float",
+    "time_scale": "float",
+}
+_SPEC_CTRL = {
+    "variant": "str",
+    "rate_hz": "float",
+    "k_p_per_s": "vec3s",
+    "k_v_per_s": "vec3s",
+    "usde_k_s": "float",
+    "gains": "gains",
+}
+_SPEC_ENV = {"l_low": "float", "l_up": "float", "th0": "float", "thinf": "float", "a_per_s": "float"}
+_SPEC_LIMITS = {
+    "tilt_max_deg": "float",
+    "hover_thrust": "float",
+    "thr_min": "float",
+    "thr_max": "float",
+    "acc_decouple": "bool",
+    "max_speed_xy_mps": "float",
+    "max_speed_up_mps": "float",
+    "max_speed_down_mps": "float",
+}
+_SPEC_FAILSAFE = {
+    "stale_telemetry_s": "float",
+    "connect_timeout_s": "float",
+    "position_timeout_s": "float",
+    "command_timeout_s": "float",
+    "command_retries": "int",
+    "on_breach": "str",
+    "land_timeout_s": "float",
+}
+_TOP = ("plan", "trajectory", "controller", "envelope", "limits", "failsafe")
+
+
+def load_plan(path: str | Path) -> FlightPlan:
+    """Read and validate a flight plan; every problem is a one-line ConfigError naming file, table, key."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such flight plan") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ConfigError(f"{p}: not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: invalid TOML: {exc}") from None
+    return plan_from_dict(data, p)
+
+
+def plan_from_dict(data: Mapping[str, Any], path: Path) -> FlightPlan:
+    ld = _Loader(path)
+    for key in data:
+        if key not in _TOP:
+            raise ld.fail(key, None, f"unknown table (allowed: {', '.join(_TOP)})")
+    plan_tbl = dict(data.get("plan", {})) if isinstance(data.get("plan", {}), dict) else data["plan"]
+    if isinstance(plan_tbl, dict):
+        plan_tbl.setdefault("name", path.stem)
+    plan = ld.section("plan", plan_tbl, PlanSection, _SPEC_PLAN)
+    if "trajectory" not in data:
+        raise ld.fail("trajectory", None, 'missing table (it needs at least kind = "hover" | ...)')
+    traj = ld.section("trajectory", data["trajectory"], TrajectorySection, _SPEC_TRAJ)
+    ctrl = ld.section("controller", data.get("controller", {}), ControllerSection, _SPEC_CTRL)
+    env_tbl = data.get("envelope", {})
+    if not isinstance(env_tbl, dict):
+        raise ld.fail("envelope", None, f"expected a table, got {_type_name(env_tbl)}")
+    channels: dict[str, EnvelopeChannel] = {}
+    for ch, tbl in env_tbl.items():
+        if ch not in CHANNELS:
+            raise ld.fail(f"envelope.{ch}", None, f"unknown channel (allowed: {', '.join(CHANNELS)})")
+        channels[ch] = ld.section(f"envelope.{ch}", tbl, EnvelopeChannel, _SPEC_ENV)
+    limits = ld.section("limits", data.get("limits", {}), LimitsSection, _SPEC_LIMITS)
+    failsafe = ld.section("failsafe", data.get("failsafe", {}), FailsafeSection, _SPEC_FAILSAFE)
+    try:
+        return FlightPlan(plan, traj, ctrl, EnvelopeSection(channels), limits, failsafe, source=path)
+    except FieldError as exc:
+        raise ld.fail("plan", exc.key, exc.message) from None

@@ -1,0 +1,351 @@
+"""The flight state machine: PURE (no I/O, no clocks of its own). The runner feeds it one Observation at a
+time and carries out the Decision it returns.
+
+Phases, in order: connect -> wait_position -> prestream (>= prestream_s of setpoints, vehicle time) ->
+offboard (DO_SET_MODE OFFBOARD, wait for the heartbeat to show it) -> arm -> takeoff -> track -> land
+(AUTO.LAND) -> wait_disarm -> done. Any phase can end in aborted.
+
+Failsafe decisions:
+- telemetry stale (no new LOCAL_POSITION_NED for ``stale_s`` of vehicle time, estimated from wall time):
+  stop the controller, ask for Hold if armed, abort.
+- the vehicle left OFFBOARD while we were commanding it (a pilot or the autopilot took over): stop
+  commanding at once, send nothing more (never fight it), abort.
+- a refused command: abort with the vehicle's reason. A timed-out command: abort.
+- envelope breach while tracking: per policy "continue" (count only), "land", or "hold" (abort via Hold).
+- first interrupt (Ctrl-C, SIGTERM): airborne -> land and wait for disarm (outcome aborted "interrupted");
+  on the ground -> abort at once. A second interrupt stops at once (no more commands).
+- disarmed while airborne phases are active (autopilot failsafe, kill): abort.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from enum import StrEnum
+from typing import Any
+
+
+class Phase(StrEnum):
+    CONNECT = "connect"
+    WAIT_POSITION = "wait_position"
+    PRESTREAM = "prestream"
+    OFFBOARD = "offboard"
+    ARM = "arm"
+    TAKEOFF = "takeoff"
+    TRACK = "track"
+    LAND = "land"
+    WAIT_DISARM = "wait_disarm"
+    DONE = "done"
+    ABORTED = "aborted"
+
+
+TERMINAL = frozenset({Phase.DONE, Phase.ABORTED})
+# Phases in which setpoints stream (the proof-of-life PX4 needs, and the control output once armed).
+STREAMING = frozenset({Phase.PRESTREAM, Phase.OFFBOARD, Phase.ARM, Phase.TAKEOFF, Phase.TRACK})
+# Phases in which the vehicle must be in OFFBOARD because we put it there.
+OWNED = frozenset({Phase.ARM, Phase.TAKEOFF, Phase.TRACK})
+
+
+class Cmd(StrEnum):
+    OFFBOARD = "offboard"  # DO_SET_MODE (1, 6, 0)
+    ARM = "arm"  # COMPONENT_ARM_DISARM p1=1
+    LAND = "land"  # NAV_LAND -> AUTO.LAND
+    HOLD = "hold"  # DO_SET_MODE (1, 4, 3) AUTO.LOITER
+
+
+@dataclass(frozen=True)
+class CommandReport:
+    """The outcome of a command the machine asked for."""
+
+    cmd: Cmd
+    accepted: bool
+    reason: str = ""  # the vehicle's words (STATUSTEXT) or "no COMMAND_ACK after N tries"
+
+
+@dataclass(frozen=True)
+class MachineConfig:
+    prestream_s: float = 1.0
+    takeoff_s: float = 4.0
+    settle_s: float = 1.0
+    track_s: float = 10.0
+    stale_s: float = 0.5
+    connect_timeout_s: float = 10.0
+    position_timeout_s: float = 15.0
+    mode_confirm_s: float = 3.0  # vehicle seconds for the heartbeat to show a mode/arming we were granted
+    land_timeout_s: float = 60.0
+    on_breach: str = "continue"
+    url: str = ""
+
+
+@dataclass(frozen=True)
+class Observation:
+    wall_s: float  # monotonic seconds since the run started (connect/position timeouts)
+    t_s: float | None = None  # controller time on the vehicle clock (None before any telemetry)
+    heartbeat: bool = False  # a PX4 autopilot heartbeat has been seen
+    position_valid: bool = False
+    telemetry_age_s: float = 0.0  # vehicle-time seconds since the last new LOCAL_POSITION_NED
+    mode: str = ""  # PX4 mode name from the latest heartbeat ("OFFBOARD", "AUTO.LAND", ...)
+    armed: bool = False
+    landed: bool = True  # landed_state ON_GROUND (or unknown and never flown)
+    inside: bool = True  # the controller's last step was inside the envelope
+    interrupts: int = 0  # how many interrupts (Ctrl-C/SIGTERM) so far
+    command: CommandReport | None = None  # a command finished since the last observation
+    rebooted: bool = False
+
+
+@dataclass(frozen=True)
+class Decision:
+    phase: Phase
+    stream: bool  # send setpoints this step
+    control: bool  # run the controller (else stream the hold/zero setpoint)
+    command: Cmd | None = None  # issue this command now
+    reset_controller: bool = False  # reset the controller (and envelope time) at this step
+    reference: str = "none"  # "none" | "takeoff" | "settle" | "track"
+    changed: bool = False  # the phase changed at this step
+    reason: str = ""  # why it changed (for events and the summary)
+
+
+@dataclass(frozen=True)
+class MachineState:
+    phase: Phase = Phase.CONNECT
+    since_t_s: float = 0.0  # vehicle time when the phase began (nan before telemetry)
+    since_wall_s: float = 0.0
+    pending: Cmd | None = None
+    granted: bool = False  # the pending phase's command was accepted (waiting for the heartbeat)
+    takeoff_t_s: float = math.nan
+    track_t_s: float = math.nan
+    airborne: bool = False  # we armed the vehicle and have been commanding it
+    interrupted: bool = False
+    breaches: int = 0
+    outcome_reason: str = ""
+    land_reason: str = ""
+    hold_sent: bool = False
+
+
+class FlightMachine:
+    """Pure: ``decide(obs)`` moves the state and returns what to do now."""
+
+    def __init__(self, cfg: MachineConfig) -> None:
+        self.cfg = cfg
+        self.state = MachineState()
+        self._changed = False
+        self._reason = ""
+        self._command: Cmd | None = None
+        self._reset = False
+
+    @property
+    def phase(self) -> Phase:
+        return self.state.phase
+
+    @property
+    def done(self) -> bool:
+        return self.state.phase in TERMINAL
+
+    @property
+    def completed(self) -> bool:
+        return self.state.phase is Phase.DONE
+
+    @property
+    def reason(self) -> str:
+        return self.state.outcome_reason
+
+    @property
+    def breaches(self) -> int:
+        return self.state.breaches
+
+    # --- helpers ---------------------------------------------------------------------------------------
+
+    def _go(self, obs: Observation, phase: Phase, reason: str = "", **kw: Any) -> None:
+        t = obs.t_s if obs.t_s is not None else math.nan
+        self.state = replace(
+            self.state, phase=phase, since_t_s=t, since_wall_s=obs.wall_s, pending=None, granted=False, **kw
+        )
+        self._changed = True
+        self._reason = reason
+
+    def _abort(self, obs: Observation, reason: str, hold: bool = False) -> None:
+        self._go(obs, Phase.ABORTED, reason, outcome_reason=reason)
+        if hold and not self.state.hold_sent:
+            self._command = Cmd.HOLD
+            self.state = replace(self.state, hold_sent=True)
+
+    def _elapsed(self, obs: Observation) -> float:
+        if obs.t_s is None or math.isnan(self.state.since_t_s):
+            return 0.0
+        return obs.t_s - self.state.since_t_s
+
+    def _land(self, obs: Observation, why: str) -> None:
+        self._go(obs, Phase.LAND, why, land_reason=why)
+        self._command = Cmd.LAND
+        self.state = replace(self.state, pending=Cmd.LAND)
+
+    # --- the step --------------------------------------------------------------------------------------
+
+    def decide(self, obs: Observation) -> Decision:
+        self._changed = False
+        self._reason = ""
+        self._command = None
+        self._reset = False
+        if not self.done:
+            self._step(obs)
+        st = self.state
+        ph = st.phase
+        stream = ph in STREAMING
+        control = ph in (Phase.TAKEOFF, Phase.TRACK)
+        reference = {Phase.TAKEOFF: "takeoff", Phase.TRACK: "track"}.get(ph, "none")
+        if ph is Phase.TAKEOFF and obs.t_s is not None and obs.t_s - st.takeoff_t_s >= self.cfg.takeoff_s:
+            reference = "settle"
+        return Decision(
+            phase=ph,
+            stream=stream,
+            control=control,
+            command=self._command,
+            reset_controller=self._reset,
+            reference=reference,
+            changed=self._changed,
+            reason=self._reason,
+        )
+
+    def _step(self, obs: Observation) -> None:
+        cfg = self.cfg
+        st = self.state
+        ph = st.phase
+
+        # Second interrupt: stop at once, whatever we were doing; nothing more is sent.
+        if obs.interrupts >= 2:
+            self._abort(obs, "interrupted twice: stopped at once")
+            return
+        if obs.rebooted and ph not in (Phase.CONNECT, Phase.WAIT_POSITION):
+            self._abort(obs, "vehicle rebooted (its boot time went backwards)")
+            return
+
+        # First interrupt.
+        if obs.interrupts >= 1 and not st.interrupted:
+            self.state = replace(self.state, interrupted=True)
+            if (st.airborne or obs.armed) and ph in (Phase.ARM, Phase.TAKEOFF, Phase.TRACK):
+                self._land(obs, "interrupted: landing")
+                return
+            if ph not in (Phase.LAND, Phase.WAIT_DISARM):
+                self._abort(obs, "interrupted before takeoff")
+                return
+
+        # Telemetry stale while we depend on it.
+        if ph in STREAMING and obs.t_s is not None and obs.telemetry_age_s > cfg.stale_s:
+            self._abort(
+                obs,
+                f"telemetry stale: no LOCAL_POSITION_NED for {obs.telemetry_age_s:.2f} s "
+                f"(limit {cfg.stale_s:g} s); controller stopped",
+                hold=st.airborne or obs.armed,
+            )
+            return
+
+        # The vehicle left OFFBOARD while we owned it: stop commanding, never fight it.
+        if ph in OWNED and (ph is not Phase.ARM or st.airborne) and obs.mode and obs.mode != "OFFBOARD":
+            self._abort(obs, f"vehicle left OFFBOARD (now {obs.mode}): stopped commanding")
+            return
+
+        # Disarmed under us while flying.
+        if ph in (Phase.TAKEOFF, Phase.TRACK) and not obs.armed:
+            self._abort(obs, "vehicle disarmed during the flight")
+            return
+
+        rep = obs.command
+        if rep is not None and st.pending is not None and rep.cmd is st.pending:
+            if not rep.accepted:
+                why = f"{rep.cmd.value} refused: {rep.reason}" if rep.reason else f"{rep.cmd.value} refused"
+                if rep.cmd is Cmd.LAND and (st.airborne or obs.armed):
+                    self._abort(obs, why, hold=True)
+                else:
+                    self._abort(obs, why)
+                return
+            self.state = st = replace(st, granted=True)
+
+        if ph is Phase.CONNECT:
+            if obs.heartbeat:
+                self._go(obs, Phase.WAIT_POSITION, "autopilot heartbeat")
+            elif obs.wall_s - st.since_wall_s > cfg.connect_timeout_s:
+                self._abort(obs, f"no PX4 heartbeat on {cfg.url} within {cfg.connect_timeout_s:g} s")
+            return
+
+        if ph is Phase.WAIT_POSITION:
+            if obs.position_valid and obs.t_s is not None:
+                if obs.armed:
+                    self._abort(obs, "vehicle is already armed: refusing to take it over")
+                    return
+                self._go(obs, Phase.PRESTREAM, "valid local position")
+            elif obs.wall_s - st.since_wall_s > cfg.position_timeout_s:
+                self._abort(obs, f"no valid LOCAL_POSITION_NED within {cfg.position_timeout_s:g} s")
+            return
+
+        if ph is Phase.PRESTREAM:
+            if self._elapsed(obs) >= cfg.prestream_s:
+                self._go(obs, Phase.OFFBOARD, f"streamed setpoints for {self._elapsed(obs):.2f} s")
+                self._command = Cmd.OFFBOARD
+                self.state = replace(self.state, pending=Cmd.OFFBOARD)
+            return
+
+        if ph is Phase.OFFBOARD:
+            if st.granted and obs.mode == "OFFBOARD":
+                self._go(obs, Phase.ARM, "in OFFBOARD")
+                self._command = Cmd.ARM
+                self.state = replace(self.state, pending=Cmd.ARM)
+            elif st.granted and self._elapsed(obs) > cfg.mode_confirm_s:
+                self._abort(obs, f"OFFBOARD accepted but the vehicle still reports {obs.mode or 'no mode'}")
+            return
+
+        if ph is Phase.ARM:
+            if st.granted and obs.armed:
+                self.state = replace(self.state, airborne=True)
+                self._go(
+                    obs, Phase.TAKEOFF, "armed", takeoff_t_s=obs.t_s if obs.t_s is not None else math.nan
+                )
+                self._reset = True
+            elif st.granted and self._elapsed(obs) > cfg.mode_confirm_s:
+                self._abort(obs, "arming accepted but the vehicle does not report armed")
+            elif obs.mode and obs.mode != "OFFBOARD":
+                self._abort(obs, f"vehicle left OFFBOARD before arming (now {obs.mode})")
+            return
+
+        if ph is Phase.TAKEOFF:
+            if self._elapsed(obs) >= cfg.takeoff_s + cfg.settle_s:
+                self._go(obs, Phase.TRACK, "takeoff complete", track_t_s=obs.t_s)
+                self._reset = True
+            return
+
+        if ph is Phase.TRACK:
+            if not obs.inside:
+                self.state = st = replace(st, breaches=st.breaches + 1)
+                if cfg.on_breach == "land":
+                    self._land(obs, "envelope breach: landing (policy on_breach = land)")
+                    return
+                if cfg.on_breach == "hold":
+                    self._abort(obs, "envelope breach: Hold (policy on_breach = hold)", hold=True)
+                    return
+            if self._elapsed(obs) >= cfg.track_s:
+                self._land(obs, "trajectory complete")
+            return
+
+        if ph is Phase.LAND:
+            if st.granted:
+                self._go(obs, Phase.WAIT_DISARM, "land accepted", land_reason=st.land_reason)
+            return
+
+        if ph is Phase.WAIT_DISARM:
+            if not obs.armed:
+                if st.interrupted:
+                    self._abort(obs, "interrupted: landed and disarmed")
+                elif st.land_reason.startswith("envelope breach"):
+                    self._abort(obs, st.land_reason.replace(": landing", ": landed and disarmed"))
+                else:
+                    self._go(obs, Phase.DONE, "landed and disarmed", outcome_reason="landed and disarmed")
+                return
+            if (
+                obs.mode
+                and obs.mode not in ("AUTO.LAND", "AUTO.LOITER", "AUTO.RTL", "OFFBOARD")
+                and self._elapsed(obs) > cfg.mode_confirm_s
+            ):
+                self._abort(obs, f"vehicle left AUTO.LAND (now {obs.mode}) before disarming")
+                return
+            if self._elapsed(obs) > cfg.land_timeout_s or obs.wall_s - st.since_wall_s > cfg.land_timeout_s:
+                self._abort(obs, f"not disarmed within {cfg.land_timeout_s:g} s of the land command")
+            return

@@ -1,0 +1,132 @@
+"""Flight-plan loading: shipped plans load; each mistake is one ConfigError naming file, table, key."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from offboard.config import load_plan
+from offboard.errors import ConfigError
+from offboard.frames import (
+    R_ned_frd_from_quat,
+    euler_from_quat,
+    quat_from_euler,
+    quat_from_R,
+    quat_mul,
+    tilt_rad,
+)
+
+FLIGHTS = Path(__file__).resolve().parents[2] / "flights"
+MIN = '[trajectory]\nkind = "hover"\n[plan]\nduration_s = 5.0\n'
+
+
+@pytest.mark.parametrize("name", ["hover", "square", "figure8", "paper_example2"])
+def test_shipped_plans_load(name: str) -> None:
+    plan = load_plan(FLIGHTS / f"{name}.toml")
+    assert plan.name == name
+    assert set(plan.envelope.channels) == {"px", "py", "pz", "vx", "vy", "vz"}
+    flat = plan.flatten()
+    assert flat["trajectory.kind"] == plan.trajectory.kind
+    assert flat["failsafe.stale_telemetry_s"] == "0.5"
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "p.toml"
+    p.write_text(text)
+    return p
+
+
+def test_minimal_plan_takes_defaults_and_the_file_stem_as_name(tmp_path: Path) -> None:
+    plan = load_plan(_write(tmp_path, MIN))
+    assert plan.name == "p"
+    assert plan.controller.variant == "ppc" and plan.controller.rate_hz == 50.0
+    assert plan.failsafe.stale_telemetry_s == 0.5
+    assert plan.envelope.channels == {}
+
+
+@pytest.mark.parametrize(
+    ("text", "expect"),
+    [
+        (MIN + "[controller]\nrate_hz = 300\n", "[controller] rate_hz: must be in [1, 250] Hz"),
+        (MIN + "[controller]\nrat_hz = 50\n", "[controller] rat_hz: unknown key"),
+        (MIN + '[controller]\nrate_hz = "fast"\n', "[controller] rate_hz: expected a number, got string"),
+        (
+            MIN + '[controller]\nvariant = "lqr"\n',
+            "[controller] variant: must be one of ppc, paper, wppc, pid",
+        ),
+        (MIN + '[failsafe]\non_breach = "panic"\n', "[failsafe] on_breach: must be"),
+        (MIN + "[failsafe]\nstale_telemetry_s = -1\n", "[failsafe] stale_telemetry_s: must be in"),
+        (MIN + "[envelope.pq]\nl_low = 1\n", "[envelope.pq]: unknown channel"),
+        (
+            MIN + "[envelope.px]\nl_low = 1\nl_up = 1\nth0 = 1\nthinf = 0.2\n",
+            "[envelope.px] a_per_s: missing required key",
+        ),
+        (
+            MIN + "[envelope.px]\nl_low = 1\nl_up = 1\nth0 = 0.1\nthinf = 0.2\na_per_s = 1\n",
+            "[envelope.px] th0: must be >= thinf",
+        ),
+        (
+            MIN + "[envelope.vz]\nl_low = 0\nl_up = 1\nth0 = 1\nthinf = 0.2\na_per_s = 1\n",
+            "[envelope.vz] l_low: must be a finite number > 0",
+        ),
+        (MIN + "[limits]\ntilt_max_deg = 95\n", "[limits] tilt_max_deg: must be in [1, 89] deg"),
+        (MIN + "[limits]\nacc_decouple = 1\n", "[limits] acc_decouple: expected true or false"),
+        (MIN + "[wind]\nspeed = 1\n", "[wind]: unknown table"),
+        ("[plan]\nduration_s = 5.0\n", "[trajectory]: missing table"),
+        ('[trajectory]\nkind = "hover"\n', "[plan] duration_s: is required for a hover plan"),
+        ('[trajectory]\nkind = "spiral"\n', "[trajectory] kind: must be one of"),
+        (
+            '[trajectory]\nkind = "waypoints"\npoints_ned_m = [[1, 2]]\nspeed_mps = 1\n',
+            "[trajectory] points_ned_m: expected an array of 3 numbers",
+        ),
+        (
+            '[trajectory]\nkind = "waypoints"\npoints_ned_m = [[1, 2, 0]]\n',
+            "[trajectory] speed_mps: give exactly one of speed_mps or segment_s",
+        ),
+        ('[trajectory]\nkind = "figure8"\nlaps = 1.5\n', "[trajectory] laps: expected an integer, got float"),
+        (
+            '[trajectory]\nkind = "figure8"\n[plan]\ntakeoff_height_m = 0\n',
+            "[plan] takeoff_height_m: must be",
+        ),
+        ("[trajectory\nkind = 1\n", "invalid TOML"),
+    ],
+)
+def test_mistakes_name_file_table_and_key(tmp_path: Path, text: str, expect: str) -> None:
+    path = _write(tmp_path, text)
+    with pytest.raises(ConfigError) as info:
+        load_plan(path)
+    msg = str(info.value)
+    assert msg.startswith(str(path) + ": "), msg
+    assert expect in msg, msg
+    assert "\n" not in msg
+
+
+def test_missing_file_is_a_config_error(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="no such flight plan"):
+        load_plan(tmp_path / "nope.toml")
+
+
+def test_gains_pass_through_and_scalar_gain_broadcasts(tmp_path: Path) -> None:
+    plan = load_plan(
+        _write(
+            tmp_path, MIN + "[controller]\nk_p_per_s = 1.5\n[controller.gains]\nups = 2.0\nq = [1, 2, 3]\n"
+        )
+    )
+    assert plan.controller.k_p_per_s == (1.5, 1.5, 1.5)
+    assert plan.controller.gains == {"ups": 2.0, "q": (1.0, 2.0, 3.0)}
+
+
+def test_quaternion_helpers_round_trip_and_conventions() -> None:
+    q = quat_from_euler(0.1, -0.2, 1.0)
+    r, p, y = euler_from_quat(q)
+    assert np.allclose([r, p, y], [0.1, -0.2, 1.0])
+    R = R_ned_frd_from_quat(q)
+    assert np.allclose(R @ R.T, np.eye(3))
+    assert np.allclose(quat_from_R(R), q)
+    # yaw 90 deg: body forward (FRD x) points east (NED y)
+    q90 = quat_from_euler(0.0, 0.0, np.pi / 2)
+    assert np.allclose(R_ned_frd_from_quat(q90) @ [1, 0, 0], [0, 1, 0], atol=1e-12)
+    assert np.isclose(tilt_rad(quat_from_euler(0.3, 0.0, 2.0)), 0.3)
+    assert np.allclose(quat_mul(q90, q90), quat_from_euler(0.0, 0.0, np.pi))

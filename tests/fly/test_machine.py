@@ -1,0 +1,309 @@
+"""The pure flight state machine: nominal sequence, every failsafe decision, interrupts."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+
+from offboard.flight.machine import (
+    Cmd,
+    CommandReport,
+    Decision,
+    FlightMachine,
+    MachineConfig,
+    Observation,
+    Phase,
+)
+
+CFG = MachineConfig(
+    prestream_s=1.0,
+    takeoff_s=2.0,
+    settle_s=0.5,
+    track_s=3.0,
+    stale_s=0.5,
+    connect_timeout_s=5.0,
+    position_timeout_s=5.0,
+    mode_confirm_s=3.0,
+    land_timeout_s=20.0,
+    url="udpin://0.0.0.0:14540",
+)
+DT = 0.02
+
+
+class Driver:
+    """Feeds the machine a consistent vehicle: time advances DT per step, commands answer next step."""
+
+    def __init__(self, cfg: MachineConfig = CFG) -> None:
+        self.m = FlightMachine(cfg)
+        self.obs = Observation(wall_s=0.0, t_s=None, heartbeat=True, position_valid=True, mode="AUTO.LOITER")
+        self.answer: dict[Cmd, CommandReport] = {}
+        self.pending: CommandReport | None = None
+        self.commands: list[Cmd] = []
+        self.decisions: list[Decision] = []
+
+    def step(self, **changes: object) -> Decision:
+        t = 0.0 if self.obs.t_s is None else self.obs.t_s + DT
+        self.obs = replace(self.obs, wall_s=self.obs.wall_s + DT, t_s=t, command=self.pending, **changes)
+        self.pending = None
+        d = self.m.decide(self.obs)
+        self.decisions.append(d)
+        if d.command is not None:
+            self.commands.append(d.command)
+            rep = self.answer.get(d.command, CommandReport(d.command, True))
+            self.pending = rep
+            if rep.accepted:  # the vehicle acts on it: the heartbeat shows it at the next step
+                if d.command is Cmd.OFFBOARD:
+                    self.obs = replace(self.obs, mode="OFFBOARD")
+                elif d.command is Cmd.ARM:
+                    self.obs = replace(self.obs, armed=True, landed=False)
+                elif d.command is Cmd.LAND:
+                    self.obs = replace(self.obs, mode="AUTO.LAND")
+                elif d.command is Cmd.HOLD:
+                    self.obs = replace(self.obs, mode="AUTO.LOITER")
+        return d
+
+    def run_until(self, phase: Phase, limit: int = 5000, **changes: object) -> Decision:
+        for _ in range(limit):
+            d = self.step(**changes)
+            if d.phase is phase or self.m.done:
+                return d
+        raise AssertionError(f"never reached {phase}; at {self.m.phase}")
+
+
+def test_nominal_flight_runs_every_phase_in_order_and_completes() -> None:
+    drv = Driver()
+    seen: list[Phase] = []
+    for _ in range(2000):
+        d = drv.step()
+        if not seen or seen[-1] is not d.phase:
+            seen.append(d.phase)
+        if d.phase is Phase.WAIT_DISARM and len(seen) and drv.obs.armed:
+            drv.obs = replace(drv.obs, armed=False, landed=True)  # AUTO.LAND touches down and disarms
+        if drv.m.done:
+            break
+    # CONNECT is left on the first observation (heartbeat already seen).
+    assert seen == [
+        Phase.WAIT_POSITION,
+        Phase.PRESTREAM,
+        Phase.OFFBOARD,
+        Phase.ARM,
+        Phase.TAKEOFF,
+        Phase.TRACK,
+        Phase.LAND,
+        Phase.WAIT_DISARM,
+        Phase.DONE,
+    ]
+    assert drv.commands == [Cmd.OFFBOARD, Cmd.ARM, Cmd.LAND]
+    assert drv.m.completed and drv.m.reason == "landed and disarmed"
+
+
+def test_prestream_lasts_at_least_the_configured_vehicle_time() -> None:
+    drv = Driver()
+    d = drv.run_until(Phase.PRESTREAM)
+    t_start = drv.obs.t_s
+    assert d.stream and not d.control
+    d = drv.run_until(Phase.OFFBOARD)
+    assert d.command is Cmd.OFFBOARD
+    assert drv.obs.t_s is not None and t_start is not None
+    assert drv.obs.t_s - t_start >= CFG.prestream_s - 1e-9
+
+
+def test_streaming_and_control_flags_per_phase() -> None:
+    drv = Driver()
+    flags: dict[Phase, set[tuple[bool, bool]]] = {}
+    for _ in range(2000):
+        d = drv.step()
+        flags.setdefault(d.phase, set()).add((d.stream, d.control))
+        if d.phase is Phase.WAIT_DISARM:
+            drv.obs = replace(drv.obs, armed=False)
+        if drv.m.done:
+            break
+    assert flags[Phase.PRESTREAM] == {(True, False)}
+    assert flags[Phase.OFFBOARD] == {(True, False)}
+    assert flags[Phase.TAKEOFF] == {(True, True)}
+    assert flags[Phase.TRACK] == {(True, True)}
+    assert flags[Phase.LAND] <= {(False, False)}
+    assert flags[Phase.WAIT_DISARM] == {(False, False)}
+
+
+def test_controller_reset_at_takeoff_and_track_start_and_takeoff_then_settle_reference() -> None:
+    drv = Driver()
+    resets = []
+    refs = []
+    for _ in range(2000):
+        d = drv.step()
+        if d.reset_controller:
+            resets.append(d.phase)
+        refs.append(d.reference)
+        if d.phase is Phase.LAND:
+            break
+    assert resets == [Phase.TAKEOFF, Phase.TRACK]
+    assert "takeoff" in refs and "settle" in refs and "track" in refs
+    assert refs.index("takeoff") < refs.index("settle") < refs.index("track")
+
+
+def test_no_heartbeat_aborts_naming_the_url() -> None:
+    m = FlightMachine(CFG)
+    d = m.decide(Observation(wall_s=0.0))
+    assert d.phase is Phase.CONNECT and not d.stream
+    d = m.decide(Observation(wall_s=CFG.connect_timeout_s + 0.1))
+    assert d.phase is Phase.ABORTED
+    assert "udpin://0.0.0.0:14540" in m.reason and "heartbeat" in m.reason
+
+
+def test_no_position_aborts() -> None:
+    m = FlightMachine(CFG)
+    m.decide(Observation(wall_s=0.0, heartbeat=True))
+    d = m.decide(Observation(wall_s=1.0, heartbeat=True))
+    assert d.phase is Phase.WAIT_POSITION
+    d = m.decide(Observation(wall_s=1.0 + CFG.position_timeout_s + 0.1, heartbeat=True))
+    assert d.phase is Phase.ABORTED and "LOCAL_POSITION_NED" in m.reason
+
+
+def test_already_armed_vehicle_is_not_taken_over() -> None:
+    drv = Driver()
+    drv.obs = replace(drv.obs, armed=True)
+    d = drv.run_until(Phase.PRESTREAM)
+    assert d.phase is Phase.ABORTED and "already armed" in drv.m.reason
+    assert drv.commands == []
+
+
+@pytest.mark.parametrize("phase", [Phase.PRESTREAM, Phase.TAKEOFF, Phase.TRACK])
+def test_stale_telemetry_stops_the_controller_and_asks_hold_when_armed(phase: Phase) -> None:
+    drv = Driver()
+    drv.run_until(phase)
+    d = drv.step(telemetry_age_s=0.4)
+    assert d.phase is phase  # below the limit: keep going (the runner re-sends the last setpoint)
+    d = drv.step(telemetry_age_s=0.6)
+    assert d.phase is Phase.ABORTED and not d.stream and not d.control
+    assert "stale" in drv.m.reason
+    if phase is Phase.PRESTREAM:
+        assert d.command is None  # on the ground, disarmed: nothing to hold
+    else:
+        assert d.command is Cmd.HOLD
+    assert not drv.m.completed
+
+
+@pytest.mark.parametrize("phase", [Phase.TAKEOFF, Phase.TRACK])
+def test_vehicle_leaving_offboard_stops_commanding_without_fighting(phase: Phase) -> None:
+    drv = Driver()
+    drv.run_until(phase)
+    d = drv.step(mode="POSCTL")
+    assert d.phase is Phase.ABORTED
+    assert d.command is None and not d.stream  # no Hold, no OFFBOARD again, no setpoints
+    assert "left OFFBOARD" in drv.m.reason and "POSCTL" in drv.m.reason
+    # and it stays quiet afterwards
+    for _ in range(10):
+        d = drv.step()
+        assert d.command is None and not d.stream
+
+
+@pytest.mark.parametrize("cmd", [Cmd.OFFBOARD, Cmd.ARM])
+def test_refused_command_aborts_with_the_vehicles_reason(cmd: Cmd) -> None:
+    drv = Driver()
+    drv.answer[cmd] = CommandReport(cmd, False, "Arming denied: Preflight Fail: ekf2 missing data")
+    for _ in range(500):
+        drv.step()
+        if drv.m.done:
+            break
+    assert drv.m.phase is Phase.ABORTED
+    assert drv.m.reason == f"{cmd.value} refused: Arming denied: Preflight Fail: ekf2 missing data"
+    assert Cmd.LAND not in drv.commands
+
+
+def test_refused_land_asks_hold() -> None:
+    drv = Driver()
+    drv.answer[Cmd.LAND] = CommandReport(Cmd.LAND, False, "no COMMAND_ACK after 4 tries")
+    for _ in range(2000):
+        drv.step()
+        if drv.m.done:
+            break
+    assert drv.m.phase is Phase.ABORTED and "land refused" in drv.m.reason
+    assert drv.commands[-1] is Cmd.HOLD
+
+
+def test_offboard_accepted_but_never_shown_aborts() -> None:
+    drv = Driver()
+    drv.run_until(Phase.OFFBOARD)
+    drv.obs = replace(drv.obs, mode="AUTO.LOITER")  # undo the simulated mode change
+    d = drv.run_until(Phase.ARM, mode="AUTO.LOITER")
+    assert d.phase is Phase.ABORTED and "still reports AUTO.LOITER" in drv.m.reason
+
+
+def test_first_interrupt_in_flight_lands_and_waits_for_disarm_outcome_aborted() -> None:
+    drv = Driver()
+    drv.run_until(Phase.TRACK)
+    d = drv.step(interrupts=1)
+    assert d.phase is Phase.LAND and d.command is Cmd.LAND and not d.stream
+    d = drv.step(interrupts=1)
+    assert d.phase is Phase.WAIT_DISARM
+    for _ in range(20):
+        d = drv.step(interrupts=1)
+        assert d.phase is Phase.WAIT_DISARM and d.command is None
+    d = drv.step(interrupts=1, armed=False, landed=True)
+    assert d.phase is Phase.ABORTED and drv.m.reason == "interrupted: landed and disarmed"
+
+
+def test_second_interrupt_stops_at_once() -> None:
+    drv = Driver()
+    drv.run_until(Phase.TRACK)
+    drv.step(interrupts=1)
+    d = drv.step(interrupts=2)
+    assert d.phase is Phase.ABORTED and d.command is None and not d.stream
+    assert "twice" in drv.m.reason
+
+
+def test_interrupt_on_the_ground_aborts_without_commands() -> None:
+    drv = Driver()
+    drv.run_until(Phase.PRESTREAM)
+    d = drv.step(interrupts=1)
+    assert d.phase is Phase.ABORTED and d.command is None and "before takeoff" in drv.m.reason
+
+
+def test_disarm_in_flight_aborts() -> None:
+    drv = Driver()
+    drv.run_until(Phase.TRACK)
+    d = drv.step(armed=False)
+    assert d.phase is Phase.ABORTED and "disarmed" in drv.m.reason
+
+
+@pytest.mark.parametrize(
+    ("policy", "expect"), [("continue", Phase.TRACK), ("land", Phase.LAND), ("hold", Phase.ABORTED)]
+)
+def test_breach_policy(policy: str, expect: Phase) -> None:
+    drv = Driver(replace(CFG, on_breach=policy))
+    drv.run_until(Phase.TRACK)
+    d = drv.step(inside=False)
+    assert d.phase is expect
+    assert drv.m.breaches == 1
+    if policy == "hold":
+        assert d.command is Cmd.HOLD
+    if policy == "land":
+        assert d.command is Cmd.LAND
+
+
+def test_land_timeout_aborts() -> None:
+    drv = Driver()
+    d = drv.run_until(Phase.WAIT_DISARM)
+    for _ in range(int(CFG.land_timeout_s / DT) + 5):
+        d = drv.step()
+        if drv.m.done:
+            break
+    assert d.phase is Phase.ABORTED and "not disarmed" in drv.m.reason
+
+
+def test_reboot_aborts() -> None:
+    drv = Driver()
+    drv.run_until(Phase.TRACK)
+    d = drv.step(rebooted=True)
+    assert d.phase is Phase.ABORTED and "rebooted" in drv.m.reason
+
+
+def test_terminal_phase_is_sticky() -> None:
+    drv = Driver()
+    drv.run_until(Phase.TRACK)
+    drv.step(mode="POSCTL")
+    for _ in range(5):
+        d = drv.step(mode="OFFBOARD", interrupts=1)
+        assert d.phase is Phase.ABORTED and d.command is None and not d.changed
