@@ -11,8 +11,9 @@ A plan file has these tables (every key optional unless marked; units in the key
                   positions are NED metres relative to the point reached after takeoff
                   (the vehicle's start position ``takeoff_height_m`` up). Per kind:
                   hover: position_ned_m;  waypoints: points_ned_m (list of [x,y,z]), speed_mps or segment_s;
-                  circle: center_ned_m, radius_m, period_s, laps;
-                  figure8: center_ned_m, size_x_m, size_y_m, period_s, laps;
+                  circle: center_ned_m, radius_m, period_s, laps, ramp_s (min-jerk speed-up and
+                  slow-down time, default 3 s); figure8: center_ned_m, size_x_m, size_y_m, period_s, laps,
+                  ramp_s;
                   paper_example2: scale (dimensionless factor on eq. (58)'s p_d, default 1), time_scale
                   (> 1 slows the reference down; default 1).
 ``[controller]``  variant: "ppc" (default) | "paper" | "wppc" | "pid"; rate_hz (LOCAL_POSITION_NED rate and
@@ -130,6 +131,7 @@ class TrajectorySection:
     size_y_m: float = 2.0
     period_s: float = 20.0
     laps: int = 1
+    ramp_s: float = 3.0
     scale: float = 1.0
     time_scale: float = 1.0
 
@@ -192,6 +194,8 @@ class TrajectorySection:
             f"must be in [1, 3600] s, got {self.period_s}",
         )
         _req(1 <= self.laps <= 1000, "laps", f"must be in [1, 1000], got {self.laps}")
+        _req(_finite(self.ramp_s) and 0.0 <= self.ramp_s <= 600.0, "ramp_s",
+             f"must be in [0, 600] s, got {self.ramp_s}")
         _req(
             _finite(self.scale) and 0.01 <= self.scale <= 10.0,
             "scale",
@@ -494,7 +498,7 @@ _SPEC_TRAJ = {
     "size_x_m": "float",
     "size_y_m": "float",
     "period_s": "float",
-    "laps": "int",
+    "laps": "int", "ramp_s": "float",
     "scale": "float",
     "time_scale": "float",
 }

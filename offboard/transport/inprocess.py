@@ -1,0 +1,145 @@
+"""The in-process vehicle link: the same interface as the MAVLink link, directly on a
+``sim_bridge.simulation.Simulation`` (Contract 3), with no sockets and no threads.
+
+Simulated time advances only when the flight asks for the next LOCAL_POSITION_NED (``wait_position``
+steps the simulation by one telemetry period), so a flight runs as fast as the CPU allows and is
+deterministic for a seeded simulation. This module is composition-level: it may import sim_bridge;
+``offboard.control`` never does.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from offboard.errors import NoVehicle
+from offboard.transport.link import (
+    MAV_AUTOPILOT_PX4,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    MAV_FRAME_LOCAL_NED,
+    MSG_LOCAL_POSITION_NED,
+    TYPE_MASK_ACCEL_ONLY,
+    CommandResult,
+    DoneCommand,
+    MavResult,
+    RawHook,
+    Telemetry,
+    TextHook,
+)
+
+SRC = (246, 191)
+NAN3 = (math.nan, math.nan, math.nan)
+
+
+class InProcessLink:
+    """``VehicleLink`` on a Simulation object. ``sim`` is anything with Contract 3's methods."""
+
+    def __init__(
+        self, sim: Any, *, position_rate_hz: float = 50.0, url: str = "inprocess://sim_bridge"
+    ) -> None:
+        self.sim = sim
+        self.url = url
+        self.raw_hook: RawHook | None = None
+        self.text_hook: TextHook | None = None
+        self._rate_hz = position_rate_hz
+        self._tel = Telemetry()
+        self._last_boot_ms: int | None = None
+        self.setpoints_sent = 0
+        self.closed = False
+
+    # --- lifecycle -------------------------------------------------------------------------------------
+
+    def open(self, timeout_s: float) -> Telemetry:
+        if self.closed:
+            raise NoVehicle(f"no PX4 autopilot heartbeat on {self.url} within {timeout_s:g} s (link closed)")
+        self._poll(new_position=True)
+        return self._tel
+
+    def close(self) -> None:
+        self.closed = True
+
+    # --- telemetry -------------------------------------------------------------------------------------
+
+    def _poll(self, new_position: bool) -> None:
+        sim = self.sim
+        base_mode, custom_mode, system_status = sim.heartbeat()
+        now = time.monotonic()
+        tel = replace(
+            self._tel,
+            heartbeat_count=self._tel.heartbeat_count + 1,
+            autopilot=MAV_AUTOPILOT_PX4,
+            vehicle_type=2,
+            sysid=1,
+            base_mode=int(base_mode),
+            custom_mode=int(custom_mode),
+            system_status=int(system_status),
+            heartbeat_mono_s=now,
+            landed_state=int(sim.landed_state),
+        )
+        att = sim.attitude()
+        tel = replace(tel, q_ned_frd=np.asarray(att[1], dtype=float))
+        if new_position:
+            lp = sim.local_position()
+            if lp.time_boot_ms != self._last_boot_ms:
+                self._last_boot_ms = lp.time_boot_ms
+                tel = replace(
+                    tel,
+                    position_seq=tel.position_seq + 1,
+                    time_boot_ms=int(lp.time_boot_ms),
+                    position_ned_m=np.array([lp.x, lp.y, lp.z], dtype=float),
+                    velocity_ned_mps=np.array([lp.vx, lp.vy, lp.vz], dtype=float),
+                    position_mono_s=now,
+                )
+        self._tel = tel
+        th = self.text_hook
+        for severity, text in sim.drain_statustexts():
+            if th is not None:
+                th(int(severity), str(text))
+
+    def snapshot(self) -> Telemetry:
+        return self._tel
+
+    def wait_position(self, after_seq: int, timeout_s: float) -> Telemetry:
+        if self._tel.position_seq <= after_seq and not self.closed:
+            self.sim.step(1.0 / self._rate_hz)
+            self._poll(new_position=True)
+        return self._tel
+
+    # --- sending -----------------------------------------------------------------------------------------
+
+    def send_accel_ned(self, accel_ned_mps2: np.ndarray, time_boot_ms: int) -> None:
+        a = accel_ned_mps2
+        self.sim.set_position_target_local_ned(
+            MAV_FRAME_LOCAL_NED,
+            TYPE_MASK_ACCEL_ONLY,
+            NAN3,
+            NAN3,
+            (float(a[0]), float(a[1]), float(a[2])),
+            math.nan,
+            math.nan,
+        )
+        self.setpoints_sent += 1
+
+    def command(self, command: int, params: Sequence[float]) -> CommandResult:
+        p = [float(x) for x in params] + [math.nan] * (7 - len(params))
+        if command == MAV_CMD_SET_MESSAGE_INTERVAL and int(p[0]) == MSG_LOCAL_POSITION_NED and p[1] > 0:
+            self._rate_hz = 1e6 / p[1]
+        res = self.sim.command_long(command, p[:7], SRC[0], SRC[1])
+        result = MavResult(res.result) if res.result in MavResult._value2member_map_ else MavResult.FAILED
+        texts = tuple(str(t) for t in res.texts)
+        self._poll(new_position=False)
+        return CommandResult(command, result, texts, 1)
+
+    def command_async(self, command: int, params: Sequence[float]) -> DoneCommand:
+        return DoneCommand(self.command(command, params))
+
+    def set_message_interval(self, msgid: int, rate_hz: float) -> CommandResult:
+        interval_us = 1e6 / rate_hz if rate_hz > 0 else -1.0
+        return self.command(
+            MAV_CMD_SET_MESSAGE_INTERVAL, [float(msgid), interval_us, 0.0, 0.0, 0.0, 0.0, 0.0]
+        )

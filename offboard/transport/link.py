@@ -1,0 +1,188 @@
+"""The vehicle-link interface shared by the MAVLink link and the in-process link, and its value types.
+
+A link gives: a consistent telemetry snapshot (one lock, copied out), a way to wait for the next
+LOCAL_POSITION_NED, acceleration setpoints out, commands with typed results, and a raw-frame hook.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import Protocol
+
+import numpy as np
+
+# MAVLink constants used here (common.xml), named so the code reads without pymavlink.
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_FRAME_LOCAL_NED = 1
+TYPE_MASK_ACCEL_ONLY = 3135  # ignore position, velocity, yaw, yaw rate (px4-offboard.md §5)
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_AUTOPILOT_PX4 = 12
+MAV_LANDED_STATE_UNDEFINED = 0
+MAV_LANDED_STATE_ON_GROUND = 1
+MAV_LANDED_STATE_IN_AIR = 2
+MSG_LOCAL_POSITION_NED = 32
+MSG_ATTITUDE_QUATERNION = 31
+MSG_EXTENDED_SYS_STATE = 245
+MSG_HEARTBEAT = 0
+
+
+class MavResult(IntEnum):
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+    IN_PROGRESS = 5
+    CANCELLED = 6
+    TIMEOUT = 100  # ours: no COMMAND_ACK after every retransmission
+
+
+@dataclass(frozen=True)
+class CommandResult:
+    command: int
+    result: MavResult
+    texts: tuple[str, ...] = ()  # the vehicle's STATUSTEXTs around the command (its reasons)
+    tries: int = 1
+
+    @property
+    def accepted(self) -> bool:
+        return self.result is MavResult.ACCEPTED
+
+    @property
+    def reason(self) -> str:
+        if self.accepted:
+            return ""
+        if self.result is MavResult.TIMEOUT:
+            return f"no COMMAND_ACK after {self.tries} tries"
+        said = "; ".join(self.texts)
+        return f"{self.result.name}" + (f" ({said})" if said else "")
+
+
+# PX4 custom_mode = (sub << 24) | (main << 16)   (px4-offboard.md §2)
+PX4_MODES: dict[tuple[int, int], str] = {
+    (1, 0): "MANUAL",
+    (2, 0): "ALTCTL",
+    (3, 0): "POSCTL",
+    (3, 1): "POSCTL.ORBIT",
+    (3, 2): "POSCTL.SLOW",
+    (4, 1): "AUTO.READY",
+    (4, 2): "AUTO.TAKEOFF",
+    (4, 3): "AUTO.LOITER",
+    (4, 4): "AUTO.MISSION",
+    (4, 5): "AUTO.RTL",
+    (4, 6): "AUTO.LAND",
+    (4, 8): "AUTO.FOLLOW_TARGET",
+    (4, 9): "AUTO.PRECLAND",
+    (5, 0): "ACRO",
+    (6, 0): "OFFBOARD",
+    (7, 0): "STABILIZED",
+    (10, 0): "TERMINATION",
+    (11, 0): "ALTITUDE_CRUISE",
+}
+MODE_OFFBOARD = (6, 0)
+MODE_HOLD = (4, 3)
+MODE_LAND = (4, 6)
+
+
+def px4_mode_name(custom_mode: int) -> str:
+    main = (custom_mode >> 16) & 0xFF
+    sub = (custom_mode >> 24) & 0xFF
+    return PX4_MODES.get((main, sub), f"MODE({main},{sub})")
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    """One consistent copy of what the vehicle last said. Times: ``*_mono_s`` are our monotonic clock."""
+
+    heartbeat_count: int = 0
+    autopilot: int = 0
+    vehicle_type: int = 0
+    sysid: int = 0
+    base_mode: int = 0
+    custom_mode: int = 0
+    system_status: int = 0
+    heartbeat_mono_s: float = math.nan
+    position_seq: int = 0  # how many LOCAL_POSITION_NED have arrived (new ones only)
+    time_boot_ms: int = 0
+    position_ned_m: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    velocity_ned_mps: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    position_mono_s: float = math.nan
+    q_ned_frd: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    landed_state: int = MAV_LANDED_STATE_UNDEFINED
+    battery_v: float = math.nan
+    battery_remaining: int = -1
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+
+    @property
+    def mode(self) -> str:
+        return px4_mode_name(self.custom_mode) if self.heartbeat_count else ""
+
+    @property
+    def position_valid(self) -> bool:
+        return (
+            self.position_seq > 0
+            and bool(np.all(np.isfinite(self.position_ned_m)))
+            and bool(np.all(np.isfinite(self.velocity_ned_mps)))
+        )
+
+
+RawHook = Callable[[str, bytes, int, int, int, int, str], None]
+"""(direction "in"|"out", raw frame, msgid, sysid, compid, seq, message name)"""
+
+TextHook = Callable[[int, str], None]
+"""(severity, text) for every STATUSTEXT from the vehicle."""
+
+
+class PendingCommand(Protocol):
+    def done(self) -> bool: ...
+    def result(self) -> CommandResult: ...
+
+
+@dataclass
+class DoneCommand:
+    value: CommandResult
+
+    def done(self) -> bool:
+        return True
+
+    def result(self) -> CommandResult:
+        return self.value
+
+
+class VehicleLink(Protocol):
+    url: str
+    raw_hook: RawHook | None
+    text_hook: TextHook | None
+
+    def open(self, timeout_s: float) -> Telemetry:
+        """Wait for a PX4 autopilot heartbeat (compid 1, autopilot 12); NoVehicle naming the URL if none."""
+        ...
+
+    def set_message_interval(self, msgid: int, rate_hz: float) -> CommandResult: ...
+    def snapshot(self) -> Telemetry: ...
+
+    def wait_position(self, after_seq: int, timeout_s: float) -> Telemetry:
+        """Return once a LOCAL_POSITION_NED newer than ``after_seq`` arrived, or after ``timeout_s`` of wall
+        time (the caller compares ``position_seq``)."""
+        ...
+
+    def send_accel_ned(self, accel_ned_mps2: np.ndarray, time_boot_ms: int) -> None: ...
+    def command(self, command: int, params: Sequence[float]) -> CommandResult: ...
+    def command_async(self, command: int, params: Sequence[float]) -> PendingCommand: ...
+    def close(self) -> None: ...
+
+
+def set_mode_params(main: int, sub: int, armed: bool) -> list[float]:
+    base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    return [float(base), float(main), float(sub), math.nan, math.nan, math.nan, math.nan]

@@ -1,0 +1,399 @@
+"""A MAVLink vehicle link on pymavlink's mavutil connections (framing and CRCs are pymavlink's).
+
+One reader thread decodes every message (and is the only reader of the socket); one heartbeat thread
+sends our HEARTBEAT at 1 Hz; commands are matched to their COMMAND_ACK, re-sent on timeout (0.5 s x 3
+re-sends by default, as MAVSDK) and carry the vehicle's STATUSTEXTs as their reasons. Every frame in and
+out can be passed to a raw hook (the recorder).
+
+Identity: we send HEARTBEAT type MAV_TYPE_GCS (6), autopilot MAV_AUTOPILOT_INVALID (8) from sysid 246,
+compid 191 (onboard computer). Type GCS is what PX4 counts as a ground-station link (px4-offboard.md §6:
+MAV_TYPE_ONBOARD_CONTROLLER counts only from the vehicle's own sysid), as MAVSDK does.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import select
+import threading
+import time
+from collections import deque
+from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+os.environ.setdefault("MAVLINK20", "1")
+import contextlib
+
+from pymavlink import mavutil
+
+from offboard.errors import NoVehicle
+from offboard.transport.link import (
+    MAV_AUTOPILOT_PX4,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    MAV_FRAME_LOCAL_NED,
+    TYPE_MASK_ACCEL_ONLY,
+    CommandResult,
+    MavResult,
+    RawHook,
+    Telemetry,
+    TextHook,
+)
+from offboard.transport.url import ConnectionSpec, parse_url
+
+log = logging.getLogger(__name__)
+
+OUR_SYSID = 246
+OUR_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+MAV_TYPE_GCS = 6
+MAV_AUTOPILOT_INVALID = 8
+MAV_STATE_ACTIVE = 4
+NAN3 = (math.nan, math.nan, math.nan)
+
+
+class _Pending:
+    def __init__(self, command: int) -> None:
+        self.command = command
+        self.event = threading.Event()
+        self.result: int | None = None
+        self.in_progress = False
+
+
+class _FutureCommand:
+    def __init__(self, fut: Future[CommandResult]) -> None:
+        self._fut = fut
+
+    def done(self) -> bool:
+        return self._fut.done()
+
+    def result(self) -> CommandResult:
+        return self._fut.result()
+
+
+class MavlinkLink:
+    """``VehicleLink`` over MAVLink. ``time_scale`` = vehicle seconds per wall second (sim speed)."""
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        source_system: int = OUR_SYSID,
+        source_component: int = OUR_COMPID,
+        command_timeout_s: float = 0.5,
+        command_retries: int = 3,
+        raw_hook: RawHook | None = None,
+        text_hook: TextHook | None = None,
+    ) -> None:
+        self.spec: ConnectionSpec = parse_url(url)
+        self.url = url
+        self.raw_hook = raw_hook
+        self.text_hook = text_hook
+        self._src = (source_system, source_component)
+        self._cmd_timeout_s = command_timeout_s
+        self._cmd_retries = command_retries
+        self._conn: Any = None
+        self._lock = threading.Lock()  # guards the telemetry snapshot and the pending commands
+        self._cond = threading.Condition(self._lock)
+        self._send_lock = threading.Lock()
+        self._tel = Telemetry()
+        self._target: tuple[int, int] = (1, 1)
+        self._pending: dict[int, _Pending] = {}
+        self._texts: deque[tuple[float, int, str]] = deque(maxlen=64)
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._executor: ThreadPoolExecutor | None = None
+        self._last_pos_boot_ms: int | None = None
+        self.messages_in = 0
+        self.messages_out = 0
+
+    # --- lifecycle -----------------------------------------------------------------------------------
+
+    @property
+    def local_port(self) -> int:
+        """The bound local UDP port (useful with ``udpin://127.0.0.1:0``)."""
+        sock = getattr(self._conn, "port", None)
+        if sock is not None and hasattr(sock, "getsockname"):
+            return int(sock.getsockname()[1])
+        return 0
+
+    def bind(self) -> None:
+        """Create the connection (bind/connect) without waiting for the vehicle."""
+        if self._conn is not None:
+            return
+        spec = self.spec
+        kwargs: dict[str, Any] = {
+            "source_system": self._src[0],
+            "source_component": self._src[1],
+            "dialect": "common",
+            "autoreconnect": False,
+        }
+        if spec.kind == "serial":
+            kwargs["baud"] = spec.baud
+        try:
+            self._conn = mavutil.mavlink_connection(spec.mavutil, **kwargs)
+        except OSError as exc:
+            raise NoVehicle(f"cannot open {self.url}: {exc.strerror or exc}") from None
+        except Exception as exc:  # pymavlink raises bare Exceptions for some device errors
+            raise NoVehicle(f"cannot open {self.url}: {exc}") from None
+        self._conn.mav.robust_parsing = True
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="offboard-cmd")
+        for name, fn in (("offboard-rx", self._reader), ("offboard-hb", self._heartbeats)):
+            t = threading.Thread(target=fn, name=name, daemon=True)
+            t.start()
+            self._threads.append(t)
+
+    def open(self, timeout_s: float) -> Telemetry:
+        self.bind()
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while self._tel.heartbeat_count == 0:
+                left = deadline - time.monotonic()
+                if left <= 0 or self._stop.is_set():
+                    break
+                self._cond.wait(min(left, 0.1))
+            tel = self._tel
+        if tel.heartbeat_count == 0:
+            raise NoVehicle(f"no PX4 autopilot heartbeat on {self.url} within {timeout_s:g} s")
+        return tel
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=1.0)
+        if self._executor is not None:
+            self._executor.shutdown(wait=False, cancel_futures=True)
+        if self._conn is not None:
+            with contextlib.suppress(OSError):
+                self._conn.close()
+
+    # --- reading ---------------------------------------------------------------------------------------
+
+    def _reader(self) -> None:
+        conn = self._conn
+        fd = conn.fd
+        while not self._stop.is_set():
+            try:
+                msg = conn.recv_msg()
+            except (OSError, ValueError) as exc:
+                if self._stop.is_set():
+                    return
+                log.debug("recv failed: %s", exc)
+                time.sleep(0.01)
+                continue
+            except Exception as exc:  # a malformed frame must never kill the reader
+                log.debug("bad frame: %s", exc)
+                continue
+            if msg is None:
+                try:
+                    if fd is not None:
+                        select.select([fd], [], [], 0.1)
+                    else:
+                        time.sleep(0.001)
+                except (OSError, ValueError):
+                    if self._stop.is_set():
+                        return
+                    time.sleep(0.01)
+                continue
+            self._handle(msg)
+
+    def _handle(self, msg: Any) -> None:
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            return
+        now = time.monotonic()
+        self.messages_in += 1
+        hook = self.raw_hook
+        if hook is not None:
+            try:
+                hook(
+                    "in",
+                    bytes(msg.get_msgbuf()),
+                    msg.get_msgId(),
+                    msg.get_srcSystem(),
+                    msg.get_srcComponent(),
+                    msg.get_seq(),
+                    mtype,
+                )
+            except Exception:  # the recorder must never break the link
+                log.exception("raw hook failed")
+        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        with self._cond:
+            tel = self._tel
+            if mtype == "HEARTBEAT":
+                if compid == 1 and msg.autopilot == MAV_AUTOPILOT_PX4 and sysid != 0:
+                    if tel.heartbeat_count == 0:
+                        self._target = (sysid, compid)
+                    if sysid == self._target[0]:
+                        self._tel = replace(
+                            tel,
+                            heartbeat_count=tel.heartbeat_count + 1,
+                            autopilot=msg.autopilot,
+                            vehicle_type=msg.type,
+                            sysid=sysid,
+                            base_mode=msg.base_mode,
+                            custom_mode=msg.custom_mode,
+                            system_status=msg.system_status,
+                            heartbeat_mono_s=now,
+                        )
+                        self._cond.notify_all()
+                return
+            if sysid != self._target[0] or tel.heartbeat_count == 0:
+                return
+            if mtype == "LOCAL_POSITION_NED":
+                if self._last_pos_boot_ms == msg.time_boot_ms:
+                    return  # a duplicate, not new telemetry
+                self._last_pos_boot_ms = msg.time_boot_ms
+                self._tel = replace(
+                    tel,
+                    position_seq=tel.position_seq + 1,
+                    time_boot_ms=msg.time_boot_ms,
+                    position_ned_m=np.array([msg.x, msg.y, msg.z], dtype=float),
+                    velocity_ned_mps=np.array([msg.vx, msg.vy, msg.vz], dtype=float),
+                    position_mono_s=now,
+                )
+                self._cond.notify_all()
+            elif mtype == "ATTITUDE_QUATERNION":
+                self._tel = replace(tel, q_ned_frd=np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float))
+            elif mtype == "EXTENDED_SYS_STATE":
+                self._tel = replace(tel, landed_state=msg.landed_state)
+            elif mtype == "SYS_STATUS":
+                v = msg.voltage_battery / 1000.0 if msg.voltage_battery != 65535 else math.nan
+                self._tel = replace(tel, battery_v=v, battery_remaining=msg.battery_remaining)
+            elif mtype == "COMMAND_ACK":
+                p = self._pending.get(msg.command)
+                tgt_ok = getattr(msg, "target_system", 0) in (0, self._src[0])
+                if p is not None and compid == self._target[1] and tgt_ok:
+                    if msg.result == MavResult.IN_PROGRESS:
+                        p.in_progress = True
+                    else:
+                        p.result = msg.result
+                        p.event.set()
+            elif mtype == "STATUSTEXT":
+                text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
+                text = text.rstrip("\x00").strip()
+                self._texts.append((now, msg.severity, text))
+                th = self.text_hook
+                if th is not None:
+                    try:
+                        th(msg.severity, text)
+                    except Exception:
+                        log.exception("text hook failed")
+
+    # --- telemetry ---------------------------------------------------------------------------------------
+
+    def snapshot(self) -> Telemetry:
+        with self._lock:
+            return self._tel
+
+    def wait_position(self, after_seq: int, timeout_s: float) -> Telemetry:
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while self._tel.position_seq <= after_seq and not self._stop.is_set():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._cond.wait(left)
+            return self._tel
+
+    # --- sending -------------------------------------------------------------------------------------------
+
+    def _send(self, msg: Any) -> None:
+        with self._send_lock:
+            self._conn.mav.send(msg)
+            self.messages_out += 1
+            hook = self.raw_hook
+            if hook is not None:
+                try:
+                    hook(
+                        "out",
+                        bytes(msg.get_msgbuf()),
+                        msg.get_msgId(),
+                        self._src[0],
+                        self._src[1],
+                        msg.get_seq(),
+                        msg.get_type(),
+                    )
+                except Exception:
+                    log.exception("raw hook failed")
+
+    def _heartbeats(self) -> None:
+        while not self._stop.is_set():
+            with contextlib.suppress(OSError, ValueError):
+                self._send(
+                    self._conn.mav.heartbeat_encode(
+                        MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE
+                    )
+                )
+            self._stop.wait(1.0)
+
+    def send_accel_ned(self, accel_ned_mps2: np.ndarray, time_boot_ms: int) -> None:
+        a = accel_ned_mps2
+        sysid, compid = self._target
+        msg = self._conn.mav.set_position_target_local_ned_encode(
+            int(time_boot_ms) & 0xFFFFFFFF,
+            sysid,
+            compid,
+            MAV_FRAME_LOCAL_NED,
+            TYPE_MASK_ACCEL_ONLY,
+            *NAN3,
+            *NAN3,
+            float(a[0]),
+            float(a[1]),
+            float(a[2]),
+            math.nan,
+            math.nan,
+        )
+        self._send(msg)
+
+    def command(self, command: int, params: Sequence[float]) -> CommandResult:
+        p = list(params) + [math.nan] * (7 - len(params))
+        pend = _Pending(command)
+        t0 = time.monotonic()
+        with self._lock:
+            self._pending[command] = pend
+        tries = 0
+        try:
+            while True:
+                sysid, compid = self._target
+                msg = self._conn.mav.command_long_encode(sysid, compid, command, min(tries, 255), *p[:7])
+                self._send(msg)
+                tries += 1
+                timeout = self._cmd_timeout_s
+                while not pend.event.wait(timeout):
+                    if pend.in_progress:  # IN_PROGRESS re-arms a 3 s timeout (MAVSDK)
+                        pend.in_progress = False
+                        timeout = 3.0
+                        continue
+                    break
+                if pend.event.is_set() or tries > self._cmd_retries or self._stop.is_set():
+                    break
+        finally:
+            with self._lock:
+                self._pending.pop(command, None)
+        if pend.result is None:
+            return CommandResult(command, MavResult.TIMEOUT, self._texts_since(t0), tries)
+        result = MavResult(pend.result) if pend.result in MavResult._value2member_map_ else MavResult.FAILED
+        if result is not MavResult.ACCEPTED:
+            # PX4 sends its reason as STATUSTEXT around the ACK; give it a moment to arrive.
+            end = time.monotonic() + 0.2
+            while not self._texts_since(t0) and time.monotonic() < end:
+                time.sleep(0.01)
+        return CommandResult(command, result, self._texts_since(t0), tries)
+
+    def _texts_since(self, t0: float) -> tuple[str, ...]:
+        with self._lock:
+            return tuple(text for (t, sev, text) in self._texts if t >= t0 - 0.05 and sev <= 4)
+
+    def command_async(self, command: int, params: Sequence[float]) -> _FutureCommand:
+        assert self._executor is not None, "open() first"
+        return _FutureCommand(self._executor.submit(self.command, command, params))
+
+    def set_message_interval(self, msgid: int, rate_hz: float) -> CommandResult:
+        interval_us = 1e6 / rate_hz if rate_hz > 0 else -1.0
+        return self.command(
+            MAV_CMD_SET_MESSAGE_INTERVAL, [float(msgid), interval_us, 0.0, 0.0, 0.0, 0.0, 0.0]
+        )
