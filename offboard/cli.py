@@ -37,6 +37,126 @@ def _build_parser() -> argparse.ArgumentParser:
 _COMMANDS: list[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]], None]] = []
 
 
+# --- check / fly / demo (issue 4) -------------------------------------------------------------------------
+
+
+def _add_check(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "check",
+        help="validate a flight plan without flying (errors and feasibility warnings)",
+        description="Validate a flight plan: every error names the file, table and key; warnings "
+        "for envelopes that shrink faster than the loop can follow and for limits beyond PX4's.",
+    )
+    p.add_argument("plan", metavar="PLAN", help="flight plan (TOML), e.g. flights/figure8.toml")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(handler=_cmd_check)
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    import json
+
+    from offboard.config import load_plan
+    from offboard.flight.check import check_plan
+
+    plan = load_plan(args.plan)
+    report = check_plan(plan)
+    if args.json:
+        print(json.dumps({"plan": str(args.plan), "ok": True, "warnings": report.warnings, **report.info}))
+        return 0
+    for w in report.warnings:
+        print(f"warning: {w}")
+    i = report.info
+    print(
+        f"{args.plan}: ok ({plan.trajectory.kind}, {plan.controller.variant} at {i['rate_hz']:g} Hz, "
+        f"{i['track_duration_s']:.1f} s, peak {i['peak_speed_xy_mps']:.2f} m/s, "
+        f"{i['peak_accel_mps2']:.2f} m/s^2; "
+        f"{len(report.warnings)} warning(s))"
+    )
+    return 0
+
+
+def _add_fly_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--log", metavar="PATH", help="MCAP log path (default flights/logs/<time>_<plan>.mcap)")
+    p.add_argument("--no-log", action="store_true", help="do not record a log")
+    p.add_argument("--json", action="store_true", help="the last stdout line is the flight summary as JSON")
+
+
+def _add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "fly",
+        help="fly a flight plan on a PX4(-like) vehicle over MAVLink",
+        description="Connect, stream setpoints, OFFBOARD, arm, take off, fly the plan with the "
+        "controller, land (AUTO.LAND) and wait for disarm. Ctrl-C lands; a second Ctrl-C stops at once.",
+    )
+    p.add_argument("plan", metavar="PLAN", help="flight plan (TOML)")
+    p.add_argument(
+        "--connect",
+        metavar="URL",
+        default="udpin://0.0.0.0:14540",
+        help="udpin://HOST:PORT (default udpin://0.0.0.0:14540), udpout://HOST:PORT, tcp://HOST:PORT, "
+        "serial:///dev/ttyX:BAUD, or pymavlink's udpin:HOST:PORT",
+    )
+    p.add_argument("--speed", type=float, default=1.0, help=argparse.SUPPRESS)  # a faster-than-real-time sim
+    _add_fly_common(p)
+    p.set_defaults(handler=_cmd_fly)
+
+
+def _cmd_fly(args: argparse.Namespace) -> int:
+    from offboard.config import load_plan
+    from offboard.flight.session import fly_session
+
+    plan = load_plan(args.plan)
+    return fly_session(
+        plan,
+        args.connect,
+        log=args.log,
+        no_log=args.no_log,
+        json_out=args.json,
+        speed=args.speed,
+        command="fly",
+    )
+
+
+def _add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "demo",
+        help="fly a plan on the built-in sim_bridge quadrotor over real UDP MAVLink",
+        description="Start sim_bridge as a child process on free loopback ports, fly the plan "
+        "(default flights/figure8.toml with the paper's disturbance), stop the simulator, print "
+        "the flight summary and the log path.",
+    )
+    p.add_argument("plan", metavar="PLAN", nargs="?", default=None, help="flight plan (default: figure-8)")
+    p.add_argument("--speed", type=float, default=1.0, help="simulation speed factor (default 1 = real time)")
+    p.add_argument(
+        "--disturbance",
+        default="paper",
+        help="sim_bridge disturbance: none, wind, gusts, paper, or a combination like paper+wind "
+        "(default paper)",
+    )
+    p.add_argument("--seed", type=int, default=1, help="simulation seed (default 1)")
+    _add_fly_common(p)
+    p.set_defaults(handler=_cmd_demo)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from offboard.config import load_plan
+    from offboard.flight.session import default_demo_plan, demo_session
+
+    plan = load_plan(args.plan if args.plan else default_demo_plan())
+    return demo_session(
+        plan,
+        speed=args.speed,
+        disturbance=args.disturbance,
+        seed=args.seed,
+        log=args.log,
+        no_log=args.no_log,
+        json_out=args.json,
+    )
+
+
+_COMMANDS += [_add_check, _add_fly, _add_demo]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)

@@ -1,0 +1,141 @@
+"""``offboard check PLAN``: validate a plan without flying, and warn where it asks for the impossible.
+
+Warnings (never errors; the plan is valid):
+- envelope feasibility (paper-notes part 2, item 7): a channel whose envelope decays at ``a`` faster than the
+  slowest closed-loop error mode the gains give. With the backstepping design the axis error obeys
+  ``e_p' = -K_p e_p + z``, ``z' = -K_v z`` (z = v - v_ref), so any error decays no faster than
+  ``exp(-min(K_p, K_v) t)``; an envelope with ``a > min(K_p, K_v)`` is violated by any initial error (or
+  disturbance transient) that is not already inside its final width. Also ``a`` against the control rate:
+  the envelope should not shrink by more than ~10 % per control period.
+- the reference against what the vehicle can do: peak acceleration against ``g tan(tilt_max)``.
+- limits beyond PX4's (px4-offboard.md §5/§6): tilt above MPC_TILTMAX_AIR's default, hover thrust outside
+  MPC_THR_HOVER's range, speeds above MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_UP / _DN (PX4's own fallback modes use
+  those), a stale-telemetry timeout not shorter than COM_OF_LOSS_T (PX4 would fail over first).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from offboard.config import (
+    CHANNELS,
+    G_MPS2,
+    PX4_COM_OF_LOSS_T_S,
+    PX4_THR_HOVER_RANGE,
+    PX4_TILTMAX_AIR_DEG,
+    PX4_XY_VEL_MAX_MPS,
+    PX4_Z_VEL_MAX_DN_MPS,
+    PX4_Z_VEL_MAX_UP_MPS,
+    FlightPlan,
+)
+from offboard.flight.reference import peak_speeds_and_accel, references_at, track_duration_s
+
+
+@dataclass(frozen=True)
+class CheckReport:
+    plan: FlightPlan
+    warnings: list[str]
+    info: dict[str, Any]
+
+
+def _gains(plan: FlightPlan) -> tuple[np.ndarray, np.ndarray, str]:
+    """(K_p, K_v) per axis in 1/s as the controller will use them (plan values over its defaults). Building
+    the controller's config also validates [controller.gains] and the limits against the controller."""
+    from offboard.flight.runner import controller_config
+
+    cfg = controller_config(plan)
+    given = plan.controller.k_p_per_s is not None, plan.controller.k_v_per_s is not None
+    source = "plan" if all(given) else ("plan and controller defaults" if any(given) else "controller defaults")
+    return np.array(cfg.k_p, dtype=float), np.array(cfg.k_v, dtype=float), source
+
+
+def check_plan(plan: FlightPlan) -> CheckReport:
+    warnings: list[str] = []
+    src = plan.source or plan.name
+    kp, kv, gsrc = _gains(plan)
+    bw = np.minimum(kp, kv)
+    rate = plan.controller.rate_hz
+    for i, ch in enumerate(CHANNELS):
+        env = plan.envelope.channels.get(ch)
+        if env is None:
+            continue
+        axis = i % 3
+        if env.a_per_s > bw[axis] * (1.0 + 1e-9):
+            warnings.append(
+                f"{src}: [envelope.{ch}] a_per_s = {env.a_per_s:g} 1/s shrinks faster than the closed loop "
+                f"can follow (slowest error mode min(K_p, K_v) = {bw[axis]:g} 1/s, {gsrc}): any error not "
+                f"already inside the final width {min(env.l_low, env.l_up) * env.thinf:g}"
+                " will leave the envelope"
+            )
+        shrink = 1.0 - math.exp(-env.a_per_s / rate)
+        if shrink > 0.1:
+            warnings.append(
+                f"{src}: [envelope.{ch}] a_per_s = {env.a_per_s:g} 1/s shrinks the envelope by "
+                f"{100 * shrink:.0f} % per control period at {rate:g} Hz"
+            )
+    lim = plan.limits
+    if lim.tilt_max_deg > PX4_TILTMAX_AIR_DEG:
+        warnings.append(
+            f"{src}: [limits] tilt_max_deg = {lim.tilt_max_deg:g} is beyond PX4's MPC_TILTMAX_AIR "
+            f"default {PX4_TILTMAX_AIR_DEG:g} deg: PX4 clamps the tilt unless that parameter is raised"
+        )
+    lo, hi = PX4_THR_HOVER_RANGE
+    if not lo <= lim.hover_thrust <= hi:
+        warnings.append(
+            f"{src}: [limits] hover_thrust = {lim.hover_thrust:g} is outside PX4's MPC_THR_HOVER "
+            f"range [{lo:g}, {hi:g}]"
+        )
+    if lim.thr_min < 0.05:
+        warnings.append(f"{src}: [limits] thr_min = {lim.thr_min:g} is below PX4's MPC_THR_MIN minimum 0.05")
+    for key, px4, name in (
+        ("max_speed_xy_mps", PX4_XY_VEL_MAX_MPS, "MPC_XY_VEL_MAX"),
+        ("max_speed_up_mps", PX4_Z_VEL_MAX_UP_MPS, "MPC_Z_VEL_MAX_UP"),
+        ("max_speed_down_mps", PX4_Z_VEL_MAX_DN_MPS, "MPC_Z_VEL_MAX_DN"),
+    ):
+        val = getattr(lim, key)
+        if val > px4:
+            warnings.append(f"{src}: [limits] {key} = {val:g} is beyond PX4's {name} default {px4:g} m/s")
+    if plan.failsafe.stale_telemetry_s >= PX4_COM_OF_LOSS_T_S:
+        warnings.append(
+            f"{src}: [failsafe] stale_telemetry_s = {plan.failsafe.stale_telemetry_s:g} s is not "
+            f"shorter than PX4's COM_OF_LOSS_T {PX4_COM_OF_LOSS_T_S:g} s: PX4 fails over first"
+        )
+
+    # the reference against the vehicle and the limits
+    refs = references_at(plan, np.zeros(3))
+    dur = track_duration_s(plan)
+    vxy, vup, vdn, acc = peak_speeds_and_accel(refs.track, dur)
+    _, tvup, _, tacc = peak_speeds_and_accel(refs.takeoff, plan.plan.takeoff_duration_s)
+    vup, acc = max(vup, tvup), max(acc, tacc)
+    a_max = G_MPS2 * math.tan(math.radians(lim.tilt_max_deg))
+    if acc > 0.8 * a_max:
+        warnings.append(
+            f"{src}: [trajectory] the reference needs {acc:.2f} m/s^2, close to or beyond the "
+            f"{a_max:.2f} m/s^2 the tilt limit {lim.tilt_max_deg:g} deg allows"
+        )
+    for val, lim_v, key in (
+        (vxy, lim.max_speed_xy_mps, "max_speed_xy_mps"),
+        (vup, lim.max_speed_up_mps, "max_speed_up_mps"),
+        (vdn, lim.max_speed_down_mps, "max_speed_down_mps"),
+    ):
+        if val > lim_v:
+            warnings.append(
+                f"{src}: [trajectory] peak reference speed {val:.2f} m/s exceeds [limits] {key} = "
+                f"{lim_v:g} m/s"
+            )
+    info = {
+        "track_duration_s": dur,
+        "peak_speed_xy_mps": vxy,
+        "peak_climb_mps": vup,
+        "peak_descent_mps": vdn,
+        "peak_accel_mps2": acc,
+        "k_p_per_s": kp.tolist(),
+        "k_v_per_s": kv.tolist(),
+        "gains_from": gsrc,
+        "rate_hz": rate,
+    }
+    return CheckReport(plan, warnings, info)

@@ -1,0 +1,114 @@
+"""The references a plan flies, built from offboard.trajectory (Contract 1).
+
+All positions are relative until the runner knows where the vehicle is: ``FlightReferences.at(start)``
+offsets them to the vehicle's position when the plan starts (never absolute zeros).
+
+- takeoff: a rest-to-rest min-jerk climb of ``takeoff_height_m`` over ``takeoff_duration_s``, then a hold
+  at the top for ``settle_s``;
+- track: the plan's trajectory relative to the top of the climb, preceded by a min-jerk move to the
+  trajectory's first point when it does not start there (e.g. a circle starts on its rim).
+
+The paper's Example 2 reference (eq. (58)) is in the paper's axes with z up; it is flown with its third
+axis as height (NED z = -p_d,3), scaled by ``scale`` in space and stretched by ``time_scale`` in time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from offboard import trajectory as tr
+from offboard.config import FlightPlan
+
+LEAD_IN_SPEED_MPS = 1.0
+LEAD_IN_MIN_S = 2.0
+
+
+@dataclass(frozen=True)
+class ScaledPaperExample2:
+    """eq. (58) p_d with z flipped to height, ``scale`` in space, ``time_scale`` > 1 slower."""
+
+    scale: float = 1.0
+    time_scale: float = 1.0
+    duration_s: float = 20.0
+
+    def sample(self, t_s: float) -> tr.RefSample:
+        ts = self.time_scale
+        base = tr.PaperExample2(duration_s=self.duration_s / ts)
+        s = base.sample(t_s / ts)
+        flip = np.array([1.0, 1.0, -1.0]) * self.scale
+        return tr.RefSample(flip * s.p_ned_m, flip * s.v_ned_mps / ts, flip * s.a_ned_mps2 / (ts * ts))
+
+
+def plan_trajectory(plan: FlightPlan) -> tr.Trajectory:
+    """The plan's trajectory, relative to the top of the climb, without lead-in."""
+    t = plan.trajectory
+    dur = plan.plan.duration_s
+    if t.kind == "hover":
+        assert dur is not None
+        return tr.Hover(np.array(t.position_ned_m), duration_s=dur)
+    if t.kind == "waypoints":
+        return tr.MinJerkWaypoints(
+            [list(p) for p in t.points_ned_m], speed_mps=t.speed_mps, segment_s=t.segment_s
+        )
+    if t.kind == "circle":
+        return tr.Circle(t.center_ned_m, t.radius_m, t.period_s, laps=t.laps, ramp_s=t.ramp_s)
+    if t.kind == "figure8":
+        return tr.Figure8(t.center_ned_m, t.size_x_m, t.size_y_m, t.period_s, laps=t.laps, ramp_s=t.ramp_s)
+    if t.kind == "paper_example2":
+        return ScaledPaperExample2(
+            scale=t.scale, time_scale=t.time_scale, duration_s=(dur if dur is not None else 20.0)
+        )
+    raise AssertionError(t.kind)
+
+
+def track_trajectory(plan: FlightPlan) -> tr.Trajectory:
+    """The plan's trajectory with a min-jerk lead-in from the hover point when it starts elsewhere."""
+    traj = plan_trajectory(plan)
+    p0 = traj.sample(0.0).p_ned_m
+    dist = float(np.linalg.norm(p0))
+    if dist < 1e-6:
+        return traj
+    lead_s = max(LEAD_IN_MIN_S, tr.MIN_JERK_PEAK_SPEED_FACTOR * dist / LEAD_IN_SPEED_MPS)
+    return tr.Sequence([tr.min_jerk(np.zeros(3), p0, lead_s), traj])
+
+
+def track_duration_s(plan: FlightPlan) -> float:
+    traj = track_trajectory(plan)
+    if plan.plan.duration_s is not None:
+        return plan.plan.duration_s
+    d = float(traj.duration_s)
+    return d if math.isfinite(d) else 10.0
+
+
+@dataclass(frozen=True)
+class FlightReferences:
+    takeoff: tr.Trajectory  # from the start position up to the hover point (absolute NED)
+    track: tr.Trajectory  # the plan, absolute NED
+    start_ned_m: np.ndarray
+    hover_ned_m: np.ndarray
+
+
+def references_at(plan: FlightPlan, start_ned_m: np.ndarray) -> FlightReferences:
+    start = np.asarray(start_ned_m, dtype=float).copy()
+    hover = start + np.array([0.0, 0.0, -plan.plan.takeoff_height_m])
+    takeoff = tr.min_jerk(start, hover, plan.plan.takeoff_duration_s)
+    track = tr.Offset(track_trajectory(plan), hover)
+    return FlightReferences(takeoff=takeoff, track=track, start_ned_m=start, hover_ned_m=hover)
+
+
+def peak_speeds_and_accel(
+    traj: tr.Trajectory, duration_s: float, dt_s: float = 0.02
+) -> tuple[float, float, float, float]:
+    """(max horizontal speed, max climb speed, max descent speed, max acceleration) over the duration."""
+    n = max(2, int(duration_s / dt_s) + 1)
+    vxy = vup = vdn = acc = 0.0
+    for i in range(n):
+        s = traj.sample(i * dt_s)
+        vxy = max(vxy, float(np.hypot(s.v_ned_mps[0], s.v_ned_mps[1])))
+        vup = max(vup, float(-s.v_ned_mps[2]))
+        vdn = max(vdn, float(s.v_ned_mps[2]))
+        acc = max(acc, float(np.linalg.norm(s.a_ned_mps2)))
+    return vxy, vup, vdn, acc

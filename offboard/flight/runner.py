@@ -1,0 +1,575 @@
+"""Wiring: vehicle link + flight machine + controller + recorder. One flight, end to end.
+
+Loop: wait for the next LOCAL_POSITION_NED (wall timeout 1.5 telemetry periods); each new one is one
+control step on the vehicle clock (``time_boot_ms``); the machine decides; while streaming, exactly one
+SET_POSITION_TARGET_LOCAL_NED (frame 1, type_mask 3135, acceleration only) goes out per step. When no
+new position arrives in time the last setpoint is re-sent, until the stale-telemetry policy acts.
+
+Landing: AUTO.LAND (MAV_CMD_NAV_LAND) after the trajectory, then wait for the vehicle to disarm itself
+(PX4 auto-disarms COM_DISARM_LAND = 2 s after touchdown). This is what PX4 does best on its own (its
+land detector, ground contact, disarm) and works the same on a real vehicle and on sim_bridge.
+
+The log is always finished: normal end, abort, interrupt, SIGTERM (via ``interrupt()``) or exception.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from offboard import __version__
+from offboard.config import CHANNELS, FlightPlan
+from offboard.errors import ConfigError, OffboardError
+from offboard.flight.machine import Cmd, CommandReport, FlightMachine, MachineConfig, Observation, Phase
+from offboard.flight.reference import FlightReferences, references_at, track_duration_s
+from offboard.transport.link import (
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_NAV_LAND,
+    MAV_FRAME_LOCAL_NED,
+    MAV_LANDED_STATE_IN_AIR,
+    MODE_HOLD,
+    MODE_OFFBOARD,
+    MSG_LOCAL_POSITION_NED,
+    TYPE_MASK_ACCEL_ONLY,
+    PendingCommand,
+    VehicleLink,
+    set_mode_params,
+)
+
+log = logging.getLogger(__name__)
+
+ProgressFn = Callable[[str, float, float, float], None]  # (phase, t_s, |e_p| m, margin)
+SEVERITY_LEVEL = {
+    0: "fatal",
+    1: "fatal",
+    2: "error",
+    3: "error",
+    4: "warning",
+    5: "info",
+    6: "info",
+    7: "debug",
+}
+
+
+@dataclass
+class FlightResult:
+    outcome: str  # "completed" | "aborted"
+    reason: str
+    log: str | None
+    duration_s: float
+    rms_position_m: list[float]
+    max_position_m: list[float]
+    envelope_violations: int
+    samples: int
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_json_dict(self) -> dict[str, Any]:
+        return {
+            "outcome": self.outcome,
+            "reason": self.reason,
+            "log": self.log,
+            "duration_s": round(self.duration_s, 3),
+            "rms_position_m": [round(x, 4) for x in self.rms_position_m],
+            "max_position_m": [round(x, 4) for x in self.max_position_m],
+            "envelope_violations": self.envelope_violations,
+            "samples": self.samples,
+        }
+
+
+# --- controller from the plan ---------------------------------------------------------------------------
+
+
+def controller_config(plan: FlightPlan) -> Any:
+    """Map the plan's [controller], [envelope.*] and [limits] onto the core's PositionControllerConfig.
+
+    Channels a plan leaves out keep the controller's defaults; [controller.gains] keys are the config's
+    own field names (an unknown one is a ConfigError naming it)."""
+    from offboard.control.controller import PositionControllerConfig
+    from offboard.control.envelope import Envelope
+
+    base = PositionControllerConfig()
+    names = {f.name for f in fields(base)}
+    c = plan.controller
+    src = plan.source or plan.name
+    kw: dict[str, Any] = {"variant": c.variant}
+    if c.k_p_per_s is not None:
+        kw["k_p"] = tuple(c.k_p_per_s)
+    if c.k_v_per_s is not None:
+        kw["k_v"] = tuple(c.k_v_per_s)
+    if c.usde_k_s is not None:
+        kw["usde_k_s"] = c.usde_k_s
+    reserved = {"variant", "envelopes", "k_p", "k_v", "usde_k_s", "tilt_max_rad", "hover_thrust", "thr_min",
+                "thr_max", "acc_decouple", "extra"}
+    for gk, gv in dict(c.gains).items():
+        if gk not in names or gk in reserved:
+            allowed = ", ".join(sorted(names - reserved))
+            raise ConfigError(f"{src}: [controller.gains] {gk}: unknown gain (allowed: {allowed})")
+        kw[gk] = gv
+    envs = list(base.envelopes)
+    for i, ch in enumerate(CHANNELS):
+        e = plan.envelope.channels.get(ch)
+        if e is not None:
+            envs[i] = Envelope(e.l_low, e.l_up, e.th0, e.thinf, e.a_per_s)
+    kw["envelopes"] = tuple(envs)
+    lim = plan.limits
+    kw.update(tilt_max_rad=math.radians(lim.tilt_max_deg), hover_thrust=lim.hover_thrust, thr_min=lim.thr_min,
+              thr_max=lim.thr_max, acc_decouple=lim.acc_decouple)
+    try:
+        return replace(base, **kw)
+    except OffboardError as exc:
+        raise ConfigError(f"{src}: [controller]: {exc}") from None
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"{src}: [controller.gains]: {exc}") from None
+
+
+def make_controller(plan: FlightPlan) -> Any:
+    from offboard.control.controller import make_position_controller
+
+    return make_position_controller(controller_config(plan))
+
+
+# --- the runner -----------------------------------------------------------------------------------------
+
+
+def _v(x: np.ndarray) -> list[float]:
+    return [float(c) for c in np.asarray(x).ravel()]
+
+
+class FlightRunner:
+    def __init__(
+        self,
+        plan: FlightPlan,
+        link: VehicleLink,
+        *,
+        log_path: Path | None = None,
+        speed: float = 1.0,
+        progress: ProgressFn | None = None,
+        connection: str = "",
+        record_raw: bool = True,
+    ) -> None:
+        self.plan = plan
+        self.link = link
+        self.log_path = log_path
+        self.speed = max(1e-3, float(speed))
+        self.progress = progress
+        self.connection = connection or link.url
+        self.record_raw = record_raw
+        self._interrupts = 0
+        self._rec: Any = None
+        self._machine: FlightMachine | None = None
+        self.steps: list[dict[str, Any]] = []  # per control step (tests read these)
+        self._lock = threading.Lock()
+
+    # called from signal handlers or other threads
+    def interrupt(self) -> None:
+        with self._lock:
+            self._interrupts += 1
+
+    @property
+    def interrupts(self) -> int:
+        with self._lock:
+            return self._interrupts
+
+    # --- recording helpers -----------------------------------------------------------------------------
+
+    def _event(self, level: str, text: str, t_s: float | None = None) -> None:
+        log.log({"debug": 10, "info": 20, "warning": 30, "error": 40, "fatal": 50}[level], "%s", text)
+        if self._rec is not None:
+            self._rec.event(time.time_ns(), level, text, t_s=t_s)
+
+    def _write(self, topic: str, msg: dict[str, Any]) -> None:
+        if self._rec is not None:
+            self._rec.write(topic, time.time_ns(), msg)
+
+    def _open_recorder(self) -> None:
+        if self.log_path is None:
+            return
+        from offboard.recording import Recorder, host_info
+
+        meta = {
+            "run": {
+                "plan": self.plan.name,
+                "connection": self.connection,
+                "autopilot_version": "",
+                "variant": self.plan.controller.variant,
+                "versions": f"offboard {__version__}",
+                "host": str(host_info()) if callable(host_info) else "",
+            },
+            "config": self.plan.flatten(),
+        }
+        self._rec = Recorder(self.log_path, meta, self.plan.source)
+        rec = self._rec
+        if self.record_raw:
+
+            def raw(
+                direction: str, buf: bytes, msgid: int, sysid: int, compid: int, seq: int, name: str
+            ) -> None:
+                rec.mavlink(direction, time.time_ns(), buf, msgid, sysid, compid, seq, name=name)
+
+            self.link.raw_hook = raw
+
+    # --- run -----------------------------------------------------------------------------------------------
+
+    def run(self) -> FlightResult:
+        t_wall0 = time.monotonic()
+        self._stats: dict[str, Any] = {"err": [], "viol": 0, "first_t": None, "last_t": None, "missed": 0}
+        reason = ""
+        outcome = "aborted"
+        try:
+            self._open_recorder()
+            self.link.text_hook = self._on_text
+            self._fly(t_wall0)
+            m = self._machine
+            assert m is not None
+            outcome = "completed" if m.completed else "aborted"
+            reason = m.reason
+        except OffboardError as exc:
+            reason = str(exc)
+            self._event("error", reason)
+        except BaseException as exc:
+            reason = f"internal error: {type(exc).__name__}: {exc}"
+            self._event("fatal", reason)
+            self._finish(outcome, reason)
+            raise
+        return self._finish(outcome, reason)
+
+    def _finish(self, outcome: str, reason: str) -> FlightResult:
+        st = self._stats
+        err = np.array(st["err"]) if st["err"] else np.zeros((0, 3))
+        rms = _v(np.sqrt(np.mean(err**2, axis=0))) if len(err) else [0.0, 0.0, 0.0]
+        mx = _v(np.max(np.abs(err), axis=0)) if len(err) else [0.0, 0.0, 0.0]
+        dur = (st["last_t"] - st["first_t"]) if st["first_t"] is not None else 0.0
+        path: str | None = None
+        result = FlightResult(
+            outcome,
+            reason,
+            None,
+            dur,
+            rms,
+            mx,
+            int(st["viol"]),
+            len(err),
+            extra={"missed_steps": st["missed"]},
+        )
+        try:
+            self.link.close()
+        except Exception:  # closing must never lose the log
+            log.exception("closing the link failed")
+        if self._rec is not None:
+            summary = result.to_json_dict()
+            summary.pop("log")
+            summary["missed_steps"] = st["missed"]
+            summary["dropped"] = getattr(self._rec, "dropped", 0)
+            path = str(self._rec.finish(summary))
+        elif self.log_path is not None:
+            path = None
+        result.log = path
+        return result
+
+    def _on_text(self, severity: int, text: str) -> None:
+        self._event(SEVERITY_LEVEL.get(severity, "info"), f"vehicle: {text}")
+
+    def _issue(self, cmd: Cmd, armed: bool) -> PendingCommand:
+        link = self.link
+        if cmd is Cmd.OFFBOARD:
+            return link.command_async(MAV_CMD_DO_SET_MODE, set_mode_params(*MODE_OFFBOARD, armed))
+        if cmd is Cmd.ARM:
+            return link.command_async(MAV_CMD_COMPONENT_ARM_DISARM, [1.0])
+        if cmd is Cmd.LAND:
+            return link.command_async(MAV_CMD_NAV_LAND, [math.nan] * 7)
+        return link.command_async(MAV_CMD_DO_SET_MODE, set_mode_params(*MODE_HOLD, armed))
+
+    def _fly(self, t_wall0: float) -> None:
+        plan = self.plan
+        fs = plan.failsafe
+        rate = plan.controller.rate_hz
+        mcfg = MachineConfig(
+            prestream_s=1.0,
+            takeoff_s=plan.plan.takeoff_duration_s,
+            settle_s=plan.plan.settle_s,
+            track_s=track_duration_s(plan),
+            stale_s=fs.stale_telemetry_s,
+            connect_timeout_s=fs.connect_timeout_s,
+            position_timeout_s=fs.position_timeout_s,
+            land_timeout_s=fs.land_timeout_s,
+            on_breach=fs.on_breach,
+            url=self.connection,
+        )
+        machine = self._machine = FlightMachine(mcfg)
+        controller = make_controller(plan)
+        from offboard.clock import VehicleClock
+
+        vclock = VehicleClock()
+        link = self.link
+        self._phase_event(Phase.CONNECT, "connecting", None)
+        try:
+            tel = link.open(fs.connect_timeout_s)
+        except OffboardError as exc:
+            machine.decide(Observation(wall_s=fs.connect_timeout_s + 1.0))  # CONNECT -> ABORTED
+            raise exc
+        self._event("info", f"autopilot heartbeat from sysid {tel.sysid} ({tel.mode})")
+        res = link.set_message_interval(MSG_LOCAL_POSITION_NED, rate)
+        if not res.accepted:
+            self._event("warning", f"SET_MESSAGE_INTERVAL LOCAL_POSITION_NED {rate:g} Hz: {res.reason}")
+
+        period_wall_s = 1.0 / rate / self.speed
+        last_seq = 0
+        last_hb = -1
+        pending: PendingCommand | None = None
+        pending_cmd: Cmd | None = None
+        last_accel = np.zeros(3)
+        refs: FlightReferences | None = None
+        t_reset = 0.0
+        t_s: float | None = None
+        last_t: float | None = None
+        out: Any = None
+        inside = True
+        last_progress = 0.0
+        p = np.zeros(3)
+        v = np.zeros(3)
+
+        while True:
+            tel = link.wait_position(last_seq, 1.5 * period_wall_s)
+            now = time.monotonic()
+            new = tel.position_seq > last_seq
+            if tel.heartbeat_count != last_hb:
+                last_hb = tel.heartbeat_count
+                self._write(
+                    "/vehicle/status",
+                    {
+                        "t_s": t_s if t_s is not None else 0.0,
+                        "armed": tel.armed,
+                        "mode": tel.mode,
+                        "landed_state": tel.landed_state,
+                        "battery_v": tel.battery_v,
+                        "battery_remaining": tel.battery_remaining,
+                    },
+                )
+            if new:
+                last_seq = tel.position_seq
+                t_s = vclock.update_ms(tel.time_boot_ms)
+                p = tel.position_ned_m
+                v = tel.velocity_ned_mps
+                self._write(
+                    "/vehicle/local_position",
+                    {
+                        "t_s": t_s,
+                        "time_boot_ms": tel.time_boot_ms,
+                        "position_ned_m": _v(p),
+                        "velocity_ned_mps": _v(v),
+                    },
+                )
+                self._write("/vehicle/attitude", {"t_s": t_s, "q_ned_frd": _v(tel.q_ned_frd)})
+                if self._rec is not None:
+                    self._rec.pose(time.time_ns(), _v(p), _v(tel.q_ned_frd), t_s=t_s)
+                if self._stats["first_t"] is None:
+                    self._stats["first_t"] = t_s
+                self._stats["last_t"] = t_s
+            age = (now - tel.position_mono_s) * self.speed if tel.position_seq else 0.0
+            report: CommandReport | None = None
+            if pending is not None and pending.done():
+                r = pending.result()
+                assert pending_cmd is not None
+                report = CommandReport(pending_cmd, r.accepted, r.reason)
+                self._event(
+                    "info" if r.accepted else "error",
+                    f"{pending_cmd.value}: {'accepted' if r.accepted else r.reason}",
+                    t_s,
+                )
+                pending = None
+                pending_cmd = None
+            obs = Observation(
+                wall_s=now - t_wall0,
+                t_s=t_s,
+                heartbeat=tel.heartbeat_count > 0,
+                position_valid=tel.position_valid,
+                telemetry_age_s=age,
+                mode=tel.mode,
+                armed=tel.armed,
+                landed=tel.landed_state != MAV_LANDED_STATE_IN_AIR,
+                inside=inside,
+                interrupts=self.interrupts,
+                command=report,
+                rebooted=vclock.rebooted,
+            )
+            d = machine.decide(obs)
+            if d.changed:
+                self._phase_event(d.phase, d.reason, t_s)
+            if d.command is not None:
+                self._event("info", f"command {d.command.value}", t_s)
+                if machine.done:  # the abort's Hold: send it now, synchronously, then stop
+                    r = link.command(*self._command_args(d.command, tel.armed))
+                    self._event(
+                        "info" if r.accepted else "error",
+                        f"{d.command.value}: {'accepted' if r.accepted else r.reason}",
+                        t_s,
+                    )
+                else:
+                    pending = self._issue(d.command, tel.armed)
+                    pending_cmd = d.command
+            if machine.done:
+                break
+            if d.reset_controller and t_s is not None:
+                if refs is None:
+                    refs = references_at(plan, p)
+                    self._event(
+                        "info", f"references relative to the start position {np.round(p, 3).tolist()}", t_s
+                    )
+                ref = self._reference(refs, d.reference, t_s, machine)
+                controller.reset(t_s, p, v, ref)
+                t_reset = t_s
+                last_t = None
+            if d.stream and new and t_s is not None:
+                t_in = tel.position_mono_s
+                if d.control and refs is not None:
+                    ref = self._reference(refs, d.reference, t_s, machine)
+                    out = controller.step(t_s, p, v, ref)
+                    accel = np.asarray(out.accel_sp_ned_mps2, dtype=float)
+                    inside = bool(out.inside)
+                    self._record_control(t_s, ref, out, d.phase)
+                else:
+                    accel = np.zeros(3)
+                    inside = True
+                if not np.all(np.isfinite(accel)):
+                    self._event(
+                        "error", f"controller produced a non-finite setpoint {accel}; sending hover", t_s
+                    )
+                    accel = np.zeros(3)
+                link.send_accel_ned(accel, tel.time_boot_ms)
+                last_accel = accel
+                self._write(
+                    "/setpoint",
+                    {
+                        "t_s": t_s,
+                        "type_mask": TYPE_MASK_ACCEL_ONLY,
+                        "frame": MAV_FRAME_LOCAL_NED,
+                        "acceleration_ned_mps2": _v(accel),
+                    },
+                )
+                dt = (t_s - last_t) if last_t is not None else 0.0
+                missed = last_t is not None and dt > 1.5 / rate
+                if missed:
+                    self._stats["missed"] += 1
+                last_t = t_s
+                self._write(
+                    "/loop/timing",
+                    {"t_s": t_s, "dt_s": dt, "compute_s": time.monotonic() - t_in, "missed": missed},
+                )
+            elif d.stream and not new and t_s is not None:
+                link.send_accel_ned(last_accel, tel.time_boot_ms)  # telemetry stalled: re-send
+                self._write(
+                    "/setpoint",
+                    {
+                        "t_s": t_s,
+                        "type_mask": TYPE_MASK_ACCEL_ONLY,
+                        "frame": MAV_FRAME_LOCAL_NED,
+                        "acceleration_ned_mps2": _v(last_accel),
+                    },
+                )
+            if self.progress is not None and now - last_progress > 0.2:
+                last_progress = now
+                e = float(np.linalg.norm(out.e_p_m)) if (out is not None and d.control) else math.nan
+                mg = float(out.margin) if (out is not None and d.control) else math.nan
+                self.progress(d.phase.value, (t_s - t_reset) if t_s is not None else 0.0, e, mg)
+
+    def _command_args(self, cmd: Cmd, armed: bool) -> tuple[int, list[float]]:
+        if cmd is Cmd.HOLD:
+            return MAV_CMD_DO_SET_MODE, set_mode_params(*MODE_HOLD, armed)
+        if cmd is Cmd.LAND:
+            return MAV_CMD_NAV_LAND, [math.nan] * 7
+        if cmd is Cmd.ARM:
+            return MAV_CMD_COMPONENT_ARM_DISARM, [1.0]
+        return MAV_CMD_DO_SET_MODE, set_mode_params(*MODE_OFFBOARD, armed)
+
+    def _reference(self, refs: FlightReferences, which: str, t_s: float, machine: FlightMachine) -> Any:
+        st = machine.state
+        if which in ("takeoff", "settle"):
+            return refs.takeoff.sample(t_s - st.takeoff_t_s)
+        return refs.track.sample(t_s - st.track_t_s)
+
+    def _phase_event(self, phase: Phase, reason: str, t_s: float | None) -> None:
+        self._write("/flight/phase", {"t_s": t_s if t_s is not None else 0.0, "phase": phase.value})
+        level = "error" if phase is Phase.ABORTED else "info"
+        self._event(level, f"phase {phase.value}" + (f": {reason}" if reason else ""), t_s)
+
+    def _record_control(self, t_s: float, ref: Any, out: Any, phase: Phase) -> None:
+        st = self._stats
+        if not out.inside:
+            st["viol"] += 1
+        if phase is Phase.TRACK:
+            st["err"].append(np.asarray(out.e_p_m, dtype=float).copy())
+        self.steps.append(
+            {
+                "t_s": t_s,
+                "phase": phase.value,
+                "e_p_m": np.asarray(out.e_p_m).copy(),
+                "inside": bool(out.inside),
+                "margin": float(out.margin),
+            }
+        )
+        if self._rec is None:
+            return
+        w = self._write
+        w(
+            "/reference",
+            {
+                "t_s": t_s,
+                "position_ned_m": _v(ref.p_ned_m),
+                "velocity_ned_mps": _v(ref.v_ned_mps),
+                "acceleration_ned_mps2": _v(ref.a_ned_mps2),
+            },
+        )
+        w("/control/error", {"t_s": t_s, "position_m": _v(out.e_p_m), "velocity_mps": _v(out.e_v_mps)})
+        w(
+            "/control/envelope",
+            {
+                "t_s": t_s,
+                "lower": _v(out.lower),
+                "upper": _v(out.upper),
+                "margin": float(out.margin),
+                "inside": bool(out.inside),
+            },
+        )
+        w("/control/usde", {"t_s": t_s, "delta_hat_mps2": _v(out.delta_hat_mps2)})
+        w(
+            "/control/critic",
+            {
+                "t_s": t_s,
+                "weights": _v(out.weights),
+                "lambda_min_N": float(out.lambda_min_N),
+                "u_d_mps2": _v(out.u_d_mps2),
+                "u_star_mps2": _v(out.u_star_mps2),
+                "saturated": bool(out.saturated),
+                "clip_count": int(out.clip_count),
+            },
+        )
+
+
+@contextmanager
+def interrupts_to(runner: FlightRunner) -> Iterator[None]:
+    """SIGINT and SIGTERM call ``runner.interrupt()`` (first: land; second: stop at once)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        runner.interrupt()
+
+    old_int = signal.signal(signal.SIGINT, handler)
+    old_term = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGTERM, old_term)

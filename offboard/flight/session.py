@@ -1,0 +1,244 @@
+"""What ``offboard fly`` and ``offboard demo`` do around a FlightRunner: open the link, start sim_bridge
+as a child (demo), install the interrupt handlers, print the live progress line and the summary, and
+return the exit code (0 only for a completed flight)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import IO, Any
+
+from offboard.config import FlightPlan
+from offboard.errors import NoVehicle, OffboardError
+from offboard.flight.runner import FlightResult, FlightRunner, interrupts_to
+
+FLIGHTS_DIR = Path(__file__).resolve().parents[2] / "flights"
+
+
+def default_demo_plan() -> Path:
+    return FLIGHTS_DIR / "figure8.toml"
+
+
+class _Progress:
+    """One live line on a terminal (stderr), rewritten at ~5 Hz."""
+
+    def __init__(self, stream: IO[str]) -> None:
+        self.stream = stream
+        self.active = False
+
+    def __call__(self, phase: str, t_s: float, err_m: float, margin: float) -> None:
+        e = "  -   " if err_m != err_m else f"{err_m:5.2f}"
+        m = "  -  " if margin != margin else f"{margin:+.2f}"
+        self.stream.write(f"\r{phase:<12} t={t_s:6.1f} s  |e_p|={e} m  margin={m}   ")
+        self.stream.flush()
+        self.active = True
+
+    def end(self) -> None:
+        if self.active:
+            self.stream.write("\n")
+            self.stream.flush()
+            self.active = False
+
+
+def _log_path(plan: FlightPlan, log: str | None, no_log: bool) -> Path | None:
+    if no_log:
+        return None
+    if log:
+        return Path(log)
+    from offboard.recording import default_log_path
+
+    return Path(default_log_path(plan.name))
+
+
+def print_result(result: FlightResult, json_out: bool, command: str) -> int:
+    r = result
+    if not json_out:
+        print(f"outcome: {r.outcome} ({r.reason})")
+        print(f"duration: {r.duration_s:.1f} s, samples: {r.samples}, "
+              f"envelope violations: {r.envelope_violations}")
+        print(
+            "position error rms [x y z]: "
+            + " ".join(f"{x:.3f}" for x in r.rms_position_m)
+            + " m; max: "
+            + " ".join(f"{x:.3f}" for x in r.max_position_m)
+            + " m"
+        )
+        print(f"log: {r.log if r.log else '(none)'}")
+    else:
+        print(json.dumps(r.to_json_dict()))
+    if r.outcome != "completed":
+        print(f"offboard {command}: aborted: {r.reason}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _no_vehicle_result(reason: str, log: str | None) -> FlightResult:
+    return FlightResult("aborted", reason, log, 0.0, [0.0] * 3, [0.0] * 3, 0, 0)
+
+
+def run_flight(
+    plan: FlightPlan,
+    link: Any,
+    *,
+    log_path: Path | None,
+    speed: float,
+    connection: str,
+    json_out: bool,
+    command: str,
+) -> int:
+    progress = _Progress(sys.stderr) if sys.stderr.isatty() and not json_out else None
+    runner = FlightRunner(
+        plan, link, log_path=log_path, speed=speed, progress=progress, connection=connection
+    )
+    try:
+        with interrupts_to(runner):
+            result = runner.run()
+    finally:
+        if progress is not None:
+            progress.end()
+    return print_result(result, json_out, command)
+
+
+def fly_session(
+    plan: FlightPlan, url: str, *, log: str | None, no_log: bool, json_out: bool, speed: float, command: str
+) -> int:
+    from offboard.transport.mavlink import MavlinkLink
+
+    link = MavlinkLink(
+        url, command_timeout_s=plan.failsafe.command_timeout_s, command_retries=plan.failsafe.command_retries
+    )  # a bad URL raises here
+    return run_flight(
+        plan,
+        link,
+        log_path=_log_path(plan, log, no_log),
+        speed=speed,
+        connection=url,
+        json_out=json_out,
+        command=command,
+    )
+
+
+# --- demo: sim_bridge as a child process --------------------------------------------------------------------
+
+
+def sim_command(remote_port: int, speed: float, disturbance: str, seed: int) -> list[str]:
+    """sim_bridge on free loopback ports: its API link binds port 0 and sends to our bound port; its GCS
+    link binds port 0 and sends to a port nobody listens on (so a QGC on 14550 is not disturbed)."""
+    return [
+        sys.executable,
+        "-m",
+        "sim_bridge",
+        "--speed",
+        f"{speed:g}",
+        "--disturbance",
+        disturbance,
+        "--seed",
+        str(seed),
+        "--api-port",
+        "0",
+        "--api-remote",
+        f"127.0.0.1:{remote_port}",
+        "--gcs-port",
+        "0",
+        "--gcs-remote",
+        "127.0.0.1:9",
+    ]
+
+
+class SimChild:
+    """``python -m sim_bridge`` as a child process; always stopped (terminate, then kill) on exit."""
+
+    def __init__(self, argv: list[str]) -> None:
+        self.argv = argv
+        self._err = tempfile.TemporaryFile(mode="w+b")  # noqa: SIM115  (closed by stop())
+        env = dict(os.environ)
+        root = str(Path(__file__).resolve().parents[2])
+        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        try:
+            self.proc = subprocess.Popen(
+                argv,
+                stdin=subprocess.DEVNULL,
+                stdout=self._err,
+                stderr=self._err,
+                env=env,
+                start_new_session=True,
+            )
+        except OSError as exc:
+            raise OffboardError(
+                f"cannot start sim_bridge ({argv[0]} -m sim_bridge): {exc.strerror}"
+            ) from None
+
+    def failure(self) -> str | None:
+        """Why the child died, if it did."""
+        code = self.proc.poll()
+        if code is None:
+            return None
+        self._err.seek(0)
+        lines = [ln for ln in self._err.read().decode("utf-8", "replace").splitlines() if ln.strip()]
+        last = lines[-1].strip() if lines else "(no output)"
+        return f"sim_bridge exited with code {code}: {last}"
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=3.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=3.0)
+        self._err.close()
+
+
+def demo_session(
+    plan: FlightPlan,
+    *,
+    speed: float,
+    disturbance: str,
+    seed: int,
+    log: str | None,
+    no_log: bool,
+    json_out: bool,
+) -> int:
+    from offboard.transport.mavlink import MavlinkLink
+
+    if not 0.1 <= speed <= 100.0:
+        raise OffboardError(f"--speed {speed:g}: must be in [0.1, 100]")
+    link = MavlinkLink(
+        "udpin://127.0.0.1:0",
+        command_timeout_s=plan.failsafe.command_timeout_s,
+        command_retries=plan.failsafe.command_retries,
+    )
+    link.bind()
+    port = link.local_port
+    child = SimChild(sim_command(port, speed, disturbance, seed))
+    url = f"udpin://127.0.0.1:{port}"
+    try:
+        time.sleep(0.05)
+        why = child.failure()
+        if why is not None:
+            link.close()
+            raise OffboardError(why)
+        code = run_flight(
+            plan,
+            link,
+            log_path=_log_path(plan, log, no_log),
+            speed=speed,
+            connection=f"{url} (sim_bridge child, speed {speed:g}, disturbance {disturbance})",
+            json_out=json_out,
+            command="demo",
+        )
+        if code != 0:
+            why = child.failure()
+            if why is not None:
+                print(f"offboard demo: {why}", file=sys.stderr)
+        return code
+    except NoVehicle as exc:
+        why = child.failure()
+        raise OffboardError(why if why else str(exc)) from None
+    finally:
+        child.stop()
