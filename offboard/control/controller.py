@@ -1,0 +1,668 @@
+"""Composition u = u_d + u* (6), the corrected controller, acceleration limits, and Contract 2 (pure).
+
+System (1): x' = f(x) + g(x) u + d(t), lumped delta = f + d unknown, g known. The corrected controller works
+on a chain of two rows per axis (paper-notes 2.2), which covers both of the paper's examples:
+    x_a' = f_a(x) + B x_b           (un-actuated row: position, or Example 1's x1; B known, f_a known or not)
+    x_b' = f_b(x) + g_b(x) u + d    (actuated row: velocity, or Example 1's x2)
+Example 2 / the quadrotor: x_a = p, x_b = v, f_a = 0, B = 1, g_b = 1 per axis. Example 1: x_a = x1,
+x_b = x2, f_a = -x1 (unknown, estimated by the USDE on row a), B = 1, g_b = cos(2 x1) + 2.
+
+Per axis, one control step (symbols: e_a = x_a - x_ad, e_b = x_b - x_bd, th_* envelope bounds):
+1. USDE (usde.py, eq. (7)-(9)): delta_hat_b on row b; on row a too if f_a is unknown (f_a_hat =
+   delta_hat_a - B x_b). Estimated error rate  e_a'_hat = f_a_hat + B x_b - x_ad'.
+2. Level 1, backstepping virtual velocity (paper-notes 2.2): wanted e_a' = r_a = -K_a e_a - c_a beta_a(e_a),
+   beta the normalised barrier gradient (envelope.py) that enforces the envelope (the error-transformation
+   idea of Bechlioulis & Rovithakis, IEEE TAC 2008). The command for e_b is
+       cmd = (x_ad' - f_a_hat + r_a) / B - x_bd,       x_b_ref = x_bd + cmd,
+   and (ppc) cmd is kept inside the e_b envelope with a margin rho of its width, so the virtual velocity
+   never asks for an e_b outside its own envelope. cmd' comes from an exactly discretised first-order
+   command filter (command-filtered backstepping), so no analytic derivative of the clip is needed.
+3. Level 2, eq. (20) with G = g_b^-1 (the printed G = (g'g)' g is a typo, paper-notes 2.1):
+       e_s = x_b - x_b_ref,   u_d = G [x_b_ref' - delta_hat_b - K_b e_s - c_b beta_s(e_s)],
+   where beta_s is the barrier of the e_b envelope re-centred on cmd (bounds up_b - cmd, cmd - lo_b), so it is
+   zero with zero slope at e_s = 0 and only resists leaving the e_b envelope.
+4. Critic (critic.py), sigma = [e_a^2, e_a e_s, e_s^2]: u* = -1/2 R^-1 g_b (W1 e_a + 2 W2 e_s), eq. (35);
+   Phi = dsigma [e_a'_hat, e_s'_hat] with e_s'_hat = delta_hat_b + g_b u_applied - x_b_ref' (the estimated
+   true error rate, paper-notes 2.2); psi = Q_a e_a^2 + Q_s e_s^2 + R u*^2 + Qc (b(e_a) + b(e_b)), b the
+   two-sided barrier >= 0 (paper-notes 3) in place of the printed r_c (24). Weight law normalised and
+   bounded (36)-(42).
+5. u = u_d + u* (6), limited as PX4 limits acceleration setpoints (tilt, thrust; quadrotor only). Anti-windup:
+   the USDE is fed the applied (limited) input, and the critic does not learn on saturated steps.
+``wppc`` is the same controller without the PPC term: c_a = c_b = Qc = 0 and no clip of cmd.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple, Protocol
+
+import numpy as np
+
+from offboard.control.critic import (
+    ZERO_SYM3,
+    ZERO_VEC3,
+    Sym3,
+    Vec3,
+    axis_phi,
+    axis_policy,
+    axis_weight_step,
+    sym3_lambda_min,
+)
+from offboard.control.envelope import CLIP_FRAC, Envelope
+from offboard.errors import ConfigError
+from offboard.trajectory import RefSample
+
+G_MPS2 = 9.80665
+VARIANTS = ("ppc", "paper", "wppc", "pid")
+
+
+# --- Contract 2 -----------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StepOutput:
+    accel_sp_ned_mps2: np.ndarray  # (3,) limited, gravity excluded: exactly what is sent to PX4
+    accel_raw_ned_mps2: np.ndarray  # (3,) before limiting
+    u_d_mps2: np.ndarray  # (3,) feedback term of eq. (6)
+    u_star_mps2: np.ndarray  # (3,) optimal term of eq. (6) (zeros for pid)
+    e_p_m: np.ndarray  # (3,) p - p_d
+    e_v_mps: np.ndarray  # (3,) v - v_d
+    lower: np.ndarray  # (6,) envelope lower bounds on [e_p, e_v] at t
+    upper: np.ndarray  # (6,) envelope upper bounds
+    margin: float  # min over channels of distance to the nearer bound / width; > 0 inside
+    inside: bool
+    saturated: bool
+    delta_hat_mps2: np.ndarray  # (3,) USDE estimate (zeros for pid)
+    weights: np.ndarray  # (n,) critic weights (empty for pid)
+    lambda_min_N: float  # nan where not applicable
+    clip_count: int  # cumulative ln-argument clips
+    cost_rate: float  # integrand of the variant's own cost at this step
+
+
+class PositionController(Protocol):
+    variant: str
+
+    def reset(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> None: ...
+
+    def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput: ...
+
+
+def _env_tuple(value: object, name: str) -> tuple[Envelope, ...]:
+    if (
+        not isinstance(value, tuple | list)
+        or len(value) != 6
+        or not all(isinstance(e, Envelope) for e in value)
+    ):
+        raise ConfigError(f"{name} must be 6 Envelope values (px, py, pz, vx, vy, vz)")
+    return tuple(value)
+
+
+def _f3(value: object, name: str) -> tuple[float, float, float]:
+    if isinstance(value, int | float):
+        t: tuple[float, ...] = (float(value),) * 3
+    elif isinstance(value, tuple | list):
+        t = tuple(float(v) for v in value)
+    else:
+        raise ConfigError(f"{name} must be 3 positive numbers, got {value!r}")
+    if len(t) != 3 or not all(math.isfinite(v) and v > 0 for v in t):
+        raise ConfigError(f"{name} must be 3 positive numbers, got {value!r}")
+    return t[0], t[1], t[2]
+
+
+# Safe defaults for a ~2 kg quadrotor at 50 Hz: the position envelope starts at 3 m and shrinks to 0.5 m
+# within ~3 s, the velocity envelope from 4 m/s to 1.5 m/s. Plan files override them.
+DEFAULT_ENVELOPES: tuple[Envelope, ...] = (
+    Envelope(1.0, 1.0, 3.0, 0.5, 1.0),
+    Envelope(1.0, 1.0, 3.0, 0.5, 1.0),
+    Envelope(1.0, 1.0, 3.0, 0.5, 1.0),
+    Envelope(1.0, 1.0, 4.0, 1.5, 1.0),
+    Envelope(1.0, 1.0, 4.0, 1.5, 1.0),
+    Envelope(1.0, 1.0, 4.0, 1.5, 1.0),
+)
+
+
+@dataclass(frozen=True)
+class PositionControllerConfig:
+    """Gains, envelopes and limits of the quadrotor position controller (all variants)."""
+
+    variant: str = "ppc"
+    envelopes: tuple[Envelope, ...] = DEFAULT_ENVELOPES  # px, py, pz, vx, vy, vz
+    # corrected controller (ppc / wppc)
+    k_p: tuple[float, float, float] = (1.0, 1.0, 1.0)  # K_a, 1/s
+    k_v: tuple[float, float, float] = (2.5, 2.5, 2.5)  # K_b, 1/s
+    usde_k_s: float = 0.1  # USDE filter time constant k, s (about 5 periods at 50 Hz)
+    cmd_filter_s: float = 0.05  # command-filter time constant for the virtual-velocity derivative, s
+    barrier_gain_p: float = 1.0  # c_a, 1/s
+    barrier_gain_v: float = 1.0  # c_b, 1/s
+    virtual_margin: float = 0.03  # rho: keep cmd this fraction of the e_v envelope width inside it
+    q_p: float = 1.0
+    q_v: float = 1.0
+    r: float = 1.0
+    qc: float = 1.0
+    critic_ell: float = 1.0  # ell, 1/s
+    critic_ups: float = 5.0  # Upsilon
+    weight_max: float = 20.0  # box |W_i| <= weight_max (square terms >= 0)
+    learn_dt_max_s: float = 0.1  # longer gaps are not learnt from
+    # paper-literal variant (eq. (20), (35)-(42) with e = [e_p, e_v])
+    paper_ups: float = 2.0
+    paper_ell: float = 5.0
+    # PX4-style cascade (pid); PX4 defaults
+    mpc_xy_p: float = 0.95
+    mpc_z_p: float = 1.0
+    mpc_xy_vel_p_acc: float = 1.8
+    mpc_xy_vel_i_acc: float = 0.4
+    mpc_xy_vel_d_acc: float = 0.2
+    mpc_z_vel_p_acc: float = 4.0
+    mpc_z_vel_i_acc: float = 2.0
+    mpc_z_vel_d_acc: float = 0.0
+    mpc_xy_vel_max_mps: float = 12.0
+    mpc_z_vel_max_up_mps: float = 3.0
+    mpc_z_vel_max_dn_mps: float = 1.5
+    vel_dot_filter_s: float = 0.02  # first-order filter on the velocity derivative (D term), s
+    # acceleration limits the way PX4 applies them (mc_pos_control PositionControl::_accelerationControl)
+    limits_enabled: bool = True
+    tilt_max_rad: float = math.radians(45.0)  # MPC_TILTMAX_AIR
+    hover_thrust: float = 0.5  # MPC_THR_HOVER
+    thr_min: float = 0.12  # MPC_THR_MIN
+    thr_max: float = 1.0  # MPC_THR_MAX
+    thr_xy_margin: float = 0.3  # MPC_THR_XY_MARG
+    g_mps2: float = G_MPS2
+    acc_decouple: bool = True  # MPC_ACC_DECOUPLE
+    extra: dict[str, float] = field(default_factory=dict, compare=False)  # ignored; room for plan keys
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ConfigError(
+                f"controller variant must be one of {', '.join(VARIANTS)}, got {self.variant!r}"
+            )
+        object.__setattr__(self, "envelopes", _env_tuple(self.envelopes, "envelopes"))
+        object.__setattr__(self, "k_p", _f3(self.k_p, "k_p"))
+        object.__setattr__(self, "k_v", _f3(self.k_v, "k_v"))
+        for name in (
+            "usde_k_s",
+            "cmd_filter_s",
+            "r",
+            "critic_ell",
+            "critic_ups",
+            "weight_max",
+            "paper_ups",
+            "paper_ell",
+            "learn_dt_max_s",
+            "hover_thrust",
+            "thr_max",
+            "g_mps2",
+            "vel_dot_filter_s",
+        ):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"controller {name} must be > 0, got {v!r}")
+        for name in ("barrier_gain_p", "barrier_gain_v", "q_p", "q_v", "qc", "thr_min", "thr_xy_margin"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"controller {name} must be >= 0, got {v!r}")
+        if not 0.0 <= self.virtual_margin < 0.5:
+            raise ConfigError(f"controller virtual_margin must be in [0, 0.5), got {self.virtual_margin!r}")
+        if not 0.0 < self.tilt_max_rad < math.pi / 2:
+            raise ConfigError(f"controller tilt_max_rad must be in (0, pi/2), got {self.tilt_max_rad!r}")
+        if not self.thr_min < self.hover_thrust < self.thr_max:
+            raise ConfigError("controller thrust limits need thr_min < hover_thrust < thr_max")
+
+
+def make_position_controller(cfg: PositionControllerConfig) -> PositionController:
+    """The quadrotor position controller of ``cfg.variant`` (Contract 2)."""
+    from offboard.control import baselines
+
+    return baselines.make(cfg)
+
+
+# --- acceleration limits (PX4 mc_pos_control) -----------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class AccelLimits:
+    tilt_max_rad: float = math.radians(45.0)
+    hover_thrust: float = 0.5
+    thr_min: float = 0.12
+    thr_max: float = 1.0
+    thr_xy_margin: float = 0.3
+    g_mps2: float = G_MPS2
+    decouple: bool = True
+
+    @staticmethod
+    def of(cfg: PositionControllerConfig) -> AccelLimits:
+        return AccelLimits(
+            cfg.tilt_max_rad,
+            cfg.hover_thrust,
+            cfg.thr_min,
+            cfg.thr_max,
+            cfg.thr_xy_margin,
+            cfg.g_mps2,
+            cfg.acc_decouple,
+        )
+
+
+def limit_accel(ax: float, ay: float, az: float, lim: AccelLimits) -> tuple[float, float, float, bool]:
+    """The setpoint PX4 would not alter: tilt limit, minimum and maximum collective thrust with the
+    horizontal margin, as in PositionControl::_accelerationControl / _velocityControl. NED, gravity excluded.
+    Returns (ax, ay, az, saturated)."""
+    g, th = lim.g_mps2, lim.hover_thrust
+    ax0, ay0, az0 = ax, ay, az
+    # thrust direction body_z ~ (-ax, -ay, g) (MPC_ACC_DECOUPLE=1) or (-ax, -ay, g - az)
+    zs = g if lim.decouple else g - az
+    if zs <= 1e-6:  # asked for more than free fall: the thrust cannot point down
+        zs = 1e-6
+    axy = math.hypot(ax, ay)
+    xy_max = math.tan(lim.tilt_max_rad) * zs
+    if axy > xy_max:  # limitTilt
+        sc = xy_max / axy
+        ax, ay, axy = ax * sc, ay * sc, xy_max
+    norm = math.sqrt(axy * axy + zs * zs)
+    bzx, bzy, bzz = -ax / norm, -ay / norm, zs / norm
+    collective = min((az * th / g - th) / bzz, -lim.thr_min)
+    tx, ty, tz = bzx * collective, bzy * collective, bzz * collective
+    # prioritise vertical thrust while keeping a horizontal margin (MPC_THR_XY_MARG)
+    txy = math.hypot(tx, ty)
+    alloc = min(txy, lim.thr_xy_margin)
+    tz = max(tz, -math.sqrt(max(lim.thr_max * lim.thr_max - alloc * alloc, 0.0)))
+    txy_max = math.sqrt(max(lim.thr_max * lim.thr_max - tz * tz, 0.0))
+    if txy > txy_max:
+        sc = txy_max / txy
+        tx, ty = tx * sc, ty * sc
+    # the acceleration setpoint that produces exactly this thrust
+    if lim.decouple:
+        ax, ay = -g * tx / tz, -g * ty / tz
+    else:
+        ax, ay = tx * g / th, ty * g / th
+    az = g * (tz / th + 1.0)
+    sat = abs(ax - ax0) + abs(ay - ay0) + abs(az - az0) > 1e-9 * (1.0 + abs(ax0) + abs(ay0) + abs(az0))
+    if not sat:
+        return ax0, ay0, az0, False
+    return ax, ay, az, True
+
+
+# --- the corrected chain controller, one axis, plain floats --------------------------------------------
+
+
+class AxisParams(NamedTuple):
+    env_a: Envelope
+    env_b: Envelope
+    k_a: float
+    k_b: float
+    k_usde: float
+    tau_cmd: float
+    c_a: float  # barrier feedback gains (0 for wppc)
+    c_b: float
+    rho: float  # virtual-control margin in the e_b envelope; < 0: no clip (wppc)
+    q_a: float
+    q_s: float
+    r: float
+    qc: float  # barrier cost weight (0 for wppc)
+    ell: float
+    ups: float
+    w_lo: Vec3
+    w_hi: Vec3
+    known_chain: bool  # f_a = 0 exactly (quadrotor: p' = v)
+    b: float  # coupling B
+    learn_dt_max_s: float
+
+
+class AxisState(NamedTuple):
+    xa: float  # last samples (for the first-order-hold USDE)
+    xb: float
+    xaf: float  # USDE filters
+    xbf: float
+    uf: float
+    gu: float  # g_b u applied over the coming step
+    cmd: float  # last virtual command and its filter state (nan: not initialised)
+    cmdf: float
+    n: Sym3
+    s: Vec3
+    w: Vec3
+    clips: int
+
+
+def axis_reset(xa: float, xb: float) -> AxisState:
+    """Filter state at reset: xf = x, uf = 0 (paper-notes 2.8), critic W0 = 0, N(0) = S(0) = 0."""
+    return AxisState(xa, xb, xa, xb, 0.0, 0.0, math.nan, math.nan, ZERO_SYM3, ZERO_VEC3, ZERO_VEC3, 0)
+
+
+class AxisPre(NamedTuple):
+    """Intermediate values of one axis step, before the input is limited."""
+
+    e_a: float
+    e_b: float
+    e_s: float
+    de_a: float
+    xb_ref_dot: float
+    dh_b: float
+    u_d: float
+    u_star: float
+    lo_a: float
+    up_a: float
+    lo_b: float
+    up_b: float
+    xaf: float
+    xbf: float
+    uf: float
+    cmd: float
+    cmdf: float
+    clips: int
+
+
+def _beta(e: float, th_l: float, th_u: float) -> tuple[float, int]:
+    """Normalised barrier gradient b'(e)/b''(0), e clipped inside (envelope.barrier_feedback, inlined)."""
+    d = CLIP_FRAC * (th_u + th_l)
+    c = 0
+    if e > th_u - d:
+        e, c = th_u - d, 1
+    elif e < d - th_l:
+        e, c = d - th_l, 1
+    grad = e / (th_u * (th_u - e)) + e / (th_l * (th_l + e))
+    return grad / (1.0 / (th_u * th_u) + 1.0 / (th_l * th_l)), c
+
+
+def _barrier(e: float, th_l: float, th_u: float) -> tuple[float, int]:
+    d = CLIP_FRAC * (th_u + th_l)
+    c = 0
+    if e > th_u - d:
+        e, c = th_u - d, 1
+    elif e < d - th_l:
+        e, c = d - th_l, 1
+    return -math.log1p(-e / th_u) - math.log1p(e / th_l) - e * (1.0 / th_u - 1.0 / th_l), c
+
+
+def axis_pre(
+    p: AxisParams,
+    st: AxisState,
+    t_env: float,
+    dt: float,
+    xa: float,
+    xb: float,
+    xad: float,
+    xad_dot: float,
+    xbd: float,
+    xbd_dot: float,
+    g_b: float,
+) -> AxisPre:
+    """Steps 1-4 of the module docstring up to u = u_d + u* (before limiting)."""
+    ea_env, eb_env = p.env_a, p.env_b
+    te = t_env if t_env > 0.0 else 0.0
+    th_a = (ea_env.th0 - ea_env.thinf) * math.exp(-ea_env.a * te) + ea_env.thinf  # eq. (4)-(5)
+    th_b = (eb_env.th0 - eb_env.thinf) * math.exp(-eb_env.a * te) + eb_env.thinf
+    tl_a, tu_a = ea_env.l_low * th_a, ea_env.l_up * th_a
+    tl_b, tu_b = eb_env.l_low * th_b, eb_env.l_up * th_b
+    e_a = xa - xad
+    e_b = xb - xbd
+    clips = st.clips
+    k = p.k_usde
+    # 1. USDE, eq. (7)-(9), exact discretisation (usde.py: first-order hold on x, zero-order hold on g u)
+    if dt > 0.0:
+        phi = math.exp(-dt / k)
+        xbf = xb - k * (1.0 - phi) * (xb - st.xb) / dt + phi * (st.xbf - st.xb)
+        uf = st.uf + (1.0 - phi) * (st.gu - st.uf)
+        dh_b = (xb - xbf) / k - uf
+    else:
+        xbf, uf = st.xbf, st.uf
+        dh_b = (st.xb - xbf) / k - uf
+    if p.known_chain:
+        xaf = st.xaf
+        fa_hat = 0.0
+    else:
+        if dt > 0.0:
+            xaf = xa - k * (1.0 - phi) * (xa - st.xa) / dt + phi * (st.xaf - st.xa)
+            dh_a = (xa - xaf) / k
+        else:
+            xaf = st.xaf
+            dh_a = (st.xa - xaf) / k
+        fa_hat = dh_a - p.b * xb
+    de_a = fa_hat + p.b * xb - xad_dot
+    # 2. level 1: virtual velocity
+    r_a = -p.k_a * e_a
+    if p.c_a > 0.0:
+        beta, c = _beta(e_a, tl_a, tu_a)
+        r_a -= p.c_a * beta
+        clips += c
+    cmd = (xad_dot - fa_hat + r_a) / p.b - xbd
+    if p.rho >= 0.0:
+        w = p.rho * (tu_b + tl_b)
+        lo, hi = w - tl_b, tu_b - w
+        cmd = lo if cmd < lo else (hi if cmd > hi else cmd)
+    # command filter (exact, first-order hold): dcmd -> cmd'
+    if st.cmdf != st.cmdf:  # nan: first step after reset
+        cmdf, dcmd = cmd, 0.0
+    elif dt > 0.0:
+        fphi = math.exp(-dt / p.tau_cmd)
+        cmdf = cmd - p.tau_cmd * (1.0 - fphi) * (cmd - st.cmd) / dt + fphi * (st.cmdf - st.cmd)
+        dcmd = (cmd - cmdf) / p.tau_cmd
+    else:
+        cmd, cmdf = st.cmd, st.cmdf
+        dcmd = (cmd - cmdf) / p.tau_cmd
+    xb_ref_dot = xbd_dot + dcmd
+    # 3. level 2, eq. (20)
+    e_s = e_b - cmd
+    r_b = -p.k_b * e_s
+    if p.c_b > 0.0:
+        beta, c = _beta(e_s, cmd + tl_b, tu_b - cmd)
+        r_b -= p.c_b * beta
+        clips += c
+    u_d = (xb_ref_dot - dh_b + r_b) / g_b
+    # 4. optimal term, eq. (35)
+    u_star = axis_policy(e_a, e_s, st.w, g_b, p.r)
+    return AxisPre(
+        e_a,
+        e_b,
+        e_s,
+        de_a,
+        xb_ref_dot,
+        dh_b,
+        u_d,
+        u_star,
+        -tl_a,
+        tu_a,
+        -tl_b,
+        tu_b,
+        xaf,
+        xbf,
+        uf,
+        cmd,
+        cmdf,
+        clips,
+    )
+
+
+def axis_post(
+    p: AxisParams,
+    st: AxisState,
+    pre: AxisPre,
+    dt: float,
+    xa: float,
+    xb: float,
+    u_applied: float,
+    g_b: float,
+    learn: bool,
+) -> tuple[AxisState, float]:
+    """Critic update with the applied input; returns (new state, psi = the cost rate)."""
+    gu = g_b * u_applied
+    e_a, e_s = pre.e_a, pre.e_s
+    psi = p.q_a * e_a * e_a + p.q_s * e_s * e_s + p.r * pre.u_star * pre.u_star  # eq. (22)-(23)
+    clips = pre.clips
+    if p.qc > 0.0:  # two-sided barrier in place of r_c (24)
+        ba, c1 = _barrier(e_a, -pre.lo_a, pre.up_a)
+        bb, c2 = _barrier(pre.e_b, -pre.lo_b, pre.up_b)
+        psi += p.qc * (ba + bb)
+        clips += c1 + c2
+    n, s, w = st.n, st.s, st.w
+    if learn and 0.0 < dt <= p.learn_dt_max_s:
+        de_s = pre.dh_b + gu - pre.xb_ref_dot  # estimated e_s'
+        phi = axis_phi(e_a, e_s, pre.de_a, de_s)  # eq. (36)
+        n, s, w = axis_weight_step(n, s, w, phi, psi, dt, p.ell, p.ups, p.w_lo, p.w_hi)
+    if dt > 0.0 or st.cmdf != st.cmdf:
+        new = AxisState(xa, xb, pre.xaf, pre.xbf, pre.uf, gu, pre.cmd, pre.cmdf, n, s, w, clips)
+    else:  # hold: keep the sample the filters describe
+        new = st._replace(gu=gu, n=n, s=s, w=w, clips=clips, cmd=pre.cmd, cmdf=pre.cmdf)
+    return new, psi
+
+
+def axis_params_from(cfg: PositionControllerConfig, axis: int, ppc: bool) -> AxisParams:
+    wm = cfg.weight_max
+    return AxisParams(
+        env_a=cfg.envelopes[axis],
+        env_b=cfg.envelopes[axis + 3],
+        k_a=cfg.k_p[axis],
+        k_b=cfg.k_v[axis],
+        k_usde=cfg.usde_k_s,
+        tau_cmd=cfg.cmd_filter_s,
+        c_a=cfg.barrier_gain_p if ppc else 0.0,
+        c_b=cfg.barrier_gain_v if ppc else 0.0,
+        rho=cfg.virtual_margin if ppc else -1.0,
+        q_a=cfg.q_p,
+        q_s=cfg.q_v,
+        r=cfg.r,
+        qc=cfg.qc if ppc else 0.0,
+        ell=cfg.critic_ell,
+        ups=cfg.critic_ups,
+        w_lo=(0.0, -wm, 0.0),
+        w_hi=(wm, wm, wm),
+        known_chain=True,
+        b=1.0,
+        learn_dt_max_s=cfg.learn_dt_max_s,
+    )
+
+
+# --- Contract 2 wrapper: the corrected quadrotor controller (ppc / wppc) -------------------------------
+
+
+class ChainPositionController:
+    """ppc (default) and wppc for the quadrotor position loop: three chain axes, PX4 limits."""
+
+    def __init__(self, cfg: PositionControllerConfig) -> None:
+        if cfg.variant not in ("ppc", "wppc"):
+            raise ConfigError(f"ChainPositionController runs ppc or wppc, not {cfg.variant!r}")
+        self.variant = cfg.variant
+        self.cfg = cfg
+        ppc = cfg.variant == "ppc"
+        self._params = tuple(axis_params_from(cfg, i, ppc) for i in range(3))
+        self._limits = AccelLimits.of(cfg) if cfg.limits_enabled else None
+        self._t0 = 0.0
+        self._t_prev = math.nan
+        self._states: tuple[AxisState, ...] = tuple(axis_reset(0.0, 0.0) for _ in range(3))
+
+    @property
+    def states(self) -> tuple[AxisState, ...]:
+        return self._states
+
+    def reset(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> None:
+        self._t0 = float(t_s)
+        self._t_prev = float(t_s)
+        self._states = tuple(axis_reset(float(p_ned_m[i]), float(v_ned_mps[i])) for i in range(3))
+
+    def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
+        t_s = float(t_s)
+        if self._t_prev != self._t_prev:
+            self.reset(t_s, p_ned_m, v_ned_mps, ref)
+        dt = t_s - self._t_prev
+        t_env = t_s - self._t0
+        p = p_ned_m.tolist()
+        v = v_ned_mps.tolist()
+        pd = ref.p_ned_m.tolist()
+        vd = ref.v_ned_mps.tolist()
+        ad = ref.a_ned_mps2.tolist()
+        params, states = self._params, self._states
+        pres = [
+            axis_pre(params[i], states[i], t_env, dt, p[i], v[i], pd[i], vd[i], vd[i], ad[i], 1.0)
+            for i in range(3)
+        ]
+        raw = [pr.u_d + pr.u_star for pr in pres]
+        if self._limits is not None:
+            ax, ay, az, sat = limit_accel(raw[0], raw[1], raw[2], self._limits)
+            applied = [ax, ay, az]
+        else:
+            applied, sat = raw, False
+        learn = not sat
+        new_states = []
+        cost = 0.0
+        for i in range(3):
+            st, psi = axis_post(params[i], states[i], pres[i], dt, p[i], v[i], applied[i], 1.0, learn)
+            new_states.append(st)
+            cost += psi
+        self._states = tuple(new_states)
+        if dt > 0.0:
+            self._t_prev = t_s
+        return _chain_output(pres, raw, applied, sat, self._states, cost)
+
+
+def _chain_output(
+    pres: list[AxisPre],
+    raw: list[float],
+    applied: list[float],
+    sat: bool,
+    states: tuple[AxisState, ...],
+    cost: float,
+) -> StepOutput:
+    a0, a1, a2 = pres
+    buf = np.array(
+        [
+            applied[0],
+            applied[1],
+            applied[2],
+            raw[0],
+            raw[1],
+            raw[2],
+            a0.u_d,
+            a1.u_d,
+            a2.u_d,
+            a0.u_star,
+            a1.u_star,
+            a2.u_star,
+            a0.e_a,
+            a1.e_a,
+            a2.e_a,
+            a0.e_b,
+            a1.e_b,
+            a2.e_b,
+            a0.lo_a,
+            a1.lo_a,
+            a2.lo_a,
+            a0.lo_b,
+            a1.lo_b,
+            a2.lo_b,
+            a0.up_a,
+            a1.up_a,
+            a2.up_a,
+            a0.up_b,
+            a1.up_b,
+            a2.up_b,
+            a0.dh_b,
+            a1.dh_b,
+            a2.dh_b,
+            *states[0].w,
+            *states[1].w,
+            *states[2].w,
+        ]
+    )
+    m = 1.0
+    for pr in pres:
+        for e, lo, up in ((pr.e_a, pr.lo_a, pr.up_a), (pr.e_b, pr.lo_b, pr.up_b)):
+            mi = min(e - lo, up - e) / (up - lo)
+            if mi < m:
+                m = mi
+    lam = min(sym3_lambda_min(states[0].n), sym3_lambda_min(states[1].n), sym3_lambda_min(states[2].n))
+    return StepOutput(
+        accel_sp_ned_mps2=buf[0:3],
+        accel_raw_ned_mps2=buf[3:6],
+        u_d_mps2=buf[6:9],
+        u_star_mps2=buf[9:12],
+        e_p_m=buf[12:15],
+        e_v_mps=buf[15:18],
+        lower=buf[18:24],
+        upper=buf[24:30],
+        margin=m,
+        inside=m > 0.0,
+        saturated=sat,
+        delta_hat_mps2=buf[30:33],
+        weights=buf[33:42],
+        lambda_min_N=lam,
+        clip_count=states[0].clips + states[1].clips + states[2].clips,
+        cost_rate=cost,
+    )
