@@ -1,0 +1,287 @@
+"""Headless simulation: the plant, the disturbances, the estimator stand-in and the autopilot, stepped
+together in simulated time. No sockets, no threads, no wall clock (Contract 3).
+
+The MAVLink server (``server.py``) wraps exactly this object and so does the controller's in-process link.
+
+Loop structure per physics step (``physics_hz``, default 1 kHz), zero-order hold between loops:
+
+* every ``1/sensor_rate_hz``: a new estimate (true position/velocity ``delay_s`` ago + white noise), then
+  the commander and position controller (PX4 runs mc_pos_control on each vehicle_local_position);
+* every ``1/attitude_hz`` (250 Hz): attitude controller;
+* every ``1/rate_hz`` (500 Hz): rate controller + mixer -> motor commands;
+* the plant integrates one step with the current motor commands and disturbance.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections import deque
+from dataclasses import dataclass, field
+
+from sim_bridge import autopilot as ap
+from sim_bridge.autopilot import Autopilot, Estimate
+from sim_bridge.params import (
+    SPEED_SCALED_PARAMS,
+    Airframe,
+    HomeConfig,
+    Px4Params,
+    airframe_by_name,
+)
+from sim_bridge.plant import Plant, PlantState
+from sim_bridge.wind import Disturbance, make_disturbance, parse_disturbance
+
+# commands the server answers itself; headless they are simply accepted
+CMD_SET_MESSAGE_INTERVAL = 511
+CMD_REQUEST_MESSAGE = 512
+CMD_REQUEST_PROTOCOL_VERSION = 519
+CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+INT32_MAX = 2147483647
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    airframe: str | Airframe = "quad_x_2kg"
+    disturbance: str | tuple[str, ...] = "none"  # "none", "wind", "gusts", "paper", combined with "+"
+    wind_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)  # constant wind (with "wind")
+    gust_sigma_mps: float = 1.0  # horizontal gust standard deviation (with "gusts"; vertical half)
+    paper_scale: float = 1.0  # multiplier on the paper's d_v(t) (with "paper")
+    position_noise_m: float = 0.01  # estimator output noise (1 sigma, white per sample)
+    velocity_noise_mps: float = 0.02
+    estimator_delay_s: float = 0.01  # estimator output lag
+    sensor_rate_hz: float = 100.0  # estimator output rate (= position-control rate)
+    seed: int = 0
+    physics_hz: float = 1000.0
+    attitude_hz: float = 250.0
+    rate_hz: float = 500.0
+    params: dict[str, float] = field(default_factory=dict)  # PX4 parameter overrides
+    home: HomeConfig = field(default_factory=HomeConfig)
+    speed_factor: float = 1.0  # scales COM_OF_LOSS_T / COM_DL_LOSS_T like PX4_SIM_SPEED_FACTOR
+
+    def __post_init__(self) -> None:
+        for name in ("physics_hz", "attitude_hz", "rate_hz", "sensor_rate_hz", "speed_factor"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
+                raise ValueError(f"SimConfig.{name} must be a finite number > 0, got {value!r}")
+        if self.physics_hz < 500.0:
+            raise ValueError(f"SimConfig.physics_hz must be >= 500 (got {self.physics_hz:g})")
+        for name in ("position_noise_m", "velocity_noise_mps", "estimator_delay_s", "gust_sigma_mps"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"SimConfig.{name} must be finite and >= 0, got {value!r}")
+        if len(self.wind_ned_mps) != 3 or not all(math.isfinite(c) for c in self.wind_ned_mps):
+            raise ValueError(f"SimConfig.wind_ned_mps must be 3 finite numbers, got {self.wind_ned_mps!r}")
+        parse_disturbance(self.disturbance)
+        if isinstance(self.airframe, str):
+            airframe_by_name(self.airframe)
+
+    @staticmethod
+    def ideal(**changes: object) -> SimConfig:
+        """No noise, no delay: for tests that compare against exact values."""
+        base: dict[str, object] = {"position_noise_m": 0.0, "velocity_noise_mps": 0.0,
+                                   "estimator_delay_s": 0.0}
+        base.update(changes)
+        return SimConfig(**base)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class CommandResult:
+    result: int  # MAV_RESULT
+    texts: list[str]  # STATUSTEXTs the command produced (also queued for drain_statustexts)
+
+
+@dataclass(frozen=True)
+class LocalPosition:
+    time_boot_ms: int
+    x: float
+    y: float
+    z: float
+    vx: float
+    vy: float
+    vz: float
+
+
+class Simulation:
+    def __init__(self, config: SimConfig | None = None) -> None:
+        cfg = config or SimConfig()
+        self.config = cfg
+        self.airframe = cfg.airframe if isinstance(cfg.airframe, Airframe) else airframe_by_name(cfg.airframe)
+        self.params = Px4Params(cfg.params)
+        for name in SPEED_SCALED_PARAMS:
+            if cfg.speed_factor != 1.0:
+                spec_max = 1e9
+                self.params._values[name] = min(self.params[name] * cfg.speed_factor, spec_max)
+        self.home = cfg.home
+        self.plant = Plant(self.airframe, cfg.home.start_ned_m, cfg.home.start_yaw_rad)
+        self.disturbance: Disturbance = make_disturbance(
+            parse_disturbance(cfg.disturbance), wind_ned_mps=cfg.wind_ned_mps, seed=cfg.seed,
+            gust_sigma_mps=cfg.gust_sigma_mps, paper_scale=cfg.paper_scale)
+        self._has_disturbance = type(self.disturbance) is not Disturbance
+        self.autopilot = Autopilot(self.params, self.airframe, cfg.home)
+        self._rng = random.Random(cfg.seed * 7919 + 1)
+        # loop divisors
+        self.physics_hz = float(cfg.physics_hz)
+        self.dt_s = 1.0 / self.physics_hz
+        self._n_est = max(1, round(self.physics_hz / cfg.sensor_rate_hz))
+        self._n_att = max(1, round(self.physics_hz / cfg.attitude_hz))
+        self._n_rate = max(1, round(self.physics_hz / cfg.rate_hz))
+        self._dt_est = self._n_est * self.dt_s
+        self._dt_rate = self._n_rate * self.dt_s
+        self._delay_steps = round(cfg.estimator_delay_s * self.physics_hz)
+        self._pending: deque[tuple[float, float, float, float, float, float]] = deque()
+        self._step_index = 0
+        self._t_target_s = 0.0
+        self.time_s = 0.0
+        p = self.plant
+        self._est = Estimate(0.0, p.px, p.py, p.pz, 0.0, 0.0, 0.0, True)
+        self.autopilot.est = self._est
+        self._statustexts: list[tuple[int, str]] = []
+        self.wind_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.disturbance_ned_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        # the first control pass at t = 0
+        self._control(0)
+
+    # ------------------------------------------------------------------ stepping
+    @property
+    def time_boot_ms(self) -> int:
+        return int(self.time_s * 1000.0 + 1e-6)
+
+    def step(self, dt_s: float) -> int:
+        """Advance by dt_s (whole physics steps; the fraction carries over). Returns steps taken."""
+        if not math.isfinite(dt_s) or dt_s <= 0.0:
+            return 0
+        self._t_target_s += dt_s
+        n = int((self._t_target_s - self._step_index * self.dt_s) * self.physics_hz + 1e-9)
+        for _ in range(n):
+            self._physics_step()
+        return n
+
+    def _physics_step(self) -> None:
+        plant = self.plant
+        if self._has_disturbance:
+            wind, acc = self.disturbance.sample(self.time_s)
+            self.wind_ned_mps, self.disturbance_ned_mps2 = wind, acc
+            plant.set_wind(wind, acc)
+        plant.step(self.dt_s)
+        self._step_index += 1
+        self.time_s = self._step_index * self.dt_s
+        self._control(self._step_index)
+
+    def _control(self, i: int) -> None:
+        plant = self.plant
+        apl = self.autopilot
+        d = self._delay_steps
+        n_est = self._n_est
+        if d and (i + d) % n_est == 0:
+            self._pending.append((plant.px, plant.py, plant.pz, plant.vx, plant.vy, plant.vz))
+        if i % n_est == 0:
+            if d:
+                truth = self._pending.popleft() if (i >= d and self._pending) else (
+                    plant.px, plant.py, plant.pz, plant.vx, plant.vy, plant.vz)
+            else:
+                truth = (plant.px, plant.py, plant.pz, plant.vx, plant.vy, plant.vz)
+            cfg = self.config
+            sp, sv = cfg.position_noise_m, cfg.velocity_noise_mps
+            g = self._rng.gauss
+            if sp > 0.0 or sv > 0.0:
+                est = Estimate(self.time_s, truth[0] + g(0.0, sp), truth[1] + g(0.0, sp),
+                               truth[2] + g(0.0, sp), truth[3] + g(0.0, sv), truth[4] + g(0.0, sv),
+                               truth[5] + g(0.0, sv), True)
+            else:
+                est = Estimate(self.time_s, *truth, True)
+            self._est = est
+            q = (plant.qw, plant.qx, plant.qy, plant.qz)
+            apl.position_step(self.time_s, self._dt_est, est, q, plant.on_ground)
+            self._collect_texts()
+        if i % self._n_att == 0:
+            apl.attitude_step((plant.qw, plant.qx, plant.qy, plant.qz))
+        if i % self._n_rate == 0:
+            m = apl.rate_step(self._dt_rate, (plant.wx, plant.wy, plant.wz))
+            plant.set_motor_commands(m[0], m[1], m[2], m[3])
+
+    def _collect_texts(self) -> None:
+        if self.autopilot.texts:
+            self._statustexts.extend(self.autopilot.drain_texts())
+
+    # ------------------------------------------------------------------ inputs
+    def command_long(self, command: int, params7: tuple[float, ...] | list[float], src_sysid: int = 255,
+                     src_compid: int = 190, *, is_command_int: bool = False) -> CommandResult:
+        """COMMAND_LONG / COMMAND_INT after routing (the caller checked target system/component)."""
+        p = tuple(float(v) for v in params7) + (math.nan,) * max(0, 7 - len(params7))
+        apl = self.autopilot
+        apl.t_s = self.time_s
+        self._collect_texts()
+        if not is_command_int and abs(p[4] - INT32_MAX) < 1.0 and abs(p[5] - INT32_MAX) < 1.0:
+            return CommandResult(ap.DENIED, [])
+        if command in (CMD_SET_MESSAGE_INTERVAL, CMD_REQUEST_MESSAGE, CMD_REQUEST_PROTOCOL_VERSION,
+                       CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+            return CommandResult(ap.ACCEPTED, [])
+        result = apl.command(int(command), p[:7])
+        texts = apl.drain_texts()
+        self._statustexts.extend(texts)
+        return CommandResult(result, [t for _, t in texts])
+
+    def set_mode(self, base_mode: int, custom_mode: int) -> CommandResult:
+        """SET_MODE (msg 11): converted to DO_SET_MODE(base, main, sub) as PX4 does."""
+        main, sub = ap.mode_of_custom(int(custom_mode))
+        return self.command_long(ap.CMD_DO_SET_MODE, (float(base_mode), float(main), float(sub), 0.0, 0.0,
+                                                      0.0, 0.0))
+
+    def set_position_target_local_ned(self, frame: int, type_mask: int, pos3: tuple[float, float, float],
+                                      vel3: tuple[float, float, float], acc3: tuple[float, float, float],
+                                      yaw: float, yaw_rate: float) -> None:
+        apl = self.autopilot
+        apl.t_s = self.time_s
+        apl.set_position_target(int(frame), int(type_mask), tuple(float(v) for v in pos3),  # type: ignore
+                                tuple(float(v) for v in vel3), tuple(float(v) for v in acc3),  # type: ignore
+                                float(yaw), float(yaw_rate))
+        self._collect_texts()
+
+    def drain_statustexts(self) -> list[tuple[int, str]]:
+        self._collect_texts()
+        out, self._statustexts = self._statustexts, []
+        return out
+
+    # ------------------------------------------------------------------ outputs
+    def local_position(self) -> LocalPosition:
+        e = self._est
+        return LocalPosition(int(e.t_s * 1000.0 + 1e-6), e.x, e.y, e.z, e.vx, e.vy, e.vz)
+
+    def attitude(self) -> tuple[int, tuple[float, float, float, float], tuple[float, float, float]]:
+        p = self.plant
+        return self.time_boot_ms, (p.qw, p.qx, p.qy, p.qz), (p.wx, p.wy, p.wz)
+
+    def heartbeat(self) -> tuple[int, int, int]:
+        a = self.autopilot
+        return a.base_mode(), a.custom_mode(), a.system_status()
+
+    @property
+    def landed_state(self) -> int:
+        return self.autopilot.landed_state()
+
+    @property
+    def armed(self) -> bool:
+        return self.autopilot.armed
+
+    @property
+    def mode(self) -> str:
+        """The running mode (nav_state), PX4 name, e.g. "OFFBOARD"."""
+        return self.autopilot.nav_state
+
+    @property
+    def truth(self) -> PlantState:
+        return self.plant.state()
+
+    def global_position(self) -> tuple[float, float, float, float]:
+        """(lat_deg, lon_deg, alt_amsl_m, relative_alt_m) of the estimate (flat earth around home)."""
+        e = self._est
+        h = self.home
+        r_earth = 6371000.0
+        lat = h.lat_deg + math.degrees((e.x - h.start_ned_m[0]) / r_earth)
+        r_lon = r_earth * math.cos(math.radians(h.lat_deg))
+        lon = h.lon_deg + math.degrees((e.y - h.start_ned_m[1]) / r_lon)
+        rel = -(e.z - h.start_ned_m[2])
+        return lat, lon, h.alt_amsl_m + rel, rel
+
+    def position_target(self) -> ap.Setpoint:
+        return self.autopilot.sp

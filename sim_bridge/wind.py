@@ -1,0 +1,158 @@
+"""PURE disturbances: none, constant wind, gusts, and the paper's acceleration disturbance d_v(t).
+
+A disturbance gives two things at time t: the air velocity over ground (NED, m/s; it acts through the
+plant's body drag) and an extra specific force (NED, m/s^2; added straight to the acceleration, the way
+the paper's ``d_v`` enters eq. (56)). Models combine by summing both. Every random model takes a seed and
+is reproducible.
+
+Gusts: a first-order Gauss-Markov process per axis (the Dryden spectrum's low-order approximation),
+time constant ``L / V`` with the MIL-F-8785C low-altitude turbulence lengths at a few metres height, updated
+at ``update_hz`` and held between updates. Discretised exactly: ``x_k+1 = a x_k + sigma sqrt(1 - a^2) n_k``,
+``a = exp(-dt / tau)``, so its standard deviation is ``sigma`` at any update rate.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass
+
+Vec3 = tuple[float, float, float]
+ZERO3: Vec3 = (0.0, 0.0, 0.0)
+
+DISTURBANCE_NAMES = ("none", "wind", "gusts", "paper")
+
+
+class Disturbance:
+    """Base: no disturbance."""
+
+    def sample(self, t_s: float) -> tuple[Vec3, Vec3]:
+        """(wind_ned_mps, accel_ned_mps2) at time t_s. Called with non-decreasing t_s."""
+        return ZERO3, ZERO3
+
+
+@dataclass
+class ConstantWind(Disturbance):
+    wind_ned_mps: Vec3 = (0.0, 0.0, 0.0)
+
+    def sample(self, t_s: float) -> tuple[Vec3, Vec3]:
+        return self.wind_ned_mps, ZERO3
+
+
+class Gusts(Disturbance):
+    """Filtered-noise turbulence (Dryden-type, first order) on the air velocity."""
+
+    def __init__(self, seed: int = 0, sigma_horizontal_mps: float = 1.0, sigma_vertical_mps: float = 0.5,
+                 tau_horizontal_s: float = 2.0, tau_vertical_s: float = 1.0, update_hz: float = 100.0
+                 ) -> None:
+        # Defaults: light turbulence (MIL-F-8785C "light": sigma_w ~ 0.1 * W20 with W20 = 15 kn -> ~0.8
+        # m/s); tau = L/V with L ~ 10-20 m at low altitude and V ~ 5-10 m/s relative airspeed.
+        for name, value in (("sigma_horizontal_mps", sigma_horizontal_mps),
+                            ("sigma_vertical_mps", sigma_vertical_mps)):
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"gusts: {name} must be finite and >= 0, got {value!r}")
+        for name, value in (("tau_horizontal_s", tau_horizontal_s), ("tau_vertical_s", tau_vertical_s),
+                            ("update_hz", update_hz)):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"gusts: {name} must be finite and > 0, got {value!r}")
+        self._rng = random.Random(seed)
+        self._sigma = (sigma_horizontal_mps, sigma_horizontal_mps, sigma_vertical_mps)
+        self._tau = (tau_horizontal_s, tau_horizontal_s, tau_vertical_s)
+        self._dt = 1.0 / update_hz
+        self._a = tuple(math.exp(-self._dt / tau) for tau in self._tau)
+        self._b = tuple(s * math.sqrt(1.0 - a * a) for s, a in zip(self._sigma, self._a, strict=True))
+        # start in the stationary distribution
+        self._x = [self._rng.gauss(0.0, s) for s in self._sigma]
+        self._t_next = 0.0
+        self._value: Vec3 = (self._x[0], self._x[1], self._x[2])
+
+    def sample(self, t_s: float) -> tuple[Vec3, Vec3]:
+        if t_s >= self._t_next:
+            n = 0
+            while t_s >= self._t_next and n < 1000:
+                for i in range(3):
+                    self._x[i] = self._a[i] * self._x[i] + self._b[i] * self._rng.gauss(0.0, 1.0)
+                self._t_next += self._dt
+                n += 1
+            if t_s >= self._t_next:  # a very long jump: restart the schedule
+                self._t_next = t_s + self._dt
+            self._value = (self._x[0], self._x[1], self._x[2])
+        return self._value, ZERO3
+
+
+class PaperDisturbance(Disturbance):
+    """d_v(t) of paper-notes Example 2 (eq. (56)-(58)), an acceleration in m/s^2 on each NED axis.
+
+    d_v = [sin 4t + cos 2t - sin t, cos 4t + sin 2t - cos t, sin 3t cos 2t - cos t]; t in seconds from
+    ``t0_s`` (the disturbance's own start; before it, zero). ``scale`` multiplies it (1 = the paper's).
+    """
+
+    def __init__(self, scale: float = 1.0, t0_s: float = 0.0) -> None:
+        if not math.isfinite(scale):
+            raise ValueError(f"paper disturbance: scale must be finite, got {scale!r}")
+        self.scale = scale
+        self.t0_s = t0_s
+
+    def sample(self, t_s: float) -> tuple[Vec3, Vec3]:
+        t = t_s - self.t0_s
+        if t < 0.0:
+            return ZERO3, ZERO3
+        k = self.scale
+        s = math.sin
+        c = math.cos
+        return ZERO3, (k * (s(4 * t) + c(2 * t) - s(t)),
+                       k * (c(4 * t) + s(2 * t) - c(t)),
+                       k * (s(3 * t) * c(2 * t) - c(t)))
+
+
+class Combined(Disturbance):
+    def __init__(self, parts: list[Disturbance]) -> None:
+        self.parts = parts
+
+    def sample(self, t_s: float) -> tuple[Vec3, Vec3]:
+        wn = we = wd = an = ae = ad = 0.0
+        for part in self.parts:
+            (a, b, c), (d, e, f) = part.sample(t_s)
+            wn += a
+            we += b
+            wd += c
+            an += d
+            ae += e
+            ad += f
+        return (wn, we, wd), (an, ae, ad)
+
+
+def parse_disturbance(spec: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
+    """'none', 'wind', 'gusts', 'paper' or a '+'/','-joined combination -> normalised names."""
+    if isinstance(spec, str):
+        items = [s.strip() for s in spec.replace("+", ",").split(",")]
+    else:
+        items = [str(s).strip() for s in spec]
+    names: list[str] = []
+    for item in items:
+        if not item:
+            continue
+        if item not in DISTURBANCE_NAMES:
+            raise ValueError(f"unknown disturbance {item!r} (choose from {', '.join(DISTURBANCE_NAMES)}, "
+                             f"combined with '+')")
+        if item != "none" and item not in names:
+            names.append(item)
+    return tuple(names)
+
+
+def make_disturbance(names: tuple[str, ...], *, wind_ned_mps: Vec3 = (0.0, 0.0, 0.0), seed: int = 0,
+                     gust_sigma_mps: float = 1.0, paper_scale: float = 1.0) -> Disturbance:
+    parts: list[Disturbance] = []
+    for name in names:
+        if name == "wind":
+            parts.append(ConstantWind(tuple(float(c) for c in wind_ned_mps)))  # type: ignore[arg-type]
+        elif name == "gusts":
+            parts.append(Gusts(seed=seed, sigma_horizontal_mps=gust_sigma_mps,
+                               sigma_vertical_mps=0.5 * gust_sigma_mps))
+        elif name == "paper":
+            parts.append(PaperDisturbance(scale=paper_scale))
+    if not parts:
+        return Disturbance()
+    if len(parts) == 1:
+        return parts[0]
+    return Combined(parts)
