@@ -109,6 +109,11 @@ def _fin(v: float) -> bool:
     return math.isfinite(v)
 
 
+def _lround(v: float) -> int:
+    """C lroundf: halves away from zero (Python's round() goes to even)."""
+    return int(math.copysign(math.floor(abs(v) + 0.5), v))
+
+
 def _nan_if_inf(v: float) -> float:
     return v if math.isfinite(v) else NAN
 
@@ -257,7 +262,7 @@ class Autopilot:
 
     # ------------------------------------------------------------------ helpers
     def _say(self, severity: int, text: str) -> None:
-        self.texts.append((severity, text[:50]))
+        self.texts.append((severity, text))
 
     def drain_texts(self) -> list[tuple[int, str]]:
         out, self.texts = self.texts, []
@@ -386,8 +391,8 @@ class Autopilot:
         if not _fin(p1):
             self._say(SEV_CRITICAL, "Unsupported ARM_DISARM param")
             return UNSUPPORTED
-        action = round(p1)
-        forced = _fin(p2) and round(p2) == FORCE_MAGIC
+        action = _lround(p1)
+        forced = _fin(p2) and _lround(p2) == FORCE_MAGIC
         if action == 1:
             if self.armed:
                 return ACCEPTED

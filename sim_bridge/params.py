@@ -46,8 +46,8 @@ class Airframe:
     motor_constant_n_s2: float = 8.54858e-06  # thrust = k_f * omega^2 [N/(rad/s)^2], x500
     moment_constant_m: float = 0.016  # yaw drag torque per newton of thrust [N*m/N], x500
     # Top rotor speed [rad/s]. Chosen so that hover needs exactly half of full thrust per rotor
-    # (MPC_THR_HOVER = 0.5): omega_max = sqrt(m g / (4 * 0.5 * k_f)) = 1071.3 rad/s (x500 has 1000).
-    rotor_speed_max_radps: float = 1071.2775
+    # (MPC_THR_HOVER = 0.5): omega_max = sqrt(m g / (4 * 0.5 * k_f)) = 1071.06 rad/s (x500 has 1000).
+    rotor_speed_max_radps: float = 1071.0588834658615
     motor_tau_up_s: float = 0.0125  # first-order spin-up time constant, x500 timeConstantUp
     motor_tau_down_s: float = 0.025  # spin-down time constant, x500 timeConstantDown
     # Linear body drag [N/(m/s)], per FRD axis. x/y: x500 rotorDragCoefficient 8.06428e-5 N*s/m per rad/s
