@@ -1,0 +1,491 @@
+"""The flight recorder: one MCAP file per flight, written by a background thread.
+
+The caller's side (``write``, ``event``, ``mavlink``, ``pose``) only appends a small tuple to a bounded
+deque: no JSON, no compression, no file I/O, no lock. A full queue drops the message and counts it
+(``rec.dropped``); the writer thread logs the drops and records them as a warning on ``/events``.
+
+Crash safety: the writer thread closes the MCAP chunk in progress and flushes (and fsyncs) the file
+every ``flush_interval_s`` (0.5 s by default), so a process killed with SIGKILL loses at most the messages
+of the last half second plus whatever was still queued; ``offboard recover`` / the reader salvage the rest.
+Chunks are zstd-compressed and at most ``chunk_size`` bytes (256 KiB) before compression.
+
+``finish(summary)`` is idempotent and thread-safe: it drains the queue, writes the "summary" metadata,
+the MCAP summary section and footer, and closes the file. An ``atexit`` hook finishes a recorder that
+its owner forgot (normal interpreter exit, including after an unhandled exception or SIGINT's
+KeyboardInterrupt); SIGTERM needs the owner's handler to turn it into an exception or a call to finish.
+"""
+
+from __future__ import annotations
+
+import atexit
+import base64
+import collections
+import contextlib
+import json
+import logging
+import math
+import os
+import re
+import socket
+import threading
+import time
+import weakref
+from collections.abc import Mapping, Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer
+
+from offboard.errors import LogError
+from offboard.recording.topics import (
+    BODY_FRAME,
+    LOG_LEVELS,
+    TOPICS,
+    WORLD_FRAME,
+    TopicSpec,
+    generic_spec,
+)
+
+log = logging.getLogger(__name__)
+
+CHUNK_SIZE_BYTES = 256 * 1024
+FLUSH_INTERVAL_S = 0.5
+QUEUE_SIZE = 50_000
+PROFILE = ""  # JSON + JSON Schema needs no MCAP profile
+LIBRARY = "offboard-recorder"
+
+_KIND_MSG = 0
+_KIND_EVENT = 1
+_KIND_MAVLINK = 2
+_KIND_POSE = 3
+
+
+def default_log_path(
+    plan_name: str, logs_dir: str | Path = "flights/logs", now: datetime | None = None
+) -> Path:
+    """``flights/logs/YYYYMMDDTHHMMSSZ_<plan>.mcap`` (UTC), creating the directory.
+
+    ``plan_name`` may be a plan path: its stem is used; characters unsafe in file names become ``_``.
+    If that name is taken (two flights in one second), ``_1``, ``_2``... is appended.
+    """
+    stem = Path(plan_name).stem if plan_name else "flight"
+    stem = re.sub(r"[^A-Za-z0-9._-]+", "_", stem).strip("._") or "flight"
+    stamp = (now or datetime.now(UTC)).strftime("%Y%m%dT%H%M%SZ")
+    directory = Path(logs_dir)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise LogError(f"{directory}: cannot create the log directory: {exc.strerror or exc}") from None
+    path = directory / f"{stamp}_{stem}.mcap"
+    n = 1
+    while path.exists():
+        path = directory / f"{stamp}_{stem}_{n}.mcap"
+        n += 1
+    return path
+
+
+def _sanitize(value: Any) -> Any:
+    """Replace non-finite floats by None, recursively (JSON has no NaN)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _sanitize(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_sanitize(v) for v in value]
+    return value
+
+
+def _json_default(value: Any) -> Any:
+    # numpy arrays and scalars without importing numpy: anything with tolist()/item().
+    tolist = getattr(value, "tolist", None)
+    if tolist is not None:
+        return tolist()
+    item = getattr(value, "item", None)
+    if item is not None:
+        return item()
+    if isinstance(value, bytes):
+        return base64.b64encode(value).decode()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"cannot log a {type(value).__name__}")
+
+
+def encode_json(msg: Any) -> bytes:
+    """Compact JSON; NaN/inf become null."""
+    text = json.dumps(msg, separators=(",", ":"), default=_json_default)
+    if "NaN" in text or "Infinity" in text:
+        text = json.dumps(_sanitize(json.loads(text)), separators=(",", ":"), allow_nan=False)
+    return text.encode()
+
+
+def _as_str_map(values: Mapping[str, Any]) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for key, value in values.items():
+        if isinstance(value, str):
+            out[str(key)] = value
+        elif isinstance(value, bool | int | float) or value is None:
+            out[str(key)] = json.dumps(_sanitize(value))
+        else:
+            out[str(key)] = encode_json(value).decode()
+    return out
+
+
+def _stamp(log_time_ns: int) -> dict[str, int]:
+    return {"sec": max(log_time_ns, 0) // 1_000_000_000, "nsec": max(log_time_ns, 0) % 1_000_000_000}
+
+
+def _copy_value(value: Any) -> Any:
+    # Arrays are copied on the caller's thread (cheap) so later in-place updates cannot leak into the log.
+    if hasattr(value, "tolist") and not isinstance(value, bool | int | float):
+        return value.tolist()
+    return value
+
+
+class Recorder:
+    """Contract 4. ``log_time_ns`` is the wall-clock receive/send time (``time.time_ns()``), which is
+    Foxglove's timeline; ``t_s`` in every message is flight time on the vehicle clock. ``write`` callers
+    put ``t_s`` in ``msg``; for ``event``/``mavlink``/``pose`` (and a ``msg`` without it) the recorder
+    derives it from the latest (log_time_ns, t_s) pair it has seen, or passes ``t_s=`` explicitly.
+
+    ``msg`` dicts are taken over by the recorder (values that are arrays are copied, containers are not):
+    do not mutate a dict after passing it.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        metadata: Mapping[str, Mapping[str, Any]] | None = None,
+        plan_path: Path | None = None,
+        *,
+        queue_size: int = QUEUE_SIZE,
+        flush_interval_s: float = FLUSH_INTERVAL_S,
+        chunk_size: int = CHUNK_SIZE_BYTES,
+        fsync: bool = True,
+    ) -> None:
+        self.path = Path(path)
+        self.dropped = 0
+        self.written = 0
+        self.error: str | None = None
+        self._queue: collections.deque[tuple[Any, ...]] = collections.deque()
+        self._queue_size = int(queue_size)
+        self._flush_interval_s = float(flush_interval_s)
+        self._fsync = fsync
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._counts: collections.Counter[str] = collections.Counter()
+        self._finish_lock = threading.Lock()
+        self._finished = False
+        self._stop = threading.Event()
+        self._dropped_reported = 0
+        # flight-time mapping: the latest (log_time_ns, t_s) pair seen in a message
+        self._time_pair: tuple[int, float] | None = None
+        self._first_log_ns: int | None = None
+
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.path, "wb")  # noqa: SIM115  (closed by finish)
+        except OSError as exc:
+            raise LogError(f"{self.path}: cannot open the log for writing: {exc.strerror or exc}") from None
+        self._writer = Writer(
+            self._file,
+            chunk_size=chunk_size,
+            compression=CompressionType.ZSTD,
+        )
+        self._writer.start(profile=PROFILE, library=LIBRARY)
+        for spec in TOPICS.values():
+            self._channel(spec)
+        for name, record in (metadata or {}).items():
+            self._writer.add_metadata(name, _as_str_map(record))
+        if plan_path is not None:
+            self._attach(Path(plan_path))
+        self._writer.flush()
+        self._thread = threading.Thread(target=self._run, name=f"recorder:{self.path.name}", daemon=True)
+        self._thread.start()
+        _live.add(self)
+
+    # --- caller side: never blocks ----------------------------------------------------------------------
+
+    def _put(self, item: tuple[Any, ...]) -> None:
+        if self._finished or len(self._queue) >= self._queue_size:
+            self.dropped += 1
+            return
+        self._queue.append(item)
+
+    def write(self, topic: str, log_time_ns: int, msg: dict[str, Any]) -> None:
+        """Queue one message on ``topic`` (a dict matching the topic's schema, including ``t_s``)."""
+        self._put((_KIND_MSG, topic, int(log_time_ns), {k: _copy_value(v) for k, v in msg.items()}))
+
+    def event(self, log_time_ns: int, level: str, text: str, *, t_s: float | None = None) -> None:
+        """A ``foxglove.Log`` on ``/events``; level is debug|info|warning|error|fatal."""
+        self._put((_KIND_EVENT, "/events", int(log_time_ns), (level, str(text), t_s)))
+
+    def mavlink(
+        self,
+        direction: str,
+        log_time_ns: int,
+        raw: bytes,
+        msgid: int,
+        sysid: int,
+        compid: int,
+        seq: int,
+        *,
+        name: str = "",
+        t_s: float | None = None,
+    ) -> None:
+        """One raw MAVLink frame, lossless, on ``/mavlink/in`` or ``/mavlink/out``."""
+        topic = "/mavlink/in" if direction == "in" else "/mavlink/out"
+        self._put(
+            (_KIND_MAVLINK, topic, int(log_time_ns), (bytes(raw), msgid, sysid, compid, seq, name, t_s))
+        )
+
+    def pose(
+        self,
+        log_time_ns: int,
+        p_ned_m: Sequence[float],
+        q_ned_frd: Sequence[float],
+        *,
+        t_s: float | None = None,
+    ) -> None:
+        """``/pose`` (foxglove.PoseInFrame in frame "ned") and ``/tf`` (ned -> base_link_frd)."""
+        p = [float(v) for v in p_ned_m]
+        q = [float(v) for v in q_ned_frd]
+        self._put((_KIND_POSE, "/pose", int(log_time_ns), (p, q, t_s)))
+
+    @property
+    def queued(self) -> int:
+        return len(self._queue)
+
+    # --- finish ------------------------------------------------------------------------------------------
+
+    def finish(self, summary: Mapping[str, Any] | None = None) -> Path:
+        """Drain, write the "summary" metadata and the MCAP summary, close. Idempotent; never raises for
+        I/O trouble (it logs it and keeps ``rec.error``)."""
+        with self._finish_lock:
+            if self._finished:
+                return self.path
+            self._finished = True
+            self._stop.set()
+            if self._thread.is_alive() and self._thread is not threading.current_thread():
+                self._thread.join()
+            try:
+                self._drain()  # anything the thread had not taken (or if it died)
+                self._report_drops()
+                record = {
+                    "messages_written": self.written,
+                    "dropped": self.dropped,
+                    "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+                    "topic_counts": dict(self._counts),
+                }
+                record.update(summary or {})
+                self._writer.flush()
+                self._writer.add_metadata("summary", _as_str_map(record))
+                self._writer.finish()
+                self._file.flush()
+                if self._fsync:
+                    os.fsync(self._file.fileno())
+            except Exception as exc:  # disk full, closed fd, ...: keep the exit path going
+                self.error = self.error or f"{self.path}: finishing the log failed: {exc}"
+                log.error("%s", self.error)
+            finally:
+                with contextlib.suppress(OSError):
+                    self._file.close()
+                _live.discard(self)
+            if self.dropped:
+                log.warning("%s: recorder dropped %d messages (queue full)", self.path, self.dropped)
+            return self.path
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.finish({"exit": "exception" if exc[0] is not None else "normal"})
+
+    # --- writer thread -----------------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        last_flush = time.monotonic()
+        try:
+            while True:
+                n = self._drain(limit=200)
+                now = time.monotonic()
+                if now - last_flush >= self._flush_interval_s:
+                    self._report_drops()
+                    self._flush()
+                    last_flush = now
+                if self._stop.is_set():
+                    return
+                if n == 0:
+                    self._stop.wait(0.005)
+                else:
+                    time.sleep(0)  # let the control loop have the GIL between batches
+        except Exception as exc:
+            self.error = f"{self.path}: writing the log failed: {exc}"
+            log.error("%s; further messages are dropped", self.error)
+            self._queue_size = 0  # every later put counts as a drop
+
+    def _flush(self) -> None:
+        self._writer.flush()  # closes the chunk in progress, writes it and its index, flushes the stream
+        if self._fsync:
+            os.fsync(self._file.fileno())
+
+    def _drain(self, limit: int | None = None) -> int:
+        n = 0
+        queue = self._queue
+        while queue and (limit is None or n < limit):
+            self._write_item(queue.popleft())
+            n += 1
+        return n
+
+    def _report_drops(self) -> None:
+        if self.dropped > self._dropped_reported:
+            new = self.dropped - self._dropped_reported
+            self._dropped_reported = self.dropped
+            text = f"recorder queue full: dropped {new} messages ({self.dropped} in total)"
+            log.warning("%s: %s", self.path, text)
+            now = time.time_ns()
+            self._write_item((_KIND_EVENT, "/events", now, ("warning", text, None)))
+
+    def _flight_time(self, log_time_ns: int, t_s: float | None) -> float:
+        if t_s is not None:
+            return float(t_s)
+        if self._time_pair is not None:
+            ns0, t0 = self._time_pair
+            return t0 + (log_time_ns - ns0) * 1e-9
+        if self._first_log_ns is None:
+            self._first_log_ns = log_time_ns
+        return (log_time_ns - self._first_log_ns) * 1e-9
+
+    def _write_item(self, item: tuple[Any, ...]) -> None:
+        kind, topic, log_time_ns, payload = item
+        if kind == _KIND_MSG:
+            msg = payload
+            t_s = msg.get("t_s")
+            if isinstance(t_s, int | float) and not isinstance(t_s, bool):
+                self._time_pair = (log_time_ns, float(t_s))
+            else:
+                msg = {"t_s": self._flight_time(log_time_ns, None), **msg}
+            self._emit(topic, log_time_ns, msg)
+        elif kind == _KIND_EVENT:
+            level, text, t_s = payload
+            self._emit(
+                topic,
+                log_time_ns,
+                {
+                    "timestamp": _stamp(log_time_ns),
+                    "level": LOG_LEVELS.get(str(level).lower(), 0),
+                    "message": text,
+                    "name": "offboard",
+                    "file": "",
+                    "line": 0,
+                    "t_s": self._flight_time(log_time_ns, t_s),
+                },
+            )
+        elif kind == _KIND_MAVLINK:
+            raw, msgid, sysid, compid, seq, name, t_s = payload
+            self._emit(
+                topic,
+                log_time_ns,
+                {
+                    "t_s": self._flight_time(log_time_ns, t_s),
+                    "msgid": int(msgid),
+                    "name": str(name),
+                    "sysid": int(sysid),
+                    "compid": int(compid),
+                    "seq": int(seq),
+                    "data_b64": base64.b64encode(raw).decode(),
+                },
+            )
+        elif kind == _KIND_POSE:
+            p, q, t_s = payload
+            t = self._flight_time(log_time_ns, t_s)
+            stamp = _stamp(log_time_ns)
+            position = {"x": p[0], "y": p[1], "z": p[2]}
+            orientation = {"x": q[1], "y": q[2], "z": q[3], "w": q[0]}  # ours is [w, x, y, z]
+            self._emit(
+                "/pose",
+                log_time_ns,
+                {
+                    "timestamp": stamp,
+                    "frame_id": WORLD_FRAME,
+                    "pose": {"position": position, "orientation": orientation},
+                    "t_s": t,
+                },
+            )
+            self._emit(
+                "/tf",
+                log_time_ns,
+                {
+                    "transforms": [
+                        {
+                            "timestamp": stamp,
+                            "parent_frame_id": WORLD_FRAME,
+                            "child_frame_id": BODY_FRAME,
+                            "translation": position,
+                            "rotation": orientation,
+                        }
+                    ],
+                    "t_s": t,
+                },
+            )
+
+    def _emit(self, topic: str, log_time_ns: int, msg: Mapping[str, Any]) -> None:
+        channel = self._channels.get(topic)
+        if channel is None:
+            log.warning(
+                "%s: topic %s is not in the topic list; logged with a generic schema", self.path, topic
+            )
+            channel = self._channel(generic_spec(topic))
+        try:
+            data = encode_json(msg)
+        except (TypeError, ValueError) as exc:
+            log.warning("%s: %s message not logged: %s", self.path, topic, exc)
+            self.dropped += 1
+            return
+        self._writer.add_message(channel, log_time_ns, data, log_time_ns, self._counts[topic] & 0xFFFFFFFF)
+        self._counts[topic] += 1
+        self.written += 1
+
+    # --- setup helpers ----------------------------------------------------------------------------------
+
+    def _channel(self, spec: TopicSpec) -> int:
+        schema_id = self._schemas.get(spec.schema_name)
+        if schema_id is None:
+            schema_id = self._writer.register_schema(
+                spec.schema_name, SchemaEncoding.JSONSchema, spec.schema_bytes()
+            )
+            self._schemas[spec.schema_name] = schema_id
+        channel_id = self._writer.register_channel(spec.topic, MessageEncoding.JSON, schema_id)
+        self._channels[spec.topic] = channel_id
+        return channel_id
+
+    def _attach(self, plan_path: Path) -> None:
+        try:
+            data = plan_path.read_bytes()
+            create_ns = plan_path.stat().st_mtime_ns
+        except OSError as exc:
+            raise LogError(f"{plan_path}: cannot read the plan to attach it: {exc.strerror or exc}") from None
+        media = "application/toml" if plan_path.suffix == ".toml" else "application/octet-stream"
+        self._writer.add_attachment(create_ns, time.time_ns(), plan_path.name, media, data)
+
+
+def host_info() -> dict[str, str]:
+    """Handy fields for the "run" metadata record."""
+    import platform
+
+    return {
+        "host": socket.gethostname(),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+    }
+
+
+# Recorders still open at interpreter exit are finished there (normal exit, unhandled exception, Ctrl-C).
+_live: weakref.WeakSet[Recorder] = weakref.WeakSet()
+
+
+@atexit.register
+def _finish_live_recorders() -> None:
+    for rec in list(_live):
+        rec.finish({"exit": "atexit"})
