@@ -1,0 +1,116 @@
+"""``offboard recover LOG``: re-write what a damaged or truncated log still holds into a new, finished
+file ``<name>.recovered.mcap`` beside it. The original is only ever opened for reading.
+
+Every readable schema, channel, message (same log/publish times, sequence and bytes), metadata record
+and attachment is copied with mcap's writer; a "recovery" metadata record says what was done.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
+from mcap.writer import CompressionType, Writer
+
+from offboard.errors import LogError
+from offboard.recording.reader import StreamState, check_log_path, stream_records
+from offboard.recording.recorder import CHUNK_SIZE_BYTES
+
+
+@dataclass(frozen=True)
+class SalvageResult:
+    source: Path
+    output: Path
+    was_finished: bool
+    error: str | None  # what ended the readable part of the source
+    messages: int
+    partial_chunk_messages: int
+    metadata: int
+    attachments: int
+    channels: int
+
+
+def recovered_path(path: Path) -> Path:
+    name = path.name[: -len(".mcap")] if path.name.endswith(".mcap") else path.name
+    return path.with_name(f"{name}.recovered.mcap")
+
+
+def salvage(path: str | Path, output: str | Path | None = None) -> SalvageResult:
+    src = check_log_path(path)
+    out = Path(output) if output is not None else recovered_path(src)
+    if out.resolve() == src.resolve():
+        raise LogError(f"{out}: refusing to overwrite the log being recovered")
+    state = StreamState()
+    schema_ids: dict[int, int] = {}
+    channel_ids: dict[int, int] = {}
+    pending_channels: dict[int, Channel] = {}
+    n_msg = n_meta = n_att = 0
+    try:
+        with open(src, "rb") as f_in, open(out, "wb") as f_out:
+            writer = Writer(f_out, chunk_size=CHUNK_SIZE_BYTES, compression=CompressionType.ZSTD)
+            writer.start(profile="", library="offboard-recover")
+            for record in stream_records(f_in, state):
+                if isinstance(record, Message):
+                    cid = channel_ids.get(record.channel_id)
+                    if cid is None and record.channel_id in pending_channels:
+                        cid = _register_channel(writer, pending_channels.pop(record.channel_id), schema_ids)
+                        channel_ids[record.channel_id] = cid
+                    if cid is None:
+                        continue  # a message whose channel record was lost: nothing can decode it
+                    writer.add_message(
+                        cid, record.log_time, record.data, record.publish_time, record.sequence
+                    )
+                    n_msg += 1
+                elif isinstance(record, Schema):
+                    if record.id not in schema_ids and record.id != 0:
+                        schema_ids[record.id] = writer.register_schema(
+                            record.name, record.encoding, record.data
+                        )
+                elif isinstance(record, Channel):
+                    if record.id not in channel_ids:
+                        # registered on first message, so channels repeated in the summary are not doubled
+                        # and empty channels are still kept (below)
+                        pending_channels.setdefault(record.id, record)
+                elif isinstance(record, Metadata):
+                    writer.add_metadata(record.name, dict(record.metadata))
+                    n_meta += 1
+                elif isinstance(record, Attachment):
+                    writer.add_attachment(
+                        record.create_time, record.log_time, record.name, record.media_type, record.data
+                    )
+                    n_att += 1
+            for old_id, channel in list(pending_channels.items()):
+                channel_ids[old_id] = _register_channel(writer, channel, schema_ids)
+            writer.add_metadata(
+                "recovery",
+                {
+                    "source": str(src),
+                    "recovered_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+                    "source_finished": "true" if state.footer and state.error is None else "false",
+                    "break": state.error or "",
+                    "messages": str(n_msg),
+                    "partial_chunk_messages": str(state.partial_chunk_messages),
+                },
+            )
+            writer.finish()
+    except OSError as exc:
+        raise LogError(f"{out}: cannot write the recovered log: {exc.strerror or exc}") from None
+    return SalvageResult(
+        source=src,
+        output=out,
+        was_finished=state.footer and state.error is None,
+        error=state.error,
+        messages=n_msg,
+        partial_chunk_messages=state.partial_chunk_messages,
+        metadata=n_meta,
+        attachments=n_att,
+        channels=len(channel_ids),
+    )
+
+
+def _register_channel(writer: Writer, channel: Channel, schema_ids: dict[int, int]) -> int:
+    return writer.register_channel(
+        channel.topic, channel.message_encoding, schema_ids.get(channel.schema_id, 0), dict(channel.metadata)
+    )
