@@ -1,0 +1,1 @@
+"""Flight review: metrics (pure), summary tables/JSON, plots, HTML report, compare, CSV export."""

@@ -1,0 +1,326 @@
+"""Flight review metrics. PURE: numpy arrays in, plain dicts of floats/ints/lists out.
+
+No file, mcap or clock access here: ``offboard.review.summary`` turns a log into these arrays. Time arrays
+are seconds (``t_s`` on the vehicle clock) unless the name says ``_ns``. Every function accepts empty input
+and then returns its fields as NaN / 0 rather than raising, so a short or truncated log still reviews.
+
+Conventions:
+- time weighting is zero-order hold: sample i stands for [t_i, t_{i+1}); the last sample stands for the
+  median sample interval (so N uniform samples at dt cover N*dt).
+- "p95" and "max" of an error are of its absolute value, per axis.
+- a violation is a maximal run of consecutive envelope samples with ``inside`` false.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+NAN = float("nan")
+
+
+def _list(x: np.ndarray) -> list[float]:
+    return [float(v) for v in np.asarray(x, dtype=float).ravel()]
+
+
+def as_matrix(x: Any, width: int) -> np.ndarray:
+    """(N, width) float array; an empty input gives shape (0, width)."""
+    a = np.asarray(x, dtype=float)
+    if a.size == 0:
+        return np.zeros((0, width))
+    return a.reshape(-1, width)
+
+
+def hold_weights(t_s: np.ndarray) -> np.ndarray:
+    """Zero-order-hold duration of each sample (see module doc). Negative steps count as zero."""
+    t = np.asarray(t_s, dtype=float)
+    if t.size == 0:
+        return np.zeros(0)
+    if t.size == 1:
+        return np.zeros(1)
+    d = np.clip(np.diff(t), 0.0, None)
+    return np.append(d, float(np.median(d)))
+
+
+def axis_stats(e: Any) -> dict[str, Any]:
+    """Per-axis RMS, p95 and max of |e| for an (N, 3) error, and the same of its norm."""
+    a = as_matrix(e, 3)
+    if len(a) == 0:
+        nan3 = [NAN] * 3
+        return {
+            "rms": nan3,
+            "p95": nan3,
+            "max": nan3,
+            "rms_norm": NAN,
+            "p95_norm": NAN,
+            "max_norm": NAN,
+            "n": 0,
+        }
+    absa = np.abs(a)
+    norm = np.linalg.norm(a, axis=1)
+    return {
+        "rms": _list(np.sqrt(np.mean(a * a, axis=0))),
+        "p95": _list(np.percentile(absa, 95, axis=0)),
+        "max": _list(np.max(absa, axis=0)),
+        "rms_norm": float(np.sqrt(np.mean(norm * norm))),
+        "p95_norm": float(np.percentile(norm, 95)),
+        "max_norm": float(np.max(norm)),
+        "n": len(a),
+    }
+
+
+def runs(mask: Any) -> list[tuple[int, int]]:
+    """Maximal runs of True as half-open index ranges [start, end)."""
+    m = np.asarray(mask, dtype=bool)
+    if m.size == 0:
+        return []
+    padded = np.concatenate([[False], m, [False]]).astype(np.int8)
+    edges = np.diff(padded)
+    starts = np.flatnonzero(edges == 1)
+    ends = np.flatnonzero(edges == -1)
+    return list(zip(starts.tolist(), ends.tolist(), strict=True))
+
+
+def envelope_stats(t_s: Any, inside: Any, margin: Any = None) -> dict[str, Any]:
+    """Time inside the prescribed-performance envelope, violations (count, longest), min margin."""
+    t = np.asarray(t_s, dtype=float)
+    ins = np.asarray(inside, dtype=bool)
+    if ins.size == 0:
+        return {
+            "time_inside_fraction": NAN,
+            "time_outside_s": 0.0,
+            "violations": 0,
+            "longest_violation_s": 0.0,
+            "longest_violation_samples": 0,
+            "first_violation_t_s": None,
+            "min_margin": NAN,
+            "samples": 0,
+        }
+    w = hold_weights(t)
+    total = float(np.sum(w))
+    outside = runs(~ins)
+    durations = [float(np.sum(w[a:b])) for a, b in outside]
+    longest = max(
+        range(len(outside)), key=lambda i: (durations[i], outside[i][1] - outside[i][0]), default=None
+    )
+    frac = float(np.sum(w[ins]) / total) if total > 0 else float(np.mean(ins))
+    m = np.asarray(margin, dtype=float) if margin is not None else np.zeros(0)
+    m = m[np.isfinite(m)]
+    return {
+        "time_inside_fraction": frac,
+        "time_outside_s": float(np.sum(w[~ins])),
+        "violations": len(outside),
+        "longest_violation_s": durations[longest] if longest is not None else 0.0,
+        "longest_violation_samples": (outside[longest][1] - outside[longest][0])
+        if longest is not None
+        else 0,
+        "first_violation_t_s": float(t[outside[0][0]]) if outside else None,
+        "min_margin": float(np.min(m)) if m.size else NAN,
+        "samples": int(ins.size),
+    }
+
+
+def vector_stats(x: Any, width: int = 3) -> dict[str, Any]:
+    """Mean, RMS and max |x| per component, plus the final value."""
+    a = as_matrix(x, width)
+    if len(a) == 0:
+        nan = [NAN] * width
+        return {"mean": nan, "rms": nan, "max_abs": nan, "final": nan, "n": 0}
+    with np.errstate(all="ignore"):
+        return {
+            "mean": _list(np.nanmean(a, axis=0)),
+            "rms": _list(np.sqrt(np.nanmean(a * a, axis=0))),
+            "max_abs": _list(np.nanmax(np.abs(a), axis=0)),
+            "final": _list(a[-1]),
+            "n": len(a),
+        }
+
+
+def critic_stats(
+    weights: Sequence[Sequence[float]], lambda_min_N: Any, clip_count: Any, saturated: Any
+) -> dict[str, Any]:
+    """Critic weight norm (initial, final, max), lambda_min(N) (min, final; NaN ignored), clips and
+    saturation."""
+    norms = np.array([float(np.linalg.norm(np.asarray(w, dtype=float))) if len(w) else NAN for w in weights])
+    lam = np.asarray(lambda_min_N, dtype=float)
+    lam_f = lam[np.isfinite(lam)]
+    clips = np.asarray(clip_count, dtype=float)
+    sat = np.asarray(saturated, dtype=bool)
+    finite_norms = norms[np.isfinite(norms)] if norms.size else norms
+    return {
+        "n": len(weights),
+        "n_weights": len(weights[-1]) if len(weights) else 0,
+        "weights_final": [float(v) for v in weights[-1]] if len(weights) else [],
+        "weight_norm_initial": float(norms[0]) if norms.size else NAN,
+        "weight_norm_final": float(norms[-1]) if norms.size else NAN,
+        "weight_norm_max": float(np.max(finite_norms)) if finite_norms.size else NAN,
+        "lambda_min_N_min": float(np.min(lam_f)) if lam_f.size else NAN,
+        "lambda_min_N_final": float(lam_f[-1]) if lam_f.size else NAN,
+        "clip_count": int(np.nanmax(clips)) if clips.size and np.isfinite(clips).any() else 0,
+        "saturated_fraction": float(np.mean(sat)) if sat.size else NAN,
+    }
+
+
+def effort_stats(t_s: Any, accel_mps2: Any, saturated: Any = None) -> dict[str, Any]:
+    """Acceleration effort of the sent setpoints: RMS per axis and of the norm, max norm, the integral of
+    |a|^2 over time (m^2/s^3), and the fraction of control steps whose setpoint was saturated."""
+    a = as_matrix(accel_mps2, 3)
+    sat = np.asarray(saturated if saturated is not None else [], dtype=bool)
+    if len(a) == 0:
+        return {
+            "rms_mps2": [NAN] * 3,
+            "rms_norm_mps2": NAN,
+            "max_norm_mps2": NAN,
+            "integral_sq_m2ps3": NAN,
+            "saturation_fraction": float(np.mean(sat)) if sat.size else NAN,
+            "n": 0,
+        }
+    w = hold_weights(np.asarray(t_s, dtype=float))
+    sq = np.sum(a * a, axis=1)
+    return {
+        "rms_mps2": _list(np.sqrt(np.mean(a * a, axis=0))),
+        "rms_norm_mps2": float(np.sqrt(np.mean(sq))),
+        "max_norm_mps2": float(np.sqrt(np.max(sq))),
+        "integral_sq_m2ps3": float(np.sum(sq * w)),
+        "saturation_fraction": float(np.mean(sat)) if sat.size else NAN,
+        "n": len(a),
+    }
+
+
+def _ms_stats(x_s: np.ndarray) -> dict[str, float]:
+    x = x_s[np.isfinite(x_s)]
+    if x.size == 0:
+        return {"p50": NAN, "p99": NAN, "max": NAN, "mean": NAN}
+    ms = x * 1e3
+    return {
+        "p50": float(np.percentile(ms, 50)),
+        "p99": float(np.percentile(ms, 99)),
+        "max": float(np.max(ms)),
+        "mean": float(np.mean(ms)),
+    }
+
+
+def loop_stats(dt_s: Any, compute_s: Any, missed: Any) -> dict[str, Any]:
+    """Control loop timing in ms (p50, p99, max, mean of dt and of compute time) and missed deadlines
+    (``missed`` per step is a count or a flag; they are summed)."""
+    dt = np.asarray(dt_s, dtype=float)
+    comp = np.asarray(compute_s, dtype=float)
+    miss = np.asarray(missed, dtype=float)
+    return {
+        "dt_ms": _ms_stats(dt),
+        "compute_ms": _ms_stats(comp),
+        "misses": int(np.nansum(miss)) if miss.size else 0,
+        "steps": int(dt.size),
+    }
+
+
+def change_timeline(t_s: Any, **columns: Sequence[Any]) -> list[dict[str, Any]]:
+    """One entry at the first sample and at every sample where any of the columns changes value."""
+    t = list(np.asarray(t_s, dtype=float))
+    names = list(columns)
+    out: list[dict[str, Any]] = []
+    prev: tuple[Any, ...] | None = None
+    for i, ti in enumerate(t):
+        cur = tuple(columns[n][i] for n in names)
+        if cur != prev:
+            out.append({"t_s": float(ti), **dict(zip(names, cur, strict=True))})
+            prev = cur
+    return out
+
+
+def topic_stats(log_time_ns: Any) -> dict[str, Any]:
+    """Count, mean rate, max gap and the number of gaps (intervals over 3x the median) of one topic."""
+    t = np.asarray(log_time_ns, dtype=np.int64)
+    n = int(t.size)
+    if n < 2:
+        return {"count": n, "rate_hz": NAN, "duration_s": 0.0, "max_gap_s": NAN, "gaps": 0}
+    d = np.diff(t).astype(float) * 1e-9
+    span = float(t[-1] - t[0]) * 1e-9
+    med = float(np.median(d))
+    return {
+        "count": n,
+        "rate_hz": (n - 1) / span if span > 0 else NAN,
+        "duration_s": span,
+        "max_gap_s": float(np.max(d)),
+        "gaps": int(np.sum(d > 3.0 * med)) if med > 0 else 0,
+    }
+
+
+def mavlink_loss(sysid: Any, compid: Any, msgid: Any, seq: Any) -> dict[str, Any]:
+    """MAVLink packet loss from sequence gaps, in arrival order.
+
+    Each sender (sysid, compid) numbers its packets 0..255 across all its messages. Between two packets of
+    one sender, ``(seq - prev - 1) mod 256`` packets were lost; a jump of more than 128 is taken as a
+    reordered or duplicated packet rather than 129+ losses. Losses cannot be attributed to a message id
+    exactly (the lost packets are gone), so each sender's losses are shared among its message ids in
+    proportion to how many of each arrived ("lost_estimate").
+    """
+    sys_a = np.asarray(sysid, dtype=np.int64)
+    comp_a = np.asarray(compid, dtype=np.int64)
+    mid_a = np.asarray(msgid, dtype=np.int64)
+    seq_a = np.asarray(seq, dtype=np.int64)
+    senders: dict[str, dict[str, Any]] = {}
+    by_msgid: dict[int, dict[str, float]] = {}
+    for s, c in sorted(set(zip(sys_a.tolist(), comp_a.tolist(), strict=True))):
+        sel = (sys_a == s) & (comp_a == c)
+        sq = seq_a[sel]
+        gaps = (np.diff(sq) - 1) % 256 if sq.size > 1 else np.zeros(0, dtype=np.int64)
+        reorder = gaps > 128
+        lost = int(np.sum(gaps[~reorder]))
+        received = int(sq.size)
+        senders[f"{s}/{c}"] = {
+            "received": received,
+            "lost": lost,
+            "loss_fraction": lost / (lost + received) if lost + received else NAN,
+            "reordered": int(np.sum(reorder)),
+        }
+        ids, counts = np.unique(mid_a[sel], return_counts=True)
+        for mid, cnt in zip(ids.tolist(), counts.tolist(), strict=True):
+            entry = by_msgid.setdefault(int(mid), {"received": 0, "lost_estimate": 0.0})
+            entry["received"] += cnt
+            entry["lost_estimate"] += lost * cnt / received
+    for entry in by_msgid.values():
+        tot = entry["received"] + entry["lost_estimate"]
+        entry["loss_fraction"] = entry["lost_estimate"] / tot if tot else NAN
+    received_total = int(seq_a.size)
+    lost_total = sum(v["lost"] for v in senders.values())
+    return {
+        "received": received_total,
+        "lost": lost_total,
+        "loss_fraction": lost_total / (lost_total + received_total) if received_total + lost_total else NAN,
+        "senders": senders,
+        "by_msgid": {str(k): v for k, v in sorted(by_msgid.items())},
+    }
+
+
+def finite_or_none(value: Any) -> Any:
+    """Recursively replace NaN/inf by None (for JSON output)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_or_none(v) for v in value]
+    if isinstance(value, np.generic):
+        return finite_or_none(value.item())
+    return value
+
+
+__all__ = [
+    "as_matrix",
+    "axis_stats",
+    "change_timeline",
+    "critic_stats",
+    "effort_stats",
+    "envelope_stats",
+    "finite_or_none",
+    "hold_weights",
+    "loop_stats",
+    "mavlink_loss",
+    "runs",
+    "topic_stats",
+    "vector_stats",
+]

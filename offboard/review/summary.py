@@ -1,0 +1,311 @@
+"""``offboard review``: a log -> the metrics (``review.metrics``) -> one JSON-able dict and text tables."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from offboard.recording.reader import FlightLog, read_log
+from offboard.recording.topics import LEVEL_NAMES
+from offboard.review import metrics as M
+
+# Topics the review decodes; everything else only gets counted (fast on long logs).
+REVIEW_TOPICS = (
+    "/control/error",
+    "/control/envelope",
+    "/control/usde",
+    "/control/critic",
+    "/setpoint",
+    "/loop/timing",
+    "/vehicle/status",
+    "/flight/phase",
+    "/events",
+    "/mavlink/in",
+)
+PLOT_TOPICS = (*REVIEW_TOPICS, "/vehicle/local_position", "/reference")
+
+
+def load(path: str | Path, plots: bool = False) -> FlightLog:
+    return read_log(path, topics=PLOT_TOPICS if plots else REVIEW_TOPICS, attachments=False)
+
+
+# --- column extraction ----------------------------------------------------------------------------------
+
+
+def times(msgs: list[dict[str, Any]]) -> np.ndarray:
+    return num(msgs, "t_s")
+
+
+def num(msgs: list[dict[str, Any]], key: str) -> np.ndarray:
+    vals = [m.get(key) for m in msgs]
+    try:
+        return np.array(vals, dtype=float)
+    except (TypeError, ValueError):
+        return np.array([float(v) if isinstance(v, int | float) else np.nan for v in vals], dtype=float)
+
+
+def vec(msgs: list[dict[str, Any]], key: str, width: int) -> np.ndarray:
+    rows = [m.get(key) for m in msgs]
+    try:
+        a = np.array(rows, dtype=float)
+        if a.shape == (len(rows), width):
+            return a
+    except (TypeError, ValueError):
+        pass
+    out = np.full((len(rows), width), np.nan)
+    for i, r in enumerate(rows):
+        if isinstance(r, list):
+            for j, v in enumerate(r[:width]):
+                if isinstance(v, int | float):
+                    out[i, j] = v
+    return out
+
+
+def flags(msgs: list[dict[str, Any]], key: str) -> np.ndarray:
+    return np.array([bool(m.get(key)) for m in msgs], dtype=bool)
+
+
+# --- the review --------------------------------------------------------------------------------------------
+
+
+def review(log: FlightLog) -> dict[str, Any]:
+    err = log.messages("/control/error")
+    env = log.messages("/control/envelope")
+    usde = log.messages("/control/usde")
+    critic = log.messages("/control/critic")
+    sp = log.messages("/setpoint")
+    timing = log.messages("/loop/timing")
+    status = log.messages("/vehicle/status")
+    phase = log.messages("/flight/phase")
+    events = log.messages("/events")
+    mav = log.messages("/mavlink/in")
+
+    pos = M.axis_stats(vec(err, "position_m", 3))
+    vel = M.axis_stats(vec(err, "velocity_mps", 3))
+    envelope = M.envelope_stats(times(env), flags(env, "inside"), num(env, "margin"))
+    crit = M.critic_stats(
+        [m.get("weights") or [] for m in critic],
+        num(critic, "lambda_min_N"),
+        num(critic, "clip_count"),
+        flags(critic, "saturated"),
+    )
+    effort = M.effort_stats(times(sp), vec(sp, "acceleration_ned_mps2", 3), flags(critic, "saturated"))
+    loop = M.loop_stats(num(timing, "dt_s"), num(timing, "compute_s"), num(timing, "missed"))
+    timeline = M.change_timeline(
+        times(status), armed=[bool(m.get("armed")) for m in status], mode=[str(m.get("mode")) for m in status]
+    )
+    phases = M.change_timeline(times(phase), phase=[str(m.get("phase")) for m in phase])
+    loss = M.mavlink_loss(num(mav, "sysid"), num(mav, "compid"), num(mav, "msgid"), num(mav, "seq"))
+    topics = {
+        name: M.topic_stats(data.log_time_ns) for name, data in sorted(log.topics.items()) if data.count
+    }
+    span = log.time_range_ns
+    flight_t = np.concatenate([times(err), times(timing)]) if err or timing else np.zeros(0)
+    flight_t = flight_t[np.isfinite(flight_t)]
+    summary_meta = log.metadata.get("summary", {})
+    result: dict[str, Any] = {
+        "path": str(log.path),
+        "status": log.status,
+        "truncation": log.error,
+        "duration_s": (span[1] - span[0]) * 1e-9 if span else 0.0,
+        "flight_time_s": float(flight_t.max() - flight_t.min()) if flight_t.size else 0.0,
+        "messages": log.message_count,
+        "dropped": int(summary_meta["dropped"]) if summary_meta.get("dropped", "").isdigit() else None,
+        "run": log.metadata.get("run", {}),
+        "rms_position_m": pos["rms"],
+        "p95_position_m": pos["p95"],
+        "max_position_m": pos["max"],
+        "rms_velocity_mps": vel["rms"],
+        "p95_velocity_mps": vel["p95"],
+        "max_velocity_mps": vel["max"],
+        "position_error": pos,
+        "velocity_error": vel,
+        "time_inside_envelope": envelope["time_inside_fraction"],
+        "envelope_violations": envelope["violations"],
+        "longest_violation_s": envelope["longest_violation_s"],
+        "envelope": envelope,
+        "usde": M.vector_stats(vec(usde, "delta_hat_mps2", 3)),
+        "critic": crit,
+        "effort": effort,
+        "saturation_fraction": effort["saturation_fraction"],
+        "loop_dt_ms": loop["dt_ms"],
+        "loop_compute_ms": loop["compute_ms"],
+        "loop_misses": loop["misses"],
+        "timeline": timeline,
+        "phases": phases,
+        "mavlink_loss": loss,
+        "topics": topics,
+        "events": [
+            {
+                "t_s": m.get("t_s"),
+                "level": LEVEL_NAMES.get(int(m.get("level", 0) or 0), "unknown"),
+                "text": m.get("message", ""),
+            }
+            for m in events
+        ],
+        "summary": summary_meta,
+    }
+    return M.finite_or_none(result)
+
+
+def to_json(result: dict[str, Any]) -> str:
+    return json.dumps(M.finite_or_none(result), indent=2, allow_nan=False)
+
+
+# --- text -----------------------------------------------------------------------------------------------
+
+
+def fmt(v: Any, digits: int = 3) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return f"{v:.{digits}g}" if abs(v) >= 1e4 or (v != 0 and abs(v) < 1e-3) else f"{v:.{digits}f}"
+    return str(v)
+
+
+def table(headers: list[str], rows: list[list[Any]]) -> str:
+    cells = [[fmt(c) for c in r] for r in rows]
+    widths = [max(len(h), *(len(r[i]) for r in cells)) if cells else len(h) for i, h in enumerate(headers)]
+    line = "  ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True))
+    out = [line, "  ".join("-" * w for w in widths)]
+    for raw, r in zip(rows, cells, strict=True):
+        out.append(
+            "  ".join(
+                c.rjust(w) if isinstance(v, int | float) and not isinstance(v, bool) else c.ljust(w)
+                for v, c, w in zip(raw, r, widths, strict=True)
+            ).rstrip()
+        )
+    return "\n".join(out)
+
+
+def render_text(r: dict[str, Any]) -> str:
+    parts: list[str] = []
+    run = r.get("run") or {}
+    head = f"{r['path']}: {r['status'].upper()}"
+    if r["status"] != "finished":
+        head += f" ({r.get('truncation')}; `offboard recover` writes a finished copy)"
+    parts.append(head)
+    parts.append(
+        f"duration {fmt(r['duration_s'])} s (flight time {fmt(r['flight_time_s'])} s), "
+        f"{r['messages']} messages, dropped by the recorder: {fmt(r['dropped'])}"
+    )
+    if run:
+        parts.append("run: " + ", ".join(f"{k}={v}" for k, v in run.items()))
+    pe, ve = r["position_error"], r["velocity_error"]
+    parts.append("\nTracking error (per axis x, y, z, and the norm)")
+    parts.append(
+        table(
+            [
+                "",
+                "rms x",
+                "rms y",
+                "rms z",
+                "p95 x",
+                "p95 y",
+                "p95 z",
+                "max x",
+                "max y",
+                "max z",
+                "rms |e|",
+                "max |e|",
+            ],
+            [
+                ["position [m]", *pe["rms"], *pe["p95"], *pe["max"], pe["rms_norm"], pe["max_norm"]],
+                ["velocity [m/s]", *ve["rms"], *ve["p95"], *ve["max"], ve["rms_norm"], ve["max_norm"]],
+            ],
+        )
+    )
+    env = r["envelope"]
+    parts.append("\nEnvelope")
+    parts.append(
+        table(
+            ["time inside", "violations", "longest [s]", "longest [samples]", "first at [s]", "min margin"],
+            [
+                [
+                    env["time_inside_fraction"],
+                    env["violations"],
+                    env["longest_violation_s"],
+                    env["longest_violation_samples"],
+                    env["first_violation_t_s"],
+                    env["min_margin"],
+                ]
+            ],
+        )
+    )
+    u, c, e = r["usde"], r["critic"], r["effort"]
+    parts.append("\nUSDE estimate [m/s^2] and acceleration setpoint [m/s^2]")
+    parts.append(
+        table(
+            ["", "x", "y", "z"],
+            [
+                ["USDE mean", *u["mean"]],
+                ["USDE rms", *u["rms"]],
+                ["USDE max |.|", *u["max_abs"]],
+                ["setpoint rms", *e["rms_mps2"]],
+            ],
+        )
+    )
+    parts.append(
+        f"effort: rms |a| {fmt(e['rms_norm_mps2'])} m/s^2, max |a| {fmt(e['max_norm_mps2'])} m/s^2, "
+        f"integral |a|^2 dt {fmt(e['integral_sq_m2ps3'])} m^2/s^3, saturated {fmt(e['saturation_fraction'])}"
+    )
+    parts.append(
+        f"critic: {c['n_weights']} weights, |W| {fmt(c['weight_norm_initial'])} -> "
+        f"{fmt(c['weight_norm_final'])} "
+        f"(max {fmt(c['weight_norm_max'])}), lambda_min(N) min {fmt(c['lambda_min_N_min'])} "
+        f"final {fmt(c['lambda_min_N_final'])}, ln clips {c['clip_count']}"
+    )
+    dt, comp = r["loop_dt_ms"], r["loop_compute_ms"]
+    parts.append("\nLoop timing [ms]")
+    parts.append(
+        table(
+            ["", "p50", "p99", "max", "mean"],
+            [
+                ["dt", dt["p50"], dt["p99"], dt["max"], dt["mean"]],
+                ["compute", comp["p50"], comp["p99"], comp["max"], comp["mean"]],
+            ],
+        )
+    )
+    parts.append(f"missed deadlines: {r['loop_misses']}")
+    if r["timeline"] or r["phases"]:
+        parts.append("\nMode and arming timeline")
+        rows = [[x["t_s"], "armed" if x["armed"] else "disarmed", x["mode"]] for x in r["timeline"]]
+        rows += [[x["t_s"], "phase", x["phase"]] for x in r["phases"]]
+        rows.sort(key=lambda row: row[0] if row[0] is not None else -1)
+        parts.append(table(["t [s]", "what", "mode / phase"], rows))
+    topics = r["topics"]
+    parts.append("\nTopics")
+    parts.append(
+        table(
+            ["topic", "count", "rate [Hz]", "max gap [s]", "gaps"],
+            [[k, v["count"], v["rate_hz"], v["max_gap_s"], v["gaps"]] for k, v in topics.items()],
+        )
+    )
+    loss = r["mavlink_loss"]
+    if loss["received"]:
+        parts.append(
+            f"\nMAVLink in: {loss['received']} received, {loss['lost']} lost "
+            f"({fmt(100 * (loss['loss_fraction'] or 0.0), 2)} %) from sequence gaps"
+        )
+        parts.append(
+            table(
+                ["msgid", "received", "lost (est.)", "loss"],
+                [
+                    [k, v["received"], v["lost_estimate"], v["loss_fraction"]]
+                    for k, v in loss["by_msgid"].items()
+                ],
+            )
+        )
+    if r["events"]:
+        parts.append("\nEvents")
+        parts.append(
+            table(["t [s]", "level", "text"], [[e["t_s"], e["level"], e["text"]] for e in r["events"]])
+        )
+    return "\n".join(parts)
