@@ -49,7 +49,9 @@ def _gains(plan: FlightPlan) -> tuple[np.ndarray, np.ndarray, str]:
 
     cfg = controller_config(plan)
     given = plan.controller.k_p_per_s is not None, plan.controller.k_v_per_s is not None
-    source = "plan" if all(given) else ("plan and controller defaults" if any(given) else "controller defaults")
+    source = "controller defaults"
+    if any(given):
+        source = "plan" if all(given) else "plan and controller defaults"
     return np.array(cfg.k_p, dtype=float), np.array(cfg.k_v, dtype=float), source
 
 

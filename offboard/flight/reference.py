@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from offboard import trajectory as tr
+import offboard.trajectory as tr
 from offboard.config import FlightPlan
 
 LEAD_IN_SPEED_MPS = 1.0
