@@ -109,8 +109,19 @@ def controller_config(plan: FlightPlan) -> Any:
         kw["k_v"] = tuple(c.k_v_per_s)
     if c.usde_k_s is not None:
         kw["usde_k_s"] = c.usde_k_s
-    reserved = {"variant", "envelopes", "k_p", "k_v", "usde_k_s", "tilt_max_rad", "hover_thrust", "thr_min",
-                "thr_max", "acc_decouple", "extra"}
+    reserved = {
+        "variant",
+        "envelopes",
+        "k_p",
+        "k_v",
+        "usde_k_s",
+        "tilt_max_rad",
+        "hover_thrust",
+        "thr_min",
+        "thr_max",
+        "acc_decouple",
+        "extra",
+    }
     for gk, gv in dict(c.gains).items():
         if gk not in names or gk in reserved:
             allowed = ", ".join(sorted(names - reserved))
@@ -123,8 +134,13 @@ def controller_config(plan: FlightPlan) -> Any:
             envs[i] = Envelope(e.l_low, e.l_up, e.th0, e.thinf, e.a_per_s)
     kw["envelopes"] = tuple(envs)
     lim = plan.limits
-    kw.update(tilt_max_rad=math.radians(lim.tilt_max_deg), hover_thrust=lim.hover_thrust, thr_min=lim.thr_min,
-              thr_max=lim.thr_max, acc_decouple=lim.acc_decouple)
+    kw.update(
+        tilt_max_rad=math.radians(lim.tilt_max_deg),
+        hover_thrust=lim.hover_thrust,
+        thr_min=lim.thr_min,
+        thr_max=lim.thr_max,
+        acc_decouple=lim.acc_decouple,
+    )
     try:
         return replace(base, **kw)
     except OffboardError as exc:
@@ -195,17 +211,27 @@ class FlightRunner:
     def _open_recorder(self) -> None:
         if self.log_path is None:
             return
+        from importlib.metadata import PackageNotFoundError, version
+
         from offboard.recording import Recorder, host_info
 
+        def ver(name: str) -> str:
+            try:
+                return version(name)
+            except PackageNotFoundError:
+                return "?"
+
+        run = {
+            "plan": self.plan.name,
+            "connection": self.connection,
+            "autopilot_version": "",
+            "variant": self.plan.controller.variant,
+            "versions": f"offboard {__version__}, pymavlink {ver('pymavlink')}, numpy {ver('numpy')}, "
+            f"mcap {ver('mcap')}",
+        }
+        run.update(host_info())
         meta = {
-            "run": {
-                "plan": self.plan.name,
-                "connection": self.connection,
-                "autopilot_version": "",
-                "variant": self.plan.controller.variant,
-                "versions": f"offboard {__version__}",
-                "host": str(host_info()) if callable(host_info) else "",
-            },
+            "run": run,
             "config": self.plan.flatten(),
         }
         self._rec = Recorder(self.log_path, meta, self.plan.source)

@@ -59,8 +59,10 @@ def print_result(result: FlightResult, json_out: bool, command: str) -> int:
     r = result
     if not json_out:
         print(f"outcome: {r.outcome} ({r.reason})")
-        print(f"duration: {r.duration_s:.1f} s, samples: {r.samples}, "
-              f"envelope violations: {r.envelope_violations}")
+        print(
+            f"duration: {r.duration_s:.1f} s, samples: {r.samples}, "
+            f"envelope violations: {r.envelope_violations}"
+        )
         print(
             "position error rms [x y z]: "
             + " ".join(f"{x:.3f}" for x in r.rms_position_m)
