@@ -8,8 +8,7 @@ import json
 import os
 import subprocess
 import sys
-import tempfile
-import time
+import threading
 from pathlib import Path
 from typing import IO, Any
 
@@ -129,35 +128,40 @@ def fly_session(
 
 
 def sim_command(remote_port: int, speed: float, disturbance: str, seed: int) -> list[str]:
-    """sim_bridge on free loopback ports: its API link binds port 0 and sends to our bound port; its GCS
-    link binds port 0 and sends to a port nobody listens on (so a QGC on 14550 is not disturbed)."""
+    """sim_bridge on free loopback ports: its API link binds port 0 on 127.0.0.1 and sends to our port
+    (PX4 SITL layout: the vehicle speaks first, we learn its address from that). No GCS link."""
     return [
         sys.executable,
         "-m",
         "sim_bridge",
+        "--bind",
+        "127.0.0.1",
+        "--remote-host",
+        "127.0.0.1",
+        "--api-port",
+        "0",
+        "--api-remote-port",
+        str(remote_port),
+        "--no-gcs",
         "--speed",
         f"{speed:g}",
         "--disturbance",
         disturbance,
         "--seed",
         str(seed),
-        "--api-port",
-        "0",
-        "--api-remote",
-        f"127.0.0.1:{remote_port}",
-        "--gcs-port",
-        "0",
-        "--gcs-remote",
-        "127.0.0.1:9",
     ]
 
 
 class SimChild:
-    """``python -m sim_bridge`` as a child process; always stopped (terminate, then kill) on exit."""
+    """``python -m sim_bridge`` as a child process; always stopped (SIGTERM, then SIGKILL) by ``stop()``."""
+
+    READY = "SIM_BRIDGE_READY "
 
     def __init__(self, argv: list[str]) -> None:
         self.argv = argv
-        self._err = tempfile.TemporaryFile(mode="w+b")  # noqa: SIM115  (closed by stop())
+        self.ready: dict[str, Any] | None = None
+        self._lines: list[str] = []
+        self._ready_evt = threading.Event()
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
@@ -165,23 +169,50 @@ class SimChild:
             self.proc = subprocess.Popen(
                 argv,
                 stdin=subprocess.DEVNULL,
-                stdout=self._err,
-                stderr=self._err,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
                 env=env,
                 start_new_session=True,
+                text=True,
+                bufsize=1,
             )
         except OSError as exc:
             raise OffboardError(
                 f"cannot start sim_bridge ({argv[0]} -m sim_bridge): {exc.strerror}"
             ) from None
+        self._reader = threading.Thread(target=self._read, name="sim-child-out", daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            line = line.rstrip("\n")
+            if line.startswith(self.READY):
+                try:
+                    self.ready = json.loads(line[len(self.READY) :])
+                except ValueError:
+                    self.ready = {}
+                self._ready_evt.set()
+            self._lines.append(line)
+            del self._lines[:-50]
+        self._ready_evt.set()
+
+    def wait_ready(self, timeout_s: float) -> None:
+        """Wait for the child's ready line; an OffboardError with its last words if it died first."""
+        self._ready_evt.wait(timeout_s)
+        why = self.failure()
+        if why is not None:
+            raise OffboardError(why)
+        if self.ready is None:
+            raise OffboardError(f"sim_bridge did not report ready within {timeout_s:g} s")
 
     def failure(self) -> str | None:
         """Why the child died, if it did."""
         code = self.proc.poll()
         if code is None:
             return None
-        self._err.seek(0)
-        lines = [ln for ln in self._err.read().decode("utf-8", "replace").splitlines() if ln.strip()]
+        self._reader.join(timeout=1.0)
+        lines = [ln for ln in self._lines if ln.strip()]
         last = lines[-1].strip() if lines else "(no output)"
         return f"sim_bridge exited with code {code}: {last}"
 
@@ -193,7 +224,9 @@ class SimChild:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(timeout=3.0)
-        self._err.close()
+        self._reader.join(timeout=1.0)
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
 
 
 def demo_session(
@@ -220,11 +253,11 @@ def demo_session(
     child = SimChild(sim_command(port, speed, disturbance, seed))
     url = f"udpin://127.0.0.1:{port}"
     try:
-        time.sleep(0.05)
-        why = child.failure()
-        if why is not None:
+        try:
+            child.wait_ready(15.0)
+        except OffboardError:
             link.close()
-            raise OffboardError(why)
+            raise
         code = run_flight(
             plan,
             link,

@@ -1,0 +1,345 @@
+"""Telemetry-in to setpoint-out latency of the offboard loop, ours next to MAVSDK's, in one run.
+
+Setup (all on loopback, real UDP): sim_bridge (child process) <-> a timestamping UDP relay <-> the client.
+The relay is the "vehicle side" clock: it stamps each LOCAL_POSITION_NED as it forwards it to the client and
+each SET_POSITION_TARGET_LOCAL_NED as it receives it back. Latency = setpoint received - position sent for
+the first setpoint that answers that position. Matching:
+- ours: the setpoint's time_boot_ms echoes the position's (what the runner sends), exact;
+- MAVSDK: the loop sends the position back as the acceleration (a = p), so the relay matches the float32
+  values exactly; MAVSDK's own 20 Hz re-sends of an old setpoint never match a newer position.
+
+Loops:
+- offboard link: MavlinkLink.wait_position -> send_accel_ned (the runner's transport path);
+- offboard link + ppc: the same with the real controller step (Contract 2) in between;
+- MAVSDK: mavsdk 4.x (cmavsdk), Telemetry.subscribe_position_velocity_ned callback -> Offboard.set_acceleration_ned.
+Rates 50, 100, 250 Hz via SET_MESSAGE_INTERVAL (MAVSDK: set_rate_position_velocity_ned).
+"Missed" = positions with a new time_boot_ms that got no answer within 50 ms.
+
+    python benchmarks/loop_latency.py [--seconds 8] [--rates 50,100,250] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import socket
+import statistics
+import struct
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mav2
+
+from offboard.flight.session import SimChild
+from offboard.transport.mavlink import MavlinkLink
+
+ANSWER_WINDOW_NS = 50_000_000
+
+
+def _f32(x: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+class Relay:
+    """Forwards datagrams sim <-> client and stamps positions out and setpoints in."""
+
+    def __init__(self) -> None:
+        self.sim_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sim_sock.bind(("127.0.0.1", 0))
+        self.cli_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.cli_sock.bind(("127.0.0.1", 0))
+        self.sim_addr: tuple[str, int] | None = None
+        self.client_port = 0
+        self._parse_in = mav2.MAVLink(None)
+        self._parse_in.robust_parsing = True
+        self._parse_out = mav2.MAVLink(None)
+        self._parse_out.robust_parsing = True
+        self.positions: list[tuple[int, int, float, float, float]] = []  # (t_ns, boot_ms, x, y, z)
+        self.setpoints: list[tuple[int, int, float, float, float]] = []
+        self.recording = False
+        self._stop = threading.Event()
+        self._threads = [
+            threading.Thread(target=self._from_sim, daemon=True),
+            threading.Thread(target=self._from_client, daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+
+    @property
+    def sim_port(self) -> int:
+        return int(self.sim_sock.getsockname()[1])
+
+    def _from_sim(self) -> None:
+        self.sim_sock.settimeout(0.2)
+        while not self._stop.is_set():
+            try:
+                data, addr = self.sim_sock.recvfrom(65535)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            self.sim_addr = addr
+            if not self.client_port:
+                continue
+            msgs = self._parse_in.parse_buffer(data) or []
+            t = time.perf_counter_ns()
+            self.cli_sock.sendto(data, ("127.0.0.1", self.client_port))
+            if self.recording:
+                for m in msgs:
+                    if m.get_msgId() == 32:
+                        self.positions.append((t, m.time_boot_ms, _f32(m.x), _f32(m.y), _f32(m.z)))
+
+    def _from_client(self) -> None:
+        self.cli_sock.settimeout(0.2)
+        while not self._stop.is_set():
+            try:
+                data, _ = self.cli_sock.recvfrom(65535)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            t = time.perf_counter_ns()
+            if self.sim_addr is not None:
+                self.sim_sock.sendto(data, self.sim_addr)
+            if self.recording:
+                for m in self._parse_out.parse_buffer(data) or []:
+                    if m.get_msgId() == 84:
+                        self.setpoints.append((t, m.time_boot_ms, m.afx, m.afy, m.afz))
+
+    def start(self, client_port: int) -> None:
+        self.client_port = client_port
+
+    def measure(self, seconds: float) -> tuple[list[Any], list[Any]]:
+        self.positions, self.setpoints = [], []
+        self.recording = True
+        time.sleep(seconds)
+        self.recording = False
+        time.sleep(0.1)
+        return list(self.positions), list(self.setpoints)
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=1.0)
+        self.sim_sock.close()
+        self.cli_sock.close()
+
+
+def analyse(positions: list[Any], setpoints: list[Any], by: str, seconds: float) -> dict[str, Any]:
+    firsts: dict[int, int] = {}
+    seen_boot: set[int] = set()
+    distinct = []
+    for t, boot, x, y, z in positions:
+        if boot in seen_boot:
+            continue
+        seen_boot.add(boot)
+        distinct.append((t, boot, x, y, z))
+    if by == "boot":
+        index = {boot: i for i, (_, boot, *_r) in enumerate(distinct)}
+        for ts, boot, *_ in setpoints:
+            i = index.get(boot)
+            if i is not None and i not in firsts:
+                firsts[i] = ts
+    else:
+        index_v = {(x, y, z): i for i, (_, _b, x, y, z) in enumerate(distinct)}
+        for ts, _b, ax, ay, az in setpoints:
+            i = index_v.get((ax, ay, az))
+            if i is not None and i not in firsts:
+                firsts[i] = ts
+    lat = []
+    missed = 0
+    for i, (t, *_r) in enumerate(distinct):
+        ts = firsts.get(i)
+        if ts is None or ts < t or ts - t > ANSWER_WINDOW_NS:
+            missed += 1
+        else:
+            lat.append((ts - t) / 1e6)
+    lat.sort()
+
+    def pct(q: float) -> float:
+        return lat[min(len(lat) - 1, int(q * len(lat)))] if lat else math.nan
+
+    return {
+        "positions": len(distinct),
+        "answered": len(lat),
+        "missed": missed,
+        "loop_hz": len(lat) / seconds,
+        "p50_ms": pct(0.50),
+        "p99_ms": pct(0.99),
+        "max_ms": lat[-1] if lat else math.nan,
+        "mean_ms": statistics.fmean(lat) if lat else math.nan,
+    }
+
+
+def run_ours(relay: Relay, rate_hz: float, seconds: float, with_controller: bool) -> dict[str, Any]:
+    link = MavlinkLink("udpin://127.0.0.1:0")
+    link.bind()
+    relay.start(link.local_port)
+    link.open(10.0)
+    link.set_message_interval(32, rate_hz)
+    ctrl = None
+    if with_controller:
+        from offboard.config import load_plan
+        from offboard.flight.runner import make_controller
+        from offboard.trajectory import Hover
+
+        plan = load_plan(Path(__file__).resolve().parents[1] / "flights" / "hover.toml")
+        ctrl = make_controller(plan)
+        hover = Hover(np.zeros(3))
+    stop = threading.Event()
+    result: dict[str, Any] = {}
+
+    def loop() -> None:
+        seq = link.snapshot().position_seq
+        first = True
+        while not stop.is_set():
+            tel = link.wait_position(seq, 0.1)
+            if tel.position_seq == seq:
+                continue
+            seq = tel.position_seq
+            p = tel.position_ned_m
+            if ctrl is not None:
+                t_s = tel.time_boot_ms * 1e-3
+                ref = hover.sample(0.0)
+                if first:
+                    ctrl.reset(t_s, p, tel.velocity_ned_mps, ref)
+                    first = False
+                a = ctrl.step(t_s, p, tel.velocity_ned_mps, ref).accel_sp_ned_mps2
+            else:
+                a = p
+            link.send_accel_ned(a, tel.time_boot_ms)
+
+    th = threading.Thread(target=loop, daemon=True)
+    th.start()
+    time.sleep(1.0)
+    pos, sps = relay.measure(seconds)
+    stop.set()
+    th.join(timeout=1.0)
+    link.close()
+    result = analyse(pos, sps, "boot", seconds)
+    return result
+
+
+def run_mavsdk(relay: Relay, rate_hz: float, seconds: float) -> dict[str, Any]:
+    import mavsdk
+    from mavsdk.plugins.offboard.offboard import AccelerationNed, Offboard
+    from mavsdk.plugins.telemetry.telemetry import Telemetry
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    m = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
+    m.add_any_connection(f"udpin://127.0.0.1:{port}")
+    relay.start(port)
+    system = m.first_autopilot(10.0)
+    if system is None:
+        raise RuntimeError("MAVSDK found no autopilot")
+    tel = Telemetry(system)
+    off = Offboard(system)
+    tel.set_rate_position_velocity_ned(rate_hz)
+
+    def on_pv(pv: Any, _ud: Any = None) -> None:
+        p = pv.position
+        off.set_acceleration_ned(AccelerationNed(p.north_m, p.east_m, p.down_m))
+
+    handle = tel.subscribe_position_velocity_ned(on_pv)
+    time.sleep(1.0)
+    pos, sps = relay.measure(seconds)
+    try:
+        tel.unsubscribe_position_velocity_ned(handle)
+    except Exception:
+        pass
+    for obj in (off, tel):
+        try:
+            obj.destroy()
+        except Exception:
+            pass
+    try:
+        m.destroy()
+    except Exception:
+        pass
+    return analyse(pos, sps, "value", seconds)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seconds", type=float, default=8.0, help="measurement time per loop and rate")
+    ap.add_argument("--rates", default="50,100,250", help="telemetry rates to measure, Hz")
+    ap.add_argument("--no-mavsdk", action="store_true")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    rates = [float(r) for r in args.rates.split(",")]
+    relay = Relay()
+    child = SimChild(
+        [
+            sys.executable,
+            "-m",
+            "sim_bridge",
+            "--bind",
+            "127.0.0.1",
+            "--remote-host",
+            "127.0.0.1",
+            "--api-port",
+            "0",
+            "--api-remote-port",
+            str(relay.sim_port),
+            "--no-gcs",
+        ]
+    )
+    rows: list[dict[str, Any]] = []
+    try:
+        child.wait_ready(15.0)
+        for rate in rates:
+            loops = [
+                ("offboard link", lambda r=rate: run_ours(relay, r, args.seconds, False)),
+                ("offboard link + ppc", lambda r=rate: run_ours(relay, r, args.seconds, True)),
+            ]
+            if not args.no_mavsdk:
+                loops.append(("mavsdk 4.x", lambda r=rate: run_mavsdk(relay, r, args.seconds)))
+            for name, fn in loops:
+                res = fn()
+                res.update(loop=name, rate_hz=rate)
+                rows.append(res)
+                print(
+                    f"{name:<20} {rate:5.0f} Hz  p50 {res['p50_ms']:6.3f} ms  p99 {res['p99_ms']:6.3f} ms  "
+                    f"max {res['max_ms']:7.3f} ms  loop {res['loop_hz']:6.1f} Hz  missed {res['missed']}"
+                    f"/{res['positions']}",
+                    file=sys.stderr,
+                    flush=True,
+                )
+    finally:
+        child.stop()
+        relay.close()
+    print()
+    print(f"{'loop':<20} {'rate':>6} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} {'loop Hz':>8} {'missed':>8}")
+    for r in rows:
+        print(
+            f"{r['loop']:<20} {r['rate_hz']:6.0f} {r['p50_ms']:8.3f} {r['p99_ms']:8.3f} {r['max_ms']:8.3f} "
+            f"{r['loop_hz']:8.1f} {r['missed']:>4}/{r['positions']:<4}"
+        )
+    print()
+    for rate in rates:
+        ours = next((r for r in rows if r["rate_hz"] == rate and r["loop"] == "offboard link"), None)
+        theirs = next((r for r in rows if r["rate_hz"] == rate and r["loop"] == "mavsdk 4.x"), None)
+        if ours and theirs and ours["p50_ms"] > 0:
+            print(
+                f"{rate:5.0f} Hz: MAVSDK / offboard latency ratio p50 {theirs['p50_ms'] / ours['p50_ms']:.2f}, "
+                f"p99 {theirs['p99_ms'] / ours['p99_ms']:.2f}"
+            )
+    if args.json:
+        print(json.dumps(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
