@@ -11,7 +11,8 @@ the first setpoint that answers that position. Matching:
 Loops:
 - offboard link: MavlinkLink.wait_position -> send_accel_ned (the runner's transport path);
 - offboard link + ppc: the same with the real controller step (Contract 2) in between;
-- MAVSDK: mavsdk 4.x (cmavsdk), Telemetry.subscribe_position_velocity_ned callback -> Offboard.set_acceleration_ned.
+- MAVSDK: mavsdk 4.x (cmavsdk): Telemetry.subscribe_position_velocity_ned callback ->
+  Offboard.set_acceleration_ned.
 Rates 50, 100, 250 Hz via SET_MESSAGE_INTERVAL (MAVSDK: set_rate_position_velocity_ned).
 "Missed" = positions with a new time_boot_ms that got no answer within 50 ms.
 
@@ -35,6 +36,8 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("MAVLINK20", "1")
+
+import contextlib
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mav2
@@ -134,6 +137,54 @@ class Relay:
         self.cli_sock.close()
 
 
+def _relay_main(conn: Any) -> None:
+    relay = Relay()
+    conn.send(relay.sim_port)
+    while True:
+        cmd, arg = conn.recv()
+        if cmd == "start":
+            relay.start(int(arg))
+            conn.send(True)
+        elif cmd == "measure":
+            conn.send(relay.measure(float(arg)))
+        else:
+            relay.close()
+            conn.send(True)
+            return
+
+
+class RelayProcess:
+    """The relay in its own process, so its stamping never competes with the client for a GIL."""
+
+    def __init__(self) -> None:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_relay_main, args=(child,), daemon=True)
+        self._proc.start()
+        self.sim_port = int(self._conn.recv())
+
+    def start(self, client_port: int) -> None:
+        self._conn.send(("start", client_port))
+        self._conn.recv()
+
+    def measure(self, seconds: float) -> tuple[list[Any], list[Any]]:
+        self._conn.send(("measure", seconds))
+        pos, sps = self._conn.recv()
+        return pos, sps
+
+    def close(self) -> None:
+        try:
+            self._conn.send(("close", None))
+            self._conn.recv()
+        except (OSError, EOFError):
+            pass
+        self._proc.join(timeout=2.0)
+        if self._proc.is_alive():
+            self._proc.terminate()
+
+
 def analyse(positions: list[Any], setpoints: list[Any], by: str, seconds: float) -> dict[str, Any]:
     firsts: dict[int, int] = {}
     seen_boot: set[int] = set()
@@ -180,7 +231,7 @@ def analyse(positions: list[Any], setpoints: list[Any], by: str, seconds: float)
     }
 
 
-def run_ours(relay: Relay, rate_hz: float, seconds: float, with_controller: bool) -> dict[str, Any]:
+def run_ours(relay: RelayProcess, rate_hz: float, seconds: float, with_controller: bool) -> dict[str, Any]:
     link = MavlinkLink("udpin://127.0.0.1:0")
     link.bind()
     relay.start(link.local_port)
@@ -229,7 +280,7 @@ def run_ours(relay: Relay, rate_hz: float, seconds: float, with_controller: bool
     return result
 
 
-def run_mavsdk(relay: Relay, rate_hz: float, seconds: float) -> dict[str, Any]:
+def run_mavsdk(relay: RelayProcess, rate_hz: float, seconds: float) -> dict[str, Any]:
     import mavsdk
     from mavsdk.plugins.offboard.offboard import AccelerationNed, Offboard
     from mavsdk.plugins.telemetry.telemetry import Telemetry
@@ -255,19 +306,13 @@ def run_mavsdk(relay: Relay, rate_hz: float, seconds: float) -> dict[str, Any]:
     handle = tel.subscribe_position_velocity_ned(on_pv)
     time.sleep(1.0)
     pos, sps = relay.measure(seconds)
-    try:
+    with contextlib.suppress(Exception):
         tel.unsubscribe_position_velocity_ned(handle)
-    except Exception:
-        pass
     for obj in (off, tel):
-        try:
+        with contextlib.suppress(Exception):
             obj.destroy()
-        except Exception:
-            pass
-    try:
+    with contextlib.suppress(Exception):
         m.destroy()
-    except Exception:
-        pass
     return analyse(pos, sps, "value", seconds)
 
 
@@ -279,7 +324,7 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     rates = [float(r) for r in args.rates.split(",")]
-    relay = Relay()
+    relay = RelayProcess()
     child = SimChild(
         [
             sys.executable,
@@ -332,10 +377,9 @@ def main() -> int:
         ours = next((r for r in rows if r["rate_hz"] == rate and r["loop"] == "offboard link"), None)
         theirs = next((r for r in rows if r["rate_hz"] == rate and r["loop"] == "mavsdk 4.x"), None)
         if ours and theirs and ours["p50_ms"] > 0:
-            print(
-                f"{rate:5.0f} Hz: MAVSDK / offboard latency ratio p50 {theirs['p50_ms'] / ours['p50_ms']:.2f}, "
-                f"p99 {theirs['p99_ms'] / ours['p99_ms']:.2f}"
-            )
+            r50 = theirs["p50_ms"] / ours["p50_ms"]
+            r99 = theirs["p99_ms"] / ours["p99_ms"]
+            print(f"{rate:5.0f} Hz: MAVSDK / offboard latency ratio p50 {r50:.2f}, p99 {r99:.2f}")
     if args.json:
         print(json.dumps(rows))
     return 0

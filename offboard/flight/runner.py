@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import math
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -200,7 +201,8 @@ class FlightRunner:
     # --- recording helpers -----------------------------------------------------------------------------
 
     def _event(self, level: str, text: str, t_s: float | None = None) -> None:
-        log.log({"debug": 10, "info": 20, "warning": 30, "error": 40, "fatal": 50}[level], "%s", text)
+        # For people running with -v; the CLI prints the outcome itself, so nothing here goes above INFO.
+        log.log(10 if level == "debug" else 20, "%s: %s", level, text)
         if self._rec is not None:
             self._rec.event(time.time_ns(), level, text, t_s=t_s)
 
@@ -248,6 +250,16 @@ class FlightRunner:
     # --- run -----------------------------------------------------------------------------------------------
 
     def run(self) -> FlightResult:
+        # Threads hand the GIL over within 0.2 ms instead of 5 ms: the recorder's writer thread must never
+        # hold the control loop up for a whole switch interval.
+        old_switch = sys.getswitchinterval()
+        sys.setswitchinterval(2e-4)
+        try:
+            return self._run()
+        finally:
+            sys.setswitchinterval(old_switch)
+
+    def _run(self) -> FlightResult:
         t_wall0 = time.monotonic()
         self._stats: dict[str, Any] = {"err": [], "viol": 0, "first_t": None, "last_t": None, "missed": 0}
         reason = ""
@@ -362,6 +374,7 @@ class FlightRunner:
         out: Any = None
         inside = True
         last_progress = 0.0
+        recorded: tuple[Any, Any] | None = None
         p = np.zeros(3)
         v = np.zeros(3)
 
@@ -384,21 +397,10 @@ class FlightRunner:
                 )
             if new:
                 last_seq = tel.position_seq
+                recorded = None
                 t_s = vclock.update_ms(tel.time_boot_ms)
                 p = tel.position_ned_m
                 v = tel.velocity_ned_mps
-                self._write(
-                    "/vehicle/local_position",
-                    {
-                        "t_s": t_s,
-                        "time_boot_ms": tel.time_boot_ms,
-                        "position_ned_m": _v(p),
-                        "velocity_ned_mps": _v(v),
-                    },
-                )
-                self._write("/vehicle/attitude", {"t_s": t_s, "q_ned_frd": _v(tel.q_ned_frd)})
-                if self._rec is not None:
-                    self._rec.pose(time.time_ns(), _v(p), _v(tel.q_ned_frd), t_s=t_s)
                 if self._stats["first_t"] is None:
                     self._stats["first_t"] = t_s
                 self._stats["last_t"] = t_s
@@ -463,7 +465,7 @@ class FlightRunner:
                     out = controller.step(t_s, p, v, ref)
                     accel = np.asarray(out.accel_sp_ned_mps2, dtype=float)
                     inside = bool(out.inside)
-                    self._record_control(t_s, ref, out, d.phase)
+                    recorded = (ref, out)
                 else:
                     accel = np.zeros(3)
                     inside = True
@@ -473,7 +475,12 @@ class FlightRunner:
                     )
                     accel = np.zeros(3)
                 link.send_accel_ned(accel, tel.time_boot_ms)
+                t_out = time.monotonic()
                 last_accel = accel
+                # Recording only after the setpoint is out: the loop latency never includes the log.
+                if recorded is not None:
+                    self._record_control(t_s, recorded[0], recorded[1], d.phase)
+                    recorded = None
                 self._write(
                     "/setpoint",
                     {
@@ -490,7 +497,7 @@ class FlightRunner:
                 last_t = t_s
                 self._write(
                     "/loop/timing",
-                    {"t_s": t_s, "dt_s": dt, "compute_s": time.monotonic() - t_in, "missed": missed},
+                    {"t_s": t_s, "dt_s": dt, "compute_s": t_out - t_in, "missed": missed},
                 )
             elif d.stream and not new and t_s is not None:
                 link.send_accel_ned(last_accel, tel.time_boot_ms)  # telemetry stalled: re-send
@@ -503,6 +510,8 @@ class FlightRunner:
                         "acceleration_ned_mps2": _v(last_accel),
                     },
                 )
+            if new and t_s is not None:
+                self._record_telemetry(tel, t_s)
             if self.progress is not None and now - last_progress > 0.2:
                 last_progress = now
                 e = float(np.linalg.norm(out.e_p_m)) if (out is not None and d.control) else math.nan
@@ -528,6 +537,22 @@ class FlightRunner:
         self._write("/flight/phase", {"t_s": t_s if t_s is not None else 0.0, "phase": phase.value})
         level = "error" if phase is Phase.ABORTED else "info"
         self._event(level, f"phase {phase.value}" + (f": {reason}" if reason else ""), t_s)
+
+    def _record_telemetry(self, tel: Any, t_s: float) -> None:
+        if self._rec is None:
+            return
+        p, q = _v(tel.position_ned_m), _v(tel.q_ned_frd)
+        self._write(
+            "/vehicle/local_position",
+            {
+                "t_s": t_s,
+                "time_boot_ms": tel.time_boot_ms,
+                "position_ned_m": p,
+                "velocity_ned_mps": _v(tel.velocity_ned_mps),
+            },
+        )
+        self._write("/vehicle/attitude", {"t_s": t_s, "q_ned_frd": q})
+        self._rec.pose(time.time_ns(), p, q, t_s=t_s)
 
     def _record_control(self, t_s: float, ref: Any, out: Any, phase: Phase) -> None:
         st = self._stats

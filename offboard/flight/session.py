@@ -187,9 +187,11 @@ class SimChild:
         assert self.proc.stdout is not None
         for line in self.proc.stdout:
             line = line.rstrip("\n")
-            if line.startswith(self.READY):
-                try:
-                    self.ready = json.loads(line[len(self.READY) :])
+            at = line.find(self.READY)
+            if at >= 0:
+                try:  # raw_decode: a log line from another thread may follow on the same line
+                    ready, _ = json.JSONDecoder().raw_decode(line[at + len(self.READY) :])
+                    self.ready = ready if isinstance(ready, dict) else {}
                 except ValueError:
                     self.ready = {}
                 self._ready_evt.set()

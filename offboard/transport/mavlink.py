@@ -104,6 +104,7 @@ class MavlinkLink:
         self._pending: dict[int, _Pending] = {}
         self._texts: deque[tuple[float, int, str]] = deque(maxlen=64)
         self._stop = threading.Event()
+        self._hb_wake = threading.Event()
         self._threads: list[threading.Thread] = []
         self._executor: ThreadPoolExecutor | None = None
         self._last_pos_boot_ms: int | None = None
@@ -162,6 +163,7 @@ class MavlinkLink:
 
     def close(self) -> None:
         self._stop.set()
+        self._hb_wake.set()
         for t in self._threads:
             t.join(timeout=1.0)
         if self._executor is not None:
@@ -198,12 +200,16 @@ class MavlinkLink:
                         return
                     time.sleep(0.01)
                 continue
-            self._handle(msg)
+            if self._handle(msg):
+                # A new position woke the control loop: hand it the GIL now rather than after the
+                # interpreter's switch interval (5 ms), which would otherwise dominate the loop latency.
+                time.sleep(0)
 
-    def _handle(self, msg: Any) -> None:
+    def _handle(self, msg: Any) -> bool:
+        """Update the snapshot from one message; True when it was a new LOCAL_POSITION_NED."""
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
-            return
+            return False
         now = time.monotonic()
         self.messages_in += 1
         hook = self.raw_hook
@@ -227,6 +233,7 @@ class MavlinkLink:
                 if compid == 1 and msg.autopilot == MAV_AUTOPILOT_PX4 and sysid != 0:
                     if tel.heartbeat_count == 0:
                         self._target = (sysid, compid)
+                        self._hb_wake.set()  # answer at once: the vehicle latches its first peer
                     if sysid == self._target[0]:
                         self._tel = replace(
                             tel,
@@ -240,12 +247,12 @@ class MavlinkLink:
                             heartbeat_mono_s=now,
                         )
                         self._cond.notify_all()
-                return
+                return False
             if sysid != self._target[0] or tel.heartbeat_count == 0:
-                return
+                return False
             if mtype == "LOCAL_POSITION_NED":
                 if self._last_pos_boot_ms == msg.time_boot_ms:
-                    return  # a duplicate, not new telemetry
+                    return False  # a duplicate, not new telemetry
                 self._last_pos_boot_ms = msg.time_boot_ms
                 self._tel = replace(
                     tel,
@@ -256,6 +263,7 @@ class MavlinkLink:
                     position_mono_s=now,
                 )
                 self._cond.notify_all()
+                return True
             elif mtype == "ATTITUDE_QUATERNION":
                 self._tel = replace(tel, q_ned_frd=np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float))
             elif mtype == "EXTENDED_SYS_STATE":
@@ -282,6 +290,7 @@ class MavlinkLink:
                         th(msg.severity, text)
                     except Exception:
                         log.exception("text hook failed")
+        return False
 
     # --- telemetry ---------------------------------------------------------------------------------------
 
@@ -328,7 +337,8 @@ class MavlinkLink:
                         MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE
                     )
                 )
-            self._stop.wait(1.0)
+            self._hb_wake.wait(1.0)
+            self._hb_wake.clear()
 
     def send_accel_ned(self, accel_ned_mps2: np.ndarray, time_boot_ms: int) -> None:
         a = accel_ned_mps2

@@ -1,0 +1,243 @@
+"""Loopback integration: sim_bridge as a child process over real UDP on ephemeral ports, at a raised
+speed, flown by the real runner (MAVLink link, machine, ppc controller, recorder). Plus the failsafes:
+stale telemetry (sim stopped), the vehicle leaving OFFBOARD (a second client commands Hold), a refused
+command, no vehicle, and Ctrl-C."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("sim_bridge.server", reason="sim_bridge's MAVLink server has not landed")
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil
+
+from offboard.config import FlightPlan, load_plan
+from offboard.flight.runner import FlightResult, FlightRunner
+from offboard.flight.session import SimChild, sim_command
+from offboard.recording.reader import read_log
+from offboard.transport.mavlink import MavlinkLink
+
+ROOT = Path(__file__).resolve().parents[2]
+FLIGHTS = ROOT / "flights"
+SPEED = 2.0
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(120)]
+
+
+def _short(plan: FlightPlan, duration_s: float | None = None, **failsafe: Any) -> FlightPlan:
+    p = dataclasses.replace(plan.plan, takeoff_duration_s=3.0, settle_s=0.5,
+                            duration_s=duration_s if duration_s is not None else plan.plan.duration_s)
+    fs = dataclasses.replace(plan.failsafe, **failsafe)
+    return dataclasses.replace(plan, plan=p, failsafe=fs)
+
+
+class Vehicle:
+    """sim_bridge child + our link bound first on an ephemeral port (the sim sends to it)."""
+
+    def __init__(self, speed: float = SPEED, disturbance: str = "none") -> None:
+        self.link = MavlinkLink("udpin://127.0.0.1:0")
+        self.link.bind()
+        self.child = SimChild(sim_command(self.link.local_port, speed, disturbance, 1))
+        self.child.wait_ready(20.0)
+        assert self.child.ready is not None
+        self.api_port = int(self.child.ready["api_port"])
+        self.speed = speed
+
+    def other_client(self) -> Any:
+        """A second pymavlink client talking to the vehicle's API port (a pilot's GCS, say). Our link speaks
+        first, so the vehicle latches us as its partner (PX4 replies only to the first peer)."""
+        self.link.open(10.0)
+        time.sleep(0.3)  # our first HEARTBEAT (sent on the vehicle's first) has gone out
+        return mavutil.mavlink_connection(f"udpout:127.0.0.1:{self.api_port}", source_system=250,
+                                          source_component=190)
+
+    def close(self) -> None:
+        self.child.stop()
+        self.link.close()
+
+
+@pytest.fixture
+def vehicle() -> Any:
+    v = Vehicle()
+    yield v
+    v.close()
+
+
+def _run(plan: FlightPlan, v: Vehicle, log: Path | None = None, hook: Any = None) -> tuple[FlightRunner,
+                                                                                         FlightResult]:
+    runner = FlightRunner(plan, v.link, log_path=log, speed=v.speed, connection=v.link.url)
+    if hook is not None:
+        hook(runner)
+    return runner, runner.run()
+
+
+FLOWN = [("hover", 3.0), ("figure8", None), ("paper_example2", None)]
+
+
+@pytest.mark.parametrize(("name", "duration_s"), FLOWN)
+def test_loopback_flight_lands_disarmed_with_zero_violations(vehicle: Vehicle, tmp_path: Path, name: str,
+                                                             duration_s: float | None) -> None:
+    plan = _short(load_plan(FLIGHTS / f"{name}.toml"), duration_s)
+    log = tmp_path / f"{name}.mcap"
+    _, res = _run(plan, vehicle, log)
+    assert res.outcome == "completed", res.reason
+    assert res.envelope_violations == 0, res.to_json_dict()
+    assert res.samples > 0
+    tel = vehicle.link.snapshot()  # the link is closed, its last snapshot stays
+    assert not tel.armed and tel.landed_state == 1
+    fl = read_log(log)
+    assert fl.finished and fl.metadata["summary"]["outcome"] == "completed"
+    assert fl.count("/mavlink/in") > 0 and fl.count("/mavlink/out") > 0
+    outs = fl.messages("/mavlink/out")
+    assert any(m["name"] == "SET_POSITION_TARGET_LOCAL_NED" for m in outs)
+
+
+def test_stale_telemetry_stops_the_controller_and_aborts(vehicle: Vehicle) -> None:
+    plan = _short(load_plan(FLIGHTS / "hover.toml"), 30.0, command_retries=0)
+    orig = vehicle.link.wait_position
+    stopped = []
+
+    def wait(after_seq: int, timeout_s: float) -> Any:
+        tel = orig(after_seq, timeout_s)
+        if not stopped and tel.armed and tel.position_ned_m[2] < -1.0:
+            os.kill(vehicle.child.proc.pid, signal.SIGSTOP)  # the vehicle (link) goes silent mid-air
+            stopped.append(time.monotonic())
+        return tel
+
+    vehicle.link.wait_position = wait  # type: ignore[method-assign]
+    try:
+        _, res = _run(plan, vehicle)
+    finally:
+        if stopped:
+            os.kill(vehicle.child.proc.pid, signal.SIGCONT)
+    assert stopped, "never got airborne"
+    assert res.outcome == "aborted"
+    assert res.reason.startswith("telemetry stale: no LOCAL_POSITION_NED"), res.reason
+
+
+def test_vehicle_leaving_offboard_is_not_fought(vehicle: Vehicle) -> None:
+    plan = _short(load_plan(FLIGHTS / "hover.toml"), 30.0)
+    pilot = vehicle.other_client()
+    orig = vehicle.link.wait_position
+    done: list[bool] = []
+
+    def wait(after_seq: int, timeout_s: float) -> Any:
+        tel = orig(after_seq, timeout_s)
+        if not done and tel.armed and tel.position_ned_m[2] < -1.0:
+            # the pilot switches to Hold (DO_SET_MODE 1, 4, 3) from another ground station
+            pilot.mav.command_long_send(1, 1, 176, 0, 1 | 128, 4, 3, 0, 0, 0, 0)
+            done.append(True)
+        return tel
+
+    vehicle.link.wait_position = wait  # type: ignore[method-assign]
+    _, res = _run(plan, vehicle)
+    assert done
+    assert res.outcome == "aborted"
+    assert res.reason == "vehicle left OFFBOARD (now AUTO.LOITER): stopped commanding", res.reason
+    # We stopped streaming and sent no mode change: the vehicle stays in Hold, still armed in the air.
+    hb = pilot.recv_match(type="HEARTBEAT", blocking=True, timeout=5.0)
+    deadline = time.monotonic() + 3.0
+    while hb is not None and time.monotonic() < deadline:
+        hb = pilot.recv_match(type="HEARTBEAT", blocking=True, timeout=2.0)
+        if hb is not None and hb.get_srcComponent() == 1:
+            break
+    pilot.close()
+
+
+def test_refused_command_aborts_with_the_vehicles_reason(vehicle: Vehicle) -> None:
+    plan = _short(load_plan(FLIGHTS / "hover.toml"), 3.0)
+    pilot = vehicle.other_client()
+    pilot.mav.command_long_send(1, 1, 185, 0, 1, 0, 0, 0, 0, 0, 0)  # flight termination: arming is refused
+    time.sleep(0.3)
+    _, res = _run(plan, vehicle)
+    pilot.close()
+    assert res.outcome == "aborted"
+    assert res.reason.startswith("arm refused: TEMPORARILY_REJECTED"), res.reason
+    assert "Arming denied" in res.reason
+
+
+def _free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = int(s.getsockname()[1])
+    s.close()
+    return port
+
+
+def _offboard(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run([sys.executable, "-m", "offboard", *args], capture_output=True, text=True,
+                          timeout=timeout, env=env, cwd=ROOT)
+
+
+def test_no_vehicle_is_a_one_line_error_naming_the_url(tmp_path: Path) -> None:
+    plan = tmp_path / "p.toml"
+    plan.write_text((FLIGHTS / "hover.toml").read_text().replace(
+        "[failsafe]\n", "[failsafe]\nconnect_timeout_s = 1.0\n"))
+    url = f"udpin://127.0.0.1:{_free_udp_port()}"
+    r = _offboard("fly", str(plan), "--connect", url, "--no-log", "--json")
+    assert r.returncode != 0
+    err = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(err) == 1 and url in err[0] and "heartbeat" in err[0], r.stderr
+    assert "Traceback" not in r.stderr
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["outcome"] == "aborted" and url in summary["reason"]
+
+
+def test_bad_url_and_bad_plan_are_one_line_errors(tmp_path: Path) -> None:
+    r = _offboard("fly", str(FLIGHTS / "hover.toml"), "--connect", "udpin://nowhere")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "udpin://nowhere" in r.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[trajectory]\nkind = \"hover\"\n[plan]\nduration_s = 1\n[controller]\nrate_hz = 999\n")
+    r = _offboard("check", str(bad))
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert f"{bad}: [controller] rate_hz: must be in [1, 250] Hz" in r.stderr
+
+
+def test_demo_json_and_ctrl_c_lands_then_exits_non_zero(tmp_path: Path) -> None:
+    log = tmp_path / "demo.mcap"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-m", "offboard", "demo", str(FLIGHTS / "hover.toml"), "--speed",
+                             str(SPEED), "--disturbance", "none", "--log", str(log), "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    try:
+        deadline = time.monotonic() + 60.0
+        phases: list[str] = []
+        while time.monotonic() < deadline and "track" not in phases:
+            time.sleep(0.3)
+            if log.exists():
+                try:
+                    msgs = read_log(log, topics=["/flight/phase"]).messages("/flight/phase")
+                    phases = [m["phase"] for m in msgs]
+                except Exception:
+                    phases = []
+        assert "track" in phases, phases
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["outcome"] == "aborted"
+    assert summary["reason"] == "interrupted: landed and disarmed"
+    assert summary["log"] == str(log)
+    fl = read_log(log)
+    assert fl.finished
+    phases = [m["phase"] for m in fl.messages("/flight/phase")]
+    assert phases[-3:] == ["land", "wait_disarm", "aborted"]
+    status = fl.messages("/vehicle/status")
+    assert status[-1]["armed"] is False
+    assert math.isfinite(summary["duration_s"])
