@@ -144,6 +144,11 @@ class PositionControllerConfig:
     critic_ups: float = 5.0  # Upsilon
     weight_max: float = 20.0  # box |W_i| <= weight_max (square terms >= 0)
     learn_dt_max_s: float = 0.1  # longer gaps are not learnt from
+    funnel_rate: float = 0.0  # ppc: funnel on the virtual-velocity error e_s, 1/s (0: off)
+    funnel_inf: float = 0.3  # its final half-width, m/s
+    funnel_pad: float = 0.5  # its initial half-width beyond |e_s(0)|, m/s
+    max_decay_per_sample: float = 0.5  # feedback decays an error by at most exp(-this) per sample
+    nominal_dt_s: float = 0.02  # sample period assumed on the first step after reset (50 Hz)
     # paper-literal variant (eq. (20), (35)-(42) with e = [e_p, e_v])
     paper_ups: float = 2.0
     paper_ell: float = 5.0
@@ -305,6 +310,11 @@ class AxisParams(NamedTuple):
     known_chain: bool  # f_a = 0 exactly (quadrotor: p' = v)
     b: float  # coupling B
     learn_dt_max_s: float
+    fun_a: float = 0.0  # internal funnel on e_s (ppc): rate 1/s, 0 disables
+    fun_inf: float = 0.1  # its final half-width
+    fun_pad: float = 0.5  # its initial half-width beyond |e_s(0)|
+    gdt_max: float = 0.5  # sampled feedback: at most a decay of exp(-gdt_max) per sample
+    dt_nominal: float = 0.02  # sample period assumed when dt <= 0 (first step after reset)
 
 
 class AxisState(NamedTuple):
@@ -320,6 +330,7 @@ class AxisState(NamedTuple):
     s: Vec3
     w: Vec3
     clips: int
+    fun0: float = math.nan  # initial half-width of the e_s funnel (set on the first step)
 
 
 def axis_reset(xa: float, xb: float) -> AxisState:
@@ -348,6 +359,7 @@ class AxisPre(NamedTuple):
     cmd: float
     cmdf: float
     clips: int
+    fun0: float
 
 
 def _beta(e: float, th_l: float, th_u: float) -> tuple[float, int]:
@@ -360,6 +372,19 @@ def _beta(e: float, th_l: float, th_u: float) -> tuple[float, int]:
         e, c = d - th_l, 1
     grad = e / (th_u * (th_u - e)) + e / (th_l * (th_l + e))
     return grad / (1.0 / (th_u * th_u) + 1.0 / (th_l * th_l)), c
+
+
+def _exact_rate(rate: float, e: float, dt: float, gdt_max: float) -> float:
+    """Sampled form of the feedback e' = rate = -G e (G = -rate/e >= 0, the secant gain of the linear plus
+    barrier terms): the rate that makes e decay by exactly exp(-G dt) over a held step. Equal to ``rate``
+    for G dt << 1, capped at a decay of exp(-gdt_max) per sample, so high barrier gains near a bound
+    cannot make the sampled loop overshoot or chatter."""
+    if e == 0.0:
+        return rate
+    gdt = -rate / e * dt
+    if gdt < 1e-6:
+        return rate
+    return -(1.0 - math.exp(-min(gdt, gdt_max))) / dt * e
 
 
 def _barrier(e: float, th_l: float, th_u: float) -> tuple[float, int]:
@@ -396,6 +421,7 @@ def axis_pre(
     e_b = xb - xbd
     clips = st.clips
     k = p.k_usde
+    h = dt if dt > 0.0 else p.dt_nominal  # the hold the feedback is designed for (first step: nominal)
     # 1. USDE, eq. (7)-(9), exact discretisation (usde.py: first-order hold on x, zero-order hold on g u)
     if dt > 0.0:
         phi = math.exp(-dt / k)
@@ -423,6 +449,9 @@ def axis_pre(
         beta, c = _beta(e_a, tl_a, tu_a)
         r_a -= p.c_a * beta
         clips += c
+        if c:  # outside the envelope: the barrier is infinite; take the fastest allowed decay
+            r_a = -p.gdt_max / h * e_a
+    r_a = _exact_rate(r_a, e_a, h, p.gdt_max)
     cmd = (xad_dot - fa_hat + r_a) / p.b - xbd
     if p.rho >= 0.0:
         w = p.rho * (tu_b + tl_b)
@@ -442,10 +471,24 @@ def axis_pre(
     # 3. level 2, eq. (20)
     e_s = e_b - cmd
     r_b = -p.k_b * e_s
+    fun0 = st.fun0
     if p.c_b > 0.0:
-        beta, c = _beta(e_s, cmd + tl_b, tu_b - cmd)
+        # barrier on the e_b envelope re-centred on cmd, intersected (fun_a > 0) with a funnel
+        # |e_s| < rho_s(t) = (rho_s0 - rho_inf) exp(-fun_a t) + rho_inf, the standard PPC treatment of the
+        # virtual-control error: it supplies the gain the shrinking envelopes need, only when needed.
+        tl2, tu2 = cmd + tl_b, tu_b - cmd
+        if p.fun_a > 0.0:
+            if fun0 != fun0:
+                fun0 = max(abs(e_s) + p.fun_pad, p.fun_inf)
+            rho_s = (fun0 - p.fun_inf) * math.exp(-p.fun_a * te) + p.fun_inf
+            tl2 = rho_s if rho_s < tl2 else tl2
+            tu2 = rho_s if rho_s < tu2 else tu2
+        beta, c = _beta(e_s, tl2, tu2)
         r_b -= p.c_b * beta
         clips += c
+        if c:
+            r_b = -p.gdt_max / h * e_s
+    r_b = _exact_rate(r_b, e_s, h, p.gdt_max)
     u_d = (xb_ref_dot - dh_b + r_b) / g_b
     # 4. optimal term, eq. (35)
     u_star = axis_policy(e_a, e_s, st.w, g_b, p.r)
@@ -468,6 +511,7 @@ def axis_pre(
         cmd,
         cmdf,
         clips,
+        fun0,
     )
 
 
@@ -498,9 +542,9 @@ def axis_post(
         phi = axis_phi(e_a, e_s, pre.de_a, de_s)  # eq. (36)
         n, s, w = axis_weight_step(n, s, w, phi, psi, dt, p.ell, p.ups, p.w_lo, p.w_hi)
     if dt > 0.0 or st.cmdf != st.cmdf:
-        new = AxisState(xa, xb, pre.xaf, pre.xbf, pre.uf, gu, pre.cmd, pre.cmdf, n, s, w, clips)
+        new = AxisState(xa, xb, pre.xaf, pre.xbf, pre.uf, gu, pre.cmd, pre.cmdf, n, s, w, clips, pre.fun0)
     else:  # hold: keep the sample the filters describe
-        new = st._replace(gu=gu, n=n, s=s, w=w, clips=clips, cmd=pre.cmd, cmdf=pre.cmdf)
+        new = st._replace(gu=gu, n=n, s=s, w=w, clips=clips, cmd=pre.cmd, cmdf=pre.cmdf, fun0=pre.fun0)
     return new, psi
 
 
@@ -527,6 +571,11 @@ def axis_params_from(cfg: PositionControllerConfig, axis: int, ppc: bool) -> Axi
         known_chain=True,
         b=1.0,
         learn_dt_max_s=cfg.learn_dt_max_s,
+        fun_a=cfg.funnel_rate if ppc else 0.0,
+        fun_inf=cfg.funnel_inf,
+        fun_pad=cfg.funnel_pad,
+        gdt_max=cfg.max_decay_per_sample,
+        dt_nominal=cfg.nominal_dt_s,
     )
 
 
