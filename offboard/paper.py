@@ -69,6 +69,8 @@ FUNNEL_PAD = 0.01
 EX2_GDT_MAX = 3.0
 EX2_RHO = 0.005
 EX1_FUNNEL_INF = 0.2
+EX1_FUNNEL_RATE = 10.0
+EX1_GDT_MAX = 0.3
 
 
 @dataclass
@@ -150,10 +152,10 @@ def ex1_chain_params(variant: str) -> AxisParams:
         known_chain=False,
         b=1.0,
         learn_dt_max_s=0.1,
-        fun_a=FUNNEL_RATE if ppc else 0.0,
+        fun_a=EX1_FUNNEL_RATE if ppc else 0.0,
         fun_inf=EX1_FUNNEL_INF,
-        fun_pad=FUNNEL_PAD,
-        gdt_max=0.5,
+        fun_pad=0.5,
+        gdt_max=EX1_GDT_MAX,
         dt_nominal=DT_S,
     )
 
