@@ -333,6 +333,9 @@ class AxisState(NamedTuple):
     fun0: float = math.nan  # initial half-width of the e_s funnel (set on the first step)
 
 
+_new_tuple = tuple.__new__  # builds a NamedTuple from a plain tuple without its Python-level __new__
+
+
 def axis_reset(xa: float, xb: float) -> AxisState:
     """Filter state at reset: xf = x, uf = 0 (paper-notes 2.8), critic W0 = 0, N(0) = S(0) = 0."""
     return AxisState(xa, xb, xa, xb, 0.0, 0.0, math.nan, math.nan, ZERO_SYM3, ZERO_VEC3, ZERO_VEC3, 0)
@@ -492,26 +495,29 @@ def axis_pre(
     u_d = (xb_ref_dot - dh_b + r_b) / g_b
     # 4. optimal term, eq. (35)
     u_star = axis_policy(e_a, e_s, st.w, g_b, p.r)
-    return AxisPre(
-        e_a,
-        e_b,
-        e_s,
-        de_a,
-        xb_ref_dot,
-        dh_b,
-        u_d,
-        u_star,
-        -tl_a,
-        tu_a,
-        -tl_b,
-        tu_b,
-        xaf,
-        xbf,
-        uf,
-        cmd,
-        cmdf,
-        clips,
-        fun0,
+    return _new_tuple(  # AxisPre(...) without the slow NamedTuple __new__ (hot path)
+        AxisPre,
+        (
+            e_a,
+            e_b,
+            e_s,
+            de_a,
+            xb_ref_dot,
+            dh_b,
+            u_d,
+            u_star,
+            -tl_a,
+            tu_a,
+            -tl_b,
+            tu_b,
+            xaf,
+            xbf,
+            uf,
+            cmd,
+            cmdf,
+            clips,
+            fun0,
+        ),
     )
 
 
@@ -542,7 +548,9 @@ def axis_post(
         phi = axis_phi(e_a, e_s, pre.de_a, de_s)  # eq. (36)
         n, s, w = axis_weight_step(n, s, w, phi, psi, dt, p.ell, p.ups, p.w_lo, p.w_hi)
     if dt > 0.0 or st.cmdf != st.cmdf:
-        new = AxisState(xa, xb, pre.xaf, pre.xbf, pre.uf, gu, pre.cmd, pre.cmdf, n, s, w, clips, pre.fun0)
+        new = _new_tuple(
+            AxisState, (xa, xb, pre.xaf, pre.xbf, pre.uf, gu, pre.cmd, pre.cmdf, n, s, w, clips, pre.fun0)
+        )
     else:  # hold: keep the sample the filters describe
         new = st._replace(gu=gu, n=n, s=s, w=w, clips=clips, cmd=pre.cmd, cmdf=pre.cmdf, fun0=pre.fun0)
     return new, psi
@@ -697,7 +705,8 @@ def _chain_output(
             if mi < m:
                 m = mi
     lam = min(sym3_lambda_min(states[0].n), sym3_lambda_min(states[1].n), sym3_lambda_min(states[2].n))
-    return StepOutput(
+    out = object.__new__(StepOutput)  # the frozen dataclass's __init__ costs ~5 us; fill its __dict__
+    out.__dict__.update(
         accel_sp_ned_mps2=buf[0:3],
         accel_raw_ned_mps2=buf[3:6],
         u_d_mps2=buf[6:9],
@@ -715,3 +724,4 @@ def _chain_output(
         clip_count=states[0].clips + states[1].clips + states[2].clips,
         cost_rate=cost,
     )
+    return out

@@ -88,6 +88,9 @@ def axis_weight_step(
     return (n00, n01, n02, n11, n12, n22), (s0, s1, s2), (w0, w1, w2)
 
 
+_TWO_PI_3 = 2.0 * math.pi / 3.0
+
+
 def sym3_lambda_min(n: Sym3) -> float:
     """Smallest eigenvalue of a symmetric 3x3 matrix (closed form, trigonometric method)."""
     a, b, c, d, e, f = n  # [[a b c] [b d e] [c e f]]
@@ -95,17 +98,16 @@ def sym3_lambda_min(n: Sym3) -> float:
     q = (a + d + f) / 3.0
     if p1 <= 1e-300:
         return min(a, d, f)
-    p2 = (a - q) ** 2 + (d - q) ** 2 + (f - q) ** 2 + 2.0 * p1
-    p = math.sqrt(p2 / 6.0)
-    if p == 0.0:
+    aq, dq, fq = a - q, d - q, f - q
+    p2 = aq * aq + dq * dq + fq * fq + 2.0 * p1
+    if p2 <= 0.0:
         return q
-    # B = (A - q I) / p ; r = det(B) / 2
-    ba, bd, bf = (a - q) / p, (d - q) / p, (f - q) / p
-    bb, bc, be = b / p, c / p, e / p
-    det = ba * (bd * bf - be * be) - bb * (bb * bf - be * bc) + bc * (bb * be - bd * bc)
-    r = min(max(det / 2.0, -1.0), 1.0)
-    phi = math.acos(r) / 3.0
-    return q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    p = math.sqrt(p2 / 6.0)
+    # r = det((A - q I) / p) / 2
+    det = aq * (dq * fq - e * e) - b * (b * fq - e * c) + c * (b * e - dq * c)
+    r = det / (2.0 * p * p * p)
+    r = -1.0 if r < -1.0 else (1.0 if r > 1.0 else r)
+    return q + 2.0 * p * math.cos(math.acos(r) / 3.0 + _TWO_PI_3)
 
 
 # --- general quadratic basis (numpy; the paper variant) ------------------------------------------------

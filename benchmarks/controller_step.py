@@ -1,0 +1,101 @@
+"""Median microseconds per controller step, each variant against a minimal PD step, in one run.
+
+    python benchmarks/controller_step.py [--steps N]
+
+Quadrotor case: each Contract 2 controller flies its own point mass at 50 Hz with a constant disturbance,
+following a circle (so the critic learns and nothing is trivially zero). Only the step call is timed.
+Target from issue 2: the ppc step at most 3x the minimal PD step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from offboard.control import PositionControllerConfig, make_position_controller
+from offboard.trajectory import Circle, RefSample
+
+KP = np.array([1.0, 1.0, 1.0])
+KD = np.array([2.5, 2.5, 2.5])
+
+
+def pd_step(p: np.ndarray, v: np.ndarray, ref: RefSample) -> np.ndarray:
+    """The minimal PD position controller: a = a_d + Kp (p_d - p) + Kd (v_d - v)."""
+    return ref.a_ned_mps2 + KP * (ref.p_ned_m - p) + KD * (ref.v_ned_mps - v)
+
+
+DIST = np.array([0.3, -0.2, 0.4])  # constant unknown disturbance, m/s^2
+TRAJ = Circle([0, 0, -2], 2.0, 10.0, laps=100, ramp_s=2.0)
+
+
+def _fly(step, steps: int) -> list[int]:
+    """Closed loop on a point mass p'' = a + DIST at 50 Hz; returns the ns of every timed step call."""
+    p, v, t = np.array([2.0, 0.0, -2.0]), np.zeros(3), 0.0
+    clock = time.perf_counter_ns
+    samples = []
+    for _ in range(steps):
+        ref = TRAJ.sample(t)
+        s = clock()
+        a = step(t, p, v, ref)
+        samples.append(clock() - s)
+        v = v + 0.02 * (a + DIST)
+        p = p + 0.02 * v
+        t += 0.02
+    return samples
+
+
+def _time_variant(variant: str, steps: int, repeats: int) -> tuple[float, float]:
+    """(best median us per step, fraction of saturated steps)."""
+    best, sat = [], 0.0
+    for _ in range(repeats):
+        ctl = make_position_controller(PositionControllerConfig(variant=variant))
+        ctl.reset(0.0, np.array([2.0, 0.0, -2.0]), np.zeros(3), TRAJ.sample(0.0))
+        n_sat = [0]
+
+        def step(t, p, v, ref, ctl=ctl, n_sat=n_sat):
+            out = ctl.step(t, p, v, ref)
+            n_sat[0] += out.saturated
+            return out.accel_sp_ned_mps2
+
+        samples = _fly(step, steps)
+        best.append(statistics.median(samples) / 1000.0)
+        sat = n_sat[0] / steps
+    return min(best), sat
+
+
+def _time_pd(steps: int, repeats: int) -> float:
+    return min(
+        statistics.median(_fly(lambda t, p, v, ref: pd_step(p, v, ref), steps)) / 1000.0
+        for _ in range(repeats)
+    )
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    rows = []
+    pd_us = _time_pd(args.steps, args.repeats)
+    for variant in ("ppc", "wppc", "paper", "pid"):
+        rows.append((variant, *_time_variant(variant, args.steps, args.repeats)))
+    pd_us = min(pd_us, _time_pd(args.steps, args.repeats))  # again after the variants (same conditions)
+    print(f"controller step, quadrotor case, {args.steps} steps, median of each run, best of {args.repeats}")
+    print(f"{'variant':<10}{'us/step':>10}{'x PD':>8}{'saturated':>11}")
+    print(f"{'PD (min)':<10}{pd_us:>10.2f}{1.0:>8.2f}{'-':>11}")
+    for variant, us, sat in rows:
+        print(f"{variant:<10}{us:>10.2f}{us / pd_us:>8.2f}{sat:>10.0%}")
+    ppc = rows[0][1]
+    print(f"target ppc <= 3x PD: {'met' if ppc <= 3 * pd_us else 'NOT met'} ({ppc / pd_us:.2f}x)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
