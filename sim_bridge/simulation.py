@@ -5,8 +5,10 @@ The MAVLink server (``server.py``) wraps exactly this object and so does the con
 
 Loop structure per physics step (``physics_hz``, default 1 kHz), zero-order hold between loops:
 
-* every ``1/sensor_rate_hz``: a new estimate (true position/velocity ``delay_s`` ago + white noise), then
-  the commander and position controller (PX4 runs mc_pos_control on each vehicle_local_position);
+* every ``1/sensor_rate_hz`` (250 Hz): a new estimate (true position/velocity ``estimator_delay_s`` ago
+  + white noise);
+* every ``1/position_hz`` (100 Hz): commander, land detector and position controller on the latest
+  estimate;
 * every ``1/attitude_hz`` (250 Hz): attitude controller;
 * every ``1/rate_hz`` (500 Hz): rate controller + mixer -> motor commands;
 * the plant integrates one step with the current motor commands and disturbance.
@@ -49,7 +51,8 @@ class SimConfig:
     position_noise_m: float = 0.01  # estimator output noise (1 sigma, white per sample)
     velocity_noise_mps: float = 0.02
     estimator_delay_s: float = 0.01  # estimator output lag
-    sensor_rate_hz: float = 100.0  # estimator output rate (= position-control rate)
+    sensor_rate_hz: float = 250.0  # estimator output rate (LOCAL_POSITION_NED can stream up to this)
+    position_hz: float = 100.0  # commander + position control rate (mc_pos_control)
     seed: int = 0
     physics_hz: float = 1000.0
     attitude_hz: float = 250.0
@@ -59,7 +62,7 @@ class SimConfig:
     speed_factor: float = 1.0  # scales COM_OF_LOSS_T / COM_DL_LOSS_T like PX4_SIM_SPEED_FACTOR
 
     def __post_init__(self) -> None:
-        for name in ("physics_hz", "attitude_hz", "rate_hz", "sensor_rate_hz", "speed_factor"):
+        for name in ("physics_hz", "attitude_hz", "rate_hz", "sensor_rate_hz", "position_hz", "speed_factor"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
                 raise ValueError(f"SimConfig.{name} must be a finite number > 0, got {value!r}")
@@ -123,9 +126,10 @@ class Simulation:
         self.physics_hz = float(cfg.physics_hz)
         self.dt_s = 1.0 / self.physics_hz
         self._n_est = max(1, round(self.physics_hz / cfg.sensor_rate_hz))
+        self._n_pos = max(1, round(self.physics_hz / cfg.position_hz))
         self._n_att = max(1, round(self.physics_hz / cfg.attitude_hz))
         self._n_rate = max(1, round(self.physics_hz / cfg.rate_hz))
-        self._dt_est = self._n_est * self.dt_s
+        self._dt_pos = self._n_pos * self.dt_s
         self._dt_rate = self._n_rate * self.dt_s
         self._delay_steps = round(cfg.estimator_delay_s * self.physics_hz)
         self._pending: deque[tuple[float, float, float, float, float, float]] = deque()
@@ -190,8 +194,9 @@ class Simulation:
             else:
                 est = Estimate(self.time_s, *truth, True)
             self._est = est
+        if i % self._n_pos == 0:
             q = (plant.qw, plant.qx, plant.qy, plant.qz)
-            apl.position_step(self.time_s, self._dt_est, est, q, plant.on_ground)
+            apl.position_step(self.time_s, self._dt_pos, self._est, q, plant.on_ground)
             self._collect_texts()
         if i % self._n_att == 0:
             apl.attitude_step((plant.qw, plant.qx, plant.qy, plant.qz))

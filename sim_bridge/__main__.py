@@ -1,0 +1,210 @@
+"""`sim-bridge` entry point: a software quadrotor that MAVLink clients cannot tell from PX4 SITL."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+
+from sim_bridge import __version__
+from sim_bridge.params import AIRFRAMES, SPEC_BY_NAME, HomeConfig
+from sim_bridge.server import ServerConfig, SimServer
+from sim_bridge.simulation import SimConfig, Simulation
+from sim_bridge.wind import DISTURBANCE_NAMES, parse_disturbance
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"port {value} outside 0..65535")
+    return value
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (value > 0.0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
+def _nonneg(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (value >= 0.0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return value
+
+
+def _vec3(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected N,E,D numbers, got {text!r}") from None
+    if len(values) != 3 or not all(abs(v) < float("inf") for v in values):
+        raise argparse.ArgumentTypeError(f"expected three finite numbers N,E,D, got {text!r}")
+    return values[0], values[1], values[2]
+
+
+def _home(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    try:
+        lat, lon, alt = (float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LAT,LON,ALT, got {text!r}") from None
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and abs(alt) < 1e5):
+        raise argparse.ArgumentTypeError(f"home out of range: {text!r}")
+    return lat, lon, alt
+
+
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    name = name.strip().upper()
+    if name not in SPEC_BY_NAME:
+        raise argparse.ArgumentTypeError(f"unknown PX4 parameter {name!r} (this stand-in uses: "
+                                         f"{', '.join(sorted(SPEC_BY_NAME))})")
+    try:
+        return name, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"parameter {name}: not a number: {value!r}") from None
+
+
+def _disturbance(text: str) -> tuple[str, ...]:
+    try:
+        return parse_disturbance(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="sim-bridge",
+        description="A software quadrotor (6-DOF plant + PX4 1.16 stand-in autopilot) on MAVLink/UDP, "
+        "laid out like PX4 SITL: point MAVSDK at udpin://0.0.0.0:14540, QGroundControl at UDP 14550, "
+        "pymavlink at udpin:0.0.0.0:14540.",
+    )
+    p.add_argument("--version", action="version", version=f"sim-bridge {__version__}")
+    net = p.add_argument_group("ports and addresses (0 = pick a free port; the chosen one is printed)")
+    net.add_argument("--bind", default="0.0.0.0", metavar="HOST",
+                     help="local address to bind (default 0.0.0.0)")
+    net.add_argument("--remote-host", default="127.0.0.1", metavar="HOST",
+                     help="where to send before a peer is latched (default 127.0.0.1)")
+    net.add_argument("--api-port", type=_port, default=14580, metavar="PORT",
+                     help="API/offboard link local port (PX4: 14580)")
+    net.add_argument("--api-remote-port", type=_port, default=14540, metavar="PORT",
+                     help="API link initial destination port (PX4: 14540; MAVSDK/pymavlink listen here)")
+    net.add_argument("--gcs-port", type=_port, default=18570, metavar="PORT",
+                     help="GCS link local port (PX4: 18570)")
+    net.add_argument("--gcs-remote-port", type=_port, default=14550, metavar="PORT",
+                     help="GCS link initial destination port (PX4: 14550; QGroundControl listens here)")
+    net.add_argument("--no-gcs", action="store_true", help="do not open the GCS link")
+    net.add_argument("--sysid", type=int, default=1, choices=range(1, 251), metavar="ID",
+                     help="MAVLink system id (PX4 MAV_SYS_ID, default 1)")
+    sim = p.add_argument_group("simulation")
+    sim.add_argument("--speed", type=_positive, default=1.0, metavar="X",
+                     help="simulated seconds per wall-clock second (default 1); like PX4_SIM_SPEED_FACTOR "
+                     "it also scales COM_OF_LOSS_T and COM_DL_LOSS_T")
+    sim.add_argument("--airframe", choices=sorted(AIRFRAMES), default="quad_x_2kg",
+                     help="airframe (default quad_x_2kg: 2 kg, x500 geometry, hover thrust 0.5)")
+    sim.add_argument("--physics-hz", type=_positive, default=1000.0, metavar="HZ",
+                     help="physics rate, >= 500 (default 1000)")
+    sim.add_argument("--home", type=_home, default=None, metavar="LAT,LON,ALT",
+                     help="home position in degrees and metres AMSL "
+                     "(default PX4 SITL's 47.397742,8.545594,488)")
+    sim.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
+                     help="set a PX4 parameter at boot (repeatable), e.g. COM_OBL_RC_ACT=4")
+    env = p.add_argument_group("disturbances and sensors")
+    env.add_argument("--disturbance", type=_disturbance, default=(), metavar="KIND",
+                     help=f"one of {', '.join(DISTURBANCE_NAMES)}, or a combination like wind+gusts "
+                     "(paper = the acceleration disturbance d_v(t) of the paper's Example 2)")
+    env.add_argument("--wind", type=_vec3, default=(0.0, 0.0, 0.0), metavar="N,E,D",
+                     help="constant wind in m/s, NED (implies --disturbance wind)")
+    env.add_argument("--gust-sigma", type=_nonneg, default=1.0, metavar="MPS",
+                     help="horizontal gust standard deviation in m/s (with gusts; default 1.0)")
+    env.add_argument("--paper-scale", type=float, default=1.0, metavar="K",
+                     help="multiplier on the paper's d_v(t) (with paper; default 1)")
+    env.add_argument("--position-noise", type=_nonneg, default=0.01, metavar="M",
+                     help="estimator position noise, 1 sigma in m (default 0.01)")
+    env.add_argument("--velocity-noise", type=_nonneg, default=0.02, metavar="MPS",
+                     help="estimator velocity noise, 1 sigma in m/s (default 0.02)")
+    env.add_argument("--estimator-delay", type=_nonneg, default=0.01, metavar="S",
+                     help="estimator output delay in s (default 0.01)")
+    env.add_argument("--no-noise", action="store_true", help="no estimator noise and no delay")
+    env.add_argument("--seed", type=int, default=0, help="random seed for noise and gusts (default 0)")
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logging on stderr")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    disturbance = tuple(args.disturbance)
+    if any(abs(c) > 0.0 for c in args.wind) and "wind" not in disturbance:
+        disturbance = (*disturbance, "wind")
+    home = HomeConfig() if args.home is None else HomeConfig(lat_deg=args.home[0], lon_deg=args.home[1],
+                                                             alt_amsl_m=args.home[2])
+    try:
+        cfg = SimConfig(
+            airframe=args.airframe, disturbance=disturbance, wind_ned_mps=args.wind,
+            gust_sigma_mps=args.gust_sigma, paper_scale=args.paper_scale,
+            position_noise_m=0.0 if args.no_noise else args.position_noise,
+            velocity_noise_mps=0.0 if args.no_noise else args.velocity_noise,
+            estimator_delay_s=0.0 if args.no_noise else args.estimator_delay,
+            seed=args.seed, physics_hz=args.physics_hz, params=dict(args.param), home=home,
+            speed_factor=args.speed)
+        sim = Simulation(cfg)
+    except ValueError as exc:
+        print(f"sim-bridge: {exc}", file=sys.stderr)
+        return 2
+    server = SimServer(sim, ServerConfig(
+        bind_host=args.bind, remote_host=args.remote_host, api_port=args.api_port,
+        api_remote_port=args.api_remote_port, gcs_port=None if args.no_gcs else args.gcs_port,
+        gcs_remote_port=args.gcs_remote_port, speed=args.speed, sysid=args.sysid))
+    server.sim.params._values["MAV_SYS_ID"] = float(args.sysid)
+    stop = threading.Event()
+
+    def _on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+    try:
+        server.start()
+    except OSError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    info = server.describe()
+    print(f"sim-bridge {__version__}: {sim.airframe.name}, "
+          f"speed x{args.speed:g}, disturbance {'+'.join(disturbance) or 'none'}, seed {args.seed}")
+    print(f"  API link: listening on {info['api_listen']}, sending to {info['api_remote']} "
+          f"(MAVSDK: udpin://0.0.0.0:{args.api_remote_port})")
+    if "gcs_port" in info:
+        print(f"  GCS link: listening on {info['gcs_listen']}, sending to {info['gcs_remote']} "
+              f"(QGroundControl: UDP {args.gcs_remote_port})")
+    print("SIM_BRIDGE_READY " + json.dumps(info, sort_keys=True), flush=True)
+    try:
+        while not stop.wait(0.5):
+            pass
+    finally:
+        server.stop()
+    print("sim-bridge: stopped", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

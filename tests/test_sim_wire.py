@@ -1,0 +1,363 @@
+"""sim_bridge's MAVLink behaviour with raw pymavlink over real UDP loopback (ephemeral ports)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from pymavlink.dialects.v20 import development as mavlink
+
+from sim_bridge.server import ServerConfig, SimServer
+from sim_bridge.simulation import SimConfig, Simulation
+
+ROOT = Path(__file__).resolve().parents[1]
+NAN = math.nan
+HOLD, OFFBOARD = 50593792, 393216
+
+
+class Client:
+    """A pymavlink GCS (245/190) on its own UDP socket: the sim's remote port points here."""
+
+    def __init__(self, sysid: int = 245, compid: int = 190) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.port = self.sock.getsockname()[1]
+        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.server: tuple[str, int] | None = None
+        self.raw: list[bytes] = []
+
+    def send(self, msg: Any) -> None:
+        assert self.server is not None
+        self.sock.sendto(msg.pack(self.mav), self.server)
+
+    def send_raw(self, data: bytes) -> None:
+        assert self.server is not None
+        self.sock.sendto(data, self.server)
+
+    def recv_until(self, pred: Callable[[Any], bool], timeout_s: float = 3.0) -> Any:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for msg in self.poll():
+                if pred(msg):
+                    return msg
+        return None
+
+    def poll(self) -> list[Any]:
+        try:
+            data, _ = self.sock.recvfrom(65535)
+        except TimeoutError:
+            return []
+        self.raw.append(data)
+        return [m for m in (self.parser.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+
+    def collect(self, seconds: float) -> list[Any]:
+        out: list[Any] = []
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            out.extend(self.poll())
+        return out
+
+    def command(self, command: int, *params: float, target: tuple[int, int] = (1, 1),
+                timeout_s: float = 2.0) -> Any:
+        p = list(params) + [NAN] * (7 - len(params))
+        self.send(self.mav.command_long_encode(target[0], target[1], command, 0, *p))
+        return self.recv_until(lambda m: m.get_type() == "COMMAND_ACK" and m.command == command, timeout_s)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+@pytest.fixture
+def bridge() -> Iterator[tuple[SimServer, Client]]:
+    client = Client()
+    sim = Simulation(SimConfig.ideal())
+    server = SimServer(sim, ServerConfig(bind_host="127.0.0.1", api_port=0, api_remote_port=client.port,
+                                         gcs_port=None, speed=2.0))
+    server.start()
+    client.server = ("127.0.0.1", server.api_port)
+    try:
+        yield server, client
+    finally:
+        server.stop()
+        client.close()
+
+
+def _is(name: str) -> Callable[[Any], bool]:
+    return lambda m: m.get_type() == name
+
+
+def test_streams_start_at_once_with_px4_heartbeat(bridge: tuple[SimServer, Client]) -> None:
+    server, client = bridge
+    hb = client.recv_until(_is("HEARTBEAT"))  # we never sent anything: it streams to the remote port
+    assert hb is not None
+    assert (hb.type, hb.autopilot, hb.base_mode, hb.custom_mode, hb.system_status, hb.mavlink_version) == (
+        2, 12, 29, HOLD, 3, 3)
+    assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
+    assert all(raw[0] == 0xFD for raw in client.raw)  # MAVLink 2 from the first packet
+    assert server.api_port > 0 and server.ports == {"api": server.api_port}
+
+
+def test_default_onboard_stream_rates(bridge: tuple[SimServer, Client]) -> None:
+    _, client = bridge
+    msgs = client.collect(1.5)
+    by_type: dict[str, list[Any]] = {}
+    for m in msgs:
+        by_type.setdefault(m.get_type(), []).append(m)
+    for name in ("SYS_STATUS", "GPS_RAW_INT", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
+                 "GLOBAL_POSITION_INT", "EXTENDED_SYS_STATE", "HOME_POSITION", "ALTITUDE", "BATTERY_STATUS",
+                 "HIGHRES_IMU", "ODOMETRY", "VFR_HUD", "TIMESYNC"):
+        assert name in by_type, f"{name} not streamed"
+
+    def rate(name: str) -> float:
+        ts = [m.time_boot_ms for m in by_type[name]]
+        return (len(ts) - 1) / ((ts[-1] - ts[0]) / 1000.0)
+
+    assert rate("ATTITUDE") == pytest.approx(100.0, rel=0.1)  # in simulated time
+    assert rate("LOCAL_POSITION_NED") == pytest.approx(30.0, rel=0.15)
+    assert rate("GLOBAL_POSITION_INT") == pytest.approx(50.0, rel=0.1)
+    sys_status = by_type["SYS_STATUS"][-1]
+    assert sys_status.onboard_control_sensors_health & 268435456  # PREARM_CHECK: armable
+    assert sys_status.onboard_control_sensors_present & 32  # GPS
+    assert by_type["EXTENDED_SYS_STATE"][-1].landed_state == 1
+    assert by_type["TIMESYNC"][-1].tc1 == 0  # a request from the vehicle
+
+
+def test_set_message_interval_up_to_250_hz(bridge: tuple[SimServer, Client]) -> None:
+    _, client = bridge
+    client.recv_until(_is("HEARTBEAT"))
+    ack = client.command(511, 32, 4000)  # LOCAL_POSITION_NED every 4 ms
+    assert ack is not None and ack.result == 0
+    assert (ack.target_system, ack.target_component) == (245, 190)
+    lpn = [m for m in client.collect(1.0) if m.get_type() == "LOCAL_POSITION_NED"]
+    ts = [m.time_boot_ms for m in lpn[5:]]
+    assert len(ts) > 100
+    assert (len(ts) - 1) / ((ts[-1] - ts[0]) / 1000.0) == pytest.approx(250.0, rel=0.05)
+    assert client.command(511, 30, -1).result == 0  # ATTITUDE off
+    client.collect(0.2)
+    assert not [m for m in client.collect(0.5) if m.get_type() == "ATTITUDE"]
+    assert client.command(511, 30, 0).result == 0  # back to default
+    assert client.recv_until(_is("ATTITUDE"), 1.0) is not None
+    assert client.command(511, 9999, 1000).result == 4  # unknown message: FAILED
+
+
+def test_request_message_and_capabilities(bridge: tuple[SimServer, Client]) -> None:
+    _, client = bridge
+    client.recv_until(_is("HEARTBEAT"))
+    client.send(client.mav.command_long_encode(1, 1, 512, 0, 148, NAN, NAN, NAN, NAN, NAN, NAN))
+    got = client.recv_until(lambda m: m.get_type() in ("AUTOPILOT_VERSION", "COMMAND_ACK"))
+    assert got is not None and got.get_type() == "AUTOPILOT_VERSION"  # the message first, then the ACK
+    assert got.capabilities == 0xE8FF & ~32
+    assert got.flight_sw_version >> 24 == 1 and (got.flight_sw_version >> 16) & 0xFF == 16
+    ack = client.recv_until(_is("COMMAND_ACK"))
+    assert ack.command == 512 and ack.result == 0
+    ack = client.command(512, 242)
+    assert ack.result == 0
+    assert client.command(512, 7777).result == 2  # unknown: DENIED
+    # legacy REQUEST_AUTOPILOT_CAPABILITIES, accepted even at target_system 0
+    client.send(client.mav.command_long_encode(0, 0, 520, 0, 1, 0, 0, 0, 0, 0, 0))
+    assert client.recv_until(_is("AUTOPILOT_VERSION")) is not None
+
+
+def test_command_routing_and_acks(bridge: tuple[SimServer, Client]) -> None:
+    _, client = bridge
+    client.recv_until(_is("HEARTBEAT"))
+    assert client.command(400, 1, target=(0, 0), timeout_s=0.6) is None  # broadcast: dropped (<= 1.16)
+    assert client.command(400, 1, target=(2, 1), timeout_s=0.4) is None  # another system
+    assert client.command(400, 1, target=(1, 77), timeout_s=0.4) is None  # another component
+    assert client.command(31010).result == 3  # unknown command: UNSUPPORTED
+    # arming in OFFBOARD without a setpoint stream
+    assert client.command(176, 1, 6, 0).result == 0
+    hb = client.recv_until(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == OFFBOARD)
+    assert hb is not None and hb.base_mode == 1 and hb.system_status == 0
+    ack = client.command(400, 1, target=(1, 0))
+    assert ack.result == 1
+    text = client.recv_until(_is("STATUSTEXT"))
+    assert text is not None and "Arming denied" in text.text
+    # with a stream, it arms
+    client.send(client.mav.set_position_target_local_ned_encode(0, 1, 1, 1, 3135, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                                                                0, 0))
+    assert client.command(400, 1).result == 0
+    hb = client.recv_until(lambda m: m.get_type() == "HEARTBEAT" and m.base_mode & 128)
+    assert hb is not None and hb.base_mode == 145 and hb.system_status == 4
+    # COMMAND_INT is routed the same way
+    client.send(client.mav.command_int_encode(1, 1, 0, 400, 0, 0, 0, NAN, NAN, NAN, 0, 0, NAN))
+    ack = client.recv_until(_is("COMMAND_ACK"))
+    assert ack.command == 400 and ack.result == 0  # disarm on the ground
+    # SET_MODE (msg 11) answers as DO_SET_MODE
+    client.send(client.mav.set_mode_encode(1, 1, HOLD))
+    ack = client.recv_until(_is("COMMAND_ACK"))
+    assert ack.command == 176 and ack.result == 0
+    assert client.recv_until(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == HOLD) is not None
+
+
+def test_parameters_list_read_set_take_effect(bridge: tuple[SimServer, Client]) -> None:
+    server, client = bridge
+    client.recv_until(_is("HEARTBEAT"))
+    client.send(client.mav.param_request_list_encode(1, 1))
+    values = {}
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline:
+        for m in client.poll():
+            if m.get_type() == "PARAM_VALUE":
+                values[m.param_id] = m
+        if values and len(values) == next(iter(values.values())).param_count:
+            break
+    assert "COM_OF_LOSS_T" in values and "MPC_THR_HOVER" in values
+    assert len(values) == values["COM_OF_LOSS_T"].param_count
+    assert values["COM_OF_LOSS_T"].param_value == pytest.approx(2.0)  # scaled by --speed 2
+    # integers travel byte-wise, as PX4 sends them
+    pv = values["COM_OBL_RC_ACT"]
+    assert pv.param_type == 6 and struct.unpack("<i", struct.pack("<f", pv.param_value))[0] == 0
+    client.send(client.mav.param_set_encode(1, 1, b"MPC_THR_HOVER", 0.55, 9))
+    pv = client.recv_until(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MPC_THR_HOVER")
+    assert pv.param_value == pytest.approx(0.55)
+    assert server.sim.autopilot.params["MPC_THR_HOVER"] == pytest.approx(0.55)
+    as_float = struct.unpack("<f", struct.pack("<i", 4))[0]
+    client.send(client.mav.param_set_encode(1, 1, b"COM_OBL_RC_ACT", as_float, 6))
+    pv = client.recv_until(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OBL_RC_ACT")
+    assert struct.unpack("<i", struct.pack("<f", pv.param_value))[0] == 4
+    assert server.sim.params["COM_OBL_RC_ACT"] == 4.0
+    client.send(client.mav.param_request_read_encode(1, 1, b"MPC_THR_HOVER", -1))
+    pv = client.recv_until(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MPC_THR_HOVER")
+    assert pv.param_value == pytest.approx(0.55)
+
+
+def test_timesync_and_ping_answered(bridge: tuple[SimServer, Client]) -> None:
+    _, client = bridge
+    client.recv_until(_is("HEARTBEAT"))
+    client.send(client.mav.timesync_encode(0, 123456789))
+    reply = client.recv_until(lambda m: m.get_type() == "TIMESYNC" and m.ts1 == 123456789)
+    assert reply is not None and reply.tc1 > 0
+    client.send(client.mav.ping_encode(42, 7, 0, 0))
+    pong = client.recv_until(lambda m: m.get_type() == "PING" and m.seq == 7)
+    assert pong is not None and (pong.target_system, pong.target_component) == (245, 190)
+
+
+def test_bad_input_never_hurts(bridge: tuple[SimServer, Client]) -> None:
+    server, client = bridge
+    client.recv_until(_is("HEARTBEAT"))
+    good = client.mav.command_long_encode(1, 1, 400, 0, 1, NAN, NAN, NAN, NAN, NAN, NAN).pack(client.mav)
+    bad_crc = bytearray(good)
+    bad_crc[-1] ^= 0xFF
+    unknown = bytearray(good)
+    unknown[7:10] = (60000).to_bytes(3, "little")  # msgid nobody knows
+    for junk in (os.urandom(300), b"\xfd", good[:12], bytes(bad_crc), bytes(unknown), b"", b"\xfe\x09" * 40):
+        client.send_raw(junk)
+    client.send(client.mav.set_position_target_local_ned_encode(
+        0, 1, 1, 1, 0, math.inf, NAN, -math.inf, NAN, math.inf, NAN, math.inf, 1e38, NAN, math.inf, NAN))
+    time.sleep(0.2)
+    assert not server.sim.armed  # the bad-CRC copy of the arm command did nothing
+    ack = client.command(176, 1, 4, 3)  # the vehicle still answers
+    assert ack is not None and ack.result == 0
+    assert client.recv_until(_is("HEARTBEAT")) is not None
+    assert server.links["api"].bad_count > 0
+
+
+def test_latches_the_first_peer() -> None:
+    first, second = Client(), Client()
+    sim = Simulation(SimConfig.ideal())
+    server = SimServer(sim, ServerConfig(bind_host="127.0.0.1", api_port=0, api_remote_port=first.port,
+                                         gcs_port=0, gcs_remote_port=first.port, speed=1.0))
+    with server:
+        first.server = second.server = ("127.0.0.1", server.api_port)
+        assert first.recv_until(_is("HEARTBEAT")) is not None
+        ack = second.command(176, 1, 4, 3)  # the second client speaks first on the API link
+        assert ack is not None
+        first.collect(0.3)
+        assert second.recv_until(_is("HEARTBEAT")) is not None
+        # from now on the API link talks to `second` only; the GCS link still streams to `first`
+        got = [m for m in first.collect(0.5) if m.get_type() == "HEARTBEAT"]
+        assert got  # from the GCS link
+        assert server.links["api"].remote == ("127.0.0.1", second.port)
+        assert server.gcs_port and server.gcs_port != server.api_port
+    first.close()
+    second.close()
+
+
+def test_speed_factor_runs_sim_time_faster_with_wall_clock_heartbeats() -> None:
+    client = Client()
+    sim = Simulation(SimConfig.ideal())
+    with SimServer(sim, ServerConfig(bind_host="127.0.0.1", api_port=0, api_remote_port=client.port,
+                                     gcs_port=None, speed=5.0)) as server:
+        client.server = ("127.0.0.1", server.api_port)
+        t0 = time.monotonic()
+        hbs = [m for m in client.collect(1.0) if m.get_type() == "HEARTBEAT"]
+        wall = time.monotonic() - t0
+        assert sim.time_s / wall == pytest.approx(5.0, rel=0.25)
+        assert len(hbs) >= 3  # 1 Hz in simulated time = 5 Hz of wall clock
+    client.close()
+
+
+def test_cli_prints_where_it_listens_and_exits_cleanly_on_sigint() -> None:
+    client = Client()
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sim_bridge", "--bind", "127.0.0.1", "--api-port", "0", "--gcs-port", "0",
+         "--api-remote-port", str(client.port), "--gcs-remote-port", str(client.port), "--speed", "2",
+         "--seed", "3", "--disturbance", "gusts"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    try:
+        assert proc.stdout is not None
+        lines = []
+        info = None
+        for _ in range(10):
+            line = proc.stdout.readline()
+            lines.append(line)
+            if line.startswith("SIM_BRIDGE_READY "):
+                info = json.loads(line.split(" ", 1)[1])
+                break
+        assert info is not None, lines
+        assert info["api_port"] > 0 and info["api_remote"] == f"127.0.0.1:{client.port}"
+        assert any("listening on" in ln and "sending to" in ln for ln in lines)
+        hb = client.recv_until(_is("HEARTBEAT"))
+        assert hb is not None and hb.autopilot == 12
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=10)
+        assert "stopped" in out
+        assert proc.returncode == 0, err
+        assert "Traceback" not in err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        client.close()
+
+
+def test_cli_help_and_bad_options() -> None:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    out = subprocess.run([sys.executable, "-m", "sim_bridge", "--help"], capture_output=True, text=True,
+                         env=env, cwd=ROOT, timeout=30)
+    assert out.returncode == 0
+    for opt in ("--api-port", "--gcs-port", "--api-remote-port", "--gcs-remote-port", "--speed", "--airframe",
+                "--disturbance", "--wind", "--position-noise", "--velocity-noise", "--estimator-delay",
+                "--seed", "--no-noise", "--param", "--bind", "--remote-host"):
+        assert opt in out.stdout
+    bad = subprocess.run([sys.executable, "-m", "sim_bridge", "--disturbance", "storm"], capture_output=True,
+                         text=True, env=env, cwd=ROOT, timeout=30)
+    assert bad.returncode == 2 and "unknown disturbance 'storm'" in bad.stderr
+    assert "Traceback" not in bad.stderr
+    bad = subprocess.run([sys.executable, "-m", "sim_bridge", "--param", "NOPE=1"], capture_output=True,
+                         text=True, env=env, cwd=ROOT, timeout=30)
+    assert bad.returncode == 2 and "unknown PX4 parameter 'NOPE'" in bad.stderr
+    # a port in use: one line, exit 2
+    blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    blocker.bind(("127.0.0.1", 0))
+    port = blocker.getsockname()[1]
+    bad = subprocess.run([sys.executable, "-m", "sim_bridge", "--bind", "127.0.0.1", "--api-port", str(port),
+                          "--no-gcs"], capture_output=True, text=True, env=env, cwd=ROOT, timeout=30)
+    blocker.close()
+    assert bad.returncode == 2 and f"cannot bind api link to 127.0.0.1:{port}" in bad.stderr
+    assert "Traceback" not in bad.stderr
