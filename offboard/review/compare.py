@@ -10,7 +10,7 @@ from matplotlib.figure import Figure
 
 from offboard.errors import LogError
 from offboard.recording.reader import FlightLog
-from offboard.review.plots import AXES, COLORS, Series, _line
+from offboard.review.plots import AXES, COLORS, Series, _legend, _line
 from offboard.review.summary import fmt, table
 
 AXIS = ("x", "y", "z")
@@ -118,7 +118,7 @@ def write_overlays(a: FlightLog, b: FlightLog, directory: str | Path) -> list[Pa
     alt.set(xlabel="t [s]", ylabel="altitude -z [m]", title="altitude")
     for ax in (top, alt):
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        _legend(ax, fontsize=7)
     paths.append(out / "compare_trajectory.png")
     fig.savefig(paths[-1], dpi=110)
 
@@ -134,7 +134,7 @@ def write_overlays(a: FlightLog, b: FlightLog, directory: str | Path) -> list[Pa
     axs[3].set(ylabel="|e_p| [m]", xlabel="t [s]")
     for ax in axs:
         ax.grid(alpha=0.3)
-    axs[0].legend(fontsize=7)
+    _legend(axs[0], fontsize=7)
     fig.suptitle("position error, A vs B")
     paths.append(out / "compare_error.png")
     fig.savefig(paths[-1], dpi=110)
@@ -152,7 +152,7 @@ def write_overlays(a: FlightLog, b: FlightLog, directory: str | Path) -> list[Pa
     hist.set_yscale("log")
     for ax in (acc, hist):
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        _legend(ax, fontsize=7)
     paths.append(out / "compare_effort_timing.png")
     fig.savefig(paths[-1], dpi=110)
     return paths

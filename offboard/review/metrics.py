@@ -232,7 +232,10 @@ def change_timeline(t_s: Any, **columns: Sequence[Any]) -> list[dict[str, Any]]:
 
 
 def topic_stats(log_time_ns: Any) -> dict[str, Any]:
-    """Count, mean rate, max gap and the number of gaps (intervals over 3x the median) of one topic."""
+    """Count, mean rate, max gap and the number of gaps of one topic.
+
+    A gap is an interval over 2.5x the median interval: two or more consecutive messages missing at a
+    steady rate (one missing message, 2x, is within what scheduling jitter can also produce)."""
     t = np.asarray(log_time_ns, dtype=np.int64)
     n = int(t.size)
     if n < 2:
@@ -245,18 +248,19 @@ def topic_stats(log_time_ns: Any) -> dict[str, Any]:
         "rate_hz": (n - 1) / span if span > 0 else NAN,
         "duration_s": span,
         "max_gap_s": float(np.max(d)),
-        "gaps": int(np.sum(d > 3.0 * med)) if med > 0 else 0,
+        "gaps": int(np.sum(d > 2.5 * med)) if med > 0 else 0,
     }
 
 
 def mavlink_loss(sysid: Any, compid: Any, msgid: Any, seq: Any) -> dict[str, Any]:
     """MAVLink packet loss from sequence gaps, in arrival order.
 
-    Each sender (sysid, compid) numbers its packets 0..255 across all its messages. Between two packets of
-    one sender, ``(seq - prev - 1) mod 256`` packets were lost; a jump of more than 128 is taken as a
-    reordered or duplicated packet rather than 129+ losses. Losses cannot be attributed to a message id
-    exactly (the lost packets are gone), so each sender's losses are shared among its message ids in
-    proportion to how many of each arrived ("lost_estimate").
+    Each sender (sysid, compid) numbers its packets 0..255 across all its messages. Against the newest
+    sequence number seen from that sender, a packet ``d = (seq - newest - 1) mod 256`` ahead means ``d``
+    packets were lost; one that is behind (d >= 128) arrived late (reordered) and fills a gap counted
+    before; ``seq == newest`` is a duplicate. Losses cannot be attributed to a message id exactly (the
+    lost packets are gone), so each sender's losses are shared among its message ids in proportion to how
+    many of each arrived ("lost_estimate").
     """
     sys_a = np.asarray(sysid, dtype=np.int64)
     comp_a = np.asarray(compid, dtype=np.int64)
@@ -266,17 +270,16 @@ def mavlink_loss(sysid: Any, compid: Any, msgid: Any, seq: Any) -> dict[str, Any
     by_msgid: dict[int, dict[str, float]] = {}
     for s, c in sorted(set(zip(sys_a.tolist(), comp_a.tolist(), strict=True))):
         sel = (sys_a == s) & (comp_a == c)
-        sq = seq_a[sel]
-        gaps = (np.diff(sq) - 1) % 256 if sq.size > 1 else np.zeros(0, dtype=np.int64)
-        reorder = gaps > 128
-        lost = int(np.sum(gaps[~reorder]))
-        received = int(sq.size)
+        lost, reordered, duplicates = _sequence_loss(seq_a[sel].tolist())
+        received = int(np.sum(sel))
         senders[f"{s}/{c}"] = {
             "received": received,
             "lost": lost,
             "loss_fraction": lost / (lost + received) if lost + received else NAN,
-            "reordered": int(np.sum(reorder)),
+            "reordered": reordered,
         }
+        if duplicates:
+            senders[f"{s}/{c}"]["duplicates"] = duplicates
         ids, counts = np.unique(mid_a[sel], return_counts=True)
         for mid, cnt in zip(ids.tolist(), counts.tolist(), strict=True):
             entry = by_msgid.setdefault(int(mid), {"received": 0, "lost_estimate": 0.0})
@@ -294,6 +297,26 @@ def mavlink_loss(sysid: Any, compid: Any, msgid: Any, seq: Any) -> dict[str, Any
         "senders": senders,
         "by_msgid": {str(k): v for k, v in sorted(by_msgid.items())},
     }
+
+
+def _sequence_loss(seqs: list[int]) -> tuple[int, int, int]:
+    """(lost, reordered, duplicates) for one sender's sequence numbers in arrival order."""
+    lost = reordered = duplicates = 0
+    newest: int | None = None
+    for q in seqs:
+        if newest is None:
+            newest = q
+            continue
+        d = (q - newest - 1) % 256
+        if d == 255:
+            duplicates += 1
+        elif d < 128:
+            lost += d
+            newest = q
+        else:
+            reordered += 1
+            lost = max(0, lost - 1)
+    return lost, reordered, duplicates
 
 
 def finite_or_none(value: Any) -> Any:

@@ -126,6 +126,11 @@ def _shade_offboard(ax: Axes, spans: list[tuple[float, float, str]], label: bool
             first = False
 
 
+def _legend(ax: Axes, **kw: Any) -> None:
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(**kw)
+
+
 def _empty(ax: Axes, what: str) -> None:
     ax.text(0.5, 0.5, f"no {what} in this log", ha="center", va="center", transform=ax.transAxes, color="0.4")
 
@@ -149,11 +154,11 @@ def plot_trajectory(s: Series, path: Path, title: str) -> Path:
     top.set(xlabel="east y [m]", ylabel="north x [m]", title="top view")
     top.set_aspect("equal", adjustable="datalim")
     top.grid(alpha=0.3)
-    top.legend(loc="best", fontsize=8)
+    _legend(top, loc="best", fontsize=8)
     _shade_offboard(alt, s.mode_spans, label=True)
     alt.set(xlabel="t [s]", ylabel="altitude -z [m]", title="altitude")
     alt.grid(alpha=0.3)
-    alt.legend(loc="best", fontsize=8)
+    _legend(alt, loc="best", fontsize=8)
     fig.suptitle(title)
     return _save(fig, path)
 
@@ -171,7 +176,7 @@ def plot_axes(s: Series, path: Path, title: str) -> Path:
         ax.grid(alpha=0.3)
     if not len(s.pos):
         _empty(axs[0], "position")
-    axs[0].legend(loc="upper right", fontsize=8)
+    _legend(axs[0], loc="upper right", fontsize=8)
     axs[-1].set_xlabel("t [s]")
     fig.suptitle(f"{title}: position per axis (NED), OFFBOARD shaded")
     return _save(fig, path)
@@ -205,7 +210,7 @@ def plot_error_envelope(s: Series, path: Path, title: str) -> Path:
             ax.plot(out, np.zeros_like(out), "|", color="#d62728", ms=6, label="outside")
     if not len(s.t_err):
         _empty(axs[0, 0], "tracking error")
-    axs[0, 0].legend(loc="upper right", fontsize=8)
+    _legend(axs[0, 0], loc="upper right", fontsize=8)
     fig.suptitle(f"{title}: tracking error and its prescribed-performance envelope")
     return _save(fig, path)
 
@@ -219,7 +224,7 @@ def plot_usde(s: Series, path: Path, title: str) -> Path:
     if not len(s.usde):
         _empty(ax, "USDE estimate")
     else:
-        ax.legend(loc="best", fontsize=8)
+        _legend(ax, loc="best", fontsize=8)
     ax.set(xlabel="t [s]", ylabel="[m/s^2]", title=f"{title}: USDE estimate of the unknown dynamics")
     ax.grid(alpha=0.3)
     return _save(fig, path)
@@ -236,7 +241,7 @@ def plot_critic(s: Series, path: Path, title: str) -> Path:
         for j in range(n):
             _line(ax, s.t_critic, w[:, j], lw=0.9, label=f"W{j}" if n <= 12 else None)
         if n <= 12:
-            ax.legend(loc="best", fontsize=7, ncol=min(n, 6))
+            _legend(ax, loc="best", fontsize=7, ncol=min(n, 6))
     else:
         _empty(ax, "critic weights")
     ax.set(ylabel="weight", title=f"{title}: critic weights")
@@ -259,7 +264,7 @@ def plot_accel(s: Series, path: Path, title: str) -> Path:
         if len(s.saturated) == len(s.t_sp) and s.saturated.any():
             ts = s.t_sp[s.saturated]
             ax.plot(ts, np.zeros_like(ts), "|", color="#d62728", ms=8, label="saturated")
-        ax.legend(loc="best", fontsize=8)
+        _legend(ax, loc="best", fontsize=8)
     else:
         _empty(ax, "setpoints")
     ax.set(
@@ -282,7 +287,7 @@ def plot_loop_dt(s: Series, path: Path, title: str) -> Path:
             ax.axvline(v, color="k", ls=ls, lw=1, label=f"p{q} {v:.2f} ms")
         ax.axvline(float(dt.max()), color="#d62728", ls=":", lw=1, label=f"max {dt.max():.2f} ms")
         ax.set_yscale("log")
-        ax.legend(fontsize=8)
+        _legend(ax, fontsize=8)
     else:
         _empty(ax, "loop timing")
     ax.set(xlabel="loop dt [ms]", ylabel="steps", title=f"{title}: control loop dt")
