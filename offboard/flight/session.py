@@ -70,6 +70,10 @@ def print_result(result: FlightResult, json_out: bool, command: str) -> int:
             + " m"
         )
         print(f"log: {r.log if r.log else '(none)'}")
+    missed = int(r.extra.get("missed_steps", 0))
+    if r.samples and missed > 0.05 * r.samples:
+        print(f"offboard {command}: warning: {missed} control steps came late (> 1.5 telemetry periods): the "
+              "loop could not keep up (a busy computer, or --speed too high)", file=sys.stderr)
     else:
         print(json.dumps(r.to_json_dict()))
     if r.outcome != "completed":
