@@ -70,20 +70,19 @@ def print_result(result: FlightResult, json_out: bool, command: str) -> int:
             + " m"
         )
         print(f"log: {r.log if r.log else '(none)'}")
-    missed = int(r.extra.get("missed_steps", 0))
-    if r.samples and missed > 0.05 * r.samples:
-        print(f"offboard {command}: warning: {missed} control steps came late (> 1.5 telemetry periods): the "
-              "loop could not keep up (a busy computer, or --speed too high)", file=sys.stderr)
     else:
         print(json.dumps(r.to_json_dict()))
+    missed = int(r.extra.get("missed_steps", 0))
+    if r.samples and missed > 0.05 * r.samples:
+        print(
+            f"offboard {command}: warning: {missed} control steps came late (> 1.5 telemetry periods): the "
+            "loop could not keep up (a busy computer, or --speed too high)",
+            file=sys.stderr,
+        )
     if r.outcome != "completed":
         print(f"offboard {command}: aborted: {r.reason}", file=sys.stderr)
         return 1
     return 0
-
-
-def _no_vehicle_result(reason: str, log: str | None) -> FlightResult:
-    return FlightResult("aborted", reason, log, 0.0, [0.0] * 3, [0.0] * 3, 0, 0)
 
 
 def run_flight(
@@ -112,8 +111,10 @@ def run_flight(
 def fly_session(
     plan: FlightPlan, url: str, *, log: str | None, no_log: bool, json_out: bool, speed: float, command: str
 ) -> int:
+    from offboard.flight.runner import controller_config
     from offboard.transport.mavlink import MavlinkLink
 
+    controller_config(plan)  # a bad gain is a ConfigError before anything starts
     link = MavlinkLink(
         url, command_timeout_s=plan.failsafe.command_timeout_s, command_retries=plan.failsafe.command_retries
     )  # a bad URL raises here
@@ -245,8 +246,10 @@ def demo_session(
     no_log: bool,
     json_out: bool,
 ) -> int:
+    from offboard.flight.runner import controller_config
     from offboard.transport.mavlink import MavlinkLink
 
+    controller_config(plan)
     if not 0.1 <= speed <= 100.0:
         raise OffboardError(f"--speed {speed:g}: must be in [0.1, 100]")
     link = MavlinkLink(

@@ -130,3 +130,36 @@ def test_quaternion_helpers_round_trip_and_conventions() -> None:
     assert np.allclose(R_ned_frd_from_quat(q90) @ [1, 0, 0], [0, 1, 0], atol=1e-12)
     assert np.isclose(tilt_rad(quat_from_euler(0.3, 0.0, 2.0)), 0.3)
     assert np.allclose(quat_mul(q90, q90), quat_from_euler(0.0, 0.0, np.pi))
+
+
+def test_check_warns_for_envelopes_faster_than_the_loop_and_limits_beyond_px4(tmp_path: Path) -> None:
+    from offboard.flight.check import check_plan
+
+    text = (FLIGHTS / "hover.toml").read_text()
+    ok = check_plan(load_plan(FLIGHTS / "hover.toml"))
+    assert ok.warnings == []
+    # the paper's own decay rate on vx (a = 3 1/s) against the default gains min(K_p, K_v) = 1 1/s
+    fast = text.replace("[envelope.vx]\nl_low = 1.0\nl_up = 1.0\nth0 = 2.0\nthinf = 0.6\na_per_s = 0.5",
+                        "[envelope.vx]\nl_low = 1.0\nl_up = 1.0\nth0 = 2.0\nthinf = 0.6\na_per_s = 3.0")
+    fast = fast.replace("tilt_max_deg = 35.0", "tilt_max_deg = 60.0")
+    fast = fast.replace("stale_telemetry_s = 0.5", "stale_telemetry_s = 1.5")
+    assert fast != text
+    rep = check_plan(load_plan(_write(tmp_path, fast)))
+    joined = "\n".join(rep.warnings)
+    assert "[envelope.vx] a_per_s = 3 1/s shrinks faster than the closed loop" in joined
+    assert "min(K_p, K_v) = 1 1/s" in joined
+    assert "[limits] tilt_max_deg = 60 is beyond PX4's MPC_TILTMAX_AIR" in joined
+    assert "[failsafe] stale_telemetry_s = 1.5 s is not shorter than PX4's COM_OF_LOSS_T" in joined
+    # gains in the plan move the bound: with K_p = K_v = 4 the same envelope is fine
+    tuned = fast.replace("rate_hz = 50\n", "rate_hz = 50\nk_p_per_s = 4.0\nk_v_per_s = 4.0\n", 1)
+    rep = check_plan(load_plan(_write(tmp_path, tuned)))
+    assert not any("shrinks faster" in w for w in rep.warnings)
+
+
+def test_unknown_controller_gain_is_a_config_error(tmp_path: Path) -> None:
+    from offboard.flight.check import check_plan
+
+    text = (FLIGHTS / "hover.toml").read_text().replace("barrier_gain_v = 0.2", "barrier_gain_w = 0.2")
+    path = _write(tmp_path, text)
+    with pytest.raises(ConfigError, match=r"\[controller.gains\] barrier_gain_w: unknown gain"):
+        check_plan(load_plan(path))
