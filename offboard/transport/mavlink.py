@@ -53,6 +53,7 @@ MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
 MAV_STATE_ACTIVE = 4
 NAN3 = (math.nan, math.nan, math.nan)
+CATCH_UP = 3  # at most this many positions behind are each answered; further behind skips to the newest
 
 
 class _Pending:
@@ -108,6 +109,7 @@ class MavlinkLink:
         self._threads: list[threading.Thread] = []
         self._executor: ThreadPoolExecutor | None = None
         self._last_pos_boot_ms: int | None = None
+        self._pos_hist: deque[Telemetry] = deque(maxlen=CATCH_UP)
         self.messages_in = 0
         self.messages_out = 0
 
@@ -262,6 +264,7 @@ class MavlinkLink:
                     velocity_ned_mps=np.array([msg.vx, msg.vy, msg.vz], dtype=float),
                     position_mono_s=now,
                 )
+                self._pos_hist.append(self._tel)
                 self._cond.notify_all()
                 return True
             elif mtype == "ATTITUDE_QUATERNION":
@@ -299,6 +302,9 @@ class MavlinkLink:
             return self._tel
 
     def wait_position(self, after_seq: int, timeout_s: float) -> Telemetry:
+        """The snapshot of the next position after ``after_seq``. When the caller fell behind by a few samples
+        (two arrived in one burst), it gets each in turn, so every sample is one control step with its own
+        dt; when it is further behind than ``CATCH_UP`` samples it skips to the newest (never lags)."""
         deadline = time.monotonic() + timeout_s
         with self._cond:
             while self._tel.position_seq <= after_seq and not self._stop.is_set():
@@ -306,7 +312,20 @@ class MavlinkLink:
                 if left <= 0:
                     break
                 self._cond.wait(left)
-            return self._tel
+            latest = self._tel
+            if latest.position_seq - after_seq > 1 and latest.position_seq - after_seq <= CATCH_UP:
+                for old in self._pos_hist:
+                    if old.position_seq == after_seq + 1:
+                        # the older sample, with the newest heartbeat/status fields
+                        return replace(
+                            latest,
+                            position_seq=old.position_seq,
+                            time_boot_ms=old.time_boot_ms,
+                            position_ned_m=old.position_ned_m,
+                            velocity_ned_mps=old.velocity_ned_mps,
+                            position_mono_s=old.position_mono_s,
+                        )
+            return latest
 
     # --- sending -------------------------------------------------------------------------------------------
 
