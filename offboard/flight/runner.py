@@ -37,6 +37,7 @@ from offboard.transport.link import (
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_NAV_LAND,
+    MAV_CMD_REQUEST_MESSAGE,
     MAV_FRAME_LOCAL_NED,
     MAV_LANDED_STATE_IN_AIR,
     MODE_HOLD,
@@ -183,6 +184,7 @@ class FlightRunner:
         self.connection = connection or link.url
         self.record_raw = record_raw
         self._interrupts = 0
+        self._autopilot_version = ""
         self._rec: Any = None
         self._machine: FlightMachine | None = None
         self.steps: list[dict[str, Any]] = []  # per control step (tests read these)
@@ -308,6 +310,7 @@ class FlightRunner:
             summary = result.to_json_dict()
             summary.pop("log")
             summary["missed_steps"] = st["missed"]
+            summary["autopilot_version"] = self._autopilot_version
             summary["dropped"] = getattr(self._rec, "dropped", 0)
             path = str(self._rec.finish(summary))
         elif self.log_path is not None:
@@ -357,6 +360,10 @@ class FlightRunner:
             machine.decide(Observation(wall_s=fs.connect_timeout_s + 1.0))  # CONNECT -> ABORTED
             raise exc
         self._event("info", f"autopilot heartbeat from sysid {tel.sysid} ({tel.mode})")
+        ver = link.command(MAV_CMD_REQUEST_MESSAGE, [148.0])  # AUTOPILOT_VERSION (as MAVSDK and QGC ask)
+        self._autopilot_version = str(getattr(link, "autopilot_version", "")) if ver.accepted else ""
+        if self._autopilot_version:
+            self._event("info", f"autopilot version {self._autopilot_version}")
         res = link.set_message_interval(MSG_LOCAL_POSITION_NED, rate)
         if not res.accepted:
             self._event("warning", f"SET_MESSAGE_INTERVAL LOCAL_POSITION_NED {rate:g} Hz: {res.reason}")

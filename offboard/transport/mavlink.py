@@ -111,6 +111,7 @@ class MavlinkLink:
         self._last_pos_boot_ms: int | None = None
         self._pos_hist: deque[Telemetry] = deque(maxlen=CATCH_UP)
         self.messages_in = 0
+        self.autopilot_version = ""  # "major.minor.patch" from AUTOPILOT_VERSION, once requested
         self.messages_out = 0
 
     # --- lifecycle -----------------------------------------------------------------------------------
@@ -269,6 +270,9 @@ class MavlinkLink:
                 return True
             elif mtype == "ATTITUDE_QUATERNION":
                 self._tel = replace(tel, q_ned_frd=np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float))
+            elif mtype == "AUTOPILOT_VERSION":
+                sw = int(msg.flight_sw_version)
+                self.autopilot_version = f"{(sw >> 24) & 0xFF}.{(sw >> 16) & 0xFF}.{(sw >> 8) & 0xFF}"
             elif mtype == "EXTENDED_SYS_STATE":
                 self._tel = replace(tel, landed_state=msg.landed_state)
             elif mtype == "SYS_STATUS":

@@ -127,8 +127,9 @@ def test_stale_telemetry_stops_the_controller_and_aborts(vehicle: Vehicle) -> No
     assert res.reason.startswith("telemetry stale: no LOCAL_POSITION_NED"), res.reason
 
 
-def test_vehicle_leaving_offboard_is_not_fought(vehicle: Vehicle) -> None:
+def test_vehicle_leaving_offboard_is_not_fought(vehicle: Vehicle, tmp_path: Path) -> None:
     plan = _short(load_plan(FLIGHTS / "hover.toml"), 30.0)
+    log = tmp_path / "left.mcap"
     pilot = vehicle.other_client()
     orig = vehicle.link.wait_position
     done: list[bool] = []
@@ -142,18 +143,17 @@ def test_vehicle_leaving_offboard_is_not_fought(vehicle: Vehicle) -> None:
         return tel
 
     vehicle.link.wait_position = wait  # type: ignore[method-assign]
-    _, res = _run(plan, vehicle)
+    _, res = _run(plan, vehicle, log)
+    pilot.close()
     assert done
     assert res.outcome == "aborted"
     assert res.reason == "vehicle left OFFBOARD (now AUTO.LOITER): stopped commanding", res.reason
-    # We stopped streaming and sent no mode change: the vehicle stays in Hold, still armed in the air.
-    hb = pilot.recv_match(type="HEARTBEAT", blocking=True, timeout=5.0)
-    deadline = time.monotonic() + 3.0
-    while hb is not None and time.monotonic() < deadline:
-        hb = pilot.recv_match(type="HEARTBEAT", blocking=True, timeout=2.0)
-        if hb is not None and hb.get_srcComponent() == 1:
-            break
-    pilot.close()
+    # What went out after the decision: heartbeats only, no setpoint and no command (no fight for OFFBOARD).
+    fl = read_log(log)
+    t_abort = next(m["t_s"] for m in fl.messages("/flight/phase") if m["phase"] == "aborted")
+    after = {m["name"] for m in fl.messages("/mavlink/out") if m["t_s"] > t_abort + 1e-6}
+    assert after <= {"HEARTBEAT"}, after
+    assert vehicle.link.snapshot().mode == "AUTO.LOITER"
 
 
 def test_refused_command_aborts_with_the_vehicles_reason(vehicle: Vehicle) -> None:
