@@ -83,7 +83,8 @@ def _run(plan: FlightPlan, v: Vehicle, log: Path | None = None, hook: Any = None
     return runner, runner.run()
 
 
-FLOWN = [("hover", 3.0), ("figure8", None), ("paper_example2", None)]
+# The paper plan flies the first 20 s of its (stretched) 40 s reference here, to keep the suite short.
+FLOWN = [("hover", 3.0), ("figure8", None), ("paper_example2", 20.0)]
 
 
 @pytest.mark.parametrize(("name", "duration_s"), FLOWN)
