@@ -115,6 +115,8 @@ def fly_session(
     from offboard.transport.mavlink import MavlinkLink
 
     controller_config(plan)  # a bad gain is a ConfigError before anything starts
+    if not 0.1 <= speed <= 100.0:
+        raise OffboardError(f"--speed {speed:g}: must be in [0.1, 100]")
     link = MavlinkLink(
         url, command_timeout_s=plan.failsafe.command_timeout_s, command_retries=plan.failsafe.command_retries
     )  # a bad URL raises here
