@@ -286,9 +286,13 @@ def _add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="udpin://HOST:PORT (default udpin://0.0.0.0:14540), udpout://HOST:PORT, tcp://HOST:PORT, "
         "serial:///dev/ttyX:BAUD, or pymavlink's udpin:HOST:PORT",
     )
-    p.add_argument("--speed", type=float, default=1.0,
-                   help="the vehicle's simulation speed factor (PX4_SIM_SPEED_FACTOR, sim-bridge --speed): "
-                   "wall-clock waits are scaled to vehicle time (default 1, a real vehicle)")
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        help="the vehicle's simulation speed factor (PX4_SIM_SPEED_FACTOR, sim-bridge --speed): "
+        "wall-clock waits are scaled to vehicle time (default 1, a real vehicle)",
+    )
     _add_fly_common(p)
     p.set_defaults(handler=_cmd_fly)
 

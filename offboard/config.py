@@ -194,8 +194,11 @@ class TrajectorySection:
             f"must be in [1, 3600] s, got {self.period_s}",
         )
         _req(1 <= self.laps <= 1000, "laps", f"must be in [1, 1000], got {self.laps}")
-        _req(_finite(self.ramp_s) and 0.0 <= self.ramp_s <= 600.0, "ramp_s",
-             f"must be in [0, 600] s, got {self.ramp_s}")
+        _req(
+            _finite(self.ramp_s) and 0.0 <= self.ramp_s <= 600.0,
+            "ramp_s",
+            f"must be in [0, 600] s, got {self.ramp_s}",
+        )
         _req(
             _finite(self.scale) and 0.01 <= self.scale <= 10.0,
             "scale",
@@ -498,7 +501,8 @@ _SPEC_TRAJ = {
     "size_x_m": "float",
     "size_y_m": "float",
     "period_s": "float",
-    "laps": "int", "ramp_s": "float",
+    "laps": "int",
+    "ramp_s": "float",
     "scale": "float",
     "time_scale": "float",
 }

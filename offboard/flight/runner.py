@@ -30,7 +30,7 @@ import numpy as np
 
 from offboard import __version__
 from offboard.config import CHANNELS, FlightPlan
-from offboard.errors import ConfigError, OffboardError
+from offboard.errors import ConfigError, NoVehicle, OffboardError
 from offboard.flight.machine import Cmd, CommandReport, FlightMachine, MachineConfig, Observation, Phase
 from offboard.flight.reference import FlightReferences, references_at, track_duration_s
 from offboard.transport.link import (
@@ -354,11 +354,21 @@ class FlightRunner:
         vclock = VehicleClock()
         link = self.link
         self._phase_event(Phase.CONNECT, "connecting", None)
-        try:
-            tel = link.open(fs.connect_timeout_s)
-        except OffboardError as exc:
-            machine.decide(Observation(wall_s=fs.connect_timeout_s + 1.0))  # CONNECT -> ABORTED
-            raise exc
+        deadline = time.monotonic() + fs.connect_timeout_s
+        while True:  # in short slices, so that Ctrl-C while waiting for the vehicle stops at once
+            try:
+                tel = link.open(max(0.01, min(0.25, deadline - time.monotonic())))
+                break
+            except NoVehicle:
+                if self.interrupts:
+                    raise OffboardError(
+                        f"interrupted while waiting for a vehicle on {self.connection}"
+                    ) from None
+                if time.monotonic() >= deadline:
+                    machine.decide(Observation(wall_s=fs.connect_timeout_s + 1.0))  # CONNECT -> ABORTED
+                    raise NoVehicle(
+                        f"no PX4 autopilot heartbeat on {self.connection} within {fs.connect_timeout_s:g} s"
+                    ) from None
         self._event("info", f"autopilot heartbeat from sysid {tel.sysid} ({tel.mode})")
         ver = link.command(MAV_CMD_REQUEST_MESSAGE, [148.0])  # AUTOPILOT_VERSION (as MAVSDK and QGC ask)
         self._autopilot_version = str(getattr(link, "autopilot_version", "")) if ver.accepted else ""

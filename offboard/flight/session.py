@@ -56,7 +56,8 @@ def _log_path(plan: FlightPlan, log: str | None, no_log: bool) -> Path | None:
 
 def print_result(result: FlightResult, json_out: bool, command: str) -> int:
     r = result
-    if not json_out:
+    flew = r.duration_s > 0.0 or r.log is not None
+    if not json_out and flew:
         print(f"outcome: {r.outcome} ({r.reason})")
         print(
             f"duration: {r.duration_s:.1f} s, samples: {r.samples}, "
@@ -70,7 +71,7 @@ def print_result(result: FlightResult, json_out: bool, command: str) -> int:
             + " m"
         )
         print(f"log: {r.log if r.log else '(none)'}")
-    else:
+    elif json_out:
         print(json.dumps(r.to_json_dict()))
     missed = int(r.extra.get("missed_steps", 0))
     if r.samples and missed > 0.05 * r.samples:

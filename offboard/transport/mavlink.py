@@ -12,6 +12,8 @@ MAV_TYPE_ONBOARD_CONTROLLER counts only from the vehicle's own sysid), as MAVSDK
 
 from __future__ import annotations
 
+import contextlib
+import io
 import logging
 import math
 import os
@@ -27,11 +29,10 @@ from typing import Any
 import numpy as np
 
 os.environ.setdefault("MAVLINK20", "1")
-import contextlib
 
 from pymavlink import mavutil
 
-from offboard.errors import NoVehicle
+from offboard.errors import NoVehicle, OffboardError
 from offboard.transport.link import (
     MAV_AUTOPILOT_PX4,
     MAV_CMD_SET_MESSAGE_INTERVAL,
@@ -134,15 +135,17 @@ class MavlinkLink:
             "source_component": self._src[1],
             "dialect": "common",
             "autoreconnect": False,
+            "retries": 1,
         }
         if spec.kind == "serial":
             kwargs["baud"] = spec.baud
         try:
-            self._conn = mavutil.mavlink_connection(spec.mavutil, **kwargs)
+            with contextlib.redirect_stdout(io.StringIO()):  # pymavlink prints its TCP retries to stdout
+                self._conn = mavutil.mavlink_connection(spec.mavutil, **kwargs)
         except OSError as exc:
-            raise NoVehicle(f"cannot open {self.url}: {exc.strerror or exc}") from None
+            raise OffboardError(f"cannot open {self.url}: {exc.strerror or exc}") from None
         except Exception as exc:  # pymavlink raises bare Exceptions for some device errors
-            raise NoVehicle(f"cannot open {self.url}: {exc}") from None
+            raise OffboardError(f"cannot open {self.url}: {exc}") from None
         self._conn.mav.robust_parsing = True
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="offboard-cmd")
         for name, fn in (("offboard-rx", self._reader), ("offboard-hb", self._heartbeats)):
