@@ -456,10 +456,14 @@ def axis_pre(
             r_a = -p.gdt_max / h * e_a
     r_a = _exact_rate(r_a, e_a, h, p.gdt_max)
     cmd = (xad_dot - fa_hat + r_a) / p.b - xbd
+    pinned = 0  # +1 / -1: cmd held at the upper / lower edge of the e_b envelope
     if p.rho >= 0.0:
         w = p.rho * (tu_b + tl_b)
         lo, hi = w - tl_b, tu_b - w
-        cmd = lo if cmd < lo else (hi if cmd > hi else cmd)
+        if cmd < lo:
+            cmd, pinned = lo, -1
+        elif cmd > hi:
+            cmd, pinned = hi, 1
     # command filter (exact, first-order hold): dcmd -> cmd'
     if st.cmdf != st.cmdf:  # nan: first step after reset
         cmdf, dcmd = cmd, 0.0
@@ -484,8 +488,10 @@ def axis_pre(
             if fun0 != fun0:
                 fun0 = max(abs(e_s) + p.fun_pad, p.fun_inf)
             rho_s = (fun0 - p.fun_inf) * math.exp(-p.fun_a * te) + p.fun_inf
-            tl2 = rho_s if rho_s < tl2 else tl2
-            tu2 = rho_s if rho_s < tu2 else tu2
+            if pinned > 0 and rho_s < tl2:  # e_b must not lag below a command pinned at the top
+                tl2 = rho_s
+            elif pinned < 0 and rho_s < tu2:
+                tu2 = rho_s
         beta, c = _beta(e_s, tl2, tu2)
         r_b -= p.c_b * beta
         clips += c
