@@ -130,11 +130,13 @@ class PositionControllerConfig:
     envelopes: tuple[Envelope, ...] = DEFAULT_ENVELOPES  # px, py, pz, vx, vy, vz
     # corrected controller (ppc / wppc)
     k_p: tuple[float, float, float] = (1.0, 1.0, 1.0)  # K_a, 1/s
-    k_v: tuple[float, float, float] = (2.5, 2.5, 2.5)  # K_b, 1/s
-    usde_k_s: float = 0.1  # USDE filter time constant k, s (about 5 periods at 50 Hz)
+    k_v: tuple[float, float, float] = (1.8, 1.8, 1.8)  # K_b, 1/s
+    # USDE filter time constant k, s: 10 periods at 50 Hz. Smaller k estimates faster but, with PX4's
+    # attitude-loop lag (0.1-0.25 s), k = 0.1 s already saturated a lagged point mass; 0.2 s did not.
+    usde_k_s: float = 0.2
     cmd_filter_s: float = 0.05  # command-filter time constant for the virtual-velocity derivative, s
-    barrier_gain_p: float = 1.0  # c_a, 1/s
-    barrier_gain_v: float = 1.0  # c_b, 1/s
+    barrier_gain_p: float = 0.25  # c_a, 1/s (slope of the barrier feedback at e = 0)
+    barrier_gain_v: float = 0.25  # c_b, 1/s
     virtual_margin: float = 0.03  # rho: keep cmd this fraction of the e_v envelope width inside it
     q_p: float = 1.0
     q_v: float = 1.0

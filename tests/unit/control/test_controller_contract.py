@@ -100,3 +100,30 @@ def test_bad_config_is_a_config_error() -> None:
         PositionControllerConfig(variant="lqr")
     with pytest.raises(ConfigError, match="k_p"):
         PositionControllerConfig(k_p=(1.0, -1.0, 1.0))
+
+
+@pytest.mark.parametrize("variant", ["ppc", "wppc"])
+def test_defaults_tolerate_attitude_loop_lag(variant: str) -> None:
+    """Acceleration realised through a 0.2 s first-order lag and one sample of delay (a PX4 attitude loop
+    stand-in), 50 Hz with jitter and measurement noise: no saturation, inside the default envelope."""
+    ctl = make_position_controller(PositionControllerConfig(variant=variant))
+    traj = Circle([0, 0, -3], 3.0, 12.0, laps=1.5, ramp_s=3.0)
+    rng = np.random.default_rng(4)
+    p, v, a = np.array([3.0, 0.0, -3.0]), np.zeros(3), np.zeros(3)
+    ctl.reset(0.0, p, v, traj.sample(0.0))
+    t, h, tau = 0.0, 0.005, 0.2
+    prev_cmd, cmd = np.zeros(3), np.zeros(3)
+    next_step, outs = 0.0, []
+    while t < traj.duration_s:
+        if t >= next_step:
+            out = ctl.step(t, p + rng.normal(0, 0.01, 3), v + rng.normal(0, 0.02, 3), traj.sample(t))
+            outs.append(out)
+            prev_cmd, cmd = cmd, out.accel_sp_ned_mps2
+            next_step += 0.02 + rng.uniform(-0.004, 0.004)
+        a = a + (1.0 - math.exp(-h / tau)) * (prev_cmd - a)
+        v = v + h * (a + np.array([0.5, -0.3, 0.2]) + 0.4 * math.sin(2 * t))
+        p = p + h * v
+        t += h
+    assert not any(o.saturated for o in outs)
+    assert min(o.margin for o in outs) > 0.0
+    assert max(float(np.linalg.norm(o.e_p_m)) for o in outs[200:]) < 0.3
