@@ -34,7 +34,7 @@ Per axis, one control step (symbols: e_a = x_a - x_ad, e_b = x_b - x_bd, th_* en
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -176,7 +176,6 @@ class PositionControllerConfig:
     thr_xy_margin: float = 0.3  # MPC_THR_XY_MARG
     g_mps2: float = G_MPS2
     acc_decouple: bool = True  # MPC_ACC_DECOUPLE
-    extra: dict[str, float] = field(default_factory=dict, compare=False)  # ignored; room for plan keys
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
