@@ -20,7 +20,14 @@ Per axis, one control step (symbols: e_a = x_a - x_ad, e_b = x_b - x_bd, th_* en
 3. Level 2, eq. (20) with G = g_b^-1 (the printed G = (g'g)' g is a typo, paper-notes 2.1):
        e_s = x_b - x_b_ref,   u_d = G [x_b_ref' - delta_hat_b - K_b e_s - c_b beta_s(e_s)],
    where beta_s is the barrier of the e_b envelope re-centred on cmd (bounds up_b - cmd, cmd - lo_b), so it is
-   zero with zero slope at e_s = 0 and only resists leaving the e_b envelope.
+   zero with zero slope at e_s = 0 and only resists leaving the e_b envelope. While cmd is pinned to an edge
+   of the e_b envelope, an optional funnel (``fun_a`` > 0) also bounds how far e_b may lag behind it:
+   |e_s| < rho_s(t) = (rho_s0 - rho_inf) exp(-fun_a t) + rho_inf on the lagging side (the usual PPC
+   treatment of a virtual-control error; Example 2 needs it, flight defaults leave it off).
+   Sampled feedback: each level's rate r = -G e (G the secant gain of the linear plus barrier terms) is
+   applied as -(1 - exp(-G h)) e / h, the rate that decays e by exactly exp(-G h) over a held sample h,
+   capped at exp(-gdt_max) per sample; outside an envelope the barrier is infinite and the cap applies.
+   So the barrier's high gain near a bound cannot make the sampled loop overshoot or chatter.
 4. Critic (critic.py), sigma = [e_a^2, e_a e_s, e_s^2]: u* = -1/2 R^-1 g_b (W1 e_a + 2 W2 e_s), eq. (35);
    Phi = dsigma [e_a'_hat, e_s'_hat] with e_s'_hat = delta_hat_b + g_b u_applied - x_b_ref' (the estimated
    true error rate, paper-notes 2.2); psi = Q_a e_a^2 + Q_s e_s^2 + R u*^2 + Qc (b(e_a) + b(e_b)), b the
@@ -28,7 +35,7 @@ Per axis, one control step (symbols: e_a = x_a - x_ad, e_b = x_b - x_bd, th_* en
    bounded (36)-(42).
 5. u = u_d + u* (6), limited as PX4 limits acceleration setpoints (tilt, thrust; quadrotor only). Anti-windup:
    the USDE is fed the applied (limited) input, and the critic does not learn on saturated steps.
-``wppc`` is the same controller without the PPC term: c_a = c_b = Qc = 0 and no clip of cmd.
+``wppc`` is the same controller without the PPC term: c_a = c_b = Qc = 0, no clip of cmd, no funnel.
 """
 
 from __future__ import annotations
@@ -44,8 +51,6 @@ from offboard.control.critic import (
     ZERO_VEC3,
     Sym3,
     Vec3,
-    axis_phi,
-    axis_policy,
     axis_weight_step,
     sym3_lambda_min,
 )
@@ -366,39 +371,10 @@ class AxisPre(NamedTuple):
     fun0: float
 
 
-def _beta(e: float, th_l: float, th_u: float) -> tuple[float, int]:
-    """Normalised barrier gradient b'(e)/b''(0), e clipped inside (envelope.barrier_feedback, inlined)."""
-    d = CLIP_FRAC * (th_u + th_l)
-    c = 0
-    if e > th_u - d:
-        e, c = th_u - d, 1
-    elif e < d - th_l:
-        e, c = d - th_l, 1
-    grad = e / (th_u * (th_u - e)) + e / (th_l * (th_l + e))
-    return grad / (1.0 / (th_u * th_u) + 1.0 / (th_l * th_l)), c
-
-
-def _exact_rate(rate: float, e: float, dt: float, gdt_max: float) -> float:
-    """Sampled form of the feedback e' = rate = -G e (G = -rate/e >= 0, the secant gain of the linear plus
-    barrier terms): the rate that makes e decay by exactly exp(-G dt) over a held step. Equal to ``rate``
-    for G dt << 1, capped at a decay of exp(-gdt_max) per sample, so high barrier gains near a bound
-    cannot make the sampled loop overshoot or chatter."""
-    if e == 0.0:
-        return rate
-    gdt = -rate / e * dt
-    if gdt < 1e-6:
-        return rate
-    return -(1.0 - math.exp(-min(gdt, gdt_max))) / dt * e
-
-
-def _barrier(e: float, th_l: float, th_u: float) -> tuple[float, int]:
-    d = CLIP_FRAC * (th_u + th_l)
-    c = 0
-    if e > th_u - d:
-        e, c = th_u - d, 1
-    elif e < d - th_l:
-        e, c = d - th_l, 1
-    return -math.log1p(-e / th_u) - math.log1p(e / th_l) - e * (1.0 / th_u - 1.0 / th_l), c
+# Sampled feedback (inlined in axis_pre as "exact rate"): Sampled form of the feedback e' = rate = -G e (G
+# = -rate/e >= 0, the secant gain of the linear plus barrier terms): the rate that makes e decay by exactly
+# exp(-G dt) over a held step. Equal to ``rate`` for G dt << 1, capped at a decay of exp(-gdt_max) per
+# sample, so high barrier gains near a bound cannot make the sampled loop overshoot or chatter.
 
 
 def axis_pre(
@@ -448,14 +424,21 @@ def axis_pre(
         fa_hat = dh_a - p.b * xb
     de_a = fa_hat + p.b * xb - xad_dot
     # 2. level 1: virtual velocity
+    gdt_max = p.gdt_max
     r_a = -p.k_a * e_a
     if p.c_a > 0.0:
-        beta, c = _beta(e_a, tl_a, tu_a)
-        r_a -= p.c_a * beta
-        clips += c
-        if c:  # outside the envelope: the barrier is infinite; take the fastest allowed decay
-            r_a = -p.gdt_max / h * e_a
-    r_a = _exact_rate(r_a, e_a, h, p.gdt_max)
+        # beta(e_a) = b'(e_a) / b''(0), the normalised barrier gradient (envelope.barrier_feedback, inlined)
+        d = CLIP_FRAC * (tu_a + tl_a)
+        if e_a > tu_a - d or e_a < d - tl_a:  # outside: the barrier is infinite; fastest allowed decay
+            clips += 1
+            r_a = -gdt_max / h * e_a
+        else:
+            grad = e_a / (tu_a * (tu_a - e_a)) + e_a / (tl_a * (tl_a + e_a))
+            r_a -= p.c_a * grad / (1.0 / (tu_a * tu_a) + 1.0 / (tl_a * tl_a))
+    if e_a != 0.0:  # _exact_rate, inlined
+        gdt = -r_a / e_a * h
+        if gdt >= 1e-6:
+            r_a = -(1.0 - math.exp(-(gdt if gdt < gdt_max else gdt_max))) / h * e_a
     cmd = (xad_dot - fa_hat + r_a) / p.b - xbd
     pinned = 0  # +1 / -1: cmd held at the upper / lower edge of the e_b envelope
     if p.rho >= 0.0:
@@ -493,15 +476,21 @@ def axis_pre(
                 tl2 = rho_s
             elif pinned < 0 and rho_s < tu2:
                 tu2 = rho_s
-        beta, c = _beta(e_s, tl2, tu2)
-        r_b -= p.c_b * beta
-        clips += c
-        if c:
-            r_b = -p.gdt_max / h * e_s
-    r_b = _exact_rate(r_b, e_s, h, p.gdt_max)
+        d = CLIP_FRAC * (tu2 + tl2)
+        if e_s > tu2 - d or e_s < d - tl2:
+            clips += 1
+            r_b = -gdt_max / h * e_s
+        else:
+            grad = e_s / (tu2 * (tu2 - e_s)) + e_s / (tl2 * (tl2 + e_s))
+            r_b -= p.c_b * grad / (1.0 / (tu2 * tu2) + 1.0 / (tl2 * tl2))
+    if e_s != 0.0:
+        gdt = -r_b / e_s * h
+        if gdt >= 1e-6:
+            r_b = -(1.0 - math.exp(-(gdt if gdt < gdt_max else gdt_max))) / h * e_s
     u_d = (xb_ref_dot - dh_b + r_b) / g_b
     # 4. optimal term, eq. (35)
-    u_star = axis_policy(e_a, e_s, st.w, g_b, p.r)
+    wts = st.w
+    u_star = -0.5 * g_b / p.r * (wts[1] * e_a + 2.0 * wts[2] * e_s)  # critic.axis_policy, inlined
     return _new_tuple(  # AxisPre(...) without the slow NamedTuple __new__ (hot path)
         AxisPre,
         (
@@ -544,15 +533,21 @@ def axis_post(
     e_a, e_s = pre.e_a, pre.e_s
     psi = p.q_a * e_a * e_a + p.q_s * e_s * e_s + p.r * pre.u_star * pre.u_star  # eq. (22)-(23)
     clips = pre.clips
-    if p.qc > 0.0:  # two-sided barrier in place of r_c (24)
-        ba, c1 = _barrier(e_a, -pre.lo_a, pre.up_a)
-        bb, c2 = _barrier(pre.e_b, -pre.lo_b, pre.up_b)
-        psi += p.qc * (ba + bb)
-        clips += c1 + c2
+    if p.qc > 0.0:  # two-sided barrier b >= 0 in place of r_c (24) (envelope.barrier, inlined)
+        for e, tl, tu in ((e_a, -pre.lo_a, pre.up_a), (pre.e_b, -pre.lo_b, pre.up_b)):
+            d = CLIP_FRAC * (tu + tl)
+            if e > tu - d:
+                e = tu - d
+                clips += 1
+            elif e < d - tl:
+                e = d - tl
+                clips += 1
+            psi += p.qc * (-math.log1p(-e / tu) - math.log1p(e / tl) - e * (1.0 / tu - 1.0 / tl))
     n, s, w = st.n, st.s, st.w
     if learn and 0.0 < dt <= p.learn_dt_max_s:
         de_s = pre.dh_b + gu - pre.xb_ref_dot  # estimated e_s'
-        phi = axis_phi(e_a, e_s, pre.de_a, de_s)  # eq. (36)
+        de_a = pre.de_a
+        phi = (2.0 * e_a * de_a, de_a * e_s + e_a * de_s, 2.0 * e_s * de_s)  # eq. (36), critic.axis_phi
         n, s, w = axis_weight_step(n, s, w, phi, psi, dt, p.ell, p.ups, p.w_lo, p.w_hi)
     if dt > 0.0 or st.cmdf != st.cmdf:
         new = _new_tuple(
