@@ -207,14 +207,80 @@ class PidState(NamedTuple):
     vel_dot: np.ndarray
 
 
-class PidPositionController:
+class PidGains(NamedTuple):
+    kp: np.ndarray  # MPC_XY_P, MPC_XY_P, MPC_Z_P
+    kvp: np.ndarray  # MPC_*_VEL_P_ACC
+    kvi: np.ndarray  # MPC_*_VEL_I_ACC
+    kvd: np.ndarray  # MPC_*_VEL_D_ACC
+
+    @staticmethod
+    def of(cfg: PositionControllerConfig) -> PidGains:
+        return PidGains(
+            np.array([cfg.mpc_xy_p, cfg.mpc_xy_p, cfg.mpc_z_p]),
+            np.array([cfg.mpc_xy_vel_p_acc, cfg.mpc_xy_vel_p_acc, cfg.mpc_z_vel_p_acc]),
+            np.array([cfg.mpc_xy_vel_i_acc, cfg.mpc_xy_vel_i_acc, cfg.mpc_z_vel_i_acc]),
+            np.array([cfg.mpc_xy_vel_d_acc, cfg.mpc_xy_vel_d_acc, cfg.mpc_z_vel_d_acc]),
+        )
+
+
+def pid_reset(v_ned_mps: np.ndarray) -> PidState:
+    v = np.array(v_ned_mps, float)
+    return PidState(np.zeros(3), v.copy(), v.copy(), np.zeros(3))
+
+
+def pid_step(
+    cfg: PositionControllerConfig,
+    k: PidGains,
+    limits: AccelLimits | None,
+    st: PidState,
+    dt: float,
+    p_ned_m: np.ndarray,
+    v_ned_mps: np.ndarray,
+    ref: RefSample,
+) -> tuple[PidState, np.ndarray, np.ndarray, bool]:
     """PX4 mc_pos_control cascade (PositionControl.cpp): position P -> velocity PID -> acceleration.
 
     vel_sp = v_d + P (p_d - p), limited (MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP/DN);
     acc = a_d + P_v (vel_sp - v) + vel_int - D_v vel_dot;  vel_int += I_v (vel_sp - v) dt with PX4's
     anti-windup: tracking anti-windup horizontally (gain 2 / P_v), stop integrating vertically when the
     thrust is saturated in the error's direction, |vel_int_z| <= g. vel_dot is the derivative of the measured
-    velocity through a first-order filter (PX4 uses the estimator's vel_dot)."""
+    velocity through a first-order filter (PX4 uses the estimator's vel_dot).
+    Returns (state, sent acceleration, raw acceleration, saturated)."""
+    e_p = p_ned_m - ref.p_ned_m
+    vel_sp = ref.v_ned_mps - k.kp * e_p
+    if limits is not None:  # PX4 velocity limits (only when flying with limits)
+        hxy = math.hypot(vel_sp[0], vel_sp[1])
+        if hxy > cfg.mpc_xy_vel_max_mps:
+            vel_sp[:2] *= cfg.mpc_xy_vel_max_mps / hxy
+        vel_sp[2] = min(max(vel_sp[2], -cfg.mpc_z_vel_max_up_mps), cfg.mpc_z_vel_max_dn_mps)
+    vel_err = vel_sp - v_ned_mps
+    vf, vel_dot, v_prev = st.vf, st.vel_dot, st.v_prev
+    if dt > 0.0:  # filtered derivative of v (exact first-order filter, first-order hold)
+        tau = cfg.vel_dot_filter_s
+        phi = math.exp(-dt / tau)
+        vf = v_ned_mps - tau * (1.0 - phi) * (v_ned_mps - st.v_prev) / dt + phi * (st.vf - st.v_prev)
+        vel_dot = (v_ned_mps - vf) / tau
+        v_prev = np.array(v_ned_mps, float)
+    raw = ref.a_ned_mps2 + k.kvp * vel_err + st.vel_int - k.kvd * vel_dot
+    sat = False
+    sent = raw
+    if limits is not None:
+        ax, ay, az, sat = limit_accel(float(raw[0]), float(raw[1]), float(raw[2]), limits)
+        sent = np.array([ax, ay, az])
+    vel_int = st.vel_int
+    if dt > 0.0:
+        err_i = vel_err.copy()
+        if sat:
+            err_i[:2] -= (2.0 / k.kvp[:2]) * (raw[:2] - sent[:2])  # tracking anti-windup (xy)
+            if (sent[2] > raw[2] and err_i[2] < 0.0) or (sent[2] < raw[2] and err_i[2] > 0.0):
+                err_i[2] = 0.0  # vertical: stop integrating into the saturation
+        vel_int = vel_int + k.kvi * err_i * dt
+        vel_int[2] = max(min(vel_int[2], cfg.g_mps2), -cfg.g_mps2)
+    return PidState(vel_int, v_prev, vf, vel_dot), sent, raw, sat
+
+
+class PidPositionController:
+    """Contract 2 wrapper of ``pid_step``."""
 
     variant = "pid"
 
@@ -222,58 +288,26 @@ class PidPositionController:
         self.cfg = cfg
         self._limits = AccelLimits.of(cfg) if cfg.limits_enabled else None
         self._envs = EnvelopeSet.of(list(cfg.envelopes))
-        self._kp = np.array([cfg.mpc_xy_p, cfg.mpc_xy_p, cfg.mpc_z_p])
-        self._kvp = np.array([cfg.mpc_xy_vel_p_acc, cfg.mpc_xy_vel_p_acc, cfg.mpc_z_vel_p_acc])
-        self._kvi = np.array([cfg.mpc_xy_vel_i_acc, cfg.mpc_xy_vel_i_acc, cfg.mpc_z_vel_i_acc])
-        self._kvd = np.array([cfg.mpc_xy_vel_d_acc, cfg.mpc_xy_vel_d_acc, cfg.mpc_z_vel_d_acc])
+        self._gains = PidGains.of(cfg)
         self._t0 = 0.0
         self._t_prev = math.nan
-        self.state = PidState(np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
+        self.state = pid_reset(np.zeros(3))
 
     def reset(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> None:
         self._t0 = self._t_prev = float(t_s)
-        v = np.array(v_ned_mps, float)
-        self.state = PidState(np.zeros(3), v.copy(), v.copy(), np.zeros(3))
+        self.state = pid_reset(v_ned_mps)
 
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
-        cfg = self.cfg
         t_s = float(t_s)
         if self._t_prev != self._t_prev:
             self.reset(t_s, p_ned_m, v_ned_mps, ref)
         dt = t_s - self._t_prev
-        st = self.state
-        e_p = p_ned_m - ref.p_ned_m
-        vel_sp = ref.v_ned_mps - self._kp * e_p
-        if self._limits is not None:  # PX4 velocity limits (only when flying with limits)
-            hxy = math.hypot(vel_sp[0], vel_sp[1])
-            if hxy > cfg.mpc_xy_vel_max_mps:
-                vel_sp[:2] *= cfg.mpc_xy_vel_max_mps / hxy
-            vel_sp[2] = min(max(vel_sp[2], -cfg.mpc_z_vel_max_up_mps), cfg.mpc_z_vel_max_dn_mps)
-        vel_err = vel_sp - v_ned_mps
-        vf, vel_dot, v_prev = st.vf, st.vel_dot, st.v_prev
-        if dt > 0.0:  # filtered derivative of v (exact first-order filter, first-order hold)
-            tau = cfg.vel_dot_filter_s
-            phi = math.exp(-dt / tau)
-            vf = v_ned_mps - tau * (1.0 - phi) * (v_ned_mps - st.v_prev) / dt + phi * (st.vf - st.v_prev)
-            vel_dot = (v_ned_mps - vf) / tau
-            v_prev = np.array(v_ned_mps, float)
-        raw = ref.a_ned_mps2 + self._kvp * vel_err + st.vel_int - self._kvd * vel_dot
-        sat = False
-        sent = raw
-        if self._limits is not None:
-            ax, ay, az, sat = limit_accel(float(raw[0]), float(raw[1]), float(raw[2]), self._limits)
-            sent = np.array([ax, ay, az])
-        vel_int = st.vel_int
+        self.state, sent, raw, sat = pid_step(
+            self.cfg, self._gains, self._limits, self.state, dt, p_ned_m, v_ned_mps, ref
+        )
         if dt > 0.0:
-            err_i = vel_err.copy()
-            if sat:
-                err_i[:2] -= (2.0 / self._kvp[:2]) * (raw[:2] - sent[:2])  # tracking anti-windup (xy)
-                if (sent[2] > raw[2] and err_i[2] < 0.0) or (sent[2] < raw[2] and err_i[2] > 0.0):
-                    err_i[2] = 0.0  # vertical: stop integrating into the saturation
-            vel_int = vel_int + self._kvi * err_i * dt
-            vel_int[2] = max(min(vel_int[2], cfg.g_mps2), -cfg.g_mps2)
             self._t_prev = t_s
-        self.state = PidState(vel_int, v_prev, vf, vel_dot)
+        e_p = p_ned_m - ref.p_ned_m
         e_v = v_ned_mps - ref.v_ned_mps
         lower, upper = self._envs.bounds(t_s - self._t0)
         e = np.concatenate([e_p, e_v])
