@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from sim_bridge.params import G_MPS2, QUAD_X_LAYOUT, Airframe, HomeConfig, Px4Params
+from sim_bridge.params import G_MPS2, Airframe, HomeConfig, Px4Params
 
 NAN = math.nan
 
@@ -228,17 +228,22 @@ class Autopilot:
         self._angacc = [0.0, 0.0, 0.0]
         self._prev_vel: tuple[float, float, float] | None = None
         self._vel_dot = [0.0, 0.0, 0.0]
-        self._mix_sign = [(-sy, sx, d) for sx, sy, d in QUAD_X_LAYOUT]
+        self._rate_dt = -1.0
+        self._pos_dt = -1.0
+        self._vel_dot_k = 0.0
+        self._kd_filter = 0.0
         self._cache_version = -1
+        self._pv: dict[str, float] = {}
         self._read_params()
         self._enter_nav("AUTO.LOITER")
 
     # ------------------------------------------------------------------ params
     def _read_params(self) -> None:
-        p = self.params
-        if p.version == self._cache_version:
+        if self.params.version == self._cache_version:
             return
-        self._cache_version = p.version
+        self._cache_version = self.params.version
+        self._pv = self.params.as_dict()
+        p = self._pv
         d2r = math.pi / 180.0
         self.p_of_loss_s = p["COM_OF_LOSS_T"]
         self.p_obl_act = int(p["COM_OBL_RC_ACT"])
@@ -259,6 +264,8 @@ class Autopilot:
         self.p_rate_i = (p["MC_ROLLRATE_I"], p["MC_PITCHRATE_I"], p["MC_YAWRATE_I"])
         self.p_rate_d = (p["MC_ROLLRATE_D"], p["MC_PITCHRATE_D"], 0.0)
         self.p_rate_ilim = (p["MC_RR_INT_LIM"], p["MC_PR_INT_LIM"], p["MC_YR_INT_LIM"])
+        self.p_vlim = (p["MPC_XY_VEL_MAX"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"])
+        self.p_auto_lim = (p["MPC_XY_CRUISE"], p["MPC_Z_V_AUTO_UP"], p["MPC_Z_V_AUTO_DN"])
 
     # ------------------------------------------------------------------ helpers
     def _say(self, severity: int, text: str) -> None:
@@ -420,9 +427,9 @@ class Autopilot:
         if _fin(alt_amsl_m):
             z = -(alt_amsl_m - self.home.alt_amsl_m) + self.home.start_ned_m[2]
         else:
-            z = self.est.z - self.params["MIS_TAKEOFF_ALT"]
+            z = self.est.z - self._pv["MIS_TAKEOFF_ALT"]
             self._say(SEV_INFO, "Using default takeoff altitude: "
-                      f"{self.params['MIS_TAKEOFF_ALT']:.2f} m")
+                      f"{self._pv['MIS_TAKEOFF_ALT']:.2f} m")
         if self.armed:
             ok, _ = self._mode_can_run("AUTO.TAKEOFF")
             if not ok:
@@ -577,7 +584,7 @@ class Autopilot:
     def _land_detector(self, ground_contact: bool) -> None:
         """MC land detector stand-in: landed after LNDMC_TRIG_TIME of (resting on the ground, or low
         thrust with no vertical/horizontal movement); in air as soon as that stops holding."""
-        p = self.params
+        p = self._pv
         e = self.est
         low_thrust = self.thrust_sp <= self.p_thr_min + (self.p_hover - self.p_thr_min) * 0.3
         still = abs(e.vz) < p["LNDMC_Z_VEL_MAX"] and math.hypot(e.vx, e.vy) < p["LNDMC_XY_VEL_MAX"]
@@ -598,7 +605,7 @@ class Autopilot:
     def _auto_disarm(self) -> None:
         if not (self.armed and self.landed):
             return
-        p = self.params
+        p = self._pv
         if self._took_off_since_arm:
             t_land = p["COM_DISARM_LAND"]
             if t_land > 0.0 and self.t_s - self._landed_since_s >= t_land:
@@ -640,7 +647,7 @@ class Autopilot:
             return
         if self.takeoff_state == "rampup":
             # the climb-rate limit ramps up over MPC_TKO_RAMP_T (it only acts on velocity setpoints)
-            ramp = min(1.0, self._ramp_t_s / max(self.params["MPC_TKO_RAMP_T"], 1e-3))
+            ramp = min(1.0, self._ramp_t_s / max(self._pv["MPC_TKO_RAMP_T"], 1e-3))
             vlim = (vlim[0], max(ramp * vlim[1], 0.1), vlim[2])
         self.sp = sp
         self._position_control(sp, dt, vlim)
@@ -648,23 +655,22 @@ class Autopilot:
 
     def _mode_setpoint(self, dt: float) -> tuple[Setpoint, bool, tuple[float, float, float]]:
         """The setpoint of the running mode, whether it asks to take off, and (xy, up, down) limits."""
-        p = self.params
+        p = self._pv
         e = self.est
         nav = self.nav_state
-        sp = Setpoint()
-        vlim = (p["MPC_XY_VEL_MAX"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"])
-        auto_lim = (p["MPC_XY_CRUISE"], p["MPC_Z_V_AUTO_UP"], p["MPC_Z_V_AUTO_DN"])
+        vlim = self.p_vlim
+        auto_lim = self.p_auto_lim
         want = False
         if nav == "OFFBOARD":
-            if self._offboard_sp_valid:
-                o = self.offboard_sp
-                sp = Setpoint(list(o.pos), list(o.vel), list(o.acc), o.yaw, o.yawspeed)
-            else:
-                # PX4's failsafe setpoint for invalid input: stop (zero velocity), keep heading
-                sp.vel = [0.0, 0.0, 0.0]
+            # the setpoint as received (never modified downstream); PX4's failsafe setpoint for invalid
+            # input: stop (zero velocity), keep heading
+            sp = self.offboard_sp if self._offboard_sp_valid else _FAILSAFE_SP
             z, vz, az = sp.pos[2], sp.vel[2], sp.acc[2]
-            want = (_fin(z) and z < e.z) or (_fin(vz) and vz < 0.0) or (_fin(az) and az < 0.0)
-        elif nav in ("AUTO.LOITER", "POSCTL"):
+            # NaN compares False: an unset field never asks for takeoff
+            want = z < e.z or vz < 0.0 or az < 0.0
+            return sp, want, vlim
+        sp = Setpoint()
+        if nav in ("AUTO.LOITER", "POSCTL"):
             sp.pos = list(self._hold)
             sp.yaw = self._hold_yaw
             vlim = auto_lim
@@ -691,7 +697,7 @@ class Autopilot:
 
     def _rtl_setpoint(self, auto_lim: tuple[float, float, float]) -> tuple[Setpoint, tuple[float, float,
                                                                                            float]]:
-        p = self.params
+        p = self._pv
         e = self.est
         hx, hy, hz = self.home.start_ned_m
         rtl_z = hz - p["RTL_RETURN_ALT"]
@@ -718,14 +724,14 @@ class Autopilot:
 
     def _takeoff_handling(self, dt: float, want_takeoff: bool) -> None:
         st = self.takeoff_state
-        if st == "spoolup" and self.t_s - self._arm_time_s >= self.params["COM_SPOOLUP_TIME"]:
+        if st == "spoolup" and self.t_s - self._arm_time_s >= self._pv["COM_SPOOLUP_TIME"]:
             st = "ready"
         if st == "ready" and want_takeoff:
             st = "rampup"
             self._ramp_t_s = 0.0
         if st == "rampup":
             self._ramp_t_s += dt
-            if self._ramp_t_s >= self.params["MPC_TKO_RAMP_T"]:
+            if self._ramp_t_s >= self._pv["MPC_TKO_RAMP_T"]:
                 st = "flight"
         if st == "flight" and self.landed and not want_takeoff:
             st = "ready"
@@ -734,44 +740,48 @@ class Autopilot:
         self.takeoff_state = st
 
     def _position_control(self, sp: Setpoint, dt: float, vlim: tuple[float, float, float]) -> None:
-        """PositionControl::update: position P -> velocity PID -> acceleration -> thrust vector."""
+        """PositionControl::update: position P -> velocity PID -> acceleration -> thrust vector.
+        Setpoints hold NaN (unset) or finite values only, so ``x == x`` tests "set"."""
         e = self.est
         pos = (e.x, e.y, e.z)
         vel = (e.vx, e.vy, e.vz)
         # velocity derivative for the D term (filtered finite difference of the estimate)
         if self._prev_vel is not None and dt > 0.0:
-            k = 1.0 - math.exp(-dt * 2.0 * math.pi * 5.0)
+            if dt != self._pos_dt:
+                self._pos_dt = dt
+                self._vel_dot_k = 1.0 - math.exp(-dt * 2.0 * math.pi * 5.0)
+            k = self._vel_dot_k
             for i in range(3):
                 self._vel_dot[i] += k * ((vel[i] - self._prev_vel[i]) / dt - self._vel_dot[i])
         self._prev_vel = vel
         # _positionControl
         vel_sp = list(sp.vel)
         for i in range(3):
-            if _fin(sp.pos[i]):
+            if (sp.pos[i] == sp.pos[i]):
                 corr = (sp.pos[i] - pos[i]) * self.p_pos_p[i]
-                vel_sp[i] = corr + (vel_sp[i] if _fin(vel_sp[i]) else 0.0)
+                vel_sp[i] = corr + (vel_sp[i] if (vel_sp[i] == vel_sp[i]) else 0.0)
         # velocity limits (only where a velocity exists)
-        if _fin(vel_sp[0]) and _fin(vel_sp[1]):
+        if (vel_sp[0] == vel_sp[0]) and (vel_sp[1] == vel_sp[1]):
             n = math.hypot(vel_sp[0], vel_sp[1])
             if n > vlim[0] > 0.0:
                 vel_sp[0] *= vlim[0] / n
                 vel_sp[1] *= vlim[0] / n
-        if _fin(vel_sp[2]):
+        if (vel_sp[2] == vel_sp[2]):
             vel_sp[2] = min(max(vel_sp[2], -vlim[1]), vlim[2])
         # _velocityControl
         acc_sp = list(sp.acc)
         for i in range(3):
-            if _fin(vel_sp[i]):
+            if (vel_sp[i] == vel_sp[i]):
                 err = vel_sp[i] - vel[i]
                 a = err * self.p_vel_p[i] + self._vel_int[i] - self._vel_dot[i] * self.p_vel_d[i]
-                acc_sp[i] = a + (acc_sp[i] if _fin(acc_sp[i]) else 0.0)
+                acc_sp[i] = a + (acc_sp[i] if (acc_sp[i] == acc_sp[i]) else 0.0)
         for i in range(3):
-            if not _fin(acc_sp[i]):
+            if acc_sp[i] != acc_sp[i]:
                 acc_sp[i] = 0.0
         thr = self._acceleration_control(acc_sp)
         # integrators (PX4: anti-windup on z when the thrust saturates in the error direction)
         for i in range(3):
-            if not _fin(vel_sp[i]):
+            if vel_sp[i] != vel_sp[i]:
                 continue
             err = vel_sp[i] - vel[i]
             if i == 2 and ((thr[2] >= -self.p_thr_min * 1.0001 and err > 0.0) or (
@@ -852,127 +862,154 @@ class Autopilot:
 
     # ------------------------------------------------------------------ attitude loop
     def attitude_step(self, q: tuple[float, float, float, float]) -> None:
-        """AttitudeControl::update: reduced attitude first, yaw weighted by MC_YAW_WEIGHT."""
+        """AttitudeControl::update: reduced attitude first, yaw weighted by MC_YAW_WEIGHT (quaternion
+        products written out: this runs 250 times per simulated second)."""
         self.q = q
         if not self.armed:
             self.rate_sp = (0.0, 0.0, 0.0)
             return
-        qd = self.q_sp
-        ez = _body_z_ned(q)
-        ezd = _body_z_ned(qd)
-        # qd_red = rotation from e_z to e_z_d (shortest arc), applied to q
-        cx = ez[1] * ezd[2] - ez[2] * ezd[1]
-        cy = ez[2] * ezd[0] - ez[0] * ezd[2]
-        cz = ez[0] * ezd[1] - ez[1] * ezd[0]
-        dot = ez[0] * ezd[0] + ez[1] * ezd[1] + ez[2] * ezd[2]
+        qw, qx, qy, qz = q
+        dw, dx, dy, dz = self.q_sp
+        # body z axes (third column of R) of the attitude and of its setpoint
+        e0, e1, e2 = 2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy)
+        f0, f1, f2 = 2.0 * (dx * dz + dw * dy), 2.0 * (dy * dz - dw * dx), 1.0 - 2.0 * (dx * dx + dy * dy)
+        dot = e0 * f0 + e1 * f1 + e2 * f2
         if dot < -0.9999:
-            qd_red = qd
+            rw, rx, ry, rz = dw, dx, dy, dz
         else:
-            w = 1.0 + dot
-            nrm = math.sqrt(w * w + cx * cx + cy * cy + cz * cz)
-            qd_red = _qmul((w / nrm, cx / nrm, cy / nrm, cz / nrm), q)
-        # mix in the yaw with the yaw weight
-        q_mix = _qmul(_qconj(qd_red), qd)
-        if q_mix[0] < 0.0:
-            q_mix = (-q_mix[0], -q_mix[1], -q_mix[2], -q_mix[3])
-        mw = min(max(q_mix[0], -1.0), 1.0)
-        mz = min(max(q_mix[3], -1.0), 1.0)
+            # shortest rotation from e to f, applied on top of q: qd_red = q(e, f) * q
+            cw = 1.0 + dot
+            cx, cy, cz = e1 * f2 - e2 * f1, e2 * f0 - e0 * f2, e0 * f1 - e1 * f0
+            n = 1.0 / math.sqrt(cw * cw + cx * cx + cy * cy + cz * cz)
+            cw, cx, cy, cz = cw * n, cx * n, cy * n, cz * n
+            rw = cw * qw - cx * qx - cy * qy - cz * qz
+            rx = cw * qx + cx * qw + cy * qz - cz * qy
+            ry = cw * qy - cx * qz + cy * qw + cz * qx
+            rz = cw * qz + cx * qy - cy * qx + cz * qw
+        # q_mix = qd_red^-1 * qd: the remaining pure yaw, scaled by the yaw weight
+        mw = rw * dw + rx * dx + ry * dy + rz * dz
+        mz = rw * dz - rx * dy + ry * dx - rz * dw
+        if mw < 0.0:
+            mw, mz = -mw, -mz
+        mw = 1.0 if mw > 1.0 else mw
+        mz = -1.0 if mz < -1.0 else 1.0 if mz > 1.0 else mz
         yw = self.p_yaw_w
-        qd_final = _qmul(qd_red, (math.cos(yw * math.acos(mw)), 0.0, 0.0, math.sin(yw * math.asin(mz))))
-        qe = _qmul(_qconj(q), qd_final)
-        sgn = 1.0 if qe[0] >= 0.0 else -1.0
-        ex, ey, ez_ = 2.0 * sgn * qe[1], 2.0 * sgn * qe[2], 2.0 * sgn * qe[3]
+        sw, sz = math.cos(yw * math.acos(mw)), math.sin(yw * math.asin(mz))
+        # qd_final = qd_red * (sw, 0, 0, sz)
+        fw = rw * sw - rz * sz
+        fx = rx * sw + ry * sz
+        fy = ry * sw - rx * sz
+        fz = rw * sz + rz * sw
+        # qe = q^-1 * qd_final; rate setpoint = 2 sign(qe_w) qe_vec * gains
+        ew = qw * fw + qx * fx + qy * fy + qz * fz
+        ex = qw * fx - qx * fw - qy * fz + qz * fy
+        ey = qw * fy + qx * fz - qy * fw - qz * fx
+        ez = qw * fz - qx * fy + qy * fx - qz * fw
+        k = 2.0 if ew >= 0.0 else -2.0
         kr, kp, ky = self.p_att_p
         # PX4 divides the yaw gain by the yaw weight to compensate the weighting of the yaw error
         ky_eff = ky / yw if yw > 1e-4 else ky
-        rx, ry, rz = ex * kr, ey * kp, ez_ * ky_eff
-        # yaw-rate feed-forward, expressed in the body frame
-        if self.yawspeed_sp != 0.0:
-            fx, fy, fz = _rotate(_qconj(q), (0.0, 0.0, self.yawspeed_sp))
-            rx, ry, rz = rx + fx, ry + fy, rz + fz
-        mr = self.p_rate_max
-        self.rate_sp = (min(max(rx, -mr[0]), mr[0]), min(max(ry, -mr[1]), mr[1]), min(max(rz, -mr[2]), mr[2]))
+        rx_, ry_, rz_ = k * ex * kr, k * ey * kp, k * ez * ky_eff
+        ys = self.yawspeed_sp
+        if ys != 0.0:
+            # yaw-rate feed-forward: world z expressed in the body frame, times the yaw rate
+            rx_ += 2.0 * (qx * qz - qw * qy) * ys
+            ry_ += 2.0 * (qy * qz + qw * qx) * ys
+            rz_ += (1.0 - 2.0 * (qx * qx + qy * qy)) * ys
+        m0, m1, m2 = self.p_rate_max
+        self.rate_sp = (-m0 if rx_ < -m0 else m0 if rx_ > m0 else rx_,
+                        -m1 if ry_ < -m1 else m1 if ry_ > m1 else ry_,
+                        -m2 if rz_ < -m2 else m2 if rz_ > m2 else rz_)
 
     # ------------------------------------------------------------------ rate loop + mixer
     def rate_step(self, dt: float, rates: tuple[float, float, float]) -> tuple[float, float, float, float]:
-        """RateControl (PID with D on the measured angular acceleration) and quad-X allocation."""
+        """RateControl (PID, D on the filtered measured angular acceleration, PX4's i-factor and
+        integrator limit) and the quad-X allocation. Unrolled: this runs 500 times per simulated second."""
         self.rates = rates
+        r0, r1, r2 = rates
         if not self.armed or self.terminated:
             self.motors = (0.0, 0.0, 0.0, 0.0)
             self._prev_rates = rates
             return self.motors
-        k = 1.0 - math.exp(-dt * 2.0 * math.pi * 30.0)  # MC_DTERM_CUTOFF 30 Hz
-        pr = self._prev_rates
+        if dt != self._rate_dt:
+            self._rate_dt = dt
+            self._kd_filter = 1.0 - math.exp(-dt * 2.0 * math.pi * 30.0)  # MC_DTERM_CUTOFF 30 Hz
+        kflt = self._kd_filter
+        inv_dt = 1.0 / dt
+        p0, p1, p2 = self._prev_rates
         aa = self._angacc
-        aa[0] += k * ((rates[0] - pr[0]) / dt - aa[0])
-        aa[1] += k * ((rates[1] - pr[1]) / dt - aa[1])
-        aa[2] += k * ((rates[2] - pr[2]) / dt - aa[2])
+        a0 = aa[0] + kflt * ((r0 - p0) * inv_dt - aa[0])
+        a1 = aa[1] + kflt * ((r1 - p1) * inv_dt - aa[1])
+        a2 = aa[2] + kflt * ((r2 - p2) * inv_dt - aa[2])
+        aa[0], aa[1], aa[2] = a0, a1, a2
         self._prev_rates = rates
-        rsp = self.rate_sp
-        P, I, D, L = self.p_rate_p, self.p_rate_i, self.p_rate_d, self.p_rate_ilim
+        s0, s1, s2 = self.rate_sp
+        e0, e1, e2 = s0 - r0, s1 - r1, s2 - r2
+        kp0, kp1, kp2 = self.p_rate_p
+        kd0, kd1, _ = self.p_rate_d
         integ = self._rate_int
-        flying = self.takeoff_state in ("rampup", "flight") and self.thrust_sp > 0.0
-        u = [0.0, 0.0, 0.0]
-        for i in range(3):
-            err = rsp[i] - rates[i]
-            u[i] = P[i] * err + integ[i] - D[i] * aa[i]
-            if flying:
-                # PX4: reduce the integral gain for large errors (i_factor), clamp
-                rmax = math.radians(400.0)
-                f = err / rmax
-                i_factor = max(0.0, 1.0 - f * f)
-                integ[i] = min(max(integ[i] + i_factor * I[i] * err * dt, -L[i]), L[i])
-            else:
-                integ[i] = 0.0
-        self.torque_sp = (u[0], u[1], u[2])
+        u0 = kp0 * e0 + integ[0] - kd0 * a0
+        u1 = kp1 * e1 + integ[1] - kd1 * a1
+        u2 = kp2 * e2 + integ[2]
+        if self.takeoff_state in ("rampup", "flight") and self.thrust_sp > 0.0:
+            # PX4: the integral gain shrinks for large errors (i_factor), the integral is clamped
+            ki0, ki1, ki2 = self.p_rate_i
+            l0, l1, l2 = self.p_rate_ilim
+            c = _INV_RATE_I_SQ
+            f = 1.0 - e0 * e0 * c
+            v = integ[0] + (f if f > 0.0 else 0.0) * ki0 * e0 * dt
+            integ[0] = -l0 if v < -l0 else l0 if v > l0 else v
+            f = 1.0 - e1 * e1 * c
+            v = integ[1] + (f if f > 0.0 else 0.0) * ki1 * e1 * dt
+            integ[1] = -l1 if v < -l1 else l1 if v > l1 else v
+            f = 1.0 - e2 * e2 * c
+            v = integ[2] + (f if f > 0.0 else 0.0) * ki2 * e2 * dt
+            integ[2] = -l2 if v < -l2 else l2 if v > l2 else v
+        else:
+            integ[0] = integ[1] = integ[2] = 0.0
+        self.torque_sp = (u0, u1, u2)
         collective = self.thrust_sp
         if collective <= 0.0:
             self.motors = (0.0, 0.0, 0.0, 0.0)
             return self.motors
-        self.motors = self._mix(collective, u[0], u[1], u[2])
+        self.motors = self._mix(collective, u0, u1, u2)
         return self.motors
 
-    def _mix(self, thrust: float, ur: float, up: float, uy: float) -> tuple[float, float, float, float]:
+    @staticmethod
+    def _mix(thrust: float, ur: float, up: float, uy: float) -> tuple[float, float, float, float]:
         """Quad-X allocation: a unit roll/pitch torque command moves each motor by +-0.5 of full thrust, a
         unit yaw command by +-1 (yaw authority is ~20x weaker physically), like PX4's normalised
-        pseudo-inverse. Desaturation: yaw gives way first, roll/pitch are scaled to fit, then the collective
-        is shifted into range (roll/pitch priority over thrust, as PX4 without airmode)."""
-        k = 0.5
-        ky = 1.0
-        rp = [0.0, 0.0, 0.0, 0.0]
-        yw = [0.0, 0.0, 0.0, 0.0]
-        for i, (sr, sp_, sy) in enumerate(self._mix_sign):
-            rp[i] = k * (sr * ur + sp_ * up)
-            yw[i] = ky * sy * uy
-        rp_range = max(rp) - min(rp)
-        if rp_range > 1.0:
-            s = 1.0 / rp_range
-            rp = [v * s for v in rp]
-            rp_range = 1.0
-        tot = [rp[i] + yw[i] for i in range(4)]
-        tot_range = max(tot) - min(tot)
-        if tot_range > 1.0:
-            # reduce yaw until it fits
-            lo, hi = 0.0, 1.0
-            for _ in range(12):
-                mid = 0.5 * (lo + hi)
-                t2 = [rp[i] + mid * yw[i] for i in range(4)]
-                if max(t2) - min(t2) > 1.0:
-                    hi = mid
-                else:
-                    lo = mid
-            tot = [rp[i] + lo * yw[i] for i in range(4)]
-        out = [thrust + v for v in tot]
-        hi_v = max(out)
-        lo_v = min(out)
-        if hi_v > 1.0:
-            shift = hi_v - 1.0
-            out = [v - shift for v in out]
-        elif lo_v < 0.0:
-            shift = -lo_v
-            out = [v + shift for v in out]
-        return (min(max(out[0], 0.0), 1.0), min(max(out[1], 0.0), 1.0),
-                min(max(out[2], 0.0), 1.0), min(max(out[3], 0.0), 1.0))
+        pseudo-inverse. Motor order and signs as params.QUAD_X_LAYOUT (1 FR CCW, 2 RL CCW, 3 FL CW,
+        4 RR CW). Desaturation: roll/pitch are scaled to fit the 0..1 range, yaw gives way to them, then
+        the collective is shifted into range (roll/pitch before thrust, as PX4 without airmode)."""
+        a = 0.5 * (up - ur)  # motor 1 (motor 2 gets -a)
+        b = 0.5 * (up + ur)  # motor 3 (motor 4 gets -b)
+        y = 1.0 * uy  # motors 1, 2 (+y) and 3, 4 (-y)
+        aa = a if a > 0.0 else -a
+        bb = b if b > 0.0 else -b
+        span = 2.0 * (aa if aa > bb else bb)
+        if span > 1.0:
+            s = 1.0 / span
+            a, b, aa, bb = a * s, b * s, aa * s, bb * s
+        # largest yaw fraction that keeps the spread within 1 (the spread grows as aa + bb + 2 |y|)
+        ay = abs(y)
+        if ay > 0.0 and aa + bb + 2.0 * ay > 1.0 and 2.0 * ay > abs(aa - bb):
+            y *= max(0.0, (1.0 - aa - bb) / (2.0 * ay))
+        # spread of the four motors around the collective: +-a + y and +-b - y
+        hi = (aa + y) if aa + y > bb - y else (bb - y)
+        lo = (-aa + y) if -aa + y < -bb - y else (-bb - y)
+        t = thrust
+        if t + hi > 1.0:
+            t = 1.0 - hi
+        elif t + lo < 0.0:
+            t = -lo
+        t1, t2, t3, t4 = t + a + y, t - a + y, t + b - y, t - b - y
+        return (0.0 if t1 < 0.0 else 1.0 if t1 > 1.0 else t1, 0.0 if t2 < 0.0 else 1.0 if t2 > 1.0 else t2,
+                0.0 if t3 < 0.0 else 1.0 if t3 > 1.0 else t3, 0.0 if t4 < 0.0 else 1.0 if t4 > 1.0 else t4)
+
+
+_FAILSAFE_SP = Setpoint(vel=[0.0, 0.0, 0.0])
+_INV_RATE_I_SQ = 1.0 / math.radians(400.0) ** 2  # PX4 RateControl i_factor: error scale 400 deg/s
 
 
 def _setpoint_valid(sp: Setpoint) -> bool:

@@ -202,6 +202,9 @@ class Px4Params:
     def __getitem__(self, name: str) -> float:
         return self._values[name]
 
+    def as_dict(self) -> dict[str, float]:
+        return dict(self._values)
+
     def get(self, name: str) -> float:
         return self._values[name]
 

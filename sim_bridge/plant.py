@@ -83,14 +83,13 @@ class Plant:
     def set_motor_commands(self, u1: float, u2: float, u3: float, u4: float) -> None:
         """Normalised rotor thrust commands 0..1 (clamped; NaN counts as 0)."""
         wmax = self._wmax
-        cmd = self._cmd
-        for i, u in enumerate((u1, u2, u3, u4)):
-            if not u > 0.0:  # also catches NaN
-                cmd[i] = 0.0
-            elif u >= 1.0:
-                cmd[i] = wmax
-            else:
-                cmd[i] = wmax * math.sqrt(u)
+        sqrt = math.sqrt
+        self._cmd = [
+            (wmax if u1 >= 1.0 else wmax * sqrt(u1)) if u1 > 0.0 else 0.0,
+            (wmax if u2 >= 1.0 else wmax * sqrt(u2)) if u2 > 0.0 else 0.0,
+            (wmax if u3 >= 1.0 else wmax * sqrt(u3)) if u3 > 0.0 else 0.0,
+            (wmax if u4 >= 1.0 else wmax * sqrt(u4)) if u4 > 0.0 else 0.0,
+        ]
 
     def set_wind(self, wind_ned_mps: tuple[float, float, float], dist_ned_mps2: tuple[float, float, float]
                  ) -> None:
@@ -99,111 +98,122 @@ class Plant:
 
     # -- integration ------------------------------------------------------------------------------
     def step(self, dt: float) -> None:
+        self.step_n(dt, 1)
+
+    def step_n(self, dt: float, n: int) -> None:
+        """n steps of dt with the current motor commands and wind held (state kept in locals)."""
         if dt != self._dt_cached:
             self._dt_cached = dt
             self._k_up = 1.0 - math.exp(-dt / self._tau_up)
             self._k_dn = 1.0 - math.exp(-dt / self._tau_dn)
-        # rotors: exact first-order lag
-        rotor = self.rotor
-        cmd = self._cmd
-        kf = self._kf
-        f = [0.0, 0.0, 0.0, 0.0]
-        for i in range(4):
-            w = rotor[i]
-            c = cmd[i]
-            w += (c - w) * (self._k_up if c > w else self._k_dn)
-            rotor[i] = w
-            f[i] = kf * w * w
-        f1, f2, f3, f4 = f
-        thrust = f1 + f2 + f3 + f4
-        rx, ry, rd = self._rx, self._ry, self._rdir
-        tx = -(ry[0] * f1 + ry[1] * f2 + ry[2] * f3 + ry[3] * f4)
-        ty = rx[0] * f1 + rx[1] * f2 + rx[2] * f3 + rx[3] * f4
-        tz = self._cq * (rd[0] * f1 + rd[1] * f2 + rd[2] * f3 + rd[3] * f4)
-
-        # rotation matrix R_ned_frd from q
-        qw, qx, qy, qz = self.qw, self.qx, self.qy, self.qz
-        xx, yy, zz = qx * qx, qy * qy, qz * qz
-        xy, xz, yz = qx * qy, qx * qz, qy * qz
-        wx_, wy_, wz_ = qw * qx, qw * qy, qw * qz
-        r00 = 1.0 - 2.0 * (yy + zz)
-        r01 = 2.0 * (xy - wz_)
-        r02 = 2.0 * (xz + wy_)
-        r10 = 2.0 * (xy + wz_)
-        r11 = 1.0 - 2.0 * (xx + zz)
-        r12 = 2.0 * (yz - wx_)
-        r20 = 2.0 * (xz - wy_)
-        r21 = 2.0 * (yz + wx_)
-        r22 = 1.0 - 2.0 * (xx + yy)
-
-        # body drag on the air-relative velocity (in FRD)
-        un, ue, ud = self.vx - self.wind_n, self.vy - self.wind_e, self.vz - self.wind_d
-        bu = r00 * un + r10 * ue + r20 * ud
-        bv = r01 * un + r11 * ue + r21 * ud
-        bw = r02 * un + r12 * ue + r22 * ud
-        fbx = -(self._c1x + self._c2x * abs(bu)) * bu
-        fby = -(self._c1y + self._c2y * abs(bv)) * bv
-        fbz = -(self._c1z + self._c2z * abs(bw)) * bw - thrust
-        m = self._m
-        ax = (r00 * fbx + r01 * fby + r02 * fbz) / m + self.dist_n
-        ay = (r10 * fbx + r11 * fby + r12 * fbz) / m + self.dist_e
-        az = (r20 * fbx + r21 * fby + r22 * fbz) / m + G_MPS2 + self.dist_d
-
-        # rotation: Euler's equations, midpoint rule
+        k_up, k_dn = self._k_up, self._k_dn
+        kf, cq, m = self._kf, self._cq, self._m
+        dx, dy = self.airframe.rotor_dx_m, self.airframe.rotor_dy_m
+        c1x, c1y, c1z, c2x, c2y, c2z = self._c1x, self._c1y, self._c1z, self._c2x, self._c2y, self._c2z
         ixx, iyy, izz, crot = self._ixx, self._iyy, self._izz, self._crot
-        wx, wy, wz = self.wx, self.wy, self.wz
-        dwx = (tx - crot * wx - (izz - iyy) * wy * wz) / ixx
-        dwy = (ty - crot * wy - (ixx - izz) * wz * wx) / iyy
-        dwz = (tz - crot * wz - (iyy - ixx) * wx * wy) / izz
-        h = 0.5 * dt
-        mx, my, mz = wx + h * dwx, wy + h * dwy, wz + h * dwz
-        dwx = (tx - crot * mx - (izz - iyy) * my * mz) / ixx
-        dwy = (ty - crot * my - (ixx - izz) * mz * mx) / iyy
-        dwz = (tz - crot * mz - (iyy - ixx) * mx * my) / izz
-        nwx, nwy, nwz = wx + dt * dwx, wy + dt * dwy, wz + dt * dwz
-        # attitude: q <- q * exp(w_mid dt / 2), w_mid = average of old and new rates
-        ox, oy, oz = 0.5 * (wx + nwx), 0.5 * (wy + nwy), 0.5 * (wz + nwz)
-        wn = math.sqrt(ox * ox + oy * oy + oz * oz)
-        if wn > 1e-12:
-            half = 0.5 * wn * dt
-            s = math.sin(half) / wn
-            dw, dx, dy, dz = math.cos(half), ox * s, oy * s, oz * s
-            nqw = qw * dw - qx * dx - qy * dy - qz * dz
-            nqx = qw * dx + qx * dw + qy * dz - qz * dy
-            nqy = qw * dy - qx * dz + qy * dw + qz * dx
-            nqz = qw * dz + qx * dy - qy * dx + qz * dw
-            n = 1.0 / math.sqrt(nqw * nqw + nqx * nqx + nqy * nqy + nqz * nqz)
-            qw, qx, qy, qz = nqw * n, nqx * n, nqy * n, nqz * n
-
-        # translation: exact for constant acceleration over the step
-        vx, vy, vz = self.vx, self.vy, self.vz
-        hdt2 = 0.5 * dt * dt
-        px = self.px + vx * dt + ax * hdt2
-        py = self.py + vy * dt + ay * hdt2
-        pz = self.pz + vz * dt + az * hdt2
-        vx += ax * dt
-        vy += ay * dt
-        vz += az * dt
-
-        # ground contact: never below the plane; rest while pressed down
-        on_ground = False
+        izz_iyy, ixx_izz, iyy_ixx = izz - iyy, ixx - izz, iyy - ixx
+        wind_n, wind_e, wind_d = self.wind_n, self.wind_e, self.wind_d
+        dist_n, dist_e, dist_d = self.dist_n, self.dist_e, self.dist_d + G_MPS2
         gz = self._ground_z
-        if pz >= gz:
-            pz = gz
-            if vz > 0.0:
-                vz = 0.0
-            if az >= 0.0:  # pressed onto the ground: rest (friction holds it, the ground levels it)
-                on_ground = True
-                vx = vy = vz = 0.0
-                ax = ay = az = 0.0
-                nwx = nwy = nwz = 0.0
-                yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-                qw, qx, qy, qz = math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)
-
+        h = 0.5 * dt
+        hdt2 = 0.5 * dt * dt
+        c1, c2, c3, c4 = self._cmd
+        w1, w2, w3, w4 = self.rotor
+        px, py, pz = self.px, self.py, self.pz
+        vx, vy, vz = self.vx, self.vy, self.vz
+        qw, qx, qy, qz = self.qw, self.qx, self.qy, self.qz
+        wx, wy, wz = self.wx, self.wy, self.wz
+        ax = ay = az = 0.0
+        on_ground = self.on_ground
+        for _ in range(n):
+            # rotors: exact first-order lag (spin-up and spin-down time constants differ)
+            w1 += (c1 - w1) * (k_up if c1 > w1 else k_dn)
+            w2 += (c2 - w2) * (k_up if c2 > w2 else k_dn)
+            w3 += (c3 - w3) * (k_up if c3 > w3 else k_dn)
+            w4 += (c4 - w4) * (k_up if c4 > w4 else k_dn)
+            f1, f2, f3, f4 = kf * w1 * w1, kf * w2 * w2, kf * w3 * w3, kf * w4 * w4
+            thrust = f1 + f2 + f3 + f4
+            # torques (quad X layout, see params.QUAD_X_LAYOUT): r x F with F = (0, 0, -f)
+            tx = dy * (f2 + f3 - f1 - f4)
+            ty = dx * (f1 + f3 - f2 - f4)
+            tz = cq * (f1 + f2 - f3 - f4)
+            # R_ned_frd from q
+            xx, yy, zz = qx * qx, qy * qy, qz * qz
+            xy, xz, yz = qx * qy, qx * qz, qy * qz
+            sx, sy, sz = qw * qx, qw * qy, qw * qz
+            r00 = 1.0 - 2.0 * (yy + zz)
+            r01 = 2.0 * (xy - sz)
+            r02 = 2.0 * (xz + sy)
+            r10 = 2.0 * (xy + sz)
+            r11 = 1.0 - 2.0 * (xx + zz)
+            r12 = 2.0 * (yz - sx)
+            r20 = 2.0 * (xz - sy)
+            r21 = 2.0 * (yz + sx)
+            r22 = 1.0 - 2.0 * (xx + yy)
+            # body drag on the air-relative velocity (FRD), linear + quadratic
+            un, ue, ud = vx - wind_n, vy - wind_e, vz - wind_d
+            bu = r00 * un + r10 * ue + r20 * ud
+            bv = r01 * un + r11 * ue + r21 * ud
+            bw = r02 * un + r12 * ue + r22 * ud
+            fbx = -(c1x + c2x * (bu if bu > 0.0 else -bu)) * bu
+            fby = -(c1y + c2y * (bv if bv > 0.0 else -bv)) * bv
+            fbz = -(c1z + c2z * (bw if bw > 0.0 else -bw)) * bw - thrust
+            ax = (r00 * fbx + r01 * fby + r02 * fbz) / m + dist_n
+            ay = (r10 * fbx + r11 * fby + r12 * fbz) / m + dist_e
+            az = (r20 * fbx + r21 * fby + r22 * fbz) / m + dist_d
+            # rotation: Euler's equations, midpoint rule
+            mx = wx + h * (tx - crot * wx - izz_iyy * wy * wz) / ixx
+            my = wy + h * (ty - crot * wy - ixx_izz * wz * wx) / iyy
+            mz = wz + h * (tz - crot * wz - iyy_ixx * wx * wy) / izz
+            nwx = wx + dt * (tx - crot * mx - izz_iyy * my * mz) / ixx
+            nwy = wy + dt * (ty - crot * my - ixx_izz * mz * mx) / iyy
+            nwz = wz + dt * (tz - crot * mz - iyy_ixx * mx * my) / izz
+            # attitude: q <- q * exp(w_avg dt / 2)
+            ox, oy, oz = 0.5 * (wx + nwx), 0.5 * (wy + nwy), 0.5 * (wz + nwz)
+            wn2 = ox * ox + oy * oy + oz * oz
+            if wn2 > 1e-24:
+                a2 = wn2 * h * h  # (|w| dt / 2)^2
+                if a2 < 1e-4:  # Taylor series of cos and sin(x)/x, error < 1e-14
+                    cw = 1.0 - a2 * (0.5 - a2 / 24.0)
+                    sk = h * (1.0 - a2 * (1.0 / 6.0 - a2 / 120.0))
+                else:
+                    wn = math.sqrt(wn2)
+                    cw = math.cos(wn * h)
+                    sk = math.sin(wn * h) / wn
+                ex, ey, ez = ox * sk, oy * sk, oz * sk
+                nqw = qw * cw - qx * ex - qy * ey - qz * ez
+                nqx = qw * ex + qx * cw + qy * ez - qz * ey
+                nqy = qw * ey - qx * ez + qy * cw + qz * ex
+                nqz = qw * ez + qx * ey - qy * ex + qz * cw
+                nn = nqw * nqw + nqx * nqx + nqy * nqy + nqz * nqz
+                inv = 1.5 - 0.5 * nn  # first-order renormalisation (|q| stays within 1e-15 of 1)
+                qw, qx, qy, qz = nqw * inv, nqx * inv, nqy * inv, nqz * inv
+            wx, wy, wz = nwx, nwy, nwz
+            # translation: exact for constant acceleration over the step
+            px += vx * dt + ax * hdt2
+            py += vy * dt + ay * hdt2
+            pz += vz * dt + az * hdt2
+            vx += ax * dt
+            vy += ay * dt
+            vz += az * dt
+            # ground contact: never below the plane; rest while pressed down
+            on_ground = False
+            if pz >= gz:
+                pz = gz
+                if vz > 0.0:
+                    vz = 0.0
+                if az >= 0.0:  # pressed onto the ground: friction holds it, the ground levels it
+                    on_ground = True
+                    vx = vy = vz = 0.0
+                    ax = ay = az = 0.0
+                    wx = wy = wz = 0.0
+                    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+                    qw, qx, qy, qz = math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)
+        self.rotor = [w1, w2, w3, w4]
         self.px, self.py, self.pz = px, py, pz
         self.vx, self.vy, self.vz = vx, vy, vz
         self.ax, self.ay, self.az = ax, ay, az
-        self.wx, self.wy, self.wz = nwx, nwy, nwz
+        self.wx, self.wy, self.wz = wx, wy, wz
         self.qw, self.qx, self.qy, self.qz = qw, qx, qy, qz
         self.on_ground = on_ground
 

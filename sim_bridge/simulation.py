@@ -17,9 +17,10 @@ Loop structure per physics step (``physics_hz``, default 1 kHz), zero-order hold
 from __future__ import annotations
 
 import math
-import random
 from collections import deque
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from sim_bridge import autopilot as ap
 from sim_bridge.autopilot import Autopilot, Estimate
@@ -121,7 +122,9 @@ class Simulation:
             gust_sigma_mps=cfg.gust_sigma_mps, paper_scale=cfg.paper_scale)
         self._has_disturbance = type(self.disturbance) is not Disturbance
         self.autopilot = Autopilot(self.params, self.airframe, cfg.home)
-        self._rng = random.Random(cfg.seed * 7919 + 1)
+        self._rng = np.random.default_rng(cfg.seed * 7919 + 1)  # estimator noise, drawn in blocks
+        self._noise_buf: list[float] = []
+        self._noise_i = 0
         # loop divisors
         self.physics_hz = float(cfg.physics_hz)
         self.dt_s = 1.0 / self.physics_hz
@@ -132,6 +135,12 @@ class Simulation:
         self._dt_pos = self._n_pos * self.dt_s
         self._dt_rate = self._n_rate * self.dt_s
         self._delay_steps = round(cfg.estimator_delay_s * self.physics_hz)
+        self._pos_noise = cfg.position_noise_m
+        self._vel_noise = cfg.velocity_noise_mps
+        # control events happen only at multiples of this many physics steps; the plant integrates the
+        # steps in between in one call with inputs held (zero-order hold, as the real loops do)
+        self._batch = math.gcd(self._n_est, self._n_pos, self._n_att, self._n_rate,
+                               self._delay_steps % self._n_est if self._delay_steps else 0) or 1
         self._pending: deque[tuple[float, float, float, float, float, float]] = deque()
         self._step_index = 0
         self._t_target_s = 0.0
@@ -156,20 +165,26 @@ class Simulation:
             return 0
         self._t_target_s += dt_s
         n = int((self._t_target_s - self._step_index * self.dt_s) * self.physics_hz + 1e-9)
-        for _ in range(n):
-            self._physics_step()
-        return n
-
-    def _physics_step(self) -> None:
+        left = n
         plant = self.plant
-        if self._has_disturbance:
-            wind, acc = self.disturbance.sample(self.time_s)
-            self.wind_ned_mps, self.disturbance_ned_mps2 = wind, acc
-            plant.set_wind(wind, acc)
-        plant.step(self.dt_s)
-        self._step_index += 1
-        self.time_s = self._step_index * self.dt_s
-        self._control(self._step_index)
+        dt = self.dt_s
+        batch = self._batch
+        while left > 0:
+            i = self._step_index
+            k = min(batch - i % batch, left)
+            if self._has_disturbance:
+                # sampled at the middle of the batch and held over it (batch = 2 ms by default)
+                wind, acc = self.disturbance.sample((i + 0.5 * k) * dt)
+                self.wind_ned_mps, self.disturbance_ned_mps2 = wind, acc
+                plant.set_wind(wind, acc)
+            plant.step_n(dt, k)
+            i += k
+            left -= k
+            self._step_index = i
+            self.time_s = i * dt
+            if i % batch == 0:
+                self._control(i)
+        return n
 
     def _control(self, i: int) -> None:
         plant = self.plant
@@ -179,30 +194,31 @@ class Simulation:
         if d and (i + d) % n_est == 0:
             self._pending.append((plant.px, plant.py, plant.pz, plant.vx, plant.vy, plant.vz))
         if i % n_est == 0:
-            if d:
-                truth = self._pending.popleft() if (i >= d and self._pending) else (
-                    plant.px, plant.py, plant.pz, plant.vx, plant.vy, plant.vz)
+            if d and self._pending and i >= d:
+                x, y, z, vx, vy, vz = self._pending.popleft()
             else:
-                truth = (plant.px, plant.py, plant.pz, plant.vx, plant.vy, plant.vz)
-            cfg = self.config
-            sp, sv = cfg.position_noise_m, cfg.velocity_noise_mps
-            g = self._rng.gauss
+                x, y, z, vx, vy, vz = plant.px, plant.py, plant.pz, plant.vx, plant.vy, plant.vz
+            sp, sv = self._pos_noise, self._vel_noise
             if sp > 0.0 or sv > 0.0:
-                est = Estimate(self.time_s, truth[0] + g(0.0, sp), truth[1] + g(0.0, sp),
-                               truth[2] + g(0.0, sp), truth[3] + g(0.0, sv), truth[4] + g(0.0, sv),
-                               truth[5] + g(0.0, sv), True)
-            else:
-                est = Estimate(self.time_s, *truth, True)
-            self._est = est
+                k = self._noise_i
+                buf = self._noise_buf
+                if k + 6 > len(buf):
+                    buf = self._noise_buf = self._rng.standard_normal(6 * 4096).tolist()
+                    k = 0
+                self._noise_i = k + 6
+                x, y, z = x + sp * buf[k], y + sp * buf[k + 1], z + sp * buf[k + 2]
+                vx, vy, vz = vx + sv * buf[k + 3], vy + sv * buf[k + 4], vz + sv * buf[k + 5]
+            self._est = Estimate(self.time_s, x, y, z, vx, vy, vz, True)
         if i % self._n_pos == 0:
-            q = (plant.qw, plant.qx, plant.qy, plant.qz)
-            apl.position_step(self.time_s, self._dt_pos, self._est, q, plant.on_ground)
-            self._collect_texts()
+            apl.position_step(self.time_s, self._dt_pos, self._est, (plant.qw, plant.qx, plant.qy, plant.qz),
+                              plant.on_ground)
+            if apl.texts:
+                self._statustexts.extend(apl.drain_texts())
         if i % self._n_att == 0:
             apl.attitude_step((plant.qw, plant.qx, plant.qy, plant.qz))
         if i % self._n_rate == 0:
-            m = apl.rate_step(self._dt_rate, (plant.wx, plant.wy, plant.wz))
-            plant.set_motor_commands(m[0], m[1], m[2], m[3])
+            m1, m2, m3, m4 = apl.rate_step(self._dt_rate, (plant.wx, plant.wy, plant.wz))
+            plant.set_motor_commands(m1, m2, m3, m4)
 
     def _collect_texts(self) -> None:
         if self.autopilot.texts:
