@@ -123,7 +123,6 @@ class _Link:
     cfg: LinkConfig
     sock: socket.socket
     tx: Any  # pymavlink MAVLink (sender state: sequence numbers)
-    rx: Any  # pymavlink MAVLink (parser state)
     remote: tuple[str, int]
     latched: bool = False
     intervals_s: dict[int, float] = field(default_factory=dict)  # msgid -> sim-time interval
@@ -179,9 +178,7 @@ class SimServer:
                               f"{exc.strerror or exc}") from None
             sock.settimeout(0.1)
             tx = mavlink.MAVLink(None, srcSystem=cfg.sysid, srcComponent=cfg.compid)
-            rx = mavlink.MAVLink(None)
-            rx.robust_parsing = True
-            link = _Link(lc, sock, tx, rx, (lc.remote_host, lc.remote_port))
+            link = _Link(lc, sock, tx, (lc.remote_host, lc.remote_port))
             for msgid, hz in lc.rates_hz.items():
                 link.intervals_s[msgid] = 1.0 / hz
                 link.next_due_s[msgid] = 0.0
@@ -479,8 +476,12 @@ class SimServer:
                 link.remote = (addr[0], addr[1])
                 link.latched = True
                 log.info("%s link: partner IP: %s:%d", link.cfg.name, addr[0], addr[1])
+            # a UDP datagram carries whole frames: parse each on its own, so a truncated or garbage
+            # datagram can never swallow the start of the next one
+            parser = mavlink.MAVLink(None)
+            parser.robust_parsing = True
             try:
-                msgs = link.rx.parse_buffer(data) or []
+                msgs = parser.parse_buffer(data) or []
             except Exception as exc:  # pymavlink raises on some malformed frames
                 link.bad_count += 1
                 log.debug("%s link: undecodable datagram: %s", link.cfg.name, exc)
