@@ -10,6 +10,7 @@ import argparse
 import logging
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from offboard import __version__
 from offboard.errors import OffboardError
@@ -35,6 +36,315 @@ def _build_parser() -> argparse.ArgumentParser:
 # Each command is one `_add_<name>` (its parser) and one `_cmd_<name>` (its thin handler).
 
 _COMMANDS: list[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]], None]] = []
+
+
+# --- flight logs: review / compare / export / recover (issue 5) -----------------------------------------
+
+
+def _add_review(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "review",
+        help="summarise a flight log: status, errors, envelope, timing, topics, events",
+        description="Review a flight log (finished or truncated): per-axis tracking error, envelope, "
+        "USDE and critic statistics, effort, loop timing, mode timeline, per-topic rates and MAVLink loss.",
+    )
+    p.add_argument("log", type=Path, help="the .mcap flight log")
+    p.add_argument("--plots", type=Path, metavar="DIR", help="write the review plots (PNG) into DIR")
+    p.add_argument("--html", type=Path, metavar="FILE", help="write a self-contained HTML report to FILE")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+    p.set_defaults(handler=_cmd_review)
+
+
+def _cmd_review(args: argparse.Namespace) -> int:
+    from offboard.review.summary import load, render_text, review, to_json
+
+    log = load(args.log, plots=bool(args.plots or args.html))
+    result = review(log)
+    pngs = []
+    if args.plots:
+        from offboard.review.plots import write_plots
+
+        pngs = write_plots(log, args.plots)
+    outputs = [str(p) for p in pngs]
+    if args.html:
+        from offboard.review.report import write_report
+
+        outputs.append(str(write_report(log, result, args.html, pngs)))
+    if args.json:
+        if outputs:
+            result["outputs"] = outputs
+        print(to_json(result))
+    else:
+        print(render_text(result))
+        for path in outputs:
+            print(f"wrote {path}")
+    return 0
+
+
+_COMMANDS.append(_add_review)
+
+
+def _add_compare(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "compare",
+        help="compare two flight logs: metric deltas, configuration diff, events, overlay plots",
+        description="Compare flight logs A and B: metric deltas (B - A), configuration differences and both "
+        "event timelines; --plots writes overlay plots.",
+    )
+    p.add_argument("a", type=Path, metavar="A", help="first .mcap log")
+    p.add_argument("b", type=Path, metavar="B", help="second .mcap log")
+    p.add_argument("--plots", type=Path, metavar="DIR", help="write overlay plots (PNG) into DIR")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+    p.set_defaults(handler=_cmd_compare)
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from offboard.review.compare import compare, render_text, write_overlays
+    from offboard.review.summary import load, review, to_json
+
+    a, b = load(args.a, plots=bool(args.plots)), load(args.b, plots=bool(args.plots))
+    result = compare(a, review(a), b, review(b))
+    outputs = [str(p) for p in write_overlays(a, b, args.plots)] if args.plots else []
+    if args.json:
+        if outputs:
+            result["outputs"] = outputs
+        print(to_json(result))
+    else:
+        print(render_text(result))
+        for path in outputs:
+            print(f"wrote {path}")
+    return 0
+
+
+_COMMANDS.append(_add_compare)
+
+
+def _add_export(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "export",
+        help="export a flight log to CSV, one file per topic",
+        description="Export a flight log to CSV: one file per topic (/a/b -> a_b.csv), nested fields "
+        "flattened (position_ned_m.0, pose.position.x), first column log_time_ns.",
+    )
+    p.add_argument("log", type=Path, help="the .mcap flight log")
+    p.add_argument("--csv", type=Path, metavar="DIR", required=True, help="directory for the CSV files")
+    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics (default: all)")
+    p.set_defaults(handler=_cmd_export)
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from offboard.review.export import export_csv
+
+    for path in export_csv(args.log, args.csv, args.topics):
+        print(path)
+    return 0
+
+
+_COMMANDS.append(_add_export)
+
+
+def _add_recover(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "recover",
+        help="salvage a truncated flight log into <name>.recovered.mcap",
+        description="Salvage a truncated or damaged flight log: every readable message, metadata record and "
+        "attachment is re-written to <name>.recovered.mcap beside it. The original is never modified.",
+    )
+    p.add_argument("log", type=Path, help="the .mcap flight log")
+    p.set_defaults(handler=_cmd_recover)
+
+
+def _cmd_recover(args: argparse.Namespace) -> int:
+    from offboard.recording.salvage import salvage
+
+    r = salvage(args.log)
+    state = "was finished" if r.was_finished else f"was truncated: {r.error}"
+    print(
+        f"{r.output}: {r.messages} messages on {r.channels} channels, {r.metadata} metadata records, "
+        f"{r.attachments} attachments recovered ({r.source} {state})"
+    )
+    return 0
+
+
+_COMMANDS.append(_add_recover)
+
+
+# --- paper reproduction (issue 2) ---------------------------------------------------------------------
+
+
+def _add_paper(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "paper",
+        help="reproduce the paper's Example 1 or 2 offline (RK4 at 5 ms, 20 s)",
+        description="Reproduce Gao & Liu 2023, Example 1 or 2, with the printed parameters: fixed-step RK4 "
+        "at 5 ms for 20 s. Prints a table per controller variant (or one JSON object with --json).",
+    )
+    p.add_argument("example", choices=["ex1", "ex2"], help="which example")
+    p.add_argument(
+        "--controllers",
+        metavar="LIST",
+        default=None,
+        help="comma-separated variants among ppc,paper,wppc,pid (default: all that apply; pid: ex2 only)",
+    )
+    p.add_argument("--plots", metavar="DIR", default=None, help="write PNG plots into DIR")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    p.set_defaults(handler=_cmd_paper)
+
+
+def _cmd_paper(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from offboard import paper
+
+    variants: tuple[str, ...] | None = None
+    if args.controllers is not None:
+        variants = tuple(v.strip() for v in args.controllers.split(",") if v.strip())
+        if not variants:
+            raise OffboardError("--controllers: empty list (choose from ppc,paper,wppc,pid)")
+        unknown = [v for v in variants if v not in ("ppc", "paper", "wppc", "pid")]
+        if unknown:
+            raise OffboardError(
+                f"--controllers: unknown variant {unknown[0]!r} (choose from ppc,paper,wppc,pid)"
+            )
+    result, traces = paper.reproduce(args.example, variants)
+    if args.plots:
+        from offboard.paper_plots import write_plots
+
+        try:
+            written = write_plots(traces, Path(args.plots))
+        except OSError as exc:
+            raise OffboardError(f"--plots {args.plots}: cannot write plots ({exc.strerror or exc})") from None
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(paper.format_table(result, paper.NAMES[args.example]))
+        if args.plots:
+            print("plots: " + ", ".join(str(p) for p in written))
+    return 0
+
+
+_COMMANDS.append(_add_paper)
+
+
+# --- check / fly / demo (issue 4) -------------------------------------------------------------------------
+
+
+def _add_check(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "check",
+        help="validate a flight plan without flying (errors and feasibility warnings)",
+        description="Validate a flight plan: every error names the file, table and key; warnings "
+        "for envelopes that shrink faster than the loop can follow and for limits beyond PX4's.",
+    )
+    p.add_argument("plan", metavar="PLAN", help="flight plan (TOML), e.g. flights/figure8.toml")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(handler=_cmd_check)
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    import json
+
+    from offboard.config import load_plan
+    from offboard.flight.check import check_plan
+
+    plan = load_plan(args.plan)
+    report = check_plan(plan)
+    if args.json:
+        print(json.dumps({"plan": str(args.plan), "ok": True, "warnings": report.warnings, **report.info}))
+        return 0
+    for w in report.warnings:
+        print(f"warning: {w}")
+    i = report.info
+    print(
+        f"{args.plan}: ok ({plan.trajectory.kind}, {plan.controller.variant} at {i['rate_hz']:g} Hz, "
+        f"{i['track_duration_s']:.1f} s, peak {i['peak_speed_xy_mps']:.2f} m/s, "
+        f"{i['peak_accel_mps2']:.2f} m/s^2; "
+        f"{len(report.warnings)} warning(s))"
+    )
+    return 0
+
+
+def _add_fly_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--log", metavar="PATH", help="MCAP log path (default flights/logs/<time>_<plan>.mcap)")
+    p.add_argument("--no-log", action="store_true", help="do not record a log")
+    p.add_argument("--json", action="store_true", help="the last stdout line is the flight summary as JSON")
+
+
+def _add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "fly",
+        help="fly a flight plan on a PX4(-like) vehicle over MAVLink",
+        description="Connect, stream setpoints, OFFBOARD, arm, take off, fly the plan with the "
+        "controller, land (AUTO.LAND) and wait for disarm. Ctrl-C lands; a second Ctrl-C stops at once.",
+    )
+    p.add_argument("plan", metavar="PLAN", help="flight plan (TOML)")
+    p.add_argument(
+        "--connect",
+        metavar="URL",
+        default="udpin://0.0.0.0:14540",
+        help="udpin://HOST:PORT (default udpin://0.0.0.0:14540), udpout://HOST:PORT, tcp://HOST:PORT, "
+        "serial:///dev/ttyX:BAUD, or pymavlink's udpin:HOST:PORT",
+    )
+    p.add_argument("--speed", type=float, default=1.0, help=argparse.SUPPRESS)  # a faster-than-real-time sim
+    _add_fly_common(p)
+    p.set_defaults(handler=_cmd_fly)
+
+
+def _cmd_fly(args: argparse.Namespace) -> int:
+    from offboard.config import load_plan
+    from offboard.flight.session import fly_session
+
+    plan = load_plan(args.plan)
+    return fly_session(
+        plan,
+        args.connect,
+        log=args.log,
+        no_log=args.no_log,
+        json_out=args.json,
+        speed=args.speed,
+        command="fly",
+    )
+
+
+def _add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "demo",
+        help="fly a plan on the built-in sim_bridge quadrotor over real UDP MAVLink",
+        description="Start sim_bridge as a child process on free loopback ports, fly the plan "
+        "(default flights/figure8.toml with the paper's disturbance), stop the simulator, print "
+        "the flight summary and the log path.",
+    )
+    p.add_argument("plan", metavar="PLAN", nargs="?", default=None, help="flight plan (default: figure-8)")
+    p.add_argument("--speed", type=float, default=1.0, help="simulation speed factor (default 1 = real time)")
+    p.add_argument(
+        "--disturbance",
+        default="paper",
+        help="sim_bridge disturbance: none, wind, gusts, paper, or a combination like paper+wind "
+        "(default paper)",
+    )
+    p.add_argument("--seed", type=int, default=1, help="simulation seed (default 1)")
+    _add_fly_common(p)
+    p.set_defaults(handler=_cmd_demo)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from offboard.config import load_plan
+    from offboard.flight.session import default_demo_plan, demo_session
+
+    plan = load_plan(args.plan if args.plan else default_demo_plan())
+    return demo_session(
+        plan,
+        speed=args.speed,
+        disturbance=args.disturbance,
+        seed=args.seed,
+        log=args.log,
+        no_log=args.no_log,
+        json_out=args.json,
+    )
+
+
+_COMMANDS += [_add_check, _add_fly, _add_demo]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
