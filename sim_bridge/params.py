@@ -231,31 +231,6 @@ class Px4Params:
 
 
 @dataclass(frozen=True)
-class SensorConfig:
-    """The estimator output the autopilot and MAVLink clients see (vehicle_local_position stand-in)."""
-
-    rate_hz: float = 100.0  # EKF2 output rate (PX4 EKF2 filter update at 100 Hz)
-    # White noise on each published sample (chosen: a GNSS+IMU EKF's high-frequency jitter).
-    position_noise_m: float = 0.01
-    velocity_noise_mps: float = 0.02
-    delay_s: float = 0.01  # residual output lag of the EKF's output predictor (chosen)
-    attitude_noise_rad: float = 0.0  # noise on the reported attitude (default off)
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
-            raise ValueError(f"sensor rate_hz must be > 0, got {self.rate_hz!r}")
-        for name in ("position_noise_m", "velocity_noise_mps", "delay_s", "attitude_noise_rad"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"sensor {name} must be finite and >= 0, got {value!r}")
-
-    @staticmethod
-    def ideal() -> SensorConfig:
-        """Noise-free, delay-free: the estimator reports the truth."""
-        return SensorConfig(position_noise_m=0.0, velocity_noise_mps=0.0, delay_s=0.0)
-
-
-@dataclass(frozen=True)
 class HomeConfig:
     """Where the vehicle boots: PX4 SITL's default home (Zurich), and the local origin there."""
 

@@ -111,6 +111,10 @@ class Simulation:
         self.config = cfg
         self.airframe = cfg.airframe if isinstance(cfg.airframe, Airframe) else airframe_by_name(cfg.airframe)
         self.params = Px4Params(cfg.params)
+        if "MPC_THR_HOVER" not in cfg.params:
+            # PX4's hover-thrust estimator converges to the airframe's hover thrust within seconds of
+            # flight; start there (0.5 for the default airframe, PX4's default too)
+            self.params.set("MPC_THR_HOVER", round(self.airframe.hover_thrust, 4))
         for name in SPEED_SCALED_PARAMS:
             if cfg.speed_factor != 1.0:
                 spec_max = 1e9
