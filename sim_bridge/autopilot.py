@@ -80,6 +80,9 @@ def mode_of_custom(custom_mode: int) -> tuple[int, int]:
     return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
 
 
+_AttSp = tuple[tuple[float, float, float, float] | None, tuple[float, float, float], float]
+
+
 @dataclass
 class Estimate:
     """The estimator output (vehicle_local_position + vehicle_attitude stand-in)."""
@@ -196,7 +199,8 @@ class Autopilot:
         self._landed_cond_since_s: float | None = 0.0
         # offboard
         self._ocm_t_s: float | None = None  # last offboard_control_mode
-        self._ocm_kind = ""  # "position" | "velocity" | "acceleration"
+        self._ocm_kind = ""  # "position" | "velocity" | "acceleration" | "attitude" | "body_rate"
+        self._att_sp: _AttSp | None = None  # SET_ATTITUDE_TARGET: (q or None, body rates, thrust)
         self.offboard_sp = Setpoint()
         self._offboard_sp_valid = False
         # takeoff handling: "disarmed", "spoolup", "ready", "rampup", "flight"
@@ -301,7 +305,7 @@ class Autopilot:
             base |= FLAG_AUTO | FLAG_GUIDED | FLAG_STABILIZE
         elif nav == "POSCTL":
             base |= FLAG_MANUAL | FLAG_STABILIZE
-        elif nav == "OFFBOARD" and self._ocm_kind:
+        elif nav == "OFFBOARD" and self._ocm_kind and self._ocm_kind != "body_rate":
             base |= FLAG_STABILIZE
         return base
 
@@ -533,6 +537,33 @@ class Autopilot:
             # trajectory_setpoint is published only while OFFBOARD runs
             self.offboard_sp = sp
             self._offboard_sp_valid = _setpoint_valid(sp)
+            self._att_sp = None
+
+    def set_attitude_target(self, type_mask: int, q: tuple[float, float, float, float],
+                            rates: tuple[float, float, float], thrust: float) -> None:
+        """SET_ATTITUDE_TARGET (handle_message_set_attitude_target): attitude (bit 128 clear) as a
+        quaternion LOCAL_NED -> BODY_FRD, or body rates when roll and pitch rates are not ignored;
+        thrust 0..1 is the collective."""
+        m = int(type_mask)
+        use_att = not m & 128
+        use_rates = not (m & 1 or m & 2)
+        if not (use_att or use_rates):
+            return
+        if not math.isfinite(thrust):
+            return
+        qq: tuple[float, float, float, float] | None = None
+        if use_att:
+            n = math.sqrt(sum(c * c for c in q)) if all(math.isfinite(c) for c in q) else 0.0
+            if n < 0.5:
+                return
+            qq = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+        r = tuple(c if math.isfinite(c) else 0.0 for c in rates)
+        if m & 4:
+            r = (r[0], r[1], 0.0)
+        self._ocm_t_s = self.t_s
+        self._ocm_kind = "attitude" if use_att else "body_rate"
+        if self.nav_state == "OFFBOARD" or self.user_mode == "OFFBOARD":
+            self._att_sp = (qq, (r[0], r[1], r[2]), min(max(thrust, 0.0), 1.0))
 
     # ------------------------------------------------------------------ commander
     def _update_nav(self) -> None:
@@ -631,6 +662,19 @@ class Autopilot:
             self.thrust_ned = (0.0, 0.0, 0.0)
             self.q_sp = q
             self._reset_integrals()
+            return
+        if self.nav_state == "OFFBOARD" and self._att_sp is not None:
+            # attitude / body-rate offboard: mc_pos_control is off, the thrust goes straight through
+            q_d, _, thrust = self._att_sp
+            if self.takeoff_state in ("spoolup",):
+                self._takeoff_handling(dt, False)
+                thrust = 0.0
+            else:
+                self.takeoff_state = "flight"
+            self.q_sp = q_d if q_d is not None else q
+            self.thrust_sp = thrust
+            self.thrust_ned = (0.0, 0.0, -thrust)
+            self.yawspeed_sp = 0.0
             return
         sp, want_takeoff, vlim = self._mode_setpoint(dt)
         self._takeoff_handling(dt, want_takeoff)
@@ -867,6 +911,10 @@ class Autopilot:
         self.q = q
         if not self.armed:
             self.rate_sp = (0.0, 0.0, 0.0)
+            return
+        att = self._att_sp
+        if att is not None and att[0] is None and self.nav_state == "OFFBOARD":
+            self.rate_sp = att[1]  # body-rate offboard: the rate controller takes them directly
             return
         qw, qx, qy, qz = q
         dw, dx, dy, dz = self.q_sp

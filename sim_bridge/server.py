@@ -254,6 +254,7 @@ class SimServer:
         sim0 = self.sim.time_s
         max_behind_s = 0.2 * speed
         rate_t0, rate_sim0 = wall0, sim0
+        last_warn = -1e9
         while not self._stop.is_set():
             now = self._clock()
             try:
@@ -263,6 +264,10 @@ class SimServer:
                     if behind > max_behind_s:  # cannot keep up: let simulated time slip
                         sim0 -= behind - max_behind_s
                         behind = max_behind_s
+                        if now - last_warn >= 10.0:
+                            last_warn = now
+                            log.warning("simulation cannot keep up with speed x%g (last measured x%.1f); "
+                                        "simulated time slips", speed, self.achieved_speed)
                     self._advance(target, now)
                     self._flush_statustexts()
             except Exception:  # never let the vehicle die silently
@@ -524,6 +529,18 @@ class SimServer:
                     msg.coordinate_frame, msg.type_mask, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz),
                     (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate)
             return
+        if mtype == "SET_ATTITUDE_TARGET":
+            if msg.target_system not in (0, me) or msg.target_component not in (0, self.config.compid):
+                return
+            with self.lock:
+                self.sim.set_attitude_target(msg.type_mask, tuple(msg.q), (
+                    msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate), msg.thrust)
+            return
+        if mtype == "SET_POSITION_TARGET_GLOBAL_INT":
+            if msg.target_system not in (0, me) or msg.target_component not in (0, self.config.compid):
+                return
+            self._global_target(msg)
+            return
         if mtype == "TIMESYNC":
             if msg.tc1 == 0:
                 with self.lock:
@@ -547,6 +564,21 @@ class SimServer:
             self._send(link, link.tx.mission_count_encode(sysid, compid, 0, mission_type))
             return
         # everything else: ignored, as PX4 ignores messages it has no handler for
+
+    def _global_target(self, msg: Any) -> None:
+        """SET_POSITION_TARGET_GLOBAL_INT: lat/lon/alt converted to the local frame around home."""
+        frame = int(msg.coordinate_frame)
+        with self.lock:
+            sim = self.sim
+            if frame not in (5, 6, 11):  # GLOBAL_INT, GLOBAL_RELATIVE_ALT_INT, GLOBAL_TERRAIN_ALT_INT
+                sim.autopilot.texts.append(
+                    (ap.SEV_ERROR, f"SET_POSITION_TARGET_GLOBAL_INT invalid coordinate frame {frame}"))
+                return
+            h = sim.home
+            n, e = sim.autopilot.home_local_from_global(msg.lat_int / 1e7, msg.lon_int / 1e7)
+            z = -(msg.alt - h.alt_amsl_m) + h.start_ned_m[2] if frame == 5 else -msg.alt + h.start_ned_m[2]
+            sim.set_position_target_local_ned(1, msg.type_mask, (n, e, z), (msg.vx, msg.vy, msg.vz),
+                                              (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate)
 
     def _ack(self, link: _Link, command: int, result: int, sysid: int, compid: int) -> None:
         self._send(link, link.tx.command_ack_encode(command, result, 0, 0, sysid, compid))

@@ -262,6 +262,14 @@ class Simulation:
                                 float(yaw), float(yaw_rate))
         self._collect_texts()
 
+    def set_attitude_target(self, type_mask: int, q_wxyz: tuple[float, float, float, float],
+                            body_rates_frd: tuple[float, float, float], thrust: float) -> None:
+        """SET_ATTITUDE_TARGET (msg 82) semantics."""
+        apl = self.autopilot
+        apl.t_s = self.time_s
+        apl.set_attitude_target(int(type_mask), tuple(float(c) for c in q_wxyz),  # type: ignore[arg-type]
+                                tuple(float(c) for c in body_rates_frd), float(thrust))  # type: ignore[arg-type]
+
     def drain_statustexts(self) -> list[tuple[int, str]]:
         self._collect_texts()
         out, self._statustexts = self._statustexts, []

@@ -298,3 +298,17 @@ def test_noise_and_delay_are_configurable_and_seeded() -> None:
     assert a.local_position().z != 0.0 and c.local_position().z == 0.0
     with pytest.raises(ValueError, match="physics_hz"):
         SimConfig(physics_hz=100.0)
+
+
+def test_attitude_and_body_rate_setpoints() -> None:
+    sim = _airborne_offboard()
+    level = (1.0, 0.0, 0.0, 0.0)
+    _fly(sim, 2.0, lambda s: s.set_attitude_target(7, level, (0.0, 0.0, 0.0), 0.5))  # MAVSDK set_attitude
+    assert sim.mode == "OFFBOARD" and sim.heartbeat()[0] == 145
+    assert abs(sim.truth.v_ned_mps[2]) < 0.3  # hover thrust holds altitude
+    roll = (math.cos(math.radians(5.0)), math.sin(math.radians(5.0)), 0.0, 0.0)  # 10 deg right
+    _fly(sim, 1.5, lambda s: s.set_attitude_target(7, roll, (0.0, 0.0, 0.0), 0.52))
+    assert sim.truth.v_ned_mps[1] > 0.5  # accelerates east
+    _fly(sim, 3.0, lambda s: s.set_attitude_target(128, level, (0.0, 0.0, 0.5), 0.5))  # body rates
+    assert sim.heartbeat()[0] == 129  # body-rate offboard: no STABILIZE flag
+    assert sim.truth.w_frd_radps[2] == pytest.approx(0.5, abs=0.05)

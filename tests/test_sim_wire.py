@@ -361,3 +361,28 @@ def test_cli_help_and_bad_options() -> None:
     blocker.close()
     assert bad.returncode == 2 and f"cannot bind api link to 127.0.0.1:{port}" in bad.stderr
     assert "Traceback" not in bad.stderr
+
+
+def test_global_position_target_is_flown_in_the_local_frame(bridge: tuple[SimServer, Client]) -> None:
+    server, client = bridge
+    client.recv_until(_is("HEARTBEAT"))
+    h = server.sim.home
+    lat = int((h.lat_deg + math.degrees(4.0 / 6371000.0)) * 1e7)  # 4 m north of home
+    lon = int(h.lon_deg * 1e7)
+
+    def send() -> None:
+        client.send(client.mav.set_position_target_global_int_encode(
+            0, 1, 1, 6, 2552, lat, lon, 3.0, 0, 0, 0, 0, 0, 0, 0.0, 0))
+
+    send()
+    assert client.command(176, 1, 6, 0).result == 0
+    assert client.command(400, 1).result == 0
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        send()
+        client.collect(0.05)
+        p = server.sim.truth.p_ned_m
+        if abs(p[0] - 4.0) < 0.3 and abs(p[2] + 3.0) < 0.3:
+            break
+    p = server.sim.truth.p_ned_m
+    assert abs(p[0] - 4.0) < 0.3 and abs(p[1]) < 0.3 and abs(p[2] + 3.0) < 0.3
