@@ -117,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim = p.add_argument_group("simulation")
     sim.add_argument("--speed", type=_positive, default=1.0, metavar="X",
                      help="simulated seconds per wall-clock second (default 1); like PX4_SIM_SPEED_FACTOR "
-                     "it also scales COM_OF_LOSS_T and COM_DL_LOSS_T")
+                     "it also scales COM_OF_LOSS_T")
     sim.add_argument("--airframe", choices=sorted(AIRFRAMES), default="quad_x_2kg",
                      help="airframe (default quad_x_2kg: 2 kg, x500 geometry, hover thrust 0.5)")
     sim.add_argument("--physics-hz", type=_positive, default=1000.0, metavar="HZ",
@@ -165,7 +165,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             position_noise_m=0.0 if args.no_noise else args.position_noise,
             velocity_noise_mps=0.0 if args.no_noise else args.velocity_noise,
             estimator_delay_s=0.0 if args.no_noise else args.estimator_delay,
-            seed=args.seed, physics_hz=args.physics_hz, params=dict(args.param), home=home,
+            seed=args.seed, physics_hz=args.physics_hz, home=home,
+            params={**dict(args.param), "MAV_SYS_ID": args.sysid},
             speed_factor=args.speed)
         sim = Simulation(cfg)
     except ValueError as exc:
@@ -175,7 +176,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         bind_host=args.bind, remote_host=args.remote_host, api_port=args.api_port,
         api_remote_port=args.api_remote_port, gcs_port=None if args.no_gcs else args.gcs_port,
         gcs_remote_port=args.gcs_remote_port, speed=args.speed, sysid=args.sysid))
-    server.sim.params._values["MAV_SYS_ID"] = float(args.sysid)
     stop = threading.Event()
 
     def _on_signal(signum: int, frame: object) -> None:

@@ -101,6 +101,7 @@ class ParamSpec:
     maximum: float
     is_int: bool
     description: str
+    read_only: bool = False
 
 
 # The PX4 parameters this stand-in reads, with PX4 1.16 defaults (source "PX4" unless said otherwise).
@@ -113,9 +114,6 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("COM_DISARM_LAND", 2.0, "s", -1.0, 20.0, False, "auto-disarm after landing (<=0 off)"),
     ParamSpec("COM_DISARM_PRFLT", 10.0, "s", -1.0, 20.0, False, "auto-disarm if no takeoff (<=0 off)"),
     ParamSpec("COM_SPOOLUP_TIME", 1.0, "s", 0.0, 30.0, False, "motor spool-up time after arming"),
-    ParamSpec("COM_DL_LOSS_T", 10.0, "s", 5.0, 300.0, False, "GCS datalink loss timeout"),
-    ParamSpec("COM_TAKEOFF_ACT", 0, "", 0, 1, True, "action after takeoff: 0 Hold"),
-    ParamSpec("NAV_DLL_ACT", 0, "", 0, 6, True, "datalink loss action (0 disabled)"),
     ParamSpec("MIS_TAKEOFF_ALT", 2.5, "m", 0.0, 80.0, False, "default takeoff altitude above home"),
     ParamSpec("RTL_RETURN_ALT", 60.0, "m", 0.0, 150.0, False, "RTL return altitude above home"),
     ParamSpec("NAV_MC_ALT_RAD", 0.8, "m", 0.05, 5.0, False, "altitude acceptance radius (takeoff done)"),
@@ -124,7 +122,6 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_THR_HOVER", 0.5, "norm", 0.1, 0.8, False, "hover thrust"),
     ParamSpec("MPC_THR_MIN", 0.12, "norm", 0.05, 1.0, False, "minimum collective thrust in flight"),
     ParamSpec("MPC_THR_MAX", 1.0, "norm", 0.0, 1.0, False, "maximum collective thrust"),
-    ParamSpec("MPC_THR_XY_MARG", 0.3, "norm", 0.0, 0.5, False, "horizontal thrust margin"),
     ParamSpec("MPC_TILTMAX_AIR", 45.0, "deg", 20.0, 89.0, False, "maximum tilt in air"),
     ParamSpec("MPC_TILTMAX_LND", 12.0, "deg", 10.0, 89.0, False, "maximum tilt when landing"),
     ParamSpec("MPC_ACC_DECOUPLE", 1, "", 0, 1, True, "decouple vertical acceleration from tilt"),
@@ -169,17 +166,17 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("LNDMC_TRIG_TIME", 1.0, "s", 0.1, 10.0, False, "land detector trigger time"),
     ParamSpec("LNDMC_Z_VEL_MAX", 0.5, "m/s", 0.0, 10.0, False, "land detector max vertical velocity"),
     ParamSpec("LNDMC_XY_VEL_MAX", 1.5, "m/s", 0.0, 10.0, False, "land detector max horizontal velocity"),
-    # identity (read-only in practice)
-    ParamSpec("MAV_SYS_ID", 1, "", 1, 250, True, "MAVLink system id"),
-    ParamSpec("MAV_COMP_ID", 1, "", 1, 250, True, "MAVLink component id"),
-    ParamSpec("MAV_TYPE", 2, "", 0, 22, True, "vehicle type (2 quadrotor)"),
-    ParamSpec("SYS_AUTOSTART", 4001, "", 0, 9999999, True, "airframe id (4001 generic quadrotor x)"),
+    # identity (read-only here: set at start-up, e.g. --sysid)
+    ParamSpec("MAV_SYS_ID", 1, "", 1, 250, True, "MAVLink system id", True),
+    ParamSpec("MAV_COMP_ID", 1, "", 1, 250, True, "MAVLink component id", True),
+    ParamSpec("MAV_TYPE", 2, "", 0, 22, True, "vehicle type (2 quadrotor)", True),
+    ParamSpec("SYS_AUTOSTART", 4001, "", 0, 9999999, True, "airframe id (4001 generic quadrotor x)", True),
 )
 
 SPEC_BY_NAME: dict[str, ParamSpec] = {spec.name: spec for spec in PARAM_SPECS}
 
 # Parameters PX4's SITL rcS multiplies by PX4_SIM_SPEED_FACTOR (clients keep wall-clock rates).
-SPEED_SCALED_PARAMS = ("COM_OF_LOSS_T", "COM_DL_LOSS_T")
+SPEED_SCALED_PARAMS = ("COM_OF_LOSS_T",)  # (PX4 also scales COM_DL_LOSS_T; GCS loss is not emulated)
 
 
 class Px4Params:
@@ -189,7 +186,7 @@ class Px4Params:
         self._values: dict[str, float] = {spec.name: float(spec.default) for spec in PARAM_SPECS}
         self.version = 0  # bumped on every change; readers cache against it
         for name, value in (overrides or {}).items():
-            err = self.set(name, value)
+            err = self.set(name, value, at_boot=True)
             if err:
                 raise ValueError(err)
 
@@ -211,11 +208,13 @@ class Px4Params:
     def index(self, name: str) -> int:
         return self.names().index(name)
 
-    def set(self, name: str, value: float) -> str | None:
+    def set(self, name: str, value: float, *, at_boot: bool = False) -> str | None:
         """Set a parameter. Returns None on success or a one-line reason the value was refused."""
         spec = SPEC_BY_NAME.get(name)
         if spec is None:
             return f"unknown parameter {name!r}"
+        if spec.read_only and not at_boot:
+            return f"parameter {name} is read-only in sim_bridge"
         value = float(value)
         if not math.isfinite(value):
             return f"parameter {name}: value {value!r} is not finite"

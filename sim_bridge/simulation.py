@@ -60,7 +60,7 @@ class SimConfig:
     rate_hz: float = 500.0
     params: dict[str, float] = field(default_factory=dict)  # PX4 parameter overrides
     home: HomeConfig = field(default_factory=HomeConfig)
-    speed_factor: float = 1.0  # scales COM_OF_LOSS_T / COM_DL_LOSS_T like PX4_SIM_SPEED_FACTOR
+    speed_factor: float = 1.0  # scales COM_OF_LOSS_T like PX4_SIM_SPEED_FACTOR
 
     def __post_init__(self) -> None:
         for name in ("physics_hz", "attitude_hz", "rate_hz", "sensor_rate_hz", "position_hz", "speed_factor"):

@@ -231,6 +231,14 @@ def test_parameters_list_read_set_take_effect(bridge: tuple[SimServer, Client]) 
     pv = client.recv_until(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OBL_RC_ACT")
     assert struct.unpack("<i", struct.pack("<f", pv.param_value))[0] == 4
     assert server.sim.params["COM_OBL_RC_ACT"] == 4.0
+    # read-only and out-of-range values are refused: the reply carries the value still in force
+    seven = struct.unpack("<f", struct.pack("<i", 7))[0]
+    client.send(client.mav.param_set_encode(1, 1, b"MAV_SYS_ID", seven, 6))
+    pv = client.recv_until(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MAV_SYS_ID")
+    assert struct.unpack("<i", struct.pack("<f", pv.param_value))[0] == 1
+    client.send(client.mav.param_set_encode(1, 1, b"MPC_THR_HOVER", 5.0, 9))
+    pv = client.recv_until(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MPC_THR_HOVER")
+    assert pv.param_value == pytest.approx(0.55)
     client.send(client.mav.param_request_read_encode(1, 1, b"MPC_THR_HOVER", -1))
     pv = client.recv_until(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MPC_THR_HOVER")
     assert pv.param_value == pytest.approx(0.55)
