@@ -83,7 +83,7 @@ def mode_of_custom(custom_mode: int) -> tuple[int, int]:
 _AttSp = tuple[tuple[float, float, float, float] | None, tuple[float, float, float], float]
 
 
-@dataclass
+@dataclass(slots=True)
 class Estimate:
     """The estimator output (vehicle_local_position + vehicle_attitude stand-in)."""
 
@@ -97,7 +97,7 @@ class Estimate:
     valid: bool = True
 
 
-@dataclass
+@dataclass(slots=True)
 class Setpoint:
     """trajectory_setpoint: NaN = unset."""
 
@@ -785,58 +785,73 @@ class Autopilot:
 
     def _position_control(self, sp: Setpoint, dt: float, vlim: tuple[float, float, float]) -> None:
         """PositionControl::update: position P -> velocity PID -> acceleration -> thrust vector.
-        Setpoints hold NaN (unset) or finite values only, so ``x == x`` tests "set"."""
+        Setpoints hold NaN (unset) or finite values only, so ``x == x`` tests "set". Unrolled per axis."""
         e = self.est
-        pos = (e.x, e.y, e.z)
-        vel = (e.vx, e.vy, e.vz)
+        x, y, z, vx, vy, vz = e.x, e.y, e.z, e.vx, e.vy, e.vz
         # velocity derivative for the D term (filtered finite difference of the estimate)
-        if self._prev_vel is not None and dt > 0.0:
+        vd = self._vel_dot
+        pv = self._prev_vel
+        if pv is not None and dt > 0.0:
             if dt != self._pos_dt:
                 self._pos_dt = dt
                 self._vel_dot_k = 1.0 - math.exp(-dt * 2.0 * math.pi * 5.0)
             k = self._vel_dot_k
-            for i in range(3):
-                self._vel_dot[i] += k * ((vel[i] - self._prev_vel[i]) / dt - self._vel_dot[i])
-        self._prev_vel = vel
-        # _positionControl
-        vel_sp = list(sp.vel)
-        for i in range(3):
-            if (sp.pos[i] == sp.pos[i]):
-                corr = (sp.pos[i] - pos[i]) * self.p_pos_p[i]
-                vel_sp[i] = corr + (vel_sp[i] if (vel_sp[i] == vel_sp[i]) else 0.0)
+            inv = 1.0 / dt
+            vd[0] += k * ((vx - pv[0]) * inv - vd[0])
+            vd[1] += k * ((vy - pv[1]) * inv - vd[1])
+            vd[2] += k * ((vz - pv[2]) * inv - vd[2])
+        self._prev_vel = (vx, vy, vz)
+        # _positionControl: vel_sp = (pos_sp - pos) * P + vel_sp (feed-forward where set)
+        px_, py_, pz_ = sp.pos
+        svx, svy, svz = sp.vel
+        kpx, kpy, kpz = self.p_pos_p
+        if px_ == px_:
+            svx = (px_ - x) * kpx + (svx if svx == svx else 0.0)
+        if py_ == py_:
+            svy = (py_ - y) * kpy + (svy if svy == svy else 0.0)
+        if pz_ == pz_:
+            svz = (pz_ - z) * kpz + (svz if svz == svz else 0.0)
         # velocity limits (only where a velocity exists)
-        if (vel_sp[0] == vel_sp[0]) and (vel_sp[1] == vel_sp[1]):
-            n = math.hypot(vel_sp[0], vel_sp[1])
+        if svx == svx and svy == svy:
+            n = math.hypot(svx, svy)
             if n > vlim[0] > 0.0:
-                vel_sp[0] *= vlim[0] / n
-                vel_sp[1] *= vlim[0] / n
-        if (vel_sp[2] == vel_sp[2]):
-            vel_sp[2] = min(max(vel_sp[2], -vlim[1]), vlim[2])
-        # _velocityControl
-        acc_sp = list(sp.acc)
-        for i in range(3):
-            if (vel_sp[i] == vel_sp[i]):
-                err = vel_sp[i] - vel[i]
-                a = err * self.p_vel_p[i] + self._vel_int[i] - self._vel_dot[i] * self.p_vel_d[i]
-                acc_sp[i] = a + (acc_sp[i] if (acc_sp[i] == acc_sp[i]) else 0.0)
-        for i in range(3):
-            if acc_sp[i] != acc_sp[i]:
-                acc_sp[i] = 0.0
+                svx *= vlim[0] / n
+                svy *= vlim[0] / n
+        if svz == svz:
+            svz = -vlim[1] if svz < -vlim[1] else vlim[2] if svz > vlim[2] else svz
+        # _velocityControl: acc_sp = P e_v + I - D v_dot + feed-forward acceleration
+        ax, ay, az = sp.acc
+        kvx, kvy, kvz = self.p_vel_p
+        kdx, kdy, kdz = self.p_vel_d
+        vi = self._vel_int
+        ex = svx - vx
+        ey = svy - vy
+        ez = svz - vz
+        if svx == svx:
+            ax = ex * kvx + vi[0] - vd[0] * kdx + (ax if ax == ax else 0.0)
+        if svy == svy:
+            ay = ey * kvy + vi[1] - vd[1] * kdy + (ay if ay == ay else 0.0)
+        if svz == svz:
+            az = ez * kvz + vi[2] - vd[2] * kdz + (az if az == az else 0.0)
+        acc_sp = [ax if ax == ax else 0.0, ay if ay == ay else 0.0, az if az == az else 0.0]
         thr = self._acceleration_control(acc_sp)
         # integrators (PX4: anti-windup on z when the thrust saturates in the error direction)
-        for i in range(3):
-            if vel_sp[i] != vel_sp[i]:
-                continue
-            err = vel_sp[i] - vel[i]
-            if i == 2 and ((thr[2] >= -self.p_thr_min * 1.0001 and err > 0.0) or (
-                    -thr[2] >= self.p_thr_max * 0.9999 and err < 0.0)):
-                err = 0.0
-            self._vel_int[i] += err * self.p_vel_i[i] * dt
-            lim = G_MPS2 if i == 2 else 5.0
-            self._vel_int[i] = min(max(self._vel_int[i], -lim), lim)
+        kix, kiy, kiz = self.p_vel_i
+        if svx == svx:
+            v = vi[0] + ex * kix * dt
+            vi[0] = -5.0 if v < -5.0 else 5.0 if v > 5.0 else v
+        if svy == svy:
+            v = vi[1] + ey * kiy * dt
+            vi[1] = -5.0 if v < -5.0 else 5.0 if v > 5.0 else v
+        if svz == svz:
+            if (thr[2] >= -self.p_thr_min * 1.0001 and ez > 0.0) or (
+                    -thr[2] >= self.p_thr_max * 0.9999 and ez < 0.0):
+                ez = 0.0
+            v = vi[2] + ez * kiz * dt
+            vi[2] = -G_MPS2 if v < -G_MPS2 else G_MPS2 if v > G_MPS2 else v
         self.thrust_ned = thr
         self.acc_sp = acc_sp
-        self.vel_sp = vel_sp
+        self.vel_sp = [svx, svy, svz]
 
     def _acceleration_control(self, acc: list[float]) -> tuple[float, float, float]:
         """PositionControl::_accelerationControl + thrust limiting. acc: NED, gravity excluded."""
