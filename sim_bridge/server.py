@@ -266,8 +266,8 @@ class SimServer:
                         behind = max_behind_s
                         if now - last_warn >= 10.0:
                             last_warn = now
-                            log.warning("simulation cannot keep up with speed x%g (last measured x%.1f); "
-                                        "simulated time slips", speed, self.achieved_speed)
+                            log.warning("simulation cannot keep up with speed x%g; simulated time slips",
+                                        speed)
                     self._advance(target, now)
                     self._flush_statustexts()
             except Exception:  # never let the vehicle die silently
