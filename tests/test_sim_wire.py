@@ -394,3 +394,47 @@ def test_global_position_target_is_flown_in_the_local_frame(bridge: tuple[SimSer
             break
     p = server.sim.truth.p_ned_m
     assert abs(p[0] - 4.0) < 0.3 and abs(p[1]) < 0.3 and abs(p[2] + 3.0) < 0.3
+
+
+def test_gcs_link_uses_sitl_gcs_rates() -> None:
+    api, gcs = Client(), Client()
+    sim = Simulation(SimConfig.ideal())
+    with SimServer(sim, ServerConfig(bind_host="127.0.0.1", api_port=0, api_remote_port=api.port, gcs_port=0,
+                                     gcs_remote_port=gcs.port, speed=2.0)):
+        msgs = gcs.collect(1.2)
+    by: dict[str, list[int]] = {}
+    for m in msgs:
+        if hasattr(m, "time_boot_ms"):
+            by.setdefault(m.get_type(), []).append(m.time_boot_ms)
+
+    def rate(name: str) -> float:
+        ts = by[name]
+        return (len(ts) - 1) / ((ts[-1] - ts[0]) / 1000.0)
+
+    assert rate("ATTITUDE") == pytest.approx(50.0, rel=0.1)  # 15 Hz normal mode, 50 Hz SITL override
+    assert rate("LOCAL_POSITION_NED") == pytest.approx(50.0, rel=0.1)
+    assert "HIGHRES_IMU" not in by  # not a GCS-link stream
+    api.close()
+    gcs.close()
+
+
+def test_cli_exits_cleanly_on_sigterm() -> None:
+    client = Client()
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sim_bridge", "--bind", "127.0.0.1", "--api-port", "0", "--no-gcs",
+         "--api-remote-port", str(client.port)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    try:
+        assert proc.stdout is not None
+        for _ in range(10):
+            if proc.stdout.readline().startswith("SIM_BRIDGE_READY "):
+                break
+        assert client.recv_until(_is("HEARTBEAT")) is not None
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=10)
+        assert proc.returncode == 0 and "Traceback" not in err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        client.close()
