@@ -7,6 +7,7 @@ heartbeat keeps >= 1 Hz of wall clock, COM_OF_LOSS_T is scaled like PX4_SIM_SPEE
 
 from __future__ import annotations
 
+import logging
 import math
 import socket
 import time
@@ -16,7 +17,7 @@ from typing import Any
 import pytest
 
 mavsdk = pytest.importorskip("mavsdk")
-from mavsdk import Autopilot, ComponentType, Configuration, Mavsdk  # noqa: E402
+from mavsdk import Autopilot, ComponentType, Configuration, Mavsdk, log_subscribe, log_unsubscribe  # noqa: E402
 from mavsdk.plugins.action import Action  # noqa: E402
 from mavsdk.plugins.offboard import AccelerationNed, Offboard, PositionNedYaw, VelocityNedYaw  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa: E402
@@ -50,6 +51,9 @@ def flight() -> Iterator[tuple[SimServer, Any]]:
     sim = Simulation(SimConfig(seed=11, speed_factor=SPEED))
     server = SimServer(sim, ServerConfig(bind_host="127.0.0.1", api_port=0, api_remote_port=port,
                                          gcs_port=None, speed=SPEED))
+    mavsdk_log = logging.getLogger("mavsdk")
+    # MAVSDK's own log lines go to Python logging (pytest shows them with a failure) instead of the terminal
+    log_subscribe(lambda level, msg, file, line: mavsdk_log.log(10 + 10 * int(level), msg) or True)
     drone = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     drone.add_any_connection(f"udpin://0.0.0.0:{port}")
     server.start()
@@ -58,6 +62,7 @@ def flight() -> Iterator[tuple[SimServer, Any]]:
     finally:
         server.stop()
         drone.destroy()
+        log_unsubscribe()
 
 
 @pytest.mark.slow
