@@ -290,10 +290,10 @@ class Autopilot:
             if not self.offboard_signal():
                 return False, "No offboard signal"
             if self._ocm_kind in ("position", "velocity") and not self.est.valid:
-                return False, "No valid local position"
+                return False, "Navigation error: No valid position estimate"
             return True, ""
         if not self.est.valid:
-            return False, "No valid local position"
+            return False, "Navigation error: No valid position estimate"
         return True, ""
 
     def base_mode(self) -> int:
@@ -409,7 +409,9 @@ class Autopilot:
                 return ACCEPTED
             ok, why = self._can_arm()
             if not ok:
-                self._say(SEV_CRITICAL, f"Arming denied: {why}")
+                # PX4 1.14+: the failing check as a health report, then commander's refusal
+                self._say(SEV_CRITICAL, f"Preflight Fail: {why}")
+                self._say(SEV_CRITICAL, "Arming denied: Resolve system health failures first")
                 return TEMPORARILY_REJECTED
             self._arm()
             return ACCEPTED
