@@ -576,10 +576,8 @@ class Autopilot:
             failsafe = True
             nav = self._offboard_fallback()
         if failsafe and not self.failsafe:
-            shown = MODES[nav][2] if nav in MODES else nav.title()
-            self._say(SEV_CRITICAL, f"Failsafe activated: switching to {shown}")
-        elif self.failsafe and not failsafe and self.armed:
-            self._say(SEV_INFO, "Failsafe cleared")
+            # failsafe/framework.cpp notifyUser: the STATUSTEXT part (the detail goes out as an EVENT)
+            self._say(SEV_CRITICAL, "Failsafe activated")
         self.failsafe = failsafe
         if nav == "DISARM":
             self._disarm("failsafe")
