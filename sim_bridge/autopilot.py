@@ -1014,7 +1014,7 @@ class Autopilot:
         u0 = kp0 * e0 + integ[0] - kd0 * a0
         u1 = kp1 * e1 + integ[1] - kd1 * a1
         u2 = kp2 * e2 + integ[2]
-        if self.takeoff_state in ("rampup", "flight") and self.thrust_sp > 0.0:
+        if self.thrust_sp > 0.0 and (self.takeoff_state == "flight" or self.takeoff_state == "rampup"):
             # PX4: the integral gain shrinks for large errors (i_factor), the integral is clamped
             ki0, ki1, ki2 = self.p_rate_i
             l0, l1, l2 = self.p_rate_ilim

@@ -145,6 +145,13 @@ class Simulation:
         # steps in between in one call with inputs held (zero-order hold, as the real loops do)
         self._batch = math.gcd(self._n_est, self._n_pos, self._n_att, self._n_rate,
                                self._delay_steps % self._n_est if self._delay_steps else 0) or 1
+        self._cycle = math.lcm(self._n_est, self._n_pos, self._n_att, self._n_rate, self._batch)
+        d = self._delay_steps
+        self._schedule = [
+            (bool(d) and (j + d) % self._n_est == 0, j % self._n_est == 0, j % self._n_pos == 0,
+             j % self._n_att == 0, j % self._n_rate == 0)
+            for j in range(0, self._cycle, self._batch)
+        ]
         self._pending: deque[tuple[float, float, float, float, float, float]] = deque()
         self._step_index = 0
         self._t_target_s = 0.0
@@ -191,14 +198,14 @@ class Simulation:
         return n
 
     def _control(self, i: int) -> None:
+        # which loops run at step i: a precomputed pattern (it repeats every `_cycle` steps)
+        snap, est, pos, att, rate = self._schedule[(i % self._cycle) // self._batch]
         plant = self.plant
         apl = self.autopilot
-        d = self._delay_steps
-        n_est = self._n_est
-        if d and (i + d) % n_est == 0:
+        if snap:
             self._pending.append((plant.px, plant.py, plant.pz, plant.vx, plant.vy, plant.vz))
-        if i % n_est == 0:
-            if d and self._pending and i >= d:
+        if est:
+            if self._delay_steps and self._pending and i >= self._delay_steps:
                 x, y, z, vx, vy, vz = self._pending.popleft()
             else:
                 x, y, z, vx, vy, vz = plant.px, plant.py, plant.pz, plant.vx, plant.vy, plant.vz
@@ -213,14 +220,14 @@ class Simulation:
                 x, y, z = x + sp * buf[k], y + sp * buf[k + 1], z + sp * buf[k + 2]
                 vx, vy, vz = vx + sv * buf[k + 3], vy + sv * buf[k + 4], vz + sv * buf[k + 5]
             self._est = Estimate(self.time_s, x, y, z, vx, vy, vz, True)
-        if i % self._n_pos == 0:
+        if pos:
             apl.position_step(self.time_s, self._dt_pos, self._est, (plant.qw, plant.qx, plant.qy, plant.qz),
                               plant.on_ground)
             if apl.texts:
                 self._statustexts.extend(apl.drain_texts())
-        if i % self._n_att == 0:
+        if att:
             apl.attitude_step((plant.qw, plant.qx, plant.qy, plant.qz))
-        if i % self._n_rate == 0:
+        if rate:
             m1, m2, m3, m4 = apl.rate_step(self._dt_rate, (plant.wx, plant.wy, plant.wz))
             plant.set_motor_commands(m1, m2, m3, m4)
 
