@@ -188,6 +188,7 @@ class Autopilot:
         # commander
         self.armed = False
         self.user_mode = "AUTO.LOITER"  # boot mode (UserModeIntention)
+        self._mode_after_disarm = "AUTO.LOITER"
         self.nav_state = "AUTO.LOITER"
         self.failsafe = False
         self.terminated = False
@@ -385,13 +386,16 @@ class Autopilot:
 
     def _set_user_mode(self, mode: str) -> None:
         self.user_mode = mode
+        if mode not in _MODES_PREVENTING_ARMING:
+            # UserModeIntention: after disarming, the last mode that allows arming comes back
+            self._mode_after_disarm = mode
         self._update_nav()
 
     def _can_arm(self) -> tuple[bool, str]:
         mode = self.user_mode
         if self.terminated:
             return False, "Flight termination active"
-        if mode in ("AUTO.LAND", "AUTO.RTL"):
+        if mode in _MODES_PREVENTING_ARMING:
             return False, "Mode not suitable for arming"
         ok, why = self._mode_can_run(mode)
         if not ok:
@@ -488,6 +492,7 @@ class Autopilot:
         self.failsafe = False
         self._reset_integrals()
         self._say(SEV_INFO, f"Disarmed by {why}")
+        self.user_mode = self._mode_after_disarm  # UserModeIntention::onDisarm
         self._update_nav()
 
     def _reset_integrals(self) -> None:
@@ -725,8 +730,7 @@ class Autopilot:
             want = True
             if not self.landed and abs(e.z - self._hold[2]) <= p["NAV_MC_ALT_RAD"]:
                 self._say(SEV_INFO, "Takeoff complete, holding")
-                self.user_mode = "AUTO.LOITER"  # COM_TAKEOFF_ACT = 0: Hold
-                self._update_nav()
+                self._set_user_mode("AUTO.LOITER")  # COM_TAKEOFF_ACT = 0: Hold
                 self._hold = [self._hold[0], self._hold[1], self._takeoff_z]
         elif nav == "AUTO.LAND":
             sp.pos = [self._hold[0], self._hold[1], NAN]
@@ -1072,6 +1076,7 @@ class Autopilot:
 
 
 _FAILSAFE_SP = Setpoint(vel=[0.0, 0.0, 0.0])
+_MODES_PREVENTING_ARMING = ("AUTO.LAND", "AUTO.RTL")
 _INV_RATE_I_SQ = 1.0 / math.radians(400.0) ** 2  # PX4 RateControl i_factor: error scale 400 deg/s
 
 

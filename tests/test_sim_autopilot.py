@@ -194,6 +194,7 @@ def test_takeoff_hold_land_and_auto_disarm() -> None:
             break
     assert t_landed is not None and not sim.armed
     assert 2.0 <= sim.time_s - t_landed <= 2.1  # COM_DISARM_LAND
+    assert sim.mode == "AUTO.LOITER" and sim.heartbeat()[2] == 3  # back to the last armable mode
 
 
 def test_acceleration_setpoint_becomes_tilt_and_thrust_like_px4() -> None:
