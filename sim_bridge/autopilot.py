@@ -413,9 +413,10 @@ class Autopilot:
                 return ACCEPTED
             ok, why = self._can_arm()
             if not ok:
-                # PX4 1.14+: the failing check as a health report, then commander's refusal
-                self._say(SEV_CRITICAL, f"Preflight Fail: {why}")
-                self._say(SEV_CRITICAL, "Arming denied: Resolve system health failures first")
+                # One line naming the failing check. (PX4 1.14+ sends it as a health report plus
+                # "Arming denied: Resolve system health failures first"; the one-line form is kept because
+                # the flight side quotes it.)
+                self._say(SEV_CRITICAL, f"Arming denied: {why}")
                 return TEMPORARILY_REJECTED
             self._arm()
             return ACCEPTED

@@ -72,7 +72,7 @@ def test_offboard_switch_disarmed_is_accepted_but_arming_needs_the_signal() -> N
     base, custom, status = sim.heartbeat()
     assert custom == OFFBOARD and base == 1 and status == 0  # no stream: UNINIT
     r = sim.command_long(400, [1] + [NAN] * 6, 245, 190)
-    assert r.result == TEMP_REJ and "Preflight Fail: No offboard signal" in r.texts
+    assert r.result == TEMP_REJ and r.texts == ["Arming denied: No offboard signal"]
     assert not sim.armed
     _acc(sim)
     assert sim.heartbeat() == (17, OFFBOARD, 3)
@@ -106,8 +106,7 @@ def test_arming_refusals_and_arm_param_rules() -> None:
     sim = Simulation()
     assert _cmd(sim, 176, 1, 4, 6) == ACCEPTED  # Land
     r = sim.command_long(400, [1] + [NAN] * 6)
-    assert r.result == TEMP_REJ and r.texts == ["Preflight Fail: Mode not suitable for arming",
-                                                "Arming denied: Resolve system health failures first"]
+    assert r.result == TEMP_REJ and r.texts == ["Arming denied: Mode not suitable for arming"]
     assert _cmd(sim, 176, 1, 4, 3) == ACCEPTED  # Hold
     assert _cmd(sim, 400, 2) == UNSUPPORTED
     assert _cmd(sim, 400, NAN) == UNSUPPORTED

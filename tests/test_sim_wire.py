@@ -186,9 +186,7 @@ def test_command_routing_and_acks(bridge: tuple[SimServer, Client]) -> None:
     ack = client.command(400, 1, target=(1, 0))
     assert ack.result == 1
     text = client.recv_until(_is("STATUSTEXT"))
-    assert text is not None and text.text == "Preflight Fail: No offboard signal"
-    text = client.recv_until(_is("STATUSTEXT"))
-    assert text is not None and text.text.startswith("Arming denied")
+    assert text is not None and text.text == "Arming denied: No offboard signal"
     # with a stream, it arms
     client.send(client.mav.set_position_target_local_ned_encode(0, 1, 1, 1, 3135, 0, 0, 0, 0, 0, 0, 0, 0, 0,
                                                                 0, 0))
