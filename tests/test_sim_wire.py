@@ -438,3 +438,48 @@ def test_cli_exits_cleanly_on_sigterm() -> None:
         if proc.poll() is None:
             proc.kill()
         client.close()
+
+
+def test_pymavlink_mavutil_client_flies_it_like_px4_sitl() -> None:
+    """The everyday pymavlink flow: mavutil udpin, wait_heartbeat, PX4 mode names, arm, offboard."""
+    from pymavlink import mavutil
+
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    master = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    sim = Simulation(SimConfig.ideal())
+    try:
+        with SimServer(sim, ServerConfig(bind_host="127.0.0.1", api_port=0, api_remote_port=port,
+                                         gcs_port=None, speed=4.0)):
+            hb = master.wait_heartbeat(timeout=5)
+            assert hb is not None and master.target_system == 1 and hb.get_srcComponent() == 1
+            assert master.flightmode == "LOITER"
+            nan = math.nan
+
+            def setpoint() -> None:
+                master.mav.set_position_target_local_ned_send(
+                    0, 1, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED, 3576, 0, 0, -2.0, 0, 0, 0, 0, 0, 0, nan,
+                    nan)
+
+            setpoint()
+            master.set_mode_px4("OFFBOARD", None, None)
+            ack = master.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
+            assert ack is not None and ack.command == 176 and ack.result == 0
+            master.arducopter_arm()
+            ack = master.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
+            assert ack is not None and ack.command == 400 and ack.result == 0
+            deadline = time.monotonic() + 15.0
+            lpn = None
+            while time.monotonic() < deadline:
+                setpoint()
+                msg = master.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=1)
+                if msg is not None:
+                    lpn = msg
+                    if abs(msg.z + 2.0) < 0.1 and master.flightmode == "OFFBOARD" and master.motors_armed():
+                        break
+            assert lpn is not None and abs(lpn.z + 2.0) < 0.1
+            assert master.flightmode == "OFFBOARD" and master.motors_armed()
+    finally:
+        master.close()
