@@ -193,6 +193,7 @@ class Autopilot:
         self.failsafe = False
         self.terminated = False
         self._arm_time_s = 0.0
+        self.takeoff_time_s = 0.0  # when the land detector last saw the take-off (0 = not since arming)
         self._took_off_since_arm = False
         self._landed_since_s = 0.0
         # land detector
@@ -479,11 +480,16 @@ class Autopilot:
     def _arm(self) -> None:
         self.armed = True
         self._arm_time_s = self.t_s
+        self.takeoff_time_s = 0.0
         self._took_off_since_arm = False
         self.takeoff_state = "spoolup"
         self._landed_since_s = self.t_s
         self._reset_integrals()
         self._say(SEV_INFO, "Armed by external command")
+
+    @property
+    def arm_time_s(self) -> float:
+        return self._arm_time_s
 
     def _disarm(self, why: str) -> None:
         if not self.armed:
@@ -638,6 +644,7 @@ class Autopilot:
                 self.landed = False
                 if self.armed:
                     self._took_off_since_arm = True
+                    self.takeoff_time_s = self.t_s
 
     def _auto_disarm(self) -> None:
         if not (self.armed and self.landed):

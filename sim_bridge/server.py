@@ -52,6 +52,7 @@ ONBOARD_RATES_HZ: dict[int, float] = {
     1: 5.0,  # SYS_STATUS
     2: 1.0,  # SYSTEM_TIME
     24: 10.0,  # GPS_RAW_INT (PX4: every GPS update; SITL GPS runs at 10 Hz)
+    49: 1.0,  # GPS_GLOBAL_ORIGIN
     30: 100.0,  # ATTITUDE
     31: 50.0,  # ATTITUDE_QUATERNION
     32: 30.0,  # LOCAL_POSITION_NED
@@ -64,13 +65,15 @@ ONBOARD_RATES_HZ: dict[int, float] = {
     141: 10.0,  # ALTITUDE
     147: 0.5,  # BATTERY_STATUS
     230: 1.0,  # ESTIMATOR_STATUS
+    241: 0.5,  # VIBRATION
     242: 0.5,  # HOME_POSITION
     245: 5.0,  # EXTENDED_SYS_STATE
     331: 30.0,  # ODOMETRY
     436: 0.5,  # CURRENT_MODE
 }
 # every message id the streams can carry (SET_MESSAGE_INTERVAL accepts these)
-STREAMABLE = frozenset({0, 1, 2, 24, 30, 31, 32, 33, 74, 83, 85, 105, 111, 141, 147, 230, 242, 245, 331, 436})
+STREAMABLE = frozenset({0, 1, 2, 24, 30, 31, 32, 33, 49, 74, 83, 85, 105, 111, 141, 147, 230, 241, 242, 245,
+                        264, 331, 436})
 GCS_RATES_HZ: dict[int, float] = {
     0: 1.0, 1: 1.0, 24: 5.0, 30: 50.0, 31: 50.0, 32: 50.0, 33: 50.0, 74: 4.0, 83: 50.0, 85: 50.0,
     141: 1.0, 147: 0.5, 230: 0.5, 242: 0.5, 245: 1.0, 436: 0.5,
@@ -155,6 +158,8 @@ class SimServer:
         self._threads: list[threading.Thread] = []
         self.links: dict[str, _Link] = {}
         self._gcs_seen = False
+        self._epoch_us = int(time.time() * 1e6) - int(sim.time_s * 1e6)  # UTC at simulated boot
+        self._flight_uuid = int(time.time() * 1e6) & 0xFFFFFFFFFFFFFFFF
         self.achieved_speed = 0.0
         # PX4_SIM_SPEED_FACTOR semantics: clients keep wall-clock rates, so the failsafe timeouts scale
         # with the speed (unless the Simulation was configured for this speed already)
@@ -415,6 +420,17 @@ class SimServer:
         if msgid == 230:
             flags = 1 | 2 | 4 | 8 | 16 | 32 | 64 | 256 | 512  # attitude .. predicted absolute position
             return m.estimator_status_encode(t_us, flags, 0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.5, 0.8)
+        if msgid == 49:
+            h = sim.home
+            return m.gps_global_origin_encode(int(h.lat_deg * 1e7), int(h.lon_deg * 1e7),
+                                              int(h.alt_amsl_m * 1000), t_us)
+        if msgid == 241:
+            return m.vibration_encode(t_us, 0.01, 0.01, 0.01, 0, 0, 0)
+        if msgid == 264:
+            apl = sim.autopilot
+            arm_us = self._epoch_us + int(apl.arm_time_s * 1e6) if apl.armed else 0
+            tko_us = self._epoch_us + int(apl.takeoff_time_s * 1e6) if apl.armed and apl.takeoff_time_s else 0
+            return m.flight_information_encode(tb, arm_us, tko_us, self._flight_uuid, 0)
         if msgid == 242:
             h = sim.home
             x, y, z = h.start_ned_m

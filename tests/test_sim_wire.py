@@ -483,3 +483,16 @@ def test_pymavlink_mavutil_client_flies_it_like_px4_sitl() -> None:
             assert master.flightmode == "OFFBOARD" and master.motors_armed()
     finally:
         master.close()
+
+
+def test_every_streamable_message_can_be_requested(bridge: tuple[SimServer, Client]) -> None:
+    from sim_bridge.server import STREAMABLE
+
+    _, client = bridge
+    client.recv_until(_is("HEARTBEAT"))
+    for mid in sorted(STREAMABLE | {148, 435}):
+        client.send(client.mav.command_long_encode(1, 1, 512, 0, mid, 0, NAN, NAN, NAN, NAN, NAN))
+        got = client.recv_until(lambda m, mid=mid: m.get_msgId() == mid, 2.0)
+        assert got is not None, f"message {mid} not delivered"
+        ack = client.recv_until(lambda m: m.get_type() == "COMMAND_ACK" and m.command == 512, 2.0)
+        assert ack is not None and ack.result == 0, mid
