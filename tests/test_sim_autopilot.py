@@ -313,3 +313,16 @@ def test_attitude_and_body_rate_setpoints() -> None:
     _fly(sim, 3.0, lambda s: s.set_attitude_target(128, level, (0.0, 0.0, 0.5), 0.5))  # body rates
     assert sim.heartbeat()[0] == 129  # body-rate offboard: no STABILIZE flag
     assert sim.truth.w_frd_radps[2] == pytest.approx(0.5, abs=0.05)
+
+
+def test_acceleration_step_meets_inner_loop_lag() -> None:
+    sim = _airborne_offboard()
+    _fly(sim, 2.0, _acc)
+    trace = []
+    for _ in range(60):  # 0.6 s at 10 ms
+        _acc(sim, (3.0, 0.0, 0.0))
+        sim.step(0.01)
+        trace.append(sim.truth.a_ned_mps2[0])
+    assert trace[1] < 0.5 * 3.0  # 20 ms after the step: the attitude has not tilted yet
+    assert max(trace[30:]) > 0.8 * 3.0  # within a few hundred ms it delivers (minus drag)
+    assert all(a < 3.6 for a in trace)  # no large overshoot
