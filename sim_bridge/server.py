@@ -268,7 +268,7 @@ class SimServer:
                     behind = target - self.sim.time_s
                     if behind > max_behind_s:  # cannot keep up: let simulated time slip
                         sim0 -= behind - max_behind_s
-                        behind = max_behind_s
+                        target = self.sim.time_s + max_behind_s
                         if now - last_warn >= 10.0:
                             last_warn = now
                             log.warning("simulation cannot keep up with speed x%g; simulated time slips",
