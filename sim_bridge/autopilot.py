@@ -18,9 +18,16 @@ What it follows (PX4 1.16, see px4-offboard.md):
 * thrust vector + yaw -> attitude setpoint (``thrustToAttitude``), attitude P with yaw weighting
   (``AttitudeControl``), rate PID (``RateControl``), quad-X allocation with desaturation, motor commands.
 
+Simplified: the land detector takes the plant's ground contact as its "hit ground" cue (plus PX4's
+low-thrust/no-motion rule); the offboard-loss fallbacks Altitude and Stabilized run as Position; auto modes
+use a P position loop with PX4's speed limits instead of the jerk-limited trajectory generator; loop rates
+are position 100 Hz, attitude 250 Hz, rate 500 Hz (PX4 runs the rate loop at the gyro rate, 400 Hz by
+default).
+
 Not emulated: manual control (POSCTL holds position as with centred sticks), missions, ALTCTL/STABILIZED/
-MANUAL/ACRO (mode requests for them are refused), the hover-thrust estimator (MPC_THR_HOVER is used as is),
-geofence, battery failsafes, GCS-loss actions.
+MANUAL/ACRO (mode requests for them are refused), the hover-thrust estimator (MPC_THR_HOVER starts at the
+airframe's true hover thrust instead), geofence, battery failsafes, GCS-loss actions, thrust-and-torque or
+actuator offboard setpoints.
 """
 
 from __future__ import annotations
