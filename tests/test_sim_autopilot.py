@@ -72,7 +72,7 @@ def test_offboard_switch_disarmed_is_accepted_but_arming_needs_the_signal() -> N
     base, custom, status = sim.heartbeat()
     assert custom == OFFBOARD and base == 1 and status == 0  # no stream: UNINIT
     r = sim.command_long(400, [1] + [NAN] * 6, 245, 190)
-    assert r.result == TEMP_REJ and any("Arming denied" in t for t in r.texts)
+    assert r.result == TEMP_REJ and r.texts == ["Arming denied: No offboard signal"]
     assert not sim.armed
     _acc(sim)
     assert sim.heartbeat() == (17, OFFBOARD, 3)
@@ -193,6 +193,7 @@ def test_takeoff_hold_land_and_auto_disarm() -> None:
             break
     assert t_landed is not None and not sim.armed
     assert 2.0 <= sim.time_s - t_landed <= 2.1  # COM_DISARM_LAND
+    assert sim.mode == "AUTO.LOITER" and sim.heartbeat()[2] == 3  # back to the last armable mode
 
 
 def test_acceleration_setpoint_becomes_tilt_and_thrust_like_px4() -> None:
@@ -298,3 +299,30 @@ def test_noise_and_delay_are_configurable_and_seeded() -> None:
     assert a.local_position().z != 0.0 and c.local_position().z == 0.0
     with pytest.raises(ValueError, match="physics_hz"):
         SimConfig(physics_hz=100.0)
+
+
+def test_attitude_and_body_rate_setpoints() -> None:
+    sim = _airborne_offboard()
+    level = (1.0, 0.0, 0.0, 0.0)
+    _fly(sim, 2.0, lambda s: s.set_attitude_target(7, level, (0.0, 0.0, 0.0), 0.5))  # MAVSDK set_attitude
+    assert sim.mode == "OFFBOARD" and sim.heartbeat()[0] == 145
+    assert abs(sim.truth.v_ned_mps[2]) < 0.3  # hover thrust holds altitude
+    roll = (math.cos(math.radians(5.0)), math.sin(math.radians(5.0)), 0.0, 0.0)  # 10 deg right
+    _fly(sim, 1.5, lambda s: s.set_attitude_target(7, roll, (0.0, 0.0, 0.0), 0.52))
+    assert sim.truth.v_ned_mps[1] > 0.5  # accelerates east
+    _fly(sim, 3.0, lambda s: s.set_attitude_target(128, level, (0.0, 0.0, 0.5), 0.5))  # body rates
+    assert sim.heartbeat()[0] == 129  # body-rate offboard: no STABILIZE flag
+    assert sim.truth.w_frd_radps[2] == pytest.approx(0.5, abs=0.05)
+
+
+def test_acceleration_step_meets_inner_loop_lag() -> None:
+    sim = _airborne_offboard()
+    _fly(sim, 2.0, _acc)
+    trace = []
+    for _ in range(60):  # 0.6 s at 10 ms
+        _acc(sim, (3.0, 0.0, 0.0))
+        sim.step(0.01)
+        trace.append(sim.truth.a_ned_mps2[0])
+    assert trace[1] < 0.5 * 3.0  # 20 ms after the step: the attitude has not tilted yet
+    assert max(trace[30:]) > 0.8 * 3.0  # within a few hundred ms it delivers (minus drag)
+    assert all(a < 3.6 for a in trace)  # no large overshoot
