@@ -1,12 +1,18 @@
 """Read flight logs, finished or truncated.
 
-A finished file (footer and summary present) is read with mcap's indexed ``SeekingReader``. A file cut
-short (crash, SIGKILL, power loss, copy interrupted) has no summary: it is streamed record by record with
-mcap's ``StreamReader`` up to the break. A chunk cut in the middle is decompressed as far as its zstd
-data goes and its complete records are kept, so even the last partial chunk gives up what it holds.
+A finished file (footer and summary present) is opened with mcap's ``SeekingReader``: header, summary
+(schemas, channels, statistics, chunk indexes), metadata and attachments come from it, and each chunk
+record is read with mcap's ``Chunk.read``. A file cut short (crash, SIGKILL, power loss, copy interrupted)
+has no summary: it is streamed with mcap's ``StreamReader`` up to the break. A chunk cut in the middle is
+decompressed as far as its zstd data goes and its complete records are kept.
 
-Only the topics asked for are JSON-decoded; every topic still gets its count and log times, which are
-cheap (the reviewer's speed on long logs comes from not decoding what it does not use).
+Speed: mcap's Python reader spends ~10-35 us on every message (a dozen small reads), which makes a
+10-minute 250 Hz log with raw MAVLink (2 million messages) take minutes. So inside a decompressed chunk
+this module walks the records itself (opcode u8, length u64, and for messages the fixed 22-byte head:
+channel u16, sequence u32, log time u64, publish time u64); schema and channel records found there are
+still parsed by mcap. ``tests/integration/test_recording.py`` checks this walk against mcap's reader
+message for message. Only the topics asked for are JSON-decoded (in one batch per topic); every topic
+still gets its count and log times.
 """
 
 from __future__ import annotations
@@ -14,10 +20,11 @@ from __future__ import annotations
 import io
 import json
 import struct
+import zlib
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, NamedTuple
 
 import numpy as np
 import zstandard
@@ -25,8 +32,8 @@ from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
-from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.records import Attachment, Channel, Chunk, Footer, Metadata, Schema
+from mcap.stream_reader import StreamReader, get_chunk_data_stream
 
 from offboard.errors import LogError
 
@@ -124,21 +131,60 @@ class StreamState:
     records: int = 0
 
 
-def _complete_records_prefix(data: bytes) -> int:
-    """Length of the prefix of ``data`` made of whole MCAP records (opcode u8 + length u64 + body)."""
-    pos = 0
-    n = len(data)
+class RawMessage(NamedTuple):
+    channel_id: int
+    sequence: int
+    log_time: int
+    publish_time: int
+    data: bytes
+
+
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, record length
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time (22 bytes)
+
+
+class ChunkCRCError(McapError):
+    pass
+
+
+def decompress_chunk(chunk: Chunk, validate_crc: bool = True) -> bytes:
+    """The chunk's records as bytes (zstd/lz4/none), CRC-checked when the writer stored one."""
+    if chunk.compression == "zstd":
+        data = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+    elif chunk.compression == "":
+        data = bytes(chunk.data)
+    else:  # lz4 and anything else mcap knows: let mcap decompress it
+        stream, length = get_chunk_data_stream(chunk, validate_crc=False)
+        data = stream.read(length)
+    if validate_crc and chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise ChunkCRCError(f"chunk CRC mismatch (stored {chunk.uncompressed_crc})")
+    return data
+
+
+def chunk_items(data: bytes) -> Iterator[Schema | Channel | RawMessage]:
+    """Messages (as RawMessage), schemas and channels of decompressed chunk data, in order; stops quietly
+    at an incomplete last record (a partial chunk)."""
+    pos, n = 0, len(data)
+    record_head, message_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
     while pos + 9 <= n:
-        (length,) = struct.unpack_from("<Q", data, pos + 1)
-        end = pos + 9 + length
+        op, length = record_head(data, pos)
+        body = pos + 9
+        end = body + length
         if end > n:
-            break
+            return
+        if op == Opcode.MESSAGE:
+            cid, seq, log_time, pub_time = message_head(data, body)
+            yield RawMessage(cid, seq, log_time, pub_time, data[body + 22 : end])
+        elif op == Opcode.SCHEMA:
+            yield Schema.read(ReadDataStream(io.BytesIO(data[body:end])))
+        elif op == Opcode.CHANNEL:
+            yield Channel.read(ReadDataStream(io.BytesIO(data[body:end])))
         pos = end
-    return pos
 
 
 def _partial_chunk(chunk: Chunk) -> list[Any]:
-    """The complete records of a chunk whose compressed data was cut short."""
+    """The complete records of a chunk whose compressed data was cut short (zstd decodes whole blocks
+    of up to 128 KiB, so what a cut chunk gives up depends on where the cut is)."""
     if chunk.compression == "zstd":
         try:
             data = zstandard.ZstdDecompressor().decompressobj().decompress(chunk.data)
@@ -148,22 +194,12 @@ def _partial_chunk(chunk: Chunk) -> list[Any]:
         data = chunk.data
     else:  # lz4 frames cut short: not worth it, we never write them
         return []
-    keep = _complete_records_prefix(data)
-    if keep == 0:
-        return []
-    whole = Chunk(
-        compression="",
-        data=data[:keep],
-        message_start_time=chunk.message_start_time,
-        message_end_time=chunk.message_end_time,
-        uncompressed_crc=0,
-        uncompressed_size=keep,
-    )
-    return list(breakup_chunk(whole))
+    return list(chunk_items(data))
 
 
 def stream_records(stream: IO[bytes], state: StreamState) -> Iterator[Any]:
-    """Every record mcap's StreamReader can read, chunks broken up, stopping quietly at a break.
+    """Every record mcap's StreamReader can read, chunks broken up (messages as RawMessage), stopping
+    quietly at a break.
 
     A chunk cut short at the end of the file is decompressed as far as it goes (see ``_partial_chunk``).
     ``state`` says afterwards whether the footer was reached or what the break was.
@@ -183,16 +219,16 @@ def stream_records(stream: IO[bytes], state: StreamState) -> Iterator[Any]:
                     "the file ends after a complete record, without a footer (writer did not finish)"
                 )
             inner = _cut_chunk_at(stream, start)
-            state.partial_chunk_messages += sum(isinstance(r, Message) for r in inner)
+            state.partial_chunk_messages += sum(isinstance(r, RawMessage) for r in inner)
             yield from inner
             break
         state.records += 1
         if isinstance(record, Chunk):
             try:
-                inner = breakup_chunk(record, validate_crc=True)
+                inner = list(chunk_items(decompress_chunk(record)))
             except Exception as exc:  # a damaged chunk inside the file: keep what it holds, go on
                 inner = _partial_chunk(record)
-                state.partial_chunk_messages += sum(isinstance(r, Message) for r in inner)
+                state.partial_chunk_messages += sum(isinstance(r, RawMessage) for r in inner)
                 state.error = state.error or f"damaged chunk ({_describe(exc)})"
             yield from inner
             continue
@@ -235,29 +271,70 @@ class _Collector:
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
         self.times: dict[int, list[int]] = {}
-        self.msgs: dict[int, list[dict[str, Any]]] = {}
+        self.raw: dict[int, list[bytes]] = {}
         self.metadata: dict[str, dict[str, str]] = {}
         self.attachments: list[LogAttachment] = []
-        self._decoded: dict[int, bool] = {}
 
     def channel(self, channel: Channel) -> None:
         self.channels[channel.id] = channel
 
-    def message(self, channel: Channel, message: Message) -> None:
+    def message(self, message: RawMessage) -> None:
         cid = message.channel_id
         times = self.times.get(cid)
         if times is None:
+            channel = self.channels.get(cid)
+            if channel is None:
+                return  # no channel record survived for it: nothing can decode it
             times = self.times[cid] = []
-            self._decoded[cid] = self.decode(channel.topic)
-            if self._decoded[cid]:
-                self.msgs[cid] = []
+            if self.decode(channel.topic):
+                self.raw[cid] = []
         times.append(message.log_time)
-        if self._decoded[cid]:
+        raw = self.raw.get(cid)
+        if raw is not None:
+            raw.append(message.data)
+
+    def chunk(self, data: bytes) -> None:
+        """Every message of one decompressed chunk (the hot loop, inlined)."""
+        times_of, raw_of, channels, decode = self.times, self.raw, self.channels, self.decode
+        pos, n = 0, len(data)
+        record_head, message_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+        while pos + 9 <= n:
+            op, length = record_head(data, pos)
+            body = pos + 9
+            end = body + length
+            if end > n:
+                raise McapError("record runs past the end of its chunk")
+            if op == Opcode.MESSAGE:
+                cid, _seq, log_time, _pub = message_head(data, body)
+                times = times_of.get(cid)
+                if times is None:
+                    channel = channels.get(cid)
+                    if channel is None:
+                        raise McapError(f"message on unknown channel {cid}")
+                    times = times_of[cid] = []
+                    if decode(channel.topic):
+                        raw_of[cid] = []
+                times.append(log_time)
+                raw = raw_of.get(cid)
+                if raw is not None:
+                    raw.append(data[body + 22 : end])
+            pos = end
+
+    @staticmethod
+    def _decode_all(raw: list[bytes]) -> list[dict[str, Any]]:
+        try:
+            out = json.loads(b"[" + b",".join(raw) + b"]")
+            if len(out) == len(raw):
+                return list(out)
+        except ValueError:
+            pass
+        values = []
+        for item in raw:
             try:
-                value = json.loads(message.data)
+                values.append(json.loads(item))
             except ValueError:
-                value = {"_undecodable": True}
-            self.msgs[cid].append(value)
+                values.append({"_undecodable": True})
+        return values
 
     def build(self, path: Path, status: str, error: str | None, library: str) -> FlightLog:
         topics: dict[str, TopicData] = {}
@@ -270,7 +347,8 @@ class _Collector:
             channel = self.channels[cid]
             t = np.asarray(times, dtype=np.int64)
             order = np.argsort(t, kind="stable")
-            msgs = self.msgs.get(cid)
+            raw = self.raw.get(cid)
+            msgs = self._decode_all(raw) if raw is not None else None
             if msgs is not None and not np.all(order[:-1] < order[1:]):
                 msgs = [msgs[i] for i in order]
             t = t[order]
@@ -330,8 +408,9 @@ def _read_indexed(p: Path, f: IO[bytes], decide: Callable[[str], bool], attachme
     col.schemas.update(summary.schemas)
     for channel in summary.channels.values():
         col.channel(channel)
-    for _schema, channel, message in reader.iter_messages(log_time_order=False):
-        col.message(channel, message)
+    for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        f.seek(index.chunk_start_offset + 9)  # past the record's opcode and length
+        col.chunk(decompress_chunk(Chunk.read(ReadDataStream(f))))
     for record in reader.iter_metadata():
         col.metadata[record.name] = dict(record.metadata)
     if attachments:
@@ -351,10 +430,8 @@ def _read_streaming(p: Path, f: IO[bytes], decide: Callable[[str], bool], attach
     state = StreamState()
     library = ""
     for record in stream_records(io.BufferedReader(f) if isinstance(f, io.RawIOBase) else f, state):
-        if isinstance(record, Message):
-            channel = col.channels.get(record.channel_id)
-            if channel is not None:
-                col.message(channel, record)
+        if isinstance(record, RawMessage):
+            col.message(record)
         elif isinstance(record, Channel):
             col.channel(record)
         elif isinstance(record, Schema):
@@ -384,9 +461,12 @@ __all__ = [
     "TRUNCATED",
     "FlightLog",
     "LogAttachment",
+    "RawMessage",
     "StreamState",
     "TopicData",
     "check_log_path",
+    "chunk_items",
+    "decompress_chunk",
     "read_log",
     "stream_records",
 ]

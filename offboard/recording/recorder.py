@@ -35,6 +35,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
@@ -55,6 +56,11 @@ FLUSH_INTERVAL_S = 0.5
 QUEUE_SIZE = 50_000
 PROFILE = ""  # JSON + JSON Schema needs no MCAP profile
 LIBRARY = "offboard-recorder"
+
+# The writer thread works in slices of at most _SLICE_S, then sleeps _YIELD_S so a waiting control loop
+# gets the GIL within a fraction of a millisecond (CPython's default switch interval is 5 ms).
+_SLICE_S = float(os.environ.get("OFFBOARD_REC_SLICE_S", "0.0003"))
+_YIELD_S = float(os.environ.get("OFFBOARD_REC_YIELD_S", "0.0002"))
 
 _KIND_MSG = 0
 _KIND_EVENT = 1
@@ -112,9 +118,12 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"cannot log a {type(value).__name__}")
 
 
+_ENCODER = json.JSONEncoder(separators=(",", ":"), default=_json_default)
+
+
 def encode_json(msg: Any) -> bytes:
     """Compact JSON; NaN/inf become null."""
-    text = json.dumps(msg, separators=(",", ":"), default=_json_default)
+    text = _ENCODER.encode(msg)
     if "NaN" in text or "Infinity" in text:
         text = json.dumps(_sanitize(json.loads(text)), separators=(",", ":"), allow_nan=False)
     return text.encode()
@@ -134,13 +143,6 @@ def _as_str_map(values: Mapping[str, Any]) -> dict[str, str]:
 
 def _stamp(log_time_ns: int) -> dict[str, int]:
     return {"sec": max(log_time_ns, 0) // 1_000_000_000, "nsec": max(log_time_ns, 0) % 1_000_000_000}
-
-
-def _copy_value(value: Any) -> Any:
-    # Arrays are copied on the caller's thread (cheap) so later in-place updates cannot leak into the log.
-    if hasattr(value, "tolist") and not isinstance(value, bool | int | float):
-        return value.tolist()
-    return value
 
 
 class Recorder:
@@ -215,7 +217,18 @@ class Recorder:
 
     def write(self, topic: str, log_time_ns: int, msg: dict[str, Any]) -> None:
         """Queue one message on ``topic`` (a dict matching the topic's schema, including ``t_s``)."""
-        self._put((_KIND_MSG, topic, int(log_time_ns), {k: _copy_value(v) for k, v in msg.items()}))
+        if self._finished or len(self._queue) >= self._queue_size:
+            self.dropped += 1
+            return
+        ndarray = np.ndarray
+        self._queue.append(
+            (
+                _KIND_MSG,
+                topic,
+                log_time_ns,
+                {k: v.tolist() if isinstance(v, ndarray) else v for k, v in msg.items()},
+            )
+        )
 
     def event(self, log_time_ns: int, level: str, text: str, *, t_s: float | None = None) -> None:
         """A ``foxglove.Log`` on ``/events``; level is debug|info|warning|error|fatal."""
@@ -308,7 +321,7 @@ class Recorder:
         last_flush = time.monotonic()
         try:
             while True:
-                n = self._drain(limit=200)
+                n = self._drain_slice()
                 now = time.monotonic()
                 if now - last_flush >= self._flush_interval_s:
                     self._report_drops()
@@ -316,14 +329,25 @@ class Recorder:
                     last_flush = now
                 if self._stop.is_set():
                     return
-                if n == 0:
-                    self._stop.wait(0.005)
-                else:
-                    time.sleep(0)  # let the control loop have the GIL between batches
+                # Sleeping hands the GIL to the control loop: a sleep of 0 may re-take it at once, a short
+                # real sleep does not. Idle: poll at 200 Hz.
+                self._stop.wait(0.005 if n == 0 else _YIELD_S)
         except Exception as exc:
             self.error = f"{self.path}: writing the log failed: {exc}"
             log.error("%s; further messages are dropped", self.error)
             self._queue_size = 0  # every later put counts as a drop
+
+    def _drain_slice(self) -> int:
+        """Write queued messages for at most ``_SLICE_S`` of CPU time (holding the GIL that long)."""
+        n = 0
+        queue = self._queue
+        end = time.perf_counter() + _SLICE_S
+        while queue:
+            self._write_item(queue.popleft())
+            n += 1
+            if n % 8 == 0 and time.perf_counter() > end:
+                break
+        return n
 
     def _flush(self) -> None:
         self._writer.flush()  # closes the chunk in progress, writes it and its index, flushes the stream
@@ -359,6 +383,7 @@ class Recorder:
 
     def _write_item(self, item: tuple[Any, ...]) -> None:
         kind, topic, log_time_ns, payload = item
+        log_time_ns = int(log_time_ns)
         if kind == _KIND_MSG:
             msg = payload
             t_s = msg.get("t_s")

@@ -127,6 +127,28 @@ def test_our_reader_agrees_with_mcap_on_a_finished_file(tmp_path: Path) -> None:
     )
 
 
+def test_fast_chunk_walk_matches_mcaps_own_reader_message_for_message(tmp_path: Path) -> None:
+    path, _ = _flight_log(tmp_path, seq_drop_every=7)
+    with open(path, "rb") as f:
+        theirs: dict[str, list[tuple[int, dict]]] = {}
+        for _s, ch, m in make_reader(f).iter_messages(log_time_order=True):
+            theirs.setdefault(ch.topic, []).append((m.log_time, json.loads(m.data)))
+    log = read_log(path)
+    ours = {
+        topic: list(zip(d.log_time_ns.tolist(), d.messages or [], strict=True))
+        for topic, d in log.topics.items()
+        if d.count
+    }
+    assert ours == theirs
+    assert {t: len(v) for t, v in ours.items()} == {t: len(v) for t, v in theirs.items()}
+    # the streaming (truncated-file) path gives the same messages for the same bytes
+    cut = tmp_path / "nofooter.mcap"
+    cut.write_bytes(path.read_bytes()[:-200])
+    streamed = read_log(cut)
+    assert streamed.status == TRUNCATED
+    assert streamed.messages("/control/critic") == log.messages("/control/critic")
+
+
 def test_numpy_values_are_copied_when_written(tmp_path: Path) -> None:
     rec = Recorder(tmp_path / "np.mcap", {}, None)
     p = np.array([1.0, 2.0, 3.0])
