@@ -231,11 +231,13 @@ def change_timeline(t_s: Any, **columns: Sequence[Any]) -> list[dict[str, Any]]:
     return out
 
 
-def topic_stats(log_time_ns: Any) -> dict[str, Any]:
+def topic_stats(log_time_ns: Any, min_gap_s: float = 0.1) -> dict[str, Any]:
     """Count, mean rate, max gap and the number of gaps of one topic.
 
-    A gap is an interval over 2.5x the median interval: two or more consecutive messages missing at a
-    steady rate (one missing message, 2x, is within what scheduling jitter can also produce)."""
+    A gap is an interval over 2.5x the median interval (two or more consecutive messages missing at a
+    steady rate; one missing message, 2x, is within what scheduling jitter can also produce) and over
+    ``min_gap_s`` (so bursty topics such as raw MAVLink, with many near-zero intervals, do not count every
+    pause between bursts)."""
     t = np.asarray(log_time_ns, dtype=np.int64)
     n = int(t.size)
     if n < 2:
@@ -248,7 +250,7 @@ def topic_stats(log_time_ns: Any) -> dict[str, Any]:
         "rate_hz": (n - 1) / span if span > 0 else NAN,
         "duration_s": span,
         "max_gap_s": float(np.max(d)),
-        "gaps": int(np.sum(d > 2.5 * med)) if med > 0 else 0,
+        "gaps": int(np.sum(d > max(2.5 * med, min_gap_s))),
     }
 
 
