@@ -1,14 +1,19 @@
 """A recording process killed with SIGKILL loses at most the last second; recover salvages the rest.
 
-The child is a real process recording in real time with the real Recorder at flight-like rates (250 Hz on
-every Contract-4 topic, raw MAVLink in and out). To point this test at another recorder process (e.g.
-``offboard demo --log PATH``), change ``child_command``: it returns the argv, the log path it writes and
-optionally a side file of step log times (one ns integer per line, flushed per step). Without a side file
-only the "how much is missing at the end" check runs, against the moment of the kill.
+Two children, both real processes with the real Recorder:
+- ``synthetic``: records in real time at flight-like rates (250 Hz on every Contract-4 topic, raw MAVLink
+  in and out) and appends each step's log time to a side file, so the test knows exactly what was handed
+  to the recorder before the kill;
+- ``demo``: ``offboard demo --log PATH`` flying the figure-8 against sim_bridge (50 Hz), killed in flight.
+  Without a side file the checks are: the last recovered message is within a second of the kill, and the
+  recovered flight has no hole.
+To add another recorder process, add an entry to ``CHILDREN``: it returns the argv, the log path it writes,
+an optional side file, and how long to let it run before the kill.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -27,16 +32,40 @@ MAX_LOSS_S = 1.0
 RATE_HZ = 250
 
 
-def child_command(tmp_path: Path) -> tuple[list[str], Path, Path | None]:
+def synthetic_child(tmp_path: Path) -> tuple[list[str], Path, Path | None]:
     log, side = tmp_path / "killed.mcap", tmp_path / "steps.txt"
-    argv = [
-        sys.executable,
-        str(ROOT / "tests" / "helpers" / "record_child.py"),
-        str(log),
-        str(side),
-        str(RATE_HZ),
-    ]
-    return argv, log, side
+    helper = str(ROOT / "tests" / "helpers" / "record_child.py")
+    return [sys.executable, helper, str(log), str(side), str(RATE_HZ)], log, side
+
+
+def demo_child(tmp_path: Path) -> tuple[list[str], Path, Path | None]:
+    log = tmp_path / "demo.mcap"
+    return [sys.executable, "-m", "offboard", "demo", "--log", str(log)], log, None
+
+
+def _descendants(pid: int) -> list[int]:
+    """Processes started by ``pid`` (and theirs), read from /proc, so they can be cleaned up by id."""
+    parents: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parents.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    out, todo = [], [pid]
+    while todo:
+        for child in parents.get(todo.pop(), []):
+            out.append(child)
+            todo.append(child)
+    return out
+
+
+def _wait_for_log_messages(log_path: Path, proc: subprocess.Popen[bytes], deadline_s: float) -> None:
+    deadline = time.monotonic() + deadline_s
+    while not (log_path.exists() and log_path.stat().st_size > 20_000):
+        assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else "child died"
+        assert time.monotonic() < deadline, "child never started recording"
+        time.sleep(0.05)
 
 
 def _side_times(side: Path) -> list[int]:
@@ -44,21 +73,31 @@ def _side_times(side: Path) -> list[int]:
     return [int(x) for x in lines if x.strip().isdigit()]
 
 
-@pytest.mark.parametrize("run_s", [2.6, 3.37])
-def test_sigkill_loses_at_most_the_last_second(tmp_path: Path, run_s: float) -> None:
-    argv, log_path, side = child_command(tmp_path)
+CHILDREN = {
+    "synthetic-2.6s": (synthetic_child, 2.6),
+    "synthetic-3.37s": (synthetic_child, 3.37),
+    "demo-in-flight": (demo_child, 7.0),  # connect + prestream + arm + take-off: airborne by then
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(CHILDREN))
+def test_sigkill_loses_at_most_the_last_second(tmp_path: Path, name: str) -> None:
+    make, run_s = CHILDREN[name]
+    argv, log_path, side = make(tmp_path)
     proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    grandchildren: list[int] = []
     try:
-        deadline = time.monotonic() + 60
-        while not log_path.exists() or (side is not None and len(_side_times(side)) < 10):
-            assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else "child died"
-            assert time.monotonic() < deadline, "child never started recording"
-            time.sleep(0.05)
+        _wait_for_log_messages(log_path, proc, 60)
         time.sleep(run_s)
+        grandchildren = _descendants(proc.pid)
         kill_ns = time.time_ns()
         os.kill(proc.pid, signal.SIGKILL)
     finally:
         proc.wait(timeout=30)
+        for pid in grandchildren:  # e.g. the demo's sim_bridge, orphaned by the kill
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
     assert proc.returncode == -signal.SIGKILL
 
     killed = read_log(log_path)
@@ -72,12 +111,17 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path: Path, run_s: float) -> 
     last_ns = max(int(t.log_time_ns[-1]) for t in log.topics.values() if t.count)
     loss_at_kill_s = (kill_ns - last_ns) * 1e-9
     print(
-        f"\nSIGKILL after {run_s} s: {log.message_count} messages recovered, "
+        f"\n{name}: SIGKILL after {run_s} s: {log.message_count} messages recovered, "
         f"last message {loss_at_kill_s:.3f} s before the kill",
         end="",
     )
     assert 0.0 <= loss_at_kill_s <= MAX_LOSS_S
     if side is None:
+        # no side file: the flight up to the end of the file is whole (no hole in the vehicle's telemetry)
+        lp = log.topics["/vehicle/local_position"].log_time_ns
+        assert len(lp) > 50
+        assert float(np.max(np.diff(lp))) * 1e-9 < 0.5
+        assert log.count("/control/error") > 0 and log.count("/mavlink/in") > 0
         return
     steps = np.array(_side_times(side), dtype=np.int64)
     assert len(steps) > RATE_HZ  # it flew for more than a second
