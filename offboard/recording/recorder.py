@@ -177,6 +177,7 @@ class Recorder:
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._counts: collections.Counter[str] = collections.Counter()
+        self._bad_topics: set[str] = set()
         self._finish_lock = threading.Lock()
         self._finished = False
         self._stop = threading.Event()
@@ -465,7 +466,11 @@ class Recorder:
         try:
             data = encode_json(msg)
         except (TypeError, ValueError) as exc:
-            log.warning("%s: %s message not logged: %s", self.path, topic, exc)
+            if topic not in self._bad_topics:  # once per topic: this can happen at the loop rate
+                self._bad_topics.add(topic)
+                log.warning(
+                    "%s: %s message not logged (and later ones counted as drops): %s", self.path, topic, exc
+                )
             self.dropped += 1
             return
         self._writer.add_message(channel, log_time_ns, data, log_time_ns, self._counts[topic] & 0xFFFFFFFF)

@@ -163,6 +163,16 @@ def test_numpy_values_are_copied_when_written(tmp_path: Path) -> None:
     assert m["position_ned_m"] == [1.0, 2.0, 3.0] and m["time_boot_ms"] == 5
 
 
+def test_unencodable_messages_are_counted_as_drops_not_raised(tmp_path: Path) -> None:
+    rec = Recorder(tmp_path / "bad.mcap", {}, None)
+    for k in range(3):
+        rec.write("/flight/phase", T0 + k, {"t_s": 0.0, "phase": object()})
+    rec.write("/flight/phase", T0 + 5, {"t_s": 0.0, "phase": "ok"})
+    rec.finish({})
+    assert rec.dropped == 3
+    assert [m["phase"] for m in read_log(tmp_path / "bad.mcap").messages("/flight/phase")] == ["ok"]
+
+
 def test_drops_are_counted_when_the_queue_is_full(tmp_path: Path) -> None:
     rec = Recorder(tmp_path / "drop.mcap", {}, None, queue_size=10)
     n = 20_000
