@@ -127,6 +127,28 @@ def test_our_reader_agrees_with_mcap_on_a_finished_file(tmp_path: Path) -> None:
     )
 
 
+def test_fast_chunk_walk_matches_mcaps_own_reader_message_for_message(tmp_path: Path) -> None:
+    path, _ = _flight_log(tmp_path, seq_drop_every=7)
+    with open(path, "rb") as f:
+        theirs: dict[str, list[tuple[int, dict]]] = {}
+        for _s, ch, m in make_reader(f).iter_messages(log_time_order=True):
+            theirs.setdefault(ch.topic, []).append((m.log_time, json.loads(m.data)))
+    log = read_log(path)
+    ours = {
+        topic: list(zip(d.log_time_ns.tolist(), d.messages or [], strict=True))
+        for topic, d in log.topics.items()
+        if d.count
+    }
+    assert ours == theirs
+    assert {t: len(v) for t, v in ours.items()} == {t: len(v) for t, v in theirs.items()}
+    # the streaming (truncated-file) path gives the same messages for the same bytes
+    cut = tmp_path / "nofooter.mcap"
+    cut.write_bytes(path.read_bytes()[:-200])
+    streamed = read_log(cut)
+    assert streamed.status == TRUNCATED
+    assert streamed.messages("/control/critic") == log.messages("/control/critic")
+
+
 def test_numpy_values_are_copied_when_written(tmp_path: Path) -> None:
     rec = Recorder(tmp_path / "np.mcap", {}, None)
     p = np.array([1.0, 2.0, 3.0])
@@ -139,6 +161,16 @@ def test_numpy_values_are_copied_when_written(tmp_path: Path) -> None:
     rec.finish({})
     m = read_log(tmp_path / "np.mcap").messages("/vehicle/local_position")[0]
     assert m["position_ned_m"] == [1.0, 2.0, 3.0] and m["time_boot_ms"] == 5
+
+
+def test_unencodable_messages_are_counted_as_drops_not_raised(tmp_path: Path) -> None:
+    rec = Recorder(tmp_path / "bad.mcap", {}, None)
+    for k in range(3):
+        rec.write("/flight/phase", T0 + k, {"t_s": 0.0, "phase": object()})
+    rec.write("/flight/phase", T0 + 5, {"t_s": 0.0, "phase": "ok"})
+    rec.finish({})
+    assert rec.dropped == 3
+    assert [m["phase"] for m in read_log(tmp_path / "bad.mcap").messages("/flight/phase")] == ["ok"]
 
 
 def test_drops_are_counted_when_the_queue_is_full(tmp_path: Path) -> None:
