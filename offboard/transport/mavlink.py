@@ -53,6 +53,7 @@ MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
 MAV_STATE_ACTIVE = 4
 NAN3 = (math.nan, math.nan, math.nan)
+CATCH_UP = 3  # at most this many positions behind are each answered; further behind skips to the newest
 
 
 class _Pending:
@@ -104,10 +105,13 @@ class MavlinkLink:
         self._pending: dict[int, _Pending] = {}
         self._texts: deque[tuple[float, int, str]] = deque(maxlen=64)
         self._stop = threading.Event()
+        self._hb_wake = threading.Event()
         self._threads: list[threading.Thread] = []
         self._executor: ThreadPoolExecutor | None = None
         self._last_pos_boot_ms: int | None = None
+        self._pos_hist: deque[Telemetry] = deque(maxlen=CATCH_UP)
         self.messages_in = 0
+        self.autopilot_version = ""  # "major.minor.patch" from AUTOPILOT_VERSION, once requested
         self.messages_out = 0
 
     # --- lifecycle -----------------------------------------------------------------------------------
@@ -162,6 +166,7 @@ class MavlinkLink:
 
     def close(self) -> None:
         self._stop.set()
+        self._hb_wake.set()
         for t in self._threads:
             t.join(timeout=1.0)
         if self._executor is not None:
@@ -198,12 +203,16 @@ class MavlinkLink:
                         return
                     time.sleep(0.01)
                 continue
-            self._handle(msg)
+            if self._handle(msg):
+                # A new position woke the control loop: hand it the GIL now rather than after the
+                # interpreter's switch interval (5 ms), which would otherwise dominate the loop latency.
+                time.sleep(0)
 
-    def _handle(self, msg: Any) -> None:
+    def _handle(self, msg: Any) -> bool:
+        """Update the snapshot from one message; True when it was a new LOCAL_POSITION_NED."""
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
-            return
+            return False
         now = time.monotonic()
         self.messages_in += 1
         hook = self.raw_hook
@@ -227,6 +236,7 @@ class MavlinkLink:
                 if compid == 1 and msg.autopilot == MAV_AUTOPILOT_PX4 and sysid != 0:
                     if tel.heartbeat_count == 0:
                         self._target = (sysid, compid)
+                        self._hb_wake.set()  # answer at once: the vehicle latches its first peer
                     if sysid == self._target[0]:
                         self._tel = replace(
                             tel,
@@ -240,12 +250,12 @@ class MavlinkLink:
                             heartbeat_mono_s=now,
                         )
                         self._cond.notify_all()
-                return
+                return False
             if sysid != self._target[0] or tel.heartbeat_count == 0:
-                return
+                return False
             if mtype == "LOCAL_POSITION_NED":
                 if self._last_pos_boot_ms == msg.time_boot_ms:
-                    return  # a duplicate, not new telemetry
+                    return False  # a duplicate, not new telemetry
                 self._last_pos_boot_ms = msg.time_boot_ms
                 self._tel = replace(
                     tel,
@@ -255,9 +265,14 @@ class MavlinkLink:
                     velocity_ned_mps=np.array([msg.vx, msg.vy, msg.vz], dtype=float),
                     position_mono_s=now,
                 )
+                self._pos_hist.append(self._tel)
                 self._cond.notify_all()
+                return True
             elif mtype == "ATTITUDE_QUATERNION":
                 self._tel = replace(tel, q_ned_frd=np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float))
+            elif mtype == "AUTOPILOT_VERSION":
+                sw = int(msg.flight_sw_version)
+                self.autopilot_version = f"{(sw >> 24) & 0xFF}.{(sw >> 16) & 0xFF}.{(sw >> 8) & 0xFF}"
             elif mtype == "EXTENDED_SYS_STATE":
                 self._tel = replace(tel, landed_state=msg.landed_state)
             elif mtype == "SYS_STATUS":
@@ -282,6 +297,7 @@ class MavlinkLink:
                         th(msg.severity, text)
                     except Exception:
                         log.exception("text hook failed")
+        return False
 
     # --- telemetry ---------------------------------------------------------------------------------------
 
@@ -290,6 +306,9 @@ class MavlinkLink:
             return self._tel
 
     def wait_position(self, after_seq: int, timeout_s: float) -> Telemetry:
+        """The snapshot of the next position after ``after_seq``. When the caller fell behind by a few samples
+        (two arrived in one burst), it gets each in turn, so every sample is one control step with its own
+        dt; when it is further behind than ``CATCH_UP`` samples it skips to the newest (never lags)."""
         deadline = time.monotonic() + timeout_s
         with self._cond:
             while self._tel.position_seq <= after_seq and not self._stop.is_set():
@@ -297,7 +316,20 @@ class MavlinkLink:
                 if left <= 0:
                     break
                 self._cond.wait(left)
-            return self._tel
+            latest = self._tel
+            if latest.position_seq - after_seq > 1 and latest.position_seq - after_seq <= CATCH_UP:
+                for old in self._pos_hist:
+                    if old.position_seq == after_seq + 1:
+                        # the older sample, with the newest heartbeat/status fields
+                        return replace(
+                            latest,
+                            position_seq=old.position_seq,
+                            time_boot_ms=old.time_boot_ms,
+                            position_ned_m=old.position_ned_m,
+                            velocity_ned_mps=old.velocity_ned_mps,
+                            position_mono_s=old.position_mono_s,
+                        )
+            return latest
 
     # --- sending -------------------------------------------------------------------------------------------
 
@@ -328,7 +360,8 @@ class MavlinkLink:
                         MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE
                     )
                 )
-            self._stop.wait(1.0)
+            self._hb_wake.wait(1.0)
+            self._hb_wake.clear()
 
     def send_accel_ned(self, accel_ned_mps2: np.ndarray, time_boot_ms: int) -> None:
         a = accel_ned_mps2
