@@ -57,10 +57,11 @@ QUEUE_SIZE = 50_000
 PROFILE = ""  # JSON + JSON Schema needs no MCAP profile
 LIBRARY = "offboard-recorder"
 
-# The writer thread works in slices of at most _SLICE_S, then sleeps _YIELD_S so a waiting control loop
-# gets the GIL within a fraction of a millisecond (CPython's default switch interval is 5 ms).
-_SLICE_S = float(os.environ.get("OFFBOARD_REC_SLICE_S", "0.0003"))
-_YIELD_S = float(os.environ.get("OFFBOARD_REC_YIELD_S", "0.0002"))
+# The writer thread works in slices of at most _SLICE_S, then sleeps _YIELD_S (a real sleep: a sleep of 0
+# can re-take the GIL at once) so a control loop that woke up meanwhile gets the GIL within ~0.1 ms.
+_SLICE_S = float(os.environ.get("OFFBOARD_REC_SLICE_S", "0.0001"))
+_YIELD_S = float(os.environ.get("OFFBOARD_REC_YIELD_S", "0.00005"))
+_IDLE_POLL_S = 0.002
 
 _KIND_MSG = 0
 _KIND_EVENT = 1
@@ -319,34 +320,42 @@ class Recorder:
     # --- writer thread -----------------------------------------------------------------------------------
 
     def _run(self) -> None:
+        """Drain in short slices; flush when due, preferably right after a burst has been written.
+
+        Why it is shaped like this: the writer can only take the GIL while the control loop sleeps (or
+        after CPython's 5 ms switch interval), so what delays the loop is the writer *holding* the GIL
+        when the loop wakes up. Slices of at most ``_SLICE_S`` bound that delay; the flush (closing a
+        chunk, a few ms of Python in mcap's writer) is done just after the queue has been emptied, which
+        in a periodic loop is just after a step, when the loop has most of a period of sleep ahead.
+        """
         last_flush = time.monotonic()
         try:
             while True:
                 n = self._drain_slice()
-                now = time.monotonic()
-                if now - last_flush >= self._flush_interval_s:
+                if self._queue:  # more to do: let a waiting control loop in first
+                    self._stop.wait(_YIELD_S)
+                    continue
+                if time.monotonic() - last_flush >= self._flush_interval_s:
                     self._report_drops()
                     self._flush()
-                    last_flush = now
+                    last_flush = time.monotonic()
                 if self._stop.is_set():
                     return
-                # Sleeping hands the GIL to the control loop: a sleep of 0 may re-take it at once, a short
-                # real sleep does not. Idle: poll at 200 Hz.
-                self._stop.wait(0.005 if n == 0 else _YIELD_S)
+                self._stop.wait(_YIELD_S if n else _IDLE_POLL_S)
         except Exception as exc:
             self.error = f"{self.path}: writing the log failed: {exc}"
             log.error("%s; further messages are dropped", self.error)
             self._queue_size = 0  # every later put counts as a drop
 
     def _drain_slice(self) -> int:
-        """Write queued messages for at most ``_SLICE_S`` of CPU time (holding the GIL that long)."""
+        """Write queued messages for at most ``_SLICE_S`` (holding the GIL that long)."""
         n = 0
         queue = self._queue
         end = time.perf_counter() + _SLICE_S
         while queue:
             self._write_item(queue.popleft())
             n += 1
-            if n % 8 == 0 and time.perf_counter() > end:
+            if n % 4 == 0 and time.perf_counter() > end:
                 break
         return n
 
