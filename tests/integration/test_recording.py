@@ -251,6 +251,31 @@ def test_every_truncation_point_reads_a_prefix_and_salvages_it(tmp_path: Path) -
     assert previous == len(want)  # the last cut, just before the end, loses no message
 
 
+def test_a_chunk_cut_in_the_middle_still_gives_up_its_complete_zstd_blocks(tmp_path: Path) -> None:
+    path = tmp_path / "big.mcap"
+    rec = Recorder(path, {"run": {"plan": "big"}}, None, flush_interval_s=1e6)  # chunks close on size only
+    for k in range(6000):
+        rec.write(
+            "/control/error",
+            T0 + k,
+            {"t_s": k * 1e-3, "position_m": [k * 1e-6, 2.0, 3.0], "velocity_mps": [0.1, 0.2, 0.3]},
+        )
+    rec.finish({})
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    first = min(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert first.uncompressed_size > 200_000  # several 128 KiB zstd blocks
+    cut = tmp_path / "midchunk.mcap"
+    cut.write_bytes(path.read_bytes()[: first.chunk_start_offset + int(first.chunk_length * 0.9)])
+    log = read_log(cut)
+    got = [m["t_s"] for m in log.messages("/control/error")]
+    assert log.status == TRUNCATED and len(got) > 1000  # none of this chunk's messages were in another
+    assert got == [k * 1e-3 for k in range(len(got))]
+    out = salvage(cut)
+    assert out.partial_chunk_messages == len(got) and read_log(out.output).count("/control/error") == len(got)
+
+
 def test_salvage_of_a_finished_file_copies_everything(tmp_path: Path) -> None:
     path, _ = _flight_log(tmp_path)
     out = salvage(path)
