@@ -52,6 +52,7 @@ ONBOARD_RATES_HZ: dict[int, float] = {
     1: 5.0,  # SYS_STATUS
     2: 1.0,  # SYSTEM_TIME
     24: 10.0,  # GPS_RAW_INT (PX4: every GPS update; SITL GPS runs at 10 Hz)
+    49: 1.0,  # GPS_GLOBAL_ORIGIN
     30: 100.0,  # ATTITUDE
     31: 50.0,  # ATTITUDE_QUATERNION
     32: 30.0,  # LOCAL_POSITION_NED
@@ -64,13 +65,15 @@ ONBOARD_RATES_HZ: dict[int, float] = {
     141: 10.0,  # ALTITUDE
     147: 0.5,  # BATTERY_STATUS
     230: 1.0,  # ESTIMATOR_STATUS
+    241: 0.5,  # VIBRATION
     242: 0.5,  # HOME_POSITION
     245: 5.0,  # EXTENDED_SYS_STATE
     331: 30.0,  # ODOMETRY
     436: 0.5,  # CURRENT_MODE
 }
 # every message id the streams can carry (SET_MESSAGE_INTERVAL accepts these)
-STREAMABLE = frozenset({0, 1, 2, 24, 30, 31, 32, 33, 74, 83, 85, 105, 111, 141, 147, 230, 242, 245, 331, 436})
+STREAMABLE = frozenset({0, 1, 2, 24, 30, 31, 32, 33, 49, 74, 83, 85, 105, 111, 141, 147, 230, 241, 242, 245,
+                        264, 331, 436})
 GCS_RATES_HZ: dict[int, float] = {
     0: 1.0, 1: 1.0, 24: 5.0, 30: 50.0, 31: 50.0, 32: 50.0, 33: 50.0, 74: 4.0, 83: 50.0, 85: 50.0,
     141: 1.0, 147: 0.5, 230: 0.5, 242: 0.5, 245: 1.0, 436: 0.5,
@@ -123,7 +126,6 @@ class _Link:
     cfg: LinkConfig
     sock: socket.socket
     tx: Any  # pymavlink MAVLink (sender state: sequence numbers)
-    rx: Any  # pymavlink MAVLink (parser state)
     remote: tuple[str, int]
     latched: bool = False
     intervals_s: dict[int, float] = field(default_factory=dict)  # msgid -> sim-time interval
@@ -156,6 +158,8 @@ class SimServer:
         self._threads: list[threading.Thread] = []
         self.links: dict[str, _Link] = {}
         self._gcs_seen = False
+        self._epoch_us = int(time.time() * 1e6) - int(sim.time_s * 1e6)  # UTC at simulated boot
+        self._flight_uuid = int(time.time() * 1e6) & 0xFFFFFFFFFFFFFFFF
         self.achieved_speed = 0.0
         # PX4_SIM_SPEED_FACTOR semantics: clients keep wall-clock rates, so the failsafe timeouts scale
         # with the speed (unless the Simulation was configured for this speed already)
@@ -179,9 +183,7 @@ class SimServer:
                               f"{exc.strerror or exc}") from None
             sock.settimeout(0.1)
             tx = mavlink.MAVLink(None, srcSystem=cfg.sysid, srcComponent=cfg.compid)
-            rx = mavlink.MAVLink(None)
-            rx.robust_parsing = True
-            link = _Link(lc, sock, tx, rx, (lc.remote_host, lc.remote_port))
+            link = _Link(lc, sock, tx, (lc.remote_host, lc.remote_port))
             for msgid, hz in lc.rates_hz.items():
                 link.intervals_s[msgid] = 1.0 / hz
                 link.next_due_s[msgid] = 0.0
@@ -257,6 +259,7 @@ class SimServer:
         sim0 = self.sim.time_s
         max_behind_s = 0.2 * speed
         rate_t0, rate_sim0 = wall0, sim0
+        last_warn = -1e9
         while not self._stop.is_set():
             now = self._clock()
             try:
@@ -265,7 +268,11 @@ class SimServer:
                     behind = target - self.sim.time_s
                     if behind > max_behind_s:  # cannot keep up: let simulated time slip
                         sim0 -= behind - max_behind_s
-                        behind = max_behind_s
+                        target = self.sim.time_s + max_behind_s
+                        if now - last_warn >= 10.0:
+                            last_warn = now
+                            log.warning("simulation cannot keep up with speed x%g; simulated time slips",
+                                        speed)
                     self._advance(target, now)
                     self._flush_statustexts()
             except Exception:  # never let the vehicle die silently
@@ -413,6 +420,17 @@ class SimServer:
         if msgid == 230:
             flags = 1 | 2 | 4 | 8 | 16 | 32 | 64 | 256 | 512  # attitude .. predicted absolute position
             return m.estimator_status_encode(t_us, flags, 0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.5, 0.8)
+        if msgid == 49:
+            h = sim.home
+            return m.gps_global_origin_encode(int(h.lat_deg * 1e7), int(h.lon_deg * 1e7),
+                                              int(h.alt_amsl_m * 1000), t_us)
+        if msgid == 241:
+            return m.vibration_encode(t_us, 0.01, 0.01, 0.01, 0, 0, 0)
+        if msgid == 264:
+            apl = sim.autopilot
+            arm_us = self._epoch_us + int(apl.arm_time_s * 1e6) if apl.armed else 0
+            tko_us = self._epoch_us + int(apl.takeoff_time_s * 1e6) if apl.armed and apl.takeoff_time_s else 0
+            return m.flight_information_encode(tb, arm_us, tko_us, self._flight_uuid, 0)
         if msgid == 242:
             h = sim.home
             x, y, z = h.start_ned_m
@@ -479,8 +497,12 @@ class SimServer:
                 link.remote = (addr[0], addr[1])
                 link.latched = True
                 log.info("%s link: partner IP: %s:%d", link.cfg.name, addr[0], addr[1])
+            # a UDP datagram carries whole frames: parse each on its own, so a truncated or garbage
+            # datagram can never swallow the start of the next one
+            parser = mavlink.MAVLink(None)
+            parser.robust_parsing = True
             try:
-                msgs = link.rx.parse_buffer(data) or []
+                msgs = parser.parse_buffer(data) or []
             except Exception as exc:  # pymavlink raises on some malformed frames
                 link.bad_count += 1
                 log.debug("%s link: undecodable datagram: %s", link.cfg.name, exc)
@@ -523,6 +545,18 @@ class SimServer:
                     msg.coordinate_frame, msg.type_mask, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz),
                     (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate)
             return
+        if mtype == "SET_ATTITUDE_TARGET":
+            if msg.target_system not in (0, me) or msg.target_component not in (0, self.config.compid):
+                return
+            with self.lock:
+                self.sim.set_attitude_target(msg.type_mask, tuple(msg.q), (
+                    msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate), msg.thrust)
+            return
+        if mtype == "SET_POSITION_TARGET_GLOBAL_INT":
+            if msg.target_system not in (0, me) or msg.target_component not in (0, self.config.compid):
+                return
+            self._global_target(msg)
+            return
         if mtype == "TIMESYNC":
             if msg.tc1 == 0:
                 with self.lock:
@@ -546,6 +580,21 @@ class SimServer:
             self._send(link, link.tx.mission_count_encode(sysid, compid, 0, mission_type))
             return
         # everything else: ignored, as PX4 ignores messages it has no handler for
+
+    def _global_target(self, msg: Any) -> None:
+        """SET_POSITION_TARGET_GLOBAL_INT: lat/lon/alt converted to the local frame around home."""
+        frame = int(msg.coordinate_frame)
+        with self.lock:
+            sim = self.sim
+            if frame not in (5, 6, 11):  # GLOBAL_INT, GLOBAL_RELATIVE_ALT_INT, GLOBAL_TERRAIN_ALT_INT
+                sim.autopilot.texts.append(
+                    (ap.SEV_ERROR, f"SET_POSITION_TARGET_GLOBAL_INT invalid coordinate frame {frame}"))
+                return
+            h = sim.home
+            n, e = sim.autopilot.home_local_from_global(msg.lat_int / 1e7, msg.lon_int / 1e7)
+            z = -(msg.alt - h.alt_amsl_m) + h.start_ned_m[2] if frame == 5 else -msg.alt + h.start_ned_m[2]
+            sim.set_position_target_local_ned(1, msg.type_mask, (n, e, z), (msg.vx, msg.vy, msg.vz),
+                                              (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate)
 
     def _ack(self, link: _Link, command: int, result: int, sysid: int, compid: int) -> None:
         self._send(link, link.tx.command_ack_encode(command, result, 0, 0, sysid, compid))

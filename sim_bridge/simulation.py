@@ -17,9 +17,10 @@ Loop structure per physics step (``physics_hz``, default 1 kHz), zero-order hold
 from __future__ import annotations
 
 import math
-import random
 from collections import deque
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from sim_bridge import autopilot as ap
 from sim_bridge.autopilot import Autopilot, Estimate
@@ -59,7 +60,7 @@ class SimConfig:
     rate_hz: float = 500.0
     params: dict[str, float] = field(default_factory=dict)  # PX4 parameter overrides
     home: HomeConfig = field(default_factory=HomeConfig)
-    speed_factor: float = 1.0  # scales COM_OF_LOSS_T / COM_DL_LOSS_T like PX4_SIM_SPEED_FACTOR
+    speed_factor: float = 1.0  # scales COM_OF_LOSS_T like PX4_SIM_SPEED_FACTOR
 
     def __post_init__(self) -> None:
         for name in ("physics_hz", "attitude_hz", "rate_hz", "sensor_rate_hz", "position_hz", "speed_factor"):
@@ -110,6 +111,10 @@ class Simulation:
         self.config = cfg
         self.airframe = cfg.airframe if isinstance(cfg.airframe, Airframe) else airframe_by_name(cfg.airframe)
         self.params = Px4Params(cfg.params)
+        if "MPC_THR_HOVER" not in cfg.params:
+            # PX4's hover-thrust estimator converges to the airframe's hover thrust within seconds of
+            # flight; start there (0.5 for the default airframe, PX4's default too)
+            self.params.set("MPC_THR_HOVER", round(self.airframe.hover_thrust, 4))
         for name in SPEED_SCALED_PARAMS:
             if cfg.speed_factor != 1.0:
                 spec_max = 1e9
@@ -121,7 +126,9 @@ class Simulation:
             gust_sigma_mps=cfg.gust_sigma_mps, paper_scale=cfg.paper_scale)
         self._has_disturbance = type(self.disturbance) is not Disturbance
         self.autopilot = Autopilot(self.params, self.airframe, cfg.home)
-        self._rng = random.Random(cfg.seed * 7919 + 1)
+        self._rng = np.random.default_rng(cfg.seed * 7919 + 1)  # estimator noise, drawn in blocks
+        self._noise_buf: list[float] = []
+        self._noise_i = 0
         # loop divisors
         self.physics_hz = float(cfg.physics_hz)
         self.dt_s = 1.0 / self.physics_hz
@@ -132,6 +139,19 @@ class Simulation:
         self._dt_pos = self._n_pos * self.dt_s
         self._dt_rate = self._n_rate * self.dt_s
         self._delay_steps = round(cfg.estimator_delay_s * self.physics_hz)
+        self._pos_noise = cfg.position_noise_m
+        self._vel_noise = cfg.velocity_noise_mps
+        # control events happen only at multiples of this many physics steps; the plant integrates the
+        # steps in between in one call with inputs held (zero-order hold, as the real loops do)
+        self._batch = math.gcd(self._n_est, self._n_pos, self._n_att, self._n_rate,
+                               self._delay_steps % self._n_est if self._delay_steps else 0) or 1
+        self._cycle = math.lcm(self._n_est, self._n_pos, self._n_att, self._n_rate, self._batch)
+        d = self._delay_steps
+        self._schedule = [
+            (bool(d) and (j + d) % self._n_est == 0, j % self._n_est == 0, j % self._n_pos == 0,
+             j % self._n_att == 0, j % self._n_rate == 0)
+            for j in range(0, self._cycle, self._batch)
+        ]
         self._pending: deque[tuple[float, float, float, float, float, float]] = deque()
         self._step_index = 0
         self._t_target_s = 0.0
@@ -156,53 +176,60 @@ class Simulation:
             return 0
         self._t_target_s += dt_s
         n = int((self._t_target_s - self._step_index * self.dt_s) * self.physics_hz + 1e-9)
-        for _ in range(n):
-            self._physics_step()
+        left = n
+        plant = self.plant
+        dt = self.dt_s
+        batch = self._batch
+        while left > 0:
+            i = self._step_index
+            k = min(batch - i % batch, left)
+            if self._has_disturbance:
+                # sampled at the middle of the batch and held over it (batch = 2 ms by default)
+                wind, acc = self.disturbance.sample((i + 0.5 * k) * dt)
+                self.wind_ned_mps, self.disturbance_ned_mps2 = wind, acc
+                plant.set_wind(wind, acc)
+            plant.step_n(dt, k)
+            i += k
+            left -= k
+            self._step_index = i
+            self.time_s = i * dt
+            if i % batch == 0:
+                self._control(i)
         return n
 
-    def _physics_step(self) -> None:
-        plant = self.plant
-        if self._has_disturbance:
-            wind, acc = self.disturbance.sample(self.time_s)
-            self.wind_ned_mps, self.disturbance_ned_mps2 = wind, acc
-            plant.set_wind(wind, acc)
-        plant.step(self.dt_s)
-        self._step_index += 1
-        self.time_s = self._step_index * self.dt_s
-        self._control(self._step_index)
-
     def _control(self, i: int) -> None:
+        # which loops run at step i: a precomputed pattern (it repeats every `_cycle` steps)
+        snap, est, pos, att, rate = self._schedule[(i % self._cycle) // self._batch]
         plant = self.plant
         apl = self.autopilot
-        d = self._delay_steps
-        n_est = self._n_est
-        if d and (i + d) % n_est == 0:
+        if snap:
             self._pending.append((plant.px, plant.py, plant.pz, plant.vx, plant.vy, plant.vz))
-        if i % n_est == 0:
-            if d:
-                truth = self._pending.popleft() if (i >= d and self._pending) else (
-                    plant.px, plant.py, plant.pz, plant.vx, plant.vy, plant.vz)
+        if est:
+            if self._delay_steps and self._pending and i >= self._delay_steps:
+                x, y, z, vx, vy, vz = self._pending.popleft()
             else:
-                truth = (plant.px, plant.py, plant.pz, plant.vx, plant.vy, plant.vz)
-            cfg = self.config
-            sp, sv = cfg.position_noise_m, cfg.velocity_noise_mps
-            g = self._rng.gauss
+                x, y, z, vx, vy, vz = plant.px, plant.py, plant.pz, plant.vx, plant.vy, plant.vz
+            sp, sv = self._pos_noise, self._vel_noise
             if sp > 0.0 or sv > 0.0:
-                est = Estimate(self.time_s, truth[0] + g(0.0, sp), truth[1] + g(0.0, sp),
-                               truth[2] + g(0.0, sp), truth[3] + g(0.0, sv), truth[4] + g(0.0, sv),
-                               truth[5] + g(0.0, sv), True)
-            else:
-                est = Estimate(self.time_s, *truth, True)
-            self._est = est
-        if i % self._n_pos == 0:
-            q = (plant.qw, plant.qx, plant.qy, plant.qz)
-            apl.position_step(self.time_s, self._dt_pos, self._est, q, plant.on_ground)
-            self._collect_texts()
-        if i % self._n_att == 0:
+                k = self._noise_i
+                buf = self._noise_buf
+                if k + 6 > len(buf):
+                    buf = self._noise_buf = self._rng.standard_normal(6 * 4096).tolist()
+                    k = 0
+                self._noise_i = k + 6
+                x, y, z = x + sp * buf[k], y + sp * buf[k + 1], z + sp * buf[k + 2]
+                vx, vy, vz = vx + sv * buf[k + 3], vy + sv * buf[k + 4], vz + sv * buf[k + 5]
+            self._est = Estimate(self.time_s, x, y, z, vx, vy, vz, True)
+        if pos:
+            apl.position_step(self.time_s, self._dt_pos, self._est, (plant.qw, plant.qx, plant.qy, plant.qz),
+                              plant.on_ground)
+            if apl.texts:
+                self._statustexts.extend(apl.drain_texts())
+        if att:
             apl.attitude_step((plant.qw, plant.qx, plant.qy, plant.qz))
-        if i % self._n_rate == 0:
-            m = apl.rate_step(self._dt_rate, (plant.wx, plant.wy, plant.wz))
-            plant.set_motor_commands(m[0], m[1], m[2], m[3])
+        if rate:
+            m1, m2, m3, m4 = apl.rate_step(self._dt_rate, (plant.wx, plant.wy, plant.wz))
+            plant.set_motor_commands(m1, m2, m3, m4)
 
     def _collect_texts(self) -> None:
         if self.autopilot.texts:
@@ -241,6 +268,14 @@ class Simulation:
                                 tuple(float(v) for v in vel3), tuple(float(v) for v in acc3),  # type: ignore
                                 float(yaw), float(yaw_rate))
         self._collect_texts()
+
+    def set_attitude_target(self, type_mask: int, q_wxyz: tuple[float, float, float, float],
+                            body_rates_frd: tuple[float, float, float], thrust: float) -> None:
+        """SET_ATTITUDE_TARGET (msg 82) semantics."""
+        apl = self.autopilot
+        apl.t_s = self.time_s
+        apl.set_attitude_target(int(type_mask), tuple(float(c) for c in q_wxyz),  # type: ignore[arg-type]
+                                tuple(float(c) for c in body_rates_frd), float(thrust))  # type: ignore[arg-type]
 
     def drain_statustexts(self) -> list[tuple[int, str]]:
         self._collect_texts()

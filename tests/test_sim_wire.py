@@ -186,7 +186,7 @@ def test_command_routing_and_acks(bridge: tuple[SimServer, Client]) -> None:
     ack = client.command(400, 1, target=(1, 0))
     assert ack.result == 1
     text = client.recv_until(_is("STATUSTEXT"))
-    assert text is not None and "Arming denied" in text.text
+    assert text is not None and text.text == "Arming denied: No offboard signal"
     # with a stream, it arms
     client.send(client.mav.set_position_target_local_ned_encode(0, 1, 1, 1, 3135, 0, 0, 0, 0, 0, 0, 0, 0, 0,
                                                                 0, 0))
@@ -231,6 +231,14 @@ def test_parameters_list_read_set_take_effect(bridge: tuple[SimServer, Client]) 
     pv = client.recv_until(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OBL_RC_ACT")
     assert struct.unpack("<i", struct.pack("<f", pv.param_value))[0] == 4
     assert server.sim.params["COM_OBL_RC_ACT"] == 4.0
+    # read-only and out-of-range values are refused: the reply carries the value still in force
+    seven = struct.unpack("<f", struct.pack("<i", 7))[0]
+    client.send(client.mav.param_set_encode(1, 1, b"MAV_SYS_ID", seven, 6))
+    pv = client.recv_until(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MAV_SYS_ID")
+    assert struct.unpack("<i", struct.pack("<f", pv.param_value))[0] == 1
+    client.send(client.mav.param_set_encode(1, 1, b"MPC_THR_HOVER", 5.0, 9))
+    pv = client.recv_until(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MPC_THR_HOVER")
+    assert pv.param_value == pytest.approx(0.55)
     client.send(client.mav.param_request_read_encode(1, 1, b"MPC_THR_HOVER", -1))
     pv = client.recv_until(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MPC_THR_HOVER")
     assert pv.param_value == pytest.approx(0.55)
@@ -361,3 +369,130 @@ def test_cli_help_and_bad_options() -> None:
     blocker.close()
     assert bad.returncode == 2 and f"cannot bind api link to 127.0.0.1:{port}" in bad.stderr
     assert "Traceback" not in bad.stderr
+
+
+def test_global_position_target_is_flown_in_the_local_frame(bridge: tuple[SimServer, Client]) -> None:
+    server, client = bridge
+    client.recv_until(_is("HEARTBEAT"))
+    h = server.sim.home
+    lat = int((h.lat_deg + math.degrees(4.0 / 6371000.0)) * 1e7)  # 4 m north of home
+    lon = int(h.lon_deg * 1e7)
+
+    def send() -> None:
+        client.send(client.mav.set_position_target_global_int_encode(
+            0, 1, 1, 6, 2552, lat, lon, 3.0, 0, 0, 0, 0, 0, 0, 0.0, 0))
+
+    send()
+    assert client.command(176, 1, 6, 0).result == 0
+    assert client.command(400, 1).result == 0
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        send()
+        client.collect(0.05)
+        p = server.sim.truth.p_ned_m
+        if abs(p[0] - 4.0) < 0.3 and abs(p[2] + 3.0) < 0.3:
+            break
+    p = server.sim.truth.p_ned_m
+    assert abs(p[0] - 4.0) < 0.3 and abs(p[1]) < 0.3 and abs(p[2] + 3.0) < 0.3
+
+
+def test_gcs_link_uses_sitl_gcs_rates() -> None:
+    api, gcs = Client(), Client()
+    sim = Simulation(SimConfig.ideal())
+    with SimServer(sim, ServerConfig(bind_host="127.0.0.1", api_port=0, api_remote_port=api.port, gcs_port=0,
+                                     gcs_remote_port=gcs.port, speed=2.0)):
+        msgs = gcs.collect(1.2)
+    by: dict[str, list[int]] = {}
+    for m in msgs:
+        if hasattr(m, "time_boot_ms"):
+            by.setdefault(m.get_type(), []).append(m.time_boot_ms)
+
+    def rate(name: str) -> float:
+        ts = by[name]
+        return (len(ts) - 1) / ((ts[-1] - ts[0]) / 1000.0)
+
+    assert rate("ATTITUDE") == pytest.approx(50.0, rel=0.1)  # 15 Hz normal mode, 50 Hz SITL override
+    assert rate("LOCAL_POSITION_NED") == pytest.approx(50.0, rel=0.1)
+    assert "HIGHRES_IMU" not in by  # not a GCS-link stream
+    api.close()
+    gcs.close()
+
+
+def test_cli_exits_cleanly_on_sigterm() -> None:
+    client = Client()
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sim_bridge", "--bind", "127.0.0.1", "--api-port", "0", "--no-gcs",
+         "--api-remote-port", str(client.port)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    try:
+        assert proc.stdout is not None
+        for _ in range(10):
+            if proc.stdout.readline().startswith("SIM_BRIDGE_READY "):
+                break
+        assert client.recv_until(_is("HEARTBEAT")) is not None
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=10)
+        assert proc.returncode == 0 and "Traceback" not in err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        client.close()
+
+
+def test_pymavlink_mavutil_client_flies_it_like_px4_sitl() -> None:
+    """The everyday pymavlink flow: mavutil udpin, wait_heartbeat, PX4 mode names, arm, offboard."""
+    from pymavlink import mavutil
+
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    master = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    sim = Simulation(SimConfig.ideal())
+    try:
+        with SimServer(sim, ServerConfig(bind_host="127.0.0.1", api_port=0, api_remote_port=port,
+                                         gcs_port=None, speed=4.0)):
+            hb = master.wait_heartbeat(timeout=5)
+            assert hb is not None and master.target_system == 1 and hb.get_srcComponent() == 1
+            assert master.flightmode == "LOITER"
+            nan = math.nan
+
+            def setpoint() -> None:
+                master.mav.set_position_target_local_ned_send(
+                    0, 1, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED, 3576, 0, 0, -2.0, 0, 0, 0, 0, 0, 0, nan,
+                    nan)
+
+            setpoint()
+            master.set_mode_px4("OFFBOARD", None, None)
+            ack = master.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
+            assert ack is not None and ack.command == 176 and ack.result == 0
+            master.arducopter_arm()
+            ack = master.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
+            assert ack is not None and ack.command == 400 and ack.result == 0
+            deadline = time.monotonic() + 15.0
+            lpn = None
+            while time.monotonic() < deadline:
+                setpoint()
+                msg = master.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=1)
+                if msg is not None:
+                    lpn = msg
+                    if abs(msg.z + 2.0) < 0.1 and master.flightmode == "OFFBOARD" and master.motors_armed():
+                        break
+            assert lpn is not None and abs(lpn.z + 2.0) < 0.1
+            assert master.flightmode == "OFFBOARD" and master.motors_armed()
+    finally:
+        master.close()
+
+
+def test_every_streamable_message_can_be_requested(bridge: tuple[SimServer, Client]) -> None:
+    from sim_bridge.server import STREAMABLE
+
+    _, client = bridge
+    client.recv_until(_is("HEARTBEAT"))
+    for mid in sorted(STREAMABLE | {148, 435}):
+        client.send(client.mav.command_long_encode(1, 1, 512, 0, mid, 0, NAN, NAN, NAN, NAN, NAN))
+        got = client.recv_until(lambda m, mid=mid: m.get_msgId() == mid, 2.0)
+        assert got is not None, f"message {mid} not delivered"
+        ack = client.recv_until(lambda m: m.get_type() == "COMMAND_ACK" and m.command == 512, 2.0)
+        assert ack is not None and ack.result == 0, mid

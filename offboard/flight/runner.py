@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import math
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -36,6 +37,7 @@ from offboard.transport.link import (
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_NAV_LAND,
+    MAV_CMD_REQUEST_MESSAGE,
     MAV_FRAME_LOCAL_NED,
     MAV_LANDED_STATE_IN_AIR,
     MODE_HOLD,
@@ -182,6 +184,7 @@ class FlightRunner:
         self.connection = connection or link.url
         self.record_raw = record_raw
         self._interrupts = 0
+        self._autopilot_version = ""
         self._rec: Any = None
         self._machine: FlightMachine | None = None
         self.steps: list[dict[str, Any]] = []  # per control step (tests read these)
@@ -200,7 +203,8 @@ class FlightRunner:
     # --- recording helpers -----------------------------------------------------------------------------
 
     def _event(self, level: str, text: str, t_s: float | None = None) -> None:
-        log.log({"debug": 10, "info": 20, "warning": 30, "error": 40, "fatal": 50}[level], "%s", text)
+        # For people running with -v; the CLI prints the outcome itself, so nothing here goes above INFO.
+        log.log(10 if level == "debug" else 20, "%s: %s", level, text)
         if self._rec is not None:
             self._rec.event(time.time_ns(), level, text, t_s=t_s)
 
@@ -248,6 +252,16 @@ class FlightRunner:
     # --- run -----------------------------------------------------------------------------------------------
 
     def run(self) -> FlightResult:
+        # Threads hand the GIL over within 0.2 ms instead of 5 ms: the recorder's writer thread must never
+        # hold the control loop up for a whole switch interval.
+        old_switch = sys.getswitchinterval()
+        sys.setswitchinterval(2e-4)
+        try:
+            return self._run()
+        finally:
+            sys.setswitchinterval(old_switch)
+
+    def _run(self) -> FlightResult:
         t_wall0 = time.monotonic()
         self._stats: dict[str, Any] = {"err": [], "viol": 0, "first_t": None, "last_t": None, "missed": 0}
         reason = ""
@@ -296,6 +310,7 @@ class FlightRunner:
             summary = result.to_json_dict()
             summary.pop("log")
             summary["missed_steps"] = st["missed"]
+            summary["autopilot_version"] = self._autopilot_version
             summary["dropped"] = getattr(self._rec, "dropped", 0)
             path = str(self._rec.finish(summary))
         elif self.log_path is not None:
@@ -345,6 +360,10 @@ class FlightRunner:
             machine.decide(Observation(wall_s=fs.connect_timeout_s + 1.0))  # CONNECT -> ABORTED
             raise exc
         self._event("info", f"autopilot heartbeat from sysid {tel.sysid} ({tel.mode})")
+        ver = link.command(MAV_CMD_REQUEST_MESSAGE, [148.0])  # AUTOPILOT_VERSION (as MAVSDK and QGC ask)
+        self._autopilot_version = str(getattr(link, "autopilot_version", "")) if ver.accepted else ""
+        if self._autopilot_version:
+            self._event("info", f"autopilot version {self._autopilot_version}")
         res = link.set_message_interval(MSG_LOCAL_POSITION_NED, rate)
         if not res.accepted:
             self._event("warning", f"SET_MESSAGE_INTERVAL LOCAL_POSITION_NED {rate:g} Hz: {res.reason}")
@@ -362,6 +381,7 @@ class FlightRunner:
         out: Any = None
         inside = True
         last_progress = 0.0
+        recorded: tuple[Any, Any] | None = None
         p = np.zeros(3)
         v = np.zeros(3)
 
@@ -384,21 +404,10 @@ class FlightRunner:
                 )
             if new:
                 last_seq = tel.position_seq
+                recorded = None
                 t_s = vclock.update_ms(tel.time_boot_ms)
                 p = tel.position_ned_m
                 v = tel.velocity_ned_mps
-                self._write(
-                    "/vehicle/local_position",
-                    {
-                        "t_s": t_s,
-                        "time_boot_ms": tel.time_boot_ms,
-                        "position_ned_m": _v(p),
-                        "velocity_ned_mps": _v(v),
-                    },
-                )
-                self._write("/vehicle/attitude", {"t_s": t_s, "q_ned_frd": _v(tel.q_ned_frd)})
-                if self._rec is not None:
-                    self._rec.pose(time.time_ns(), _v(p), _v(tel.q_ned_frd), t_s=t_s)
                 if self._stats["first_t"] is None:
                     self._stats["first_t"] = t_s
                 self._stats["last_t"] = t_s
@@ -463,7 +472,7 @@ class FlightRunner:
                     out = controller.step(t_s, p, v, ref)
                     accel = np.asarray(out.accel_sp_ned_mps2, dtype=float)
                     inside = bool(out.inside)
-                    self._record_control(t_s, ref, out, d.phase)
+                    recorded = (ref, out)
                 else:
                     accel = np.zeros(3)
                     inside = True
@@ -473,7 +482,12 @@ class FlightRunner:
                     )
                     accel = np.zeros(3)
                 link.send_accel_ned(accel, tel.time_boot_ms)
+                t_out = time.monotonic()
                 last_accel = accel
+                # Recording only after the setpoint is out: the loop latency never includes the log.
+                if recorded is not None:
+                    self._record_control(t_s, recorded[0], recorded[1], d.phase)
+                    recorded = None
                 self._write(
                     "/setpoint",
                     {
@@ -490,7 +504,7 @@ class FlightRunner:
                 last_t = t_s
                 self._write(
                     "/loop/timing",
-                    {"t_s": t_s, "dt_s": dt, "compute_s": time.monotonic() - t_in, "missed": missed},
+                    {"t_s": t_s, "dt_s": dt, "compute_s": t_out - t_in, "missed": missed},
                 )
             elif d.stream and not new and t_s is not None:
                 link.send_accel_ned(last_accel, tel.time_boot_ms)  # telemetry stalled: re-send
@@ -503,6 +517,8 @@ class FlightRunner:
                         "acceleration_ned_mps2": _v(last_accel),
                     },
                 )
+            if new and t_s is not None:
+                self._record_telemetry(tel, t_s)
             if self.progress is not None and now - last_progress > 0.2:
                 last_progress = now
                 e = float(np.linalg.norm(out.e_p_m)) if (out is not None and d.control) else math.nan
@@ -528,6 +544,22 @@ class FlightRunner:
         self._write("/flight/phase", {"t_s": t_s if t_s is not None else 0.0, "phase": phase.value})
         level = "error" if phase is Phase.ABORTED else "info"
         self._event(level, f"phase {phase.value}" + (f": {reason}" if reason else ""), t_s)
+
+    def _record_telemetry(self, tel: Any, t_s: float) -> None:
+        if self._rec is None:
+            return
+        p, q = _v(tel.position_ned_m), _v(tel.q_ned_frd)
+        self._write(
+            "/vehicle/local_position",
+            {
+                "t_s": t_s,
+                "time_boot_ms": tel.time_boot_ms,
+                "position_ned_m": p,
+                "velocity_ned_mps": _v(tel.velocity_ned_mps),
+            },
+        )
+        self._write("/vehicle/attitude", {"t_s": t_s, "q_ned_frd": q})
+        self._rec.pose(time.time_ns(), p, q, t_s=t_s)
 
     def _record_control(self, t_s: float, ref: Any, out: Any, phase: Phase) -> None:
         st = self._stats
