@@ -157,11 +157,15 @@ RECORDER_KW: dict = {}
 MSGS_PER_STEP = 16  # 13 writes/frames + pose (2 messages: /pose and /tf); status every 125 steps aside
 
 
+CPU: dict[str, list[tuple[float, float, int]]] = {"without logging": [], "with logging": []}
+
+
 def run_loop(seconds: float, rate_hz: float, rec: Recorder | None) -> tuple[np.ndarray, np.ndarray]:
     ctl = FakeController()
     period = 1.0 / rate_hz
     n = int(seconds * rate_hz)
     dts, computes = np.zeros(n), np.zeros(n)
+    cpu0_main, cpu0_proc = time.thread_time(), time.process_time()
     start = time.perf_counter()
     prev = start
     for k in range(n):
@@ -182,6 +186,9 @@ def run_loop(seconds: float, rate_hz: float, rec: Recorder | None) -> tuple[np.n
         if rec is not None:
             log_step(rec, k, time.time_ns(), t, p, v, p_d, v_d, out, float(dts[k]), float(computes[k - 1]))
         computes[k] = time.perf_counter() - now
+    CPU["with logging" if rec is not None else "without logging"].append(
+        (time.thread_time() - cpu0_main, time.process_time() - cpu0_proc, n)
+    )
     return dts[1:], computes[1:]
 
 
@@ -267,6 +274,19 @@ def main() -> None:
             f"{mode:18} "
             + " ".join(f"{v:>12.3f}" if i < 2 else f"{v:>8.3f}" for i, v in enumerate(stats[mode]))
         )
+    cpu = {}
+    for mode, rows in CPU.items():
+        main_s = sum(r[0] for r in rows)
+        proc_s = sum(r[1] for r in rows)
+        steps = sum(r[2] for r in rows)
+        cpu[mode] = (main_s / steps * 1e6, (proc_s - main_s) / (steps / args.rate) * 100)
+    print(
+        "CPU time (immune to other processes): control thread "
+        f"{cpu['without logging'][0]:.0f} -> {cpu['with logging'][0]:.0f} us per step "
+        f"(+{cpu['with logging'][0] - cpu['without logging'][0]:.0f} us = "
+        f"{(cpu['with logging'][0] - cpu['without logging'][0]) / (1e4 / args.rate):.2f} % of the period); "
+        f"other threads (the writer) {cpu['with logging'][1]:.1f} % of one core while logging"
+    )
     a, b_ = stats["without logging"], stats["with logging"]
     period_ms = 1e3 / args.rate
     print(

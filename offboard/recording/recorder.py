@@ -333,7 +333,7 @@ class Recorder:
             while True:
                 n = self._drain_slice()
                 if self._queue:  # more to do: let a waiting control loop in first
-                    self._stop.wait(_YIELD_S)
+                    time.sleep(_YIELD_S)  # (a plain sleep: cheaper than an Event wait)
                     continue
                 if time.monotonic() - last_flush >= self._flush_interval_s:
                     self._report_drops()
@@ -341,7 +341,7 @@ class Recorder:
                     last_flush = time.monotonic()
                 if self._stop.is_set():
                     return
-                self._stop.wait(_YIELD_S if n else _IDLE_POLL_S)
+                time.sleep(_YIELD_S if n else _IDLE_POLL_S)
         except Exception as exc:
             self.error = f"{self.path}: writing the log failed: {exc}"
             log.error("%s; further messages are dropped", self.error)
