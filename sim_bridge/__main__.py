@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import signal
 import sys
 import threading
@@ -112,6 +113,9 @@ def build_parser() -> argparse.ArgumentParser:
     net.add_argument("--gcs-remote-port", type=_port, default=14550, metavar="PORT",
                      help="GCS link initial destination port (PX4: 14550; QGroundControl listens here)")
     net.add_argument("--no-gcs", action="store_true", help="do not open the GCS link")
+    net.add_argument("--exit-with-parent", action="store_true",
+                     help="stop when the process that started this one exits (for vehicles started by "
+                          "`offboard demo` and tests, so a killed parent never leaves a vehicle running)")
     net.add_argument("--sysid", type=int, default=1, choices=range(1, 251), metavar="ID",
                      help="MAVLink system id (PX4 MAV_SYS_ID, default 1)")
     sim = p.add_argument_group("simulation")
@@ -197,9 +201,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"  GCS link: listening on {info['gcs_listen']}, sending to {info['gcs_remote']} "
               f"(QGroundControl: UDP {args.gcs_remote_port})")
     print("SIM_BRIDGE_READY " + json.dumps(info, sort_keys=True), flush=True)
+    parent_pid = os.getppid()
     try:
         while not stop.wait(0.5):
-            pass
+            if args.exit_with_parent and os.getppid() != parent_pid:
+                logging.getLogger("sim_bridge").warning("parent process %d exited: stopping", parent_pid)
+                break
     finally:
         server.stop()
     print("sim-bridge: stopped", flush=True)
