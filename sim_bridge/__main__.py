@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import signal
 import sys
 import threading
@@ -112,12 +113,15 @@ def build_parser() -> argparse.ArgumentParser:
     net.add_argument("--gcs-remote-port", type=_port, default=14550, metavar="PORT",
                      help="GCS link initial destination port (PX4: 14550; QGroundControl listens here)")
     net.add_argument("--no-gcs", action="store_true", help="do not open the GCS link")
+    net.add_argument("--exit-with-parent", action="store_true",
+                     help="stop when the process that started this one exits (for vehicles started by "
+                          "`offboard demo` and tests, so a killed parent never leaves a vehicle running)")
     net.add_argument("--sysid", type=int, default=1, choices=range(1, 251), metavar="ID",
                      help="MAVLink system id (PX4 MAV_SYS_ID, default 1)")
     sim = p.add_argument_group("simulation")
     sim.add_argument("--speed", type=_positive, default=1.0, metavar="X",
                      help="simulated seconds per wall-clock second (default 1); like PX4_SIM_SPEED_FACTOR "
-                     "it also scales COM_OF_LOSS_T and COM_DL_LOSS_T")
+                     "it also scales COM_OF_LOSS_T")
     sim.add_argument("--airframe", choices=sorted(AIRFRAMES), default="quad_x_2kg",
                      help="airframe (default quad_x_2kg: 2 kg, x500 geometry, hover thrust 0.5)")
     sim.add_argument("--physics-hz", type=_positive, default=1000.0, metavar="HZ",
@@ -165,7 +169,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             position_noise_m=0.0 if args.no_noise else args.position_noise,
             velocity_noise_mps=0.0 if args.no_noise else args.velocity_noise,
             estimator_delay_s=0.0 if args.no_noise else args.estimator_delay,
-            seed=args.seed, physics_hz=args.physics_hz, params=dict(args.param), home=home,
+            seed=args.seed, physics_hz=args.physics_hz, home=home,
+            params={**dict(args.param), "MAV_SYS_ID": args.sysid},
             speed_factor=args.speed)
         sim = Simulation(cfg)
     except ValueError as exc:
@@ -175,7 +180,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         bind_host=args.bind, remote_host=args.remote_host, api_port=args.api_port,
         api_remote_port=args.api_remote_port, gcs_port=None if args.no_gcs else args.gcs_port,
         gcs_remote_port=args.gcs_remote_port, speed=args.speed, sysid=args.sysid))
-    server.sim.params._values["MAV_SYS_ID"] = float(args.sysid)
     stop = threading.Event()
 
     def _on_signal(signum: int, frame: object) -> None:
@@ -197,9 +201,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"  GCS link: listening on {info['gcs_listen']}, sending to {info['gcs_remote']} "
               f"(QGroundControl: UDP {args.gcs_remote_port})")
     print("SIM_BRIDGE_READY " + json.dumps(info, sort_keys=True), flush=True)
+    parent_pid = os.getppid()
     try:
         while not stop.wait(0.5):
-            pass
+            if args.exit_with_parent and os.getppid() != parent_pid:
+                logging.getLogger("sim_bridge").warning("parent process %d exited: stopping", parent_pid)
+                break
     finally:
         server.stop()
     print("sim-bridge: stopped", flush=True)

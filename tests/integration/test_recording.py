@@ -127,6 +127,28 @@ def test_our_reader_agrees_with_mcap_on_a_finished_file(tmp_path: Path) -> None:
     )
 
 
+def test_fast_chunk_walk_matches_mcaps_own_reader_message_for_message(tmp_path: Path) -> None:
+    path, _ = _flight_log(tmp_path, seq_drop_every=7)
+    with open(path, "rb") as f:
+        theirs: dict[str, list[tuple[int, dict]]] = {}
+        for _s, ch, m in make_reader(f).iter_messages(log_time_order=True):
+            theirs.setdefault(ch.topic, []).append((m.log_time, json.loads(m.data)))
+    log = read_log(path)
+    ours = {
+        topic: list(zip(d.log_time_ns.tolist(), d.messages or [], strict=True))
+        for topic, d in log.topics.items()
+        if d.count
+    }
+    assert ours == theirs
+    assert {t: len(v) for t, v in ours.items()} == {t: len(v) for t, v in theirs.items()}
+    # the streaming (truncated-file) path gives the same messages for the same bytes
+    cut = tmp_path / "nofooter.mcap"
+    cut.write_bytes(path.read_bytes()[:-200])
+    streamed = read_log(cut)
+    assert streamed.status == TRUNCATED
+    assert streamed.messages("/control/critic") == log.messages("/control/critic")
+
+
 def test_numpy_values_are_copied_when_written(tmp_path: Path) -> None:
     rec = Recorder(tmp_path / "np.mcap", {}, None)
     p = np.array([1.0, 2.0, 3.0])
@@ -139,6 +161,16 @@ def test_numpy_values_are_copied_when_written(tmp_path: Path) -> None:
     rec.finish({})
     m = read_log(tmp_path / "np.mcap").messages("/vehicle/local_position")[0]
     assert m["position_ned_m"] == [1.0, 2.0, 3.0] and m["time_boot_ms"] == 5
+
+
+def test_unencodable_messages_are_counted_as_drops_not_raised(tmp_path: Path) -> None:
+    rec = Recorder(tmp_path / "bad.mcap", {}, None)
+    for k in range(3):
+        rec.write("/flight/phase", T0 + k, {"t_s": 0.0, "phase": object()})
+    rec.write("/flight/phase", T0 + 5, {"t_s": 0.0, "phase": "ok"})
+    rec.finish({})
+    assert rec.dropped == 3
+    assert [m["phase"] for m in read_log(tmp_path / "bad.mcap").messages("/flight/phase")] == ["ok"]
 
 
 def test_drops_are_counted_when_the_queue_is_full(tmp_path: Path) -> None:
@@ -217,6 +249,31 @@ def test_every_truncation_point_reads_a_prefix_and_salvages_it(tmp_path: Path) -
             assert [a.name for a in rec.attachments] == ["plan.toml"]
         assert rec.message_count == log.message_count
     assert previous == len(want)  # the last cut, just before the end, loses no message
+
+
+def test_a_chunk_cut_in_the_middle_still_gives_up_its_complete_zstd_blocks(tmp_path: Path) -> None:
+    path = tmp_path / "big.mcap"
+    rec = Recorder(path, {"run": {"plan": "big"}}, None, flush_interval_s=1e6)  # chunks close on size only
+    for k in range(6000):
+        rec.write(
+            "/control/error",
+            T0 + k,
+            {"t_s": k * 1e-3, "position_m": [k * 1e-6, 2.0, 3.0], "velocity_mps": [0.1, 0.2, 0.3]},
+        )
+    rec.finish({})
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    first = min(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert first.uncompressed_size > 200_000  # several 128 KiB zstd blocks
+    cut = tmp_path / "midchunk.mcap"
+    cut.write_bytes(path.read_bytes()[: first.chunk_start_offset + int(first.chunk_length * 0.9)])
+    log = read_log(cut)
+    got = [m["t_s"] for m in log.messages("/control/error")]
+    assert log.status == TRUNCATED and len(got) > 1000  # none of this chunk's messages were in another
+    assert got == [k * 1e-3 for k in range(len(got))]
+    out = salvage(cut)
+    assert out.partial_chunk_messages == len(got) and read_log(out.output).count("/control/error") == len(got)
 
 
 def test_salvage_of_a_finished_file_copies_everything(tmp_path: Path) -> None:
