@@ -339,6 +339,7 @@ def main() -> int:
             "--api-remote-port",
             str(relay.sim_port),
             "--no-gcs",
+            "--exit-with-parent",
         ]
     )
     rows: list[dict[str, Any]] = []

@@ -137,7 +137,8 @@ def fly_session(
 
 def sim_command(remote_port: int, speed: float, disturbance: str, seed: int) -> list[str]:
     """sim_bridge on free loopback ports: its API link binds port 0 on 127.0.0.1 and sends to our port
-    (PX4 SITL layout: the vehicle speaks first, we learn its address from that). No GCS link."""
+    (PX4 SITL layout: the vehicle speaks first, we learn its address from that). No GCS link; the
+    child exits with us even if we are killed (--exit-with-parent)."""
     return [
         sys.executable,
         "-m",
@@ -151,6 +152,7 @@ def sim_command(remote_port: int, speed: float, disturbance: str, seed: int) -> 
         "--api-remote-port",
         str(remote_port),
         "--no-gcs",
+        "--exit-with-parent",
         "--speed",
         f"{speed:g}",
         "--disturbance",
