@@ -307,3 +307,17 @@ def test_terminal_phase_is_sticky() -> None:
     for _ in range(5):
         d = drv.step(mode="OFFBOARD", interrupts=1)
         assert d.phase is Phase.ABORTED and d.command is None and not d.changed
+
+
+def test_vehicle_clock_maps_boot_time_never_goes_back_and_detects_reboots() -> None:
+    from offboard.clock import VehicleClock
+
+    c = VehicleClock()
+    assert c.update_ms(5000) == 0.0  # epoch = the first stamp
+    assert c.update_ms(5020) == pytest.approx(0.02)
+    assert c.update_ms(5010) == pytest.approx(0.02)  # jitter between streams: never backwards
+    assert not c.rebooted
+    assert c.update_us(5_040_000) == pytest.approx(0.04)
+    t = c.update_ms(100)  # boot time jumped back by ~5 s: the vehicle rebooted
+    assert c.rebooted and t == pytest.approx(0.04)
+    assert c.update_ms(120) == pytest.approx(0.06)  # and time goes on from where it was
