@@ -470,3 +470,56 @@ def format_table(result: dict[str, object], names: tuple[str, ...]) -> str:
 
 
 NAMES = {"ex1": ("e1", "e2"), "ex2": ("px", "py", "pz", "vx", "vy", "vz")}
+
+
+# --- a lower bound on Example 2's common cost under its envelopes ------------------------------------------
+
+
+def ex2_common_cost_lower_bound(dt_s: float = 0.01, horizon_s: float = 10.0) -> dict[str, float]:
+    """Smallest integral of e_p^2 + e_v^2 per axis over all error trajectories that stay inside Example 2's
+    position AND velocity envelopes, with unbounded (even impulsive) acceleration, so for any controller
+    and any v(0). Each axis is a convex QP in e_p (box = position envelope, differences = velocity
+    envelope), solved with L-BFGS-B and a growing penalty on the velocity bounds. The u* part of J_common
+    is >= 0, so sum(result) bounds J_common of any variant with 0 violations from below."""
+    from scipy.optimize import minimize
+
+    n = round(horizon_s / dt_s)
+    tp = (np.arange(n) + 1) * dt_s
+    tv = np.arange(n) * dt_s
+    out: dict[str, float] = {}
+    for axis, name in enumerate(("x", "y", "z")):
+        pe, ve = EX2_ENVELOPES[axis], EX2_ENVELOPES[axis + 3]
+        e0 = EX2_P0[axis] - float(paper_example2_reference(0.0)[0][axis])
+        lo_p = -pe.l_low * np.array([pe.theta(t) for t in tp])
+        up_p = pe.l_up * np.array([pe.theta(t) for t in tp])
+        lo_v = -ve.l_low * np.array([ve.theta(t) for t in tv])
+        up_v = ve.l_up * np.array([ve.theta(t) for t in tv])
+        x = np.clip(e0 * np.exp(-tp), 0.99 * lo_p, 0.99 * up_p)
+        for mu in (1e2, 1e4, 1e6, 1e8):
+
+            def f(
+                ep: np.ndarray,
+                mu: float = mu,
+                e0: float = e0,
+                lo_v: np.ndarray = lo_v,
+                up_v: np.ndarray = up_v,
+            ) -> tuple[float, np.ndarray]:
+                v = np.diff(np.concatenate([[e0], ep])) / dt_s
+                over = np.maximum(v - up_v, 0.0) + np.minimum(v - lo_v, 0.0)
+                gv = dt_s * (2.0 * v + 2.0 * mu * over)
+                g = 2.0 * dt_s * ep + gv / dt_s
+                g[:-1] -= gv[1:] / dt_s
+                return float(dt_s * (ep @ ep + v @ v + mu * (over @ over))), g
+
+            x = minimize(
+                f,
+                x,
+                jac=True,
+                method="L-BFGS-B",
+                bounds=list(zip(lo_p, up_p, strict=True)),
+                options={"maxiter": 20000, "maxfun": 40000},
+            ).x
+        v = np.diff(np.concatenate([[e0], x])) / dt_s
+        out[name] = float(dt_s * (x @ x + v @ v))
+        out[f"{name}_velocity_excess"] = float(max(np.max(v - up_v), np.max(lo_v - v), 0.0))
+    return out
