@@ -42,8 +42,8 @@ def test_ex2_ppc_stays_inside(ex2: dict) -> None:
 
 @pytest.mark.xfail(
     strict=True,
-    reason="Example 2's px envelope forces ppc to ride the vx bound with large "
-    "velocity errors (README, Paper reproduction); J_common(ppc) > J_common(wppc) there",
+    reason="infeasible: inside Example 2's envelopes the integral of e'e is at least ~42.8 for any "
+    "controller (paper.ex2_common_cost_lower_bound); wppc's J_common is 41.8",
 )
 def test_ex2_ppc_costs_no_more_than_wppc(ex2: dict) -> None:
     assert ex2["ppc"]["J_common"] <= ex2["wppc"]["J_common"]
