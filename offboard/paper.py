@@ -12,8 +12,12 @@ Printed parameters are used as printed (paper-notes 1). Values the paper omits, 
   Upsilon = 2, ell = 5 (Table 2 gives only k, the envelopes and K; Example 1's values are reused);
   the "15 neurons" basis is documented in critic.example2_basis. The paper's u is unbounded, so no
   acceleration limits are applied. pid uses PX4's default gains on the same plant.
-- The corrected controller uses the paper's K for both backstepping levels (K_a = K_b = K), k = 0.01,
-  command filter 0.01 s, barrier gains c_a = c_b = 1 and virtual margin rho = 0.02 (Example 2: 0.02).
+- The corrected controller (ppc, and wppc without its PPC term) uses the paper's K for both backstepping
+  levels (K_a = K_b = K), k = 0.01, Q = R = Qc = I, Upsilon = 2, ell = 5, command filter 0.01 s, barrier
+  gains c_a = c_b = 1. Its own extra parameters, chosen so that it stays inside the envelopes:
+  Example 1: virtual margin rho = 0.02, e_s funnel 10 1/s to 0.2, at most exp(-0.3) decay per sample;
+  Example 2: rho = 0.005, funnel 200 1/s to 0.05 starting 0.01 beyond |e_s(0)|, at most exp(-3) per
+  sample (the px envelope leaves no slack: see ex2_common_cost_lower_bound and the README).
 """
 
 from __future__ import annotations
