@@ -534,15 +534,21 @@ def axis_post(
     psi = p.q_a * e_a * e_a + p.q_s * e_s * e_s + p.r * pre.u_star * pre.u_star  # eq. (22)-(23)
     clips = pre.clips
     if p.qc > 0.0:  # two-sided barrier b >= 0 in place of r_c (24) (envelope.barrier, inlined)
-        for e, tl, tu in ((e_a, -pre.lo_a, pre.up_a), (pre.e_b, -pre.lo_b, pre.up_b)):
-            d = CLIP_FRAC * (tu + tl)
-            if e > tu - d:
-                e = tu - d
-                clips += 1
-            elif e < d - tl:
-                e = d - tl
-                clips += 1
-            psi += p.qc * (-math.log1p(-e / tu) - math.log1p(e / tl) - e * (1.0 / tu - 1.0 / tl))
+        e, tl, tu = e_a, -pre.lo_a, pre.up_a
+        d = CLIP_FRAC * (tu + tl)
+        if e > tu - d:
+            e, clips = tu - d, clips + 1
+        elif e < d - tl:
+            e, clips = d - tl, clips + 1
+        b = -math.log1p(-e / tu) - math.log1p(e / tl) - e * (1.0 / tu - 1.0 / tl)
+        e, tl, tu = pre.e_b, -pre.lo_b, pre.up_b
+        d = CLIP_FRAC * (tu + tl)
+        if e > tu - d:
+            e, clips = tu - d, clips + 1
+        elif e < d - tl:
+            e, clips = d - tl, clips + 1
+        b += -math.log1p(-e / tu) - math.log1p(e / tl) - e * (1.0 / tu - 1.0 / tl)
+        psi += p.qc * b
     n, s, w = st.n, st.s, st.w
     if learn and 0.0 < dt <= p.learn_dt_max_s:
         de_s = pre.dh_b + gu - pre.xb_ref_dot  # estimated e_s'
@@ -701,11 +707,15 @@ def _chain_output(
         ]
     )
     m = 1.0
-    for pr in pres:
-        for e, lo, up in ((pr.e_a, pr.lo_a, pr.up_a), (pr.e_b, pr.lo_b, pr.up_b)):
-            mi = min(e - lo, up - e) / (up - lo)
-            if mi < m:
-                m = mi
+    for pr in pres:  # margin: distance to the nearer bound / width, minimum over the 6 channels
+        e, lo, up = pr.e_a, pr.lo_a, pr.up_a
+        mi = (e - lo if e - lo < up - e else up - e) / (up - lo)
+        if mi < m:
+            m = mi
+        e, lo, up = pr.e_b, pr.lo_b, pr.up_b
+        mi = (e - lo if e - lo < up - e else up - e) / (up - lo)
+        if mi < m:
+            m = mi
     lam = min(sym3_lambda_min(states[0].n), sym3_lambda_min(states[1].n), sym3_lambda_min(states[2].n))
     out = object.__new__(StepOutput)  # the frozen dataclass's __init__ costs ~5 us; fill its __dict__
     out.__dict__.update(
