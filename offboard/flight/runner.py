@@ -385,7 +385,6 @@ class FlightRunner:
         pending_cmd: Cmd | None = None
         last_accel = np.zeros(3)
         refs: FlightReferences | None = None
-        t_reset = 0.0
         t_s: float | None = None
         last_t: float | None = None
         out: Any = None
@@ -473,7 +472,6 @@ class FlightRunner:
                     )
                 ref = self._reference(refs, d.reference, t_s, machine)
                 controller.reset(t_s, p, v, ref)
-                t_reset = t_s
                 last_t = None
             if d.stream and new and t_s is not None:
                 t_in = tel.position_mono_s
@@ -533,7 +531,7 @@ class FlightRunner:
                 last_progress = now
                 e = float(np.linalg.norm(out.e_p_m)) if (out is not None and d.control) else math.nan
                 mg = float(out.margin) if (out is not None and d.control) else math.nan
-                self.progress(d.phase.value, (t_s - t_reset) if t_s is not None else 0.0, e, mg)
+                self.progress(d.phase.value, t_s if t_s is not None else 0.0, e, mg)
 
     def _command_args(self, cmd: Cmd, armed: bool) -> tuple[int, list[float]]:
         if cmd is Cmd.HOLD:
