@@ -243,6 +243,8 @@ class SimServer:
         with link.tx_lock:
             try:
                 buf = msg.pack(link.tx)
+                # pack() stamps the link's sequence number; MAVLink.send() would advance it: we do.
+                link.tx.seq = (link.tx.seq + 1) % 256
             except Exception as exc:  # a value pymavlink cannot pack: a bug, never a crash
                 log.warning("cannot pack %s: %s", msg.get_type(), exc)
                 return

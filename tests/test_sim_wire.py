@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -109,6 +110,16 @@ def test_streams_start_at_once_with_px4_heartbeat(bridge: tuple[SimServer, Clien
     assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
     assert all(raw[0] == 0xFD for raw in client.raw)  # MAVLink 2 from the first packet
     assert server.api_port > 0 and server.ports == {"api": server.api_port}
+
+
+def test_sequence_numbers_advance_by_one_per_frame(bridge: tuple[SimServer, Client]) -> None:
+    # PX4 numbers every frame on a link (mod 256); clients measure loss from the gaps.
+    _, client = bridge
+    msgs = client.collect(1.5)
+    seqs = [m.get_seq() for m in msgs]
+    assert len(seqs) > 300, "expected several hundred frames in 1.5 s of default streams"
+    steps = {(b - a) % 256 for a, b in itertools.pairwise(seqs)}
+    assert steps == {1}, f"sequence steps seen: {sorted(steps)[:10]}"
 
 
 def test_default_onboard_stream_rates(bridge: tuple[SimServer, Client]) -> None:

@@ -133,7 +133,7 @@ class MavlinkLink:
         kwargs: dict[str, Any] = {
             "source_system": self._src[0],
             "source_component": self._src[1],
-            "dialect": "common",
+            "dialect": "development",  # what PX4 builds with (CURRENT_MODE, AVAILABLE_MODES, ...)
             "autoreconnect": False,
             "retries": 1,
         }
