@@ -1,38 +1,49 @@
-"""Read flight logs, finished or truncated.
+"""Read flight logs, finished or truncated, with mcap's own record parsing throughout.
 
 A finished file (footer and summary present) is opened with mcap's ``SeekingReader``: header, summary
-(schemas, channels, statistics, chunk indexes), metadata and attachments come from it, and each chunk
-record is read with mcap's ``Chunk.read``. A file cut short (crash, SIGKILL, power loss, copy interrupted)
-has no summary: it is streamed with mcap's ``StreamReader`` up to the break. A chunk cut in the middle is
-decompressed as far as its zstd data goes and its complete records are kept.
+(schemas, channels, statistics, chunk indexes), metadata and attachments come from it. Each topic's log
+times come from the chunks' MessageIndex records (read by mcap's ``StreamReader`` at the offsets the chunk
+index gives), so topics nobody asked to decode (raw MAVLink, ``/pose``, ``/tf``: the bulk of a log) are
+never parsed message by message; the messages of the topics asked for are read by mcap's ``StreamReader``
+at their indexed offsets inside the decompressed chunk and JSON-decoded in one batch per topic. Per-topic
+counts are checked against the summary's Statistics; any disagreement falls back to streaming.
 
-Speed: mcap's Python reader spends ~10-35 us on every message (a dozen small reads), which makes a
-10-minute 250 Hz log with raw MAVLink (2 million messages) take minutes. So inside a decompressed chunk
-this module walks the records itself (opcode u8, length u64, and for messages the fixed 22-byte head:
-channel u16, sequence u32, log time u64, publish time u64); schema and channel records found there are
-still parsed by mcap. ``tests/integration/test_recording.py`` checks this walk against mcap's reader
-message for message. Only the topics asked for are JSON-decoded (in one batch per topic); every topic
-still gets its count and log times.
+A file cut short (crash, SIGKILL, power loss, copy interrupted) has no summary: it is streamed with mcap's
+``StreamReader`` up to the break. A chunk cut in the middle is decompressed as far as its zstd data goes
+(zstandard's ``decompressobj``) and those bytes are read with mcap's ``StreamReader`` too, stopping at the
+incomplete last record (its end-of-data error).
+
+Speed: mcap's Python parsing costs several microseconds per record, so reading a long log takes seconds
+to tens of seconds (``benchmarks/review_speed.py``); ``progress`` lets a caller show how far it got.
 """
 
 from __future__ import annotations
 
 import io
 import json
-import struct
 import zlib
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any, NamedTuple
+from typing import IO, Any
 
 import numpy as np
 import zstandard
-from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
-from mcap.opcode import Opcode
+from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import SeekingReader
-from mcap.records import Attachment, Channel, Chunk, Footer, Metadata, Schema
+from mcap.records import (
+    Attachment,
+    Channel,
+    Chunk,
+    ChunkIndex,
+    Footer,
+    Header,
+    McapRecord,
+    Message,
+    MessageIndex,
+    Metadata,
+    Schema,
+)
 from mcap.stream_reader import StreamReader, get_chunk_data_stream
 
 from offboard.errors import LogError
@@ -73,6 +84,7 @@ class FlightLog:
     topics: dict[str, TopicData]
     schemas: dict[str, tuple[str, str, bytes]]  # topic -> (schema name, encoding, data)
     library: str = ""
+    indexed: bool = False  # read through the summary and message indexes (else streamed record by record)
 
     @property
     def finished(self) -> bool:
@@ -120,6 +132,8 @@ def check_log_path(path: str | Path) -> Path:
 
 # --- streaming (truncation-tolerant) -------------------------------------------------------------------
 
+Progress = Callable[[int, int], None]  # (bytes of the file read so far, file size)
+
 
 @dataclass
 class StreamState:
@@ -131,20 +145,20 @@ class StreamState:
     records: int = 0
 
 
-class RawMessage(NamedTuple):
-    channel_id: int
-    sequence: int
-    log_time: int
-    publish_time: int
-    data: bytes
-
-
-_RECORD_HEAD = struct.Struct("<BQ")  # opcode, record length
-_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time (22 bytes)
-
-
 class ChunkCRCError(McapError):
     pass
+
+
+class _ExactBytes(io.BytesIO):
+    """Bytes whose short reads raise mcap's ``EndOfFile``. mcap's ``ReadDataStream`` only fails on an
+    empty read, so without this a record cut short at the end of the data would come back with short
+    data instead of failing."""
+
+    def read(self, size: int | None = -1, /) -> bytes:
+        data = super().read(size)
+        if size is not None and size > 0 and len(data) < size:
+            raise EndOfFile()
+        return data
 
 
 def decompress_chunk(chunk: Chunk, validate_crc: bool = True) -> bytes:
@@ -161,51 +175,75 @@ def decompress_chunk(chunk: Chunk, validate_crc: bool = True) -> bytes:
     return data
 
 
-def chunk_items(data: bytes) -> Iterator[Schema | Channel | RawMessage]:
-    """Messages (as RawMessage), schemas and channels of decompressed chunk data, in order; stops quietly
-    at an incomplete last record (a partial chunk)."""
-    pos, n = 0, len(data)
-    record_head, message_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
-    while pos + 9 <= n:
-        op, length = record_head(data, pos)
-        body = pos + 9
-        end = body + length
-        if end > n:
+def chunk_records(data: bytes, exact: bool = True) -> Iterator[Schema | Channel | Message]:
+    """The schemas, channels and messages in decompressed chunk data, in order, read by mcap's
+    ``StreamReader``. Raises ``EndOfFile`` at an incomplete last record (a chunk cut short).
+    ``exact=False`` (faster) is for whole, CRC-checked chunks, whose last record cannot be cut short."""
+    buf = _ExactBytes(data) if exact else io.BytesIO(data)
+    records = StreamReader(buf, skip_magic=True, emit_chunks=True).records
+    while buf.tell() < len(data):
+        try:
+            record = next(records)
+        except StopIteration:  # a footer inside chunk data: garbage, nothing more to read
             return
-        if op == Opcode.MESSAGE:
-            cid, seq, log_time, pub_time = message_head(data, body)
-            yield RawMessage(cid, seq, log_time, pub_time, data[body + 22 : end])
-        elif op == Opcode.SCHEMA:
-            yield Schema.read(ReadDataStream(io.BytesIO(data[body:end])))
-        elif op == Opcode.CHANNEL:
-            yield Channel.read(ReadDataStream(io.BytesIO(data[body:end])))
-        pos = end
+        if isinstance(record, Schema | Channel | Message):
+            yield record
 
 
-def _partial_chunk(chunk: Chunk) -> list[Any]:
-    """The complete records of a chunk whose compressed data was cut short (zstd decodes whole blocks
-    of up to 128 KiB, so what a cut chunk gives up depends on where the cut is)."""
+def _partial_chunk(chunk: Chunk) -> list[Schema | Channel | Message]:
+    """The complete records of a chunk whose compressed data was cut short or damaged (zstd decodes
+    whole blocks of up to 128 KiB, so what a cut chunk gives up depends on where the cut is)."""
     if chunk.compression == "zstd":
         try:
             data = zstandard.ZstdDecompressor().decompressobj().decompress(chunk.data)
         except zstandard.ZstdError:
             return []
     elif chunk.compression == "":
-        data = chunk.data
+        data = bytes(chunk.data)
     else:  # lz4 frames cut short: not worth it, we never write them
         return []
-    return list(chunk_items(data))
+    out: list[Schema | Channel | Message] = []
+    try:
+        for record in chunk_records(data):
+            out.append(record)
+    except EndOfFile:  # the incomplete last record: where the data stops
+        pass
+    except Exception:  # damaged data beyond the last good record
+        pass
+    return out
 
 
-def stream_records(stream: IO[bytes], state: StreamState) -> Iterator[Any]:
-    """Every record mcap's StreamReader can read, chunks broken up (messages as RawMessage), stopping
-    quietly at a break.
+class _RecordStream(StreamReader):
+    """mcap's StreamReader, remembering the last record it parsed: when the file ends inside a chunk, the
+    chunk record is parsed (with short data) before the reader fails on the missing rest, so what the
+    chunk holds can still be salvaged."""
+
+    last: McapRecord | None = None
+
+    def _read_record(self, opcode: int, length: int) -> McapRecord | None:
+        record = super()._read_record(opcode, length)
+        self.last = record
+        return record
+
+
+def _count_messages(records: list[Schema | Channel | Message]) -> int:
+    return sum(isinstance(r, Message) for r in records)
+
+
+def stream_records(
+    stream: IO[bytes], state: StreamState, progress: Progress | None = None
+) -> Iterator[McapRecord]:
+    """Every record mcap's StreamReader can read, chunks broken up into their schemas, channels and
+    messages, stopping quietly at a break.
 
     A chunk cut short at the end of the file is decompressed as far as it goes (see ``_partial_chunk``).
     ``state`` says afterwards whether the footer was reached or what the break was.
     """
-    reader = StreamReader(stream, emit_chunks=True, record_size_limit=1 << 31)
+    size = stream.seek(0, io.SEEK_END)
+    stream.seek(0)
+    reader = _RecordStream(stream, emit_chunks=True, record_size_limit=1 << 31)
     records = reader.records
+    yielded: McapRecord | None = None
     while True:
         start = stream.tell()  # mcap's ReadDataStream reads exactly one record per step: no read-ahead
         try:
@@ -214,21 +252,26 @@ def stream_records(stream: IO[bytes], state: StreamState) -> Iterator[Any]:
             break
         except Exception as exc:  # EndOfFile, struct.error on a short read, bad opcode lengths, ...
             state.error = _describe(exc)
-            if stream.seek(0, io.SEEK_END) == start:
+            if size == start:
                 state.error = (
                     "the file ends after a complete record, without a footer (writer did not finish)"
                 )
-            inner = _cut_chunk_at(stream, start)
-            state.partial_chunk_messages += sum(isinstance(r, RawMessage) for r in inner)
-            yield from inner
+            cut = reader.last
+            if isinstance(cut, Chunk) and cut is not yielded:  # the chunk the file ends inside
+                inner = _partial_chunk(cut)
+                state.partial_chunk_messages += _count_messages(inner)
+                yield from inner
             break
+        yielded = record
         state.records += 1
         if isinstance(record, Chunk):
+            if progress is not None:
+                progress(stream.tell(), size)
             try:
-                inner = list(chunk_items(decompress_chunk(record)))
+                inner = list(chunk_records(decompress_chunk(record), exact=not record.uncompressed_crc))
             except Exception as exc:  # a damaged chunk inside the file: keep what it holds, go on
                 inner = _partial_chunk(record)
-                state.partial_chunk_messages += sum(isinstance(r, RawMessage) for r in inner)
+                state.partial_chunk_messages += _count_messages(inner)
                 state.error = state.error or f"damaged chunk ({_describe(exc)})"
             yield from inner
             continue
@@ -239,19 +282,6 @@ def stream_records(stream: IO[bytes], state: StreamState) -> Iterator[Any]:
         return
     if state.error is None:
         state.error = "the file ends before the footer"
-
-
-def _cut_chunk_at(stream: IO[bytes], start: int) -> list[Any]:
-    """If the record at ``start`` (the one the file ends inside) is a chunk, what of it survives."""
-    try:
-        stream.seek(start)
-        head = stream.read(9)
-        if len(head) < 9 or head[0] != Opcode.CHUNK:
-            return []
-        chunk = Chunk.read(ReadDataStream(io.BytesIO(stream.read())))  # data comes back short: fine
-    except Exception:
-        return []
-    return _partial_chunk(chunk)
 
 
 def _describe(exc: BaseException) -> str:
@@ -278,47 +308,74 @@ class _Collector:
     def channel(self, channel: Channel) -> None:
         self.channels[channel.id] = channel
 
-    def message(self, message: RawMessage) -> None:
-        cid = message.channel_id
+    def _times_of(self, cid: int) -> list[int] | None:
         times = self.times.get(cid)
         if times is None:
             channel = self.channels.get(cid)
             if channel is None:
-                return  # no channel record survived for it: nothing can decode it
+                return None  # no channel record survived for it: nothing can decode it
             times = self.times[cid] = []
             if self.decode(channel.topic):
                 self.raw[cid] = []
+        return times
+
+    def message(self, message: Message) -> None:
+        times = self._times_of(message.channel_id)
+        if times is None:
+            return
         times.append(message.log_time)
-        raw = self.raw.get(cid)
+        raw = self.raw.get(message.channel_id)
         if raw is not None:
             raw.append(message.data)
 
-    def chunk(self, data: bytes) -> None:
-        """Every message of one decompressed chunk (the hot loop, inlined)."""
-        times_of, raw_of, channels, decode = self.times, self.raw, self.channels, self.decode
-        pos, n = 0, len(data)
-        record_head, message_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
-        while pos + 9 <= n:
-            op, length = record_head(data, pos)
-            body = pos + 9
-            end = body + length
-            if end > n:
-                raise McapError("record runs past the end of its chunk")
-            if op == Opcode.MESSAGE:
-                cid, _seq, log_time, _pub = message_head(data, body)
-                times = times_of.get(cid)
-                if times is None:
-                    channel = channels.get(cid)
-                    if channel is None:
-                        raise McapError(f"message on unknown channel {cid}")
-                    times = times_of[cid] = []
-                    if decode(channel.topic):
-                        raw_of[cid] = []
-                times.append(log_time)
-                raw = raw_of.get(cid)
-                if raw is not None:
-                    raw.append(data[body + 22 : end])
-            pos = end
+    def indexed_chunk(self, f: IO[bytes], index: ChunkIndex) -> None:
+        """One chunk of a finished file: log times from its MessageIndex records; messages (read by
+        mcap at their indexed offsets) only for the channels to decode."""
+        indexes: list[MessageIndex] = []
+        for cid, offset in sorted(index.message_index_offsets.items(), key=lambda item: item[1]):
+            f.seek(offset)
+            record = next(StreamReader(f, skip_magic=True).records)
+            if not isinstance(record, MessageIndex) or record.channel_id != cid:
+                raise McapError(f"no message index for channel {cid} at offset {offset}")
+            indexes.append(record)
+        if not indexes:  # a writer that wrote no message index: read the whole chunk
+            chunk = self._chunk(f, index)
+            for record in chunk_records(decompress_chunk(chunk), exact=not chunk.uncompressed_crc):
+                if isinstance(record, Message):
+                    if record.channel_id not in self.channels:
+                        raise McapError(f"message on unknown channel {record.channel_id}")
+                    self.message(record)
+            return
+        for mi in indexes:
+            times = self._times_of(mi.channel_id)
+            if times is None:
+                raise McapError(f"message index for unknown channel {mi.channel_id}")
+            times.extend([t for t, _offset in mi.records])
+        decoded = [mi for mi in indexes if mi.channel_id in self.raw]
+        if not decoded:
+            return  # nothing to decode: the chunk itself is not even read
+        buf = io.BytesIO(decompress_chunk(self._chunk(f, index)))  # CRC-checked; offsets checked below
+        records = StreamReader(buf, skip_magic=True, emit_chunks=True).records
+        for mi in decoded:
+            raw = self.raw[mi.channel_id]
+            for log_time, offset in mi.records:
+                buf.seek(offset)  # mcap's reader reads exactly one record per step, from where we seek
+                message = next(records)
+                if (
+                    not isinstance(message, Message)
+                    or message.channel_id != mi.channel_id
+                    or message.log_time != log_time
+                ):
+                    raise McapError(f"message index of channel {mi.channel_id} disagrees with its chunk")
+                raw.append(message.data)
+
+    @staticmethod
+    def _chunk(f: IO[bytes], index: ChunkIndex) -> Chunk:
+        f.seek(index.chunk_start_offset)
+        chunk = next(StreamReader(f, skip_magic=True, emit_chunks=True).records)
+        if not isinstance(chunk, Chunk):
+            raise McapError(f"no chunk at offset {index.chunk_start_offset}")
+        return chunk
 
     @staticmethod
     def _decode_all(raw: list[bytes]) -> list[dict[str, Any]]:
@@ -344,6 +401,8 @@ class _Collector:
             if schema is not None:
                 schemas[channel.topic] = (schema.name, schema.encoding, schema.data)
         for cid, times in self.times.items():
+            if not times:
+                continue  # listed below with the channels that have no messages
             channel = self.channels[cid]
             t = np.asarray(times, dtype=np.int64)
             order = np.argsort(t, kind="stable")
@@ -383,34 +442,55 @@ def _decider(topics: Iterable[str] | None) -> Callable[[str], bool]:
     return lambda topic: topic in wanted
 
 
-def read_log(path: str | Path, topics: Iterable[str] | None = None, *, attachments: bool = True) -> FlightLog:
-    """Read a log. ``topics``: which topics to JSON-decode (None = all); all topics get counts/times."""
+def read_log(
+    path: str | Path,
+    topics: Iterable[str] | None = None,
+    *,
+    attachments: bool = True,
+    progress: Progress | None = None,
+) -> FlightLog:
+    """Read a log. ``topics``: which topics to JSON-decode (None = all); all topics get counts/times.
+    ``progress(done_bytes, total_bytes)`` is called as the read goes (once per chunk)."""
     p = check_log_path(path)
     decide = _decider(topics)
     try:
         with open(p, "rb") as f:
             try:
-                return _read_indexed(p, f, decide, attachments)
+                return _read_indexed(p, f, decide, attachments, progress)
             except Exception:
                 f.seek(0)
-                return _read_streaming(p, f, decide, attachments)
+                return _read_streaming(p, f, decide, attachments, progress)
     except OSError as exc:
         raise LogError(f"{p}: cannot read: {exc.strerror or exc}") from None
 
 
-def _read_indexed(p: Path, f: IO[bytes], decide: Callable[[str], bool], attachments: bool) -> FlightLog:
+def _read_indexed(
+    p: Path, f: IO[bytes], decide: Callable[[str], bool], attachments: bool, progress: Progress | None
+) -> FlightLog:
     reader = SeekingReader(f, validate_crcs=True)
     summary = reader.get_summary()
-    if summary is None or not summary.chunk_indexes:
+    if summary is None or not summary.chunk_indexes or summary.statistics is None:
         raise McapError("no summary")
+    size = f.seek(0, io.SEEK_END)
     library = reader.get_header().library
     col = _Collector(decide)
     col.schemas.update(summary.schemas)
     for channel in summary.channels.values():
         col.channel(channel)
     for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-        f.seek(index.chunk_start_offset + 9)  # past the record's opcode and length
-        col.chunk(decompress_chunk(Chunk.read(ReadDataStream(f))))
+        col.indexed_chunk(f, index)
+        if progress is not None:
+            progress(index.chunk_start_offset + index.chunk_length + index.message_index_length, size)
+    counts = summary.statistics.channel_message_counts
+    for cid in set(counts) | set(col.times):
+        if counts.get(cid, 0) != len(col.times.get(cid, ())):
+            raise McapError(
+                f"statistics say {counts.get(cid, 0)} messages on channel {cid}, the index has "
+                f"{len(col.times.get(cid, ()))}"
+            )
+    got = sum(len(v) for v in col.times.values())
+    if got != summary.statistics.message_count:
+        raise McapError(f"summary says {summary.statistics.message_count} messages, chunks hold {got}")
     for record in reader.iter_metadata():
         col.metadata[record.name] = dict(record.metadata)
     if attachments:
@@ -418,19 +498,19 @@ def _read_indexed(p: Path, f: IO[bytes], decide: Callable[[str], bool], attachme
             col.attachments.append(
                 LogAttachment(att.name, att.media_type, bytes(att.data), att.log_time, att.create_time)
             )
-    expected = summary.statistics.message_count if summary.statistics else None
-    got = sum(len(v) for v in col.times.values())
-    if expected is not None and got != expected:
-        raise McapError(f"summary says {expected} messages, chunks hold {got}")
-    return col.build(p, FINISHED, None, library)
+    log = col.build(p, FINISHED, None, library)
+    log.indexed = True
+    return log
 
 
-def _read_streaming(p: Path, f: IO[bytes], decide: Callable[[str], bool], attachments: bool) -> FlightLog:
+def _read_streaming(
+    p: Path, f: IO[bytes], decide: Callable[[str], bool], attachments: bool, progress: Progress | None
+) -> FlightLog:
     col = _Collector(decide)
     state = StreamState()
     library = ""
-    for record in stream_records(io.BufferedReader(f) if isinstance(f, io.RawIOBase) else f, state):
-        if isinstance(record, RawMessage):
+    for record in stream_records(f, state, progress):
+        if isinstance(record, Message):
             col.message(record)
         elif isinstance(record, Channel):
             col.channel(record)
@@ -449,8 +529,8 @@ def _read_streaming(p: Path, f: IO[bytes], decide: Callable[[str], bool], attach
                         record.create_time,
                     )
                 )
-        elif type(record).__name__ == "Header":
-            library = getattr(record, "library", "")
+        elif isinstance(record, Header):
+            library = record.library
     if state.footer and state.error is None:
         return col.build(p, FINISHED, None, library)
     return col.build(p, TRUNCATED, state.error, library)
@@ -461,11 +541,11 @@ __all__ = [
     "TRUNCATED",
     "FlightLog",
     "LogAttachment",
-    "RawMessage",
+    "Progress",
     "StreamState",
     "TopicData",
     "check_log_path",
-    "chunk_items",
+    "chunk_records",
     "decompress_chunk",
     "read_log",
     "stream_records",

@@ -11,11 +11,11 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
-from mcap.records import Attachment, Channel, Metadata, Schema
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
 from offboard.errors import LogError
-from offboard.recording.reader import RawMessage, StreamState, check_log_path, stream_records
+from offboard.recording.reader import Progress, StreamState, check_log_path, stream_records
 from offboard.recording.recorder import CHUNK_SIZE_BYTES
 
 
@@ -37,7 +37,9 @@ def recovered_path(path: Path) -> Path:
     return path.with_name(f"{name}.recovered.mcap")
 
 
-def salvage(path: str | Path, output: str | Path | None = None) -> SalvageResult:
+def salvage(
+    path: str | Path, output: str | Path | None = None, progress: Progress | None = None
+) -> SalvageResult:
     src = check_log_path(path)
     out = Path(output) if output is not None else recovered_path(src)
     if out.resolve() == src.resolve():
@@ -51,8 +53,8 @@ def salvage(path: str | Path, output: str | Path | None = None) -> SalvageResult
         with open(src, "rb") as f_in, open(out, "wb") as f_out:
             writer = Writer(f_out, chunk_size=CHUNK_SIZE_BYTES, compression=CompressionType.ZSTD)
             writer.start(profile="", library="offboard-recover")
-            for record in stream_records(f_in, state):
-                if isinstance(record, RawMessage):
+            for record in stream_records(f_in, state, progress):
+                if isinstance(record, Message):
                     cid = channel_ids.get(record.channel_id)
                     if cid is None and record.channel_id in pending_channels:
                         cid = _register_channel(writer, pending_channels.pop(record.channel_id), schema_ids)

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap.writer import CompressionType, IndexType, Writer
 
 from offboard.errors import LogError
 from offboard.recording import TOPICS, Recorder, default_log_path
@@ -127,13 +128,14 @@ def test_our_reader_agrees_with_mcap_on_a_finished_file(tmp_path: Path) -> None:
     )
 
 
-def test_fast_chunk_walk_matches_mcaps_own_reader_message_for_message(tmp_path: Path) -> None:
+def test_our_reader_matches_mcaps_own_reader_message_for_message(tmp_path: Path) -> None:
     path, _ = _flight_log(tmp_path, seq_drop_every=7)
     with open(path, "rb") as f:
         theirs: dict[str, list[tuple[int, dict]]] = {}
         for _s, ch, m in make_reader(f).iter_messages(log_time_order=True):
             theirs.setdefault(ch.topic, []).append((m.log_time, json.loads(m.data)))
     log = read_log(path)
+    assert log.indexed  # through the summary and message indexes, not the streaming fallback
     ours = {
         topic: list(zip(d.log_time_ns.tolist(), d.messages or [], strict=True))
         for topic, d in log.topics.items()
@@ -145,8 +147,31 @@ def test_fast_chunk_walk_matches_mcaps_own_reader_message_for_message(tmp_path: 
     cut = tmp_path / "nofooter.mcap"
     cut.write_bytes(path.read_bytes()[:-200])
     streamed = read_log(cut)
-    assert streamed.status == TRUNCATED
+    assert streamed.status == TRUNCATED and not streamed.indexed
     assert streamed.messages("/control/critic") == log.messages("/control/critic")
+
+
+def test_a_finished_file_without_message_indexes_reads_the_same(tmp_path: Path) -> None:
+    path = tmp_path / "chunkindex.mcap"
+    with open(path, "wb") as f:
+        writer = Writer(f, chunk_size=2048, compression=CompressionType.ZSTD, index_types=IndexType.CHUNK)
+        writer.start(profile="", library="test")
+        sid = writer.register_schema("s", "jsonschema", b'{"type": "object"}')
+        a = writer.register_channel("/a", "json", sid)
+        b = writer.register_channel("/b", "json", sid)
+        for k in range(500):
+            writer.add_message(a if k % 3 else b, T0 + 1000 * (k // 2), json.dumps({"k": k}).encode(), T0)
+        writer.finish()
+    log = read_log(path)
+    assert log.finished and log.indexed
+    with open(path, "rb") as f:
+        theirs = [json.loads(m.data)["k"] for _s, ch, m in make_reader(f).iter_messages() if ch.topic == "/a"]
+    assert [m["k"] for m in log.messages("/a")] == theirs and len(theirs) == 333
+    assert log.count("/b") == 167 and log.topics["/b"].log_time_ns.tolist() == sorted(
+        T0 + 1000 * (k // 2) for k in range(0, 500, 3)
+    )
+    only_b = read_log(path, topics=["/b"])
+    assert only_b.topics["/a"].messages is None and only_b.count("/a") == 333
 
 
 def test_numpy_values_are_copied_when_written(tmp_path: Path) -> None:
