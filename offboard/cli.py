@@ -56,9 +56,11 @@ def _add_review(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
 
 
 def _cmd_review(args: argparse.Namespace) -> int:
+    from offboard.review.progress import TerminalProgress
     from offboard.review.summary import load, render_text, review, to_json
 
-    log = load(args.log, plots=bool(args.plots or args.html))
+    with TerminalProgress(args.log) as progress:
+        log = load(args.log, plots=bool(args.plots or args.html), progress=progress)
     result = review(log)
     pngs = []
     if args.plots:
@@ -100,9 +102,13 @@ def _add_compare(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     from offboard.review.compare import compare, render_text, write_overlays
+    from offboard.review.progress import TerminalProgress
     from offboard.review.summary import load, review, to_json
 
-    a, b = load(args.a, plots=bool(args.plots)), load(args.b, plots=bool(args.plots))
+    with TerminalProgress(args.a) as progress:
+        a = load(args.a, plots=bool(args.plots), progress=progress)
+    with TerminalProgress(args.b) as progress:
+        b = load(args.b, plots=bool(args.plots), progress=progress)
     result = compare(a, review(a), b, review(b))
     outputs = [str(p) for p in write_overlays(a, b, args.plots)] if args.plots else []
     if args.json:
@@ -134,8 +140,11 @@ def _add_export(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
 
 def _cmd_export(args: argparse.Namespace) -> int:
     from offboard.review.export import export_csv
+    from offboard.review.progress import TerminalProgress
 
-    for path in export_csv(args.log, args.csv, args.topics):
+    with TerminalProgress(args.log) as progress:
+        paths = export_csv(args.log, args.csv, args.topics, progress=progress)
+    for path in paths:
         print(path)
     return 0
 
@@ -156,8 +165,10 @@ def _add_recover(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
 
 def _cmd_recover(args: argparse.Namespace) -> int:
     from offboard.recording.salvage import salvage
+    from offboard.review.progress import TerminalProgress
 
-    r = salvage(args.log)
+    with TerminalProgress(args.log) as progress:
+        r = salvage(args.log, progress=progress)
     state = "was finished" if r.was_finished else f"was truncated: {r.error}"
     print(
         f"{r.output}: {r.messages} messages on {r.channels} channels, {r.metadata} metadata records, "

@@ -278,6 +278,8 @@ def stream_records(
         if isinstance(record, Footer):
             state.footer = True
         yield record
+    if progress is not None:
+        progress(size, size)
     if state.footer and state.error is None:
         return
     if state.error is None:
@@ -498,6 +500,8 @@ def _read_indexed(
             col.attachments.append(
                 LogAttachment(att.name, att.media_type, bytes(att.data), att.log_time, att.create_time)
             )
+    if progress is not None:
+        progress(size, size)
     log = col.build(p, FINISHED, None, library)
     log.indexed = True
     return log

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from offboard.errors import LogError
-from offboard.recording.reader import FlightLog, read_log
+from offboard.recording.reader import FlightLog, Progress, read_log
 
 
 def flatten(value: Any, prefix: str = "", out: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -57,11 +57,16 @@ def select_topics(log: FlightLog, wanted: Iterable[str] | None) -> list[str]:
     return out
 
 
-def export_csv(path: str | Path, directory: str | Path, topics: Iterable[str] | None = None) -> list[Path]:
+def export_csv(
+    path: str | Path,
+    directory: str | Path,
+    topics: Iterable[str] | None = None,
+    progress: Progress | None = None,
+) -> list[Path]:
     """Write the CSVs; returns their paths. Only the selected topics are decoded."""
     wanted = list(topics) if topics else None
     probe_topics = None if wanted is None else [t if t.startswith("/") else "/" + t for t in wanted]
-    log = read_log(path, topics=probe_topics, attachments=False)
+    log = read_log(path, topics=probe_topics, attachments=False, progress=progress)
     chosen = select_topics(log, wanted)
     out_dir = Path(directory)
     try:

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from offboard.recording.reader import FlightLog, read_log
+from offboard.recording.reader import FlightLog, Progress, read_log
 from offboard.recording.topics import LEVEL_NAMES
 from offboard.review import metrics as M
 
@@ -28,8 +28,10 @@ REVIEW_TOPICS = (
 PLOT_TOPICS = (*REVIEW_TOPICS, "/vehicle/local_position", "/reference")
 
 
-def load(path: str | Path, plots: bool = False) -> FlightLog:
-    return read_log(path, topics=PLOT_TOPICS if plots else REVIEW_TOPICS, attachments=False)
+def load(path: str | Path, plots: bool = False, progress: Progress | None = None) -> FlightLog:
+    return read_log(
+        path, topics=PLOT_TOPICS if plots else REVIEW_TOPICS, attachments=False, progress=progress
+    )
 
 
 # --- column extraction ----------------------------------------------------------------------------------

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -252,3 +253,35 @@ def test_export_unknown_topic_is_an_error(tmp_path: Path, capsys: pytest.Capture
     assert main(["export", str(path), "--csv", str(tmp_path / "x"), "--topics", "/nope"]) == 2
     err = capsys.readouterr().err
     assert "/nope" in err and str(path) in err
+
+
+def _drain(fd: int) -> str:
+    import select
+
+    out = b""
+    while select.select([fd], [], [], 0.2)[0]:
+        out += os.read(fd, 65536)
+    return out.decode()
+
+
+def test_progress_line_on_a_terminal_only_erased_when_done(tmp_path: Path) -> None:
+    from offboard.recording.reader import read_log
+    from offboard.recording.salvage import salvage
+    from offboard.review.progress import TerminalProgress
+
+    log = known_log(tmp_path / "p.mcap")
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(log.read_bytes()[:-100])
+    master, slave = os.openpty()  # a real terminal
+    with os.fdopen(slave, "w") as tty, open(tmp_path / "not_a_tty.txt", "w") as plain:
+        for path, read in ((log, read_log), (cut, read_log), (cut, salvage)):
+            with TerminalProgress(path, stream=tty, interval_s=0.0) as progress:
+                read(path, progress=progress)  # type: ignore[operator]
+            shown = _drain(master)
+            assert f"\rreading {path}: 100 % of the file" in shown, shown
+            assert shown.endswith("\r" + " " * len(f"reading {path}: 100 % of the file") + "\r")
+        with TerminalProgress(log, stream=plain, interval_s=0.0) as progress:
+            assert not progress.active
+            read_log(log, progress=progress)
+    assert (tmp_path / "not_a_tty.txt").read_text() == ""
+    os.close(master)
