@@ -42,10 +42,11 @@ def write_long_log(path: Path, minutes: float, rate_hz: float) -> tuple[int, flo
     return rec.written, time.perf_counter() - start
 
 
-def timed(argv: list[str]) -> float:
-    t = time.perf_counter()
+def timed(argv: list[str]) -> tuple[float, float]:
+    """(wall s, CPU s of this process): on a shared machine the CPU time is the steadier number."""
+    t, c = time.perf_counter(), time.process_time()
     assert cli(argv) == 0
-    return time.perf_counter() - t
+    return time.perf_counter() - t, time.process_time() - c
 
 
 def main() -> None:
@@ -69,6 +70,9 @@ def main() -> None:
             file=sys.stderr,
         )
     size = log.stat().st_size
+    cut = out / "truncated.mcap"  # the same flight cut at 90 %: no summary, so the streaming path
+    with open(log, "rb") as src, open(cut, "wb") as dst:
+        dst.write(src.read(int(size * 0.9)))
     rows = [
         ("review --json", timed(["review", str(log), "--json"])),
         ("review --plots", timed(["review", str(log), "--plots", str(out / "plots")])),
@@ -78,10 +82,13 @@ def main() -> None:
         ),
         ("recover", timed(["recover", str(log)])),
         ("review of the recovered copy", timed(["review", str(log.with_name(log.stem + ".recovered.mcap"))])),
+        ("review of a copy cut at 90 %", timed(["review", str(cut), "--json"])),
+        ("recover of that cut copy", timed(["recover", str(cut)])),
     ]
     print(f"\n{log.name}: {n:,} messages, {size / 1e6:.1f} MB:", file=sys.stderr)
-    for name, secs in rows:
-        print(f"  {name:34} {secs:6.1f} s", file=sys.stderr)
+    print(f"  {'':34} {'wall':>8} {'CPU':>8}", file=sys.stderr)
+    for name, (wall, cpu) in rows:
+        print(f"  {name:34} {wall:6.1f} s {cpu:6.1f} s", file=sys.stderr)
 
 
 if __name__ == "__main__":
