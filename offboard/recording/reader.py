@@ -483,8 +483,8 @@ def _read_indexed(
         col.indexed_chunk(f, index)
         if progress is not None:
             progress(index.chunk_start_offset + index.chunk_length + index.message_index_length, size)
-    counts = summary.statistics.channel_message_counts
-    for cid in set(counts) | set(col.times):
+    counts = summary.statistics.channel_message_counts  # per-topic counts, when the writer kept them
+    for cid in (set(counts) | set(col.times)) if counts else ():
         if counts.get(cid, 0) != len(col.times.get(cid, ())):
             raise McapError(
                 f"statistics say {counts.get(cid, 0)} messages on channel {cid}, the index has "
