@@ -12,6 +12,7 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from offboard import __version__
 from offboard.errors import OffboardError
@@ -58,7 +59,7 @@ def _add_review(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
 
 def _cmd_review(args: argparse.Namespace) -> int:
     from offboard.review.progress import TerminalProgress
-    from offboard.review.summary import load, render_text, review, to_json
+    from offboard.review.summary import load, render_text, review
 
     with TerminalProgress(args.log) as progress:
         log = load(args.log, plots=bool(args.plots or args.html), progress=progress)
@@ -73,18 +74,27 @@ def _cmd_review(args: argparse.Namespace) -> int:
         from offboard.review.report import write_report
 
         outputs.append(str(write_report(log, result, args.html, pngs)))
+    return _print_result(args, result, outputs, render_text)
+
+
+_COMMANDS.append(_add_review)
+
+
+def _print_result(
+    args: argparse.Namespace, result: dict[str, Any], outputs: list[str], render: Callable[[Any], str]
+) -> int:
+    """Review-style output: one JSON object (--json), or the text tables and the files written."""
+    from offboard.review.summary import to_json
+
     if args.json:
         if outputs:
             result["outputs"] = outputs
         print(to_json(result))
     else:
-        print(render_text(result))
+        print(render(result))
         for path in outputs:
             print(f"wrote {path}")
     return 0
-
-
-_COMMANDS.append(_add_review)
 
 
 def _add_compare(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -104,7 +114,7 @@ def _add_compare(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
 def _cmd_compare(args: argparse.Namespace) -> int:
     from offboard.review.compare import compare, render_text, write_overlays
     from offboard.review.progress import TerminalProgress
-    from offboard.review.summary import load, review, to_json
+    from offboard.review.summary import load, review
 
     with TerminalProgress(args.a) as progress:
         a = load(args.a, plots=bool(args.plots), progress=progress)
@@ -112,15 +122,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         b = load(args.b, plots=bool(args.plots), progress=progress)
     result = compare(a, review(a), b, review(b))
     outputs = [str(p) for p in write_overlays(a, b, args.plots)] if args.plots else []
-    if args.json:
-        if outputs:
-            result["outputs"] = outputs
-        print(to_json(result))
-    else:
-        print(render_text(result))
-        for path in outputs:
-            print(f"wrote {path}")
-    return 0
+    return _print_result(args, result, outputs, render_text)
 
 
 _COMMANDS.append(_add_compare)

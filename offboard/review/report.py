@@ -11,7 +11,7 @@ from typing import Any
 from offboard.errors import LogError
 from offboard.recording.reader import FlightLog
 from offboard.review.plots import write_plots
-from offboard.review.summary import fmt
+from offboard.review.summary import fmt, sections
 
 CSS = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; color: #222; }
@@ -42,120 +42,10 @@ def img_tag(png: Path, alt: str) -> str:
 
 
 def review_sections(r: dict[str, Any]) -> list[str]:
-    out: list[str] = []
-    pe, ve = r["position_error"], r["velocity_error"]
-    out.append("<h2>Tracking error</h2>")
-    out.append(
-        html_table(
-            [
-                "",
-                "rms x",
-                "rms y",
-                "rms z",
-                "p95 x",
-                "p95 y",
-                "p95 z",
-                "max x",
-                "max y",
-                "max z",
-                "rms |e|",
-                "max |e|",
-            ],
-            [
-                ["position [m]", *pe["rms"], *pe["p95"], *pe["max"], pe["rms_norm"], pe["max_norm"]],
-                ["velocity [m/s]", *ve["rms"], *ve["p95"], *ve["max"], ve["rms_norm"], ve["max_norm"]],
-            ],
-        )
-    )
-    env = r["envelope"]
-    out.append("<h2>Envelope</h2>")
-    out.append(
-        html_table(
-            ["time inside", "violations", "longest [s]", "longest [samples]", "first at [s]", "min margin"],
-            [
-                [
-                    env["time_inside_fraction"],
-                    env["violations"],
-                    env["longest_violation_s"],
-                    env["longest_violation_samples"],
-                    env["first_violation_t_s"],
-                    env["min_margin"],
-                ]
-            ],
-        )
-    )
-    u, c, e = r["usde"], r["critic"], r["effort"]
-    out.append("<h2>USDE, critic and effort</h2>")
-    out.append(
-        html_table(
-            ["", "x", "y", "z"],
-            [
-                ["USDE mean [m/s²]", *u["mean"]],
-                ["USDE rms [m/s²]", *u["rms"]],
-                ["USDE max |.| [m/s²]", *u["max_abs"]],
-                ["setpoint rms [m/s²]", *e["rms_mps2"]],
-            ],
-        )
-    )
-    out.append(
-        html_table(
-            [
-                "rms |a| [m/s²]",
-                "max |a| [m/s²]",
-                "∫|a|² dt",
-                "saturated",
-                "weights",
-                "|W| final",
-                "λmin(N) min",
-                "ln clips",
-            ],
-            [
-                [
-                    e["rms_norm_mps2"],
-                    e["max_norm_mps2"],
-                    e["integral_sq_m2ps3"],
-                    e["saturation_fraction"],
-                    c["n_weights"],
-                    c["weight_norm_final"],
-                    c["lambda_min_N_min"],
-                    c["clip_count"],
-                ]
-            ],
-        )
-    )
-    dt, comp = r["loop_dt_ms"], r["loop_compute_ms"]
-    out.append("<h2>Loop timing [ms]</h2>")
-    out.append(
-        html_table(
-            ["", "p50", "p99", "max", "mean"],
-            [
-                ["dt", dt["p50"], dt["p99"], dt["max"], dt["mean"]],
-                ["compute", comp["p50"], comp["p99"], comp["max"], comp["mean"]],
-            ],
-        )
-        + f"<p>missed deadlines: {r['loop_misses']}</p>"
-    )
-    rows = [[x["t_s"], "armed" if x["armed"] else "disarmed", x["mode"]] for x in r["timeline"]]
-    rows += [[x["t_s"], "phase", x["phase"]] for x in r["phases"]]
-    rows.sort(key=lambda row: row[0] if row[0] is not None else -1)
-    out.append(
-        "<h2>Mode, arming and phase timeline</h2>" + html_table(["t [s]", "what", "mode / phase"], rows)
-    )
-    out.append("<h2>Topics</h2>")
-    out.append(
-        html_table(
-            ["topic", "count", "rate [Hz]", "max gap [s]", "gaps"],
-            [[k, v["count"], v["rate_hz"], v["max_gap_s"], v["gaps"]] for k, v in r["topics"].items()],
-        )
-    )
-    loss = r["mavlink_loss"]
-    out.append(
-        f"<h2>MAVLink loss</h2><p>{loss['received']} received, {loss['lost']} lost (from sequence gaps)</p>"
-        + html_table(
-            ["msgid", "received", "lost (estimate)", "loss"],
-            [[k, v["received"], v["lost_estimate"], v["loss_fraction"]] for k, v in loss["by_msgid"].items()],
-        )
-    )
+    out = []
+    for title, headers, rows, note in sections(r):
+        notes = "".join(f"<p>{html.escape(line)}</p>" for line in note.splitlines())
+        out.append(f"<h2>{html.escape(title)}</h2>" + html_table(headers, rows) + notes)
     out.append("<h2>Events</h2>" + events_table(r["events"]))
     return out
 

@@ -187,6 +187,107 @@ def table(headers: list[str], rows: list[list[Any]]) -> str:
     return "\n".join(out)
 
 
+# A table of the review: title, column headers, rows, and a line of notes after it (or ""). The text
+# summary and the HTML report render the same sections, each in its own way.
+Section = tuple[str, list[str], list[list[Any]], str]
+
+_AXES = [f"{stat} {axis}" for stat in ("rms", "p95", "max") for axis in "xyz"] + ["rms |e|", "max |e|"]
+
+
+def sections(r: dict[str, Any]) -> list[Section]:
+    """The review's tables (events apart: each renderer shows them its own way)."""
+    pe, ve = r["position_error"], r["velocity_error"]
+    out: list[Section] = [
+        (
+            "Tracking error (per axis x, y, z, and the norm)",
+            ["", *_AXES],
+            [
+                ["position [m]", *pe["rms"], *pe["p95"], *pe["max"], pe["rms_norm"], pe["max_norm"]],
+                ["velocity [m/s]", *ve["rms"], *ve["p95"], *ve["max"], ve["rms_norm"], ve["max_norm"]],
+            ],
+            "",
+        )
+    ]
+    env = r["envelope"]
+    out.append(
+        (
+            "Envelope",
+            ["time inside", "violations", "longest [s]", "longest [samples]", "first at [s]", "min margin"],
+            [
+                [
+                    env["time_inside_fraction"],
+                    env["violations"],
+                    env["longest_violation_s"],
+                    env["longest_violation_samples"],
+                    env["first_violation_t_s"],
+                    env["min_margin"],
+                ]
+            ],
+            "",
+        )
+    )
+    u, c, e = r["usde"], r["critic"], r["effort"]
+    out.append(
+        (
+            "USDE estimate [m/s^2] and acceleration setpoint [m/s^2]",
+            ["", "x", "y", "z"],
+            [
+                ["USDE mean", *u["mean"]],
+                ["USDE rms", *u["rms"]],
+                ["USDE max |.|", *u["max_abs"]],
+                ["setpoint rms", *e["rms_mps2"]],
+            ],
+            f"effort: rms |a| {fmt(e['rms_norm_mps2'])} m/s^2, max |a| {fmt(e['max_norm_mps2'])} m/s^2, "
+            f"integral |a|^2 dt {fmt(e['integral_sq_m2ps3'])} m^2/s^3, "
+            f"saturated {fmt(e['saturation_fraction'])}\n"
+            f"critic: {c['n_weights']} weights, |W| {fmt(c['weight_norm_initial'])} -> "
+            f"{fmt(c['weight_norm_final'])} (max {fmt(c['weight_norm_max'])}), "
+            f"lambda_min(N) min {fmt(c['lambda_min_N_min'])} final {fmt(c['lambda_min_N_final'])}, "
+            f"ln clips {c['clip_count']}",
+        )
+    )
+    dt, comp = r["loop_dt_ms"], r["loop_compute_ms"]
+    out.append(
+        (
+            "Loop timing [ms]",
+            ["", "p50", "p99", "max", "mean"],
+            [
+                ["dt", dt["p50"], dt["p99"], dt["max"], dt["mean"]],
+                ["compute", comp["p50"], comp["p99"], comp["max"], comp["mean"]],
+            ],
+            f"missed deadlines: {r['loop_misses']}",
+        )
+    )
+    if r["timeline"] or r["phases"]:
+        rows = [[x["t_s"], "armed" if x["armed"] else "disarmed", x["mode"]] for x in r["timeline"]]
+        rows += [[x["t_s"], "phase", x["phase"]] for x in r["phases"]]
+        rows.sort(key=lambda row: row[0] if row[0] is not None else -1)
+        out.append(("Mode and arming timeline", ["t [s]", "what", "mode / phase"], rows, ""))
+    out.append(
+        (
+            "Topics",
+            ["topic", "count", "rate [Hz]", "max gap [s]", "gaps"],
+            [[k, v["count"], v["rate_hz"], v["max_gap_s"], v["gaps"]] for k, v in r["topics"].items()],
+            "",
+        )
+    )
+    loss = r["mavlink_loss"]
+    if loss["received"]:
+        out.append(
+            (
+                f"MAVLink in: {loss['received']} received, {loss['lost']} lost "
+                f"({fmt(100 * (loss['loss_fraction'] or 0.0), 2)} %) from sequence gaps",
+                ["msgid", "received", "lost (est.)", "loss"],
+                [
+                    [k, v["received"], v["lost_estimate"], v["loss_fraction"]]
+                    for k, v in loss["by_msgid"].items()
+                ],
+                "",
+            )
+        )
+    return out
+
+
 def render_text(r: dict[str, Any]) -> str:
     parts: list[str] = []
     run = r.get("run") or {}
@@ -200,111 +301,11 @@ def render_text(r: dict[str, Any]) -> str:
     )
     if run:
         parts.append("run: " + ", ".join(f"{k}={v}" for k, v in run.items()))
-    pe, ve = r["position_error"], r["velocity_error"]
-    parts.append("\nTracking error (per axis x, y, z, and the norm)")
-    parts.append(
-        table(
-            [
-                "",
-                "rms x",
-                "rms y",
-                "rms z",
-                "p95 x",
-                "p95 y",
-                "p95 z",
-                "max x",
-                "max y",
-                "max z",
-                "rms |e|",
-                "max |e|",
-            ],
-            [
-                ["position [m]", *pe["rms"], *pe["p95"], *pe["max"], pe["rms_norm"], pe["max_norm"]],
-                ["velocity [m/s]", *ve["rms"], *ve["p95"], *ve["max"], ve["rms_norm"], ve["max_norm"]],
-            ],
-        )
-    )
-    env = r["envelope"]
-    parts.append("\nEnvelope")
-    parts.append(
-        table(
-            ["time inside", "violations", "longest [s]", "longest [samples]", "first at [s]", "min margin"],
-            [
-                [
-                    env["time_inside_fraction"],
-                    env["violations"],
-                    env["longest_violation_s"],
-                    env["longest_violation_samples"],
-                    env["first_violation_t_s"],
-                    env["min_margin"],
-                ]
-            ],
-        )
-    )
-    u, c, e = r["usde"], r["critic"], r["effort"]
-    parts.append("\nUSDE estimate [m/s^2] and acceleration setpoint [m/s^2]")
-    parts.append(
-        table(
-            ["", "x", "y", "z"],
-            [
-                ["USDE mean", *u["mean"]],
-                ["USDE rms", *u["rms"]],
-                ["USDE max |.|", *u["max_abs"]],
-                ["setpoint rms", *e["rms_mps2"]],
-            ],
-        )
-    )
-    parts.append(
-        f"effort: rms |a| {fmt(e['rms_norm_mps2'])} m/s^2, max |a| {fmt(e['max_norm_mps2'])} m/s^2, "
-        f"integral |a|^2 dt {fmt(e['integral_sq_m2ps3'])} m^2/s^3, saturated {fmt(e['saturation_fraction'])}"
-    )
-    parts.append(
-        f"critic: {c['n_weights']} weights, |W| {fmt(c['weight_norm_initial'])} -> "
-        f"{fmt(c['weight_norm_final'])} "
-        f"(max {fmt(c['weight_norm_max'])}), lambda_min(N) min {fmt(c['lambda_min_N_min'])} "
-        f"final {fmt(c['lambda_min_N_final'])}, ln clips {c['clip_count']}"
-    )
-    dt, comp = r["loop_dt_ms"], r["loop_compute_ms"]
-    parts.append("\nLoop timing [ms]")
-    parts.append(
-        table(
-            ["", "p50", "p99", "max", "mean"],
-            [
-                ["dt", dt["p50"], dt["p99"], dt["max"], dt["mean"]],
-                ["compute", comp["p50"], comp["p99"], comp["max"], comp["mean"]],
-            ],
-        )
-    )
-    parts.append(f"missed deadlines: {r['loop_misses']}")
-    if r["timeline"] or r["phases"]:
-        parts.append("\nMode and arming timeline")
-        rows = [[x["t_s"], "armed" if x["armed"] else "disarmed", x["mode"]] for x in r["timeline"]]
-        rows += [[x["t_s"], "phase", x["phase"]] for x in r["phases"]]
-        rows.sort(key=lambda row: row[0] if row[0] is not None else -1)
-        parts.append(table(["t [s]", "what", "mode / phase"], rows))
-    topics = r["topics"]
-    parts.append("\nTopics")
-    parts.append(
-        table(
-            ["topic", "count", "rate [Hz]", "max gap [s]", "gaps"],
-            [[k, v["count"], v["rate_hz"], v["max_gap_s"], v["gaps"]] for k, v in topics.items()],
-        )
-    )
-    loss = r["mavlink_loss"]
-    if loss["received"]:
-        parts.append(
-            f"\nMAVLink in: {loss['received']} received, {loss['lost']} lost "
-            f"({fmt(100 * (loss['loss_fraction'] or 0.0), 2)} %) from sequence gaps"
-        )
-        parts.append(
-            table(
-                ["msgid", "received", "lost (est.)", "loss"],
-                [
-                    [k, v["received"], v["lost_estimate"], v["loss_fraction"]]
-                    for k, v in loss["by_msgid"].items()
-                ],
-            )
-        )
+    for title, headers, rows, note in sections(r):
+        parts.append(f"\n{title}")
+        parts.append(table(headers, rows))
+        if note:
+            parts.append(note)
     if r["events"]:
         parts.append("\nEvents")
         parts.append(
