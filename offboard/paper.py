@@ -290,6 +290,7 @@ def ex2_config(variant: str) -> PositionControllerConfig:
         k_p=(EX2_K,) * 3,
         k_v=(EX2_K,) * 3,
         usde_k_s=0.01,
+        actuator_tau_s=(0.0, 0.0, 0.0),  # the example's plant applies u at once: no actuator model
         cmd_filter_s=0.01,
         barrier_gain_p=1.0,
         barrier_gain_v=1.0,

@@ -18,9 +18,11 @@ import numpy as np
 from offboard.control.controller import (
     AccelLimits,
     ChainPositionController,
+    NonFiniteHold,
     PositionController,
     PositionControllerConfig,
     StepOutput,
+    finite_inputs,
     limit_accel,
 )
 from offboard.control.critic import QuadraticBasis, example2_basis, lambda_min, literal_weight_step, policy
@@ -156,6 +158,7 @@ class PaperPositionController:
         self._t0 = 0.0
         self._t_prev = math.nan
         self.state = paper_reset(self.params, np.zeros(6), 3)
+        self._hold = NonFiniteHold()
 
     def reset(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> None:
         self._t0 = self._t_prev = float(t_s)
@@ -163,6 +166,8 @@ class PaperPositionController:
 
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
         t_s = float(t_s)
+        if not finite_inputs(t_s, p_ned_m.tolist(), v_ned_mps.tolist(), ref):
+            return self._hold.output(t_s, self._t_prev)
         if self._t_prev != self._t_prev:
             self.reset(t_s, p_ned_m, v_ned_mps, ref)
         dt = t_s - self._t_prev
@@ -180,7 +185,7 @@ class PaperPositionController:
             sent = np.array([ax, ay, az])
             # interpretation: the paper knows no saturation; its USDE keeps filtering the commanded u
         m = float(np.min(np.minimum(out.e - out.lower, out.upper - out.e) / (out.upper - out.lower)))
-        return StepOutput(
+        result = StepOutput(
             accel_sp_ned_mps2=sent,
             accel_raw_ned_mps2=raw,
             u_d_mps2=out.u_d,
@@ -198,6 +203,8 @@ class PaperPositionController:
             clip_count=self.state.clips,
             cost_rate=out.psi,
         )
+        self._hold.last = result
+        return result
 
 
 class PidState(NamedTuple):
@@ -292,6 +299,7 @@ class PidPositionController:
         self._t0 = 0.0
         self._t_prev = math.nan
         self.state = pid_reset(np.zeros(3))
+        self._hold = NonFiniteHold()
 
     def reset(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> None:
         self._t0 = self._t_prev = float(t_s)
@@ -299,6 +307,8 @@ class PidPositionController:
 
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
         t_s = float(t_s)
+        if not finite_inputs(t_s, p_ned_m.tolist(), v_ned_mps.tolist(), ref):
+            return self._hold.output(t_s, self._t_prev)
         if self._t_prev != self._t_prev:
             self.reset(t_s, p_ned_m, v_ned_mps, ref)
         dt = t_s - self._t_prev
@@ -312,7 +322,7 @@ class PidPositionController:
         lower, upper = self._envs.bounds(t_s - self._t0)
         e = np.concatenate([e_p, e_v])
         m = float(np.min(np.minimum(e - lower, upper - e) / (upper - lower)))
-        return StepOutput(
+        result = StepOutput(
             accel_sp_ned_mps2=sent,
             accel_raw_ned_mps2=raw,
             u_d_mps2=raw,
@@ -330,6 +340,8 @@ class PidPositionController:
             clip_count=0,
             cost_rate=float(e @ e),  # pid minimises nothing: its "own" cost is e'Qe with Q = I
         )
+        self._hold.last = result
+        return result
 
 
 _FACTORIES: dict[str, Callable[[PositionControllerConfig], PositionController]] = {

@@ -36,12 +36,48 @@ Per axis, one control step (symbols: e_a = x_a - x_ad, e_b = x_b - x_bd, th_* en
 5. u = u_d + u* (6), limited as PX4 limits acceleration setpoints (tilt, thrust; quadrotor only). Anti-windup:
    the USDE is fed the applied (limited) input, and the critic does not learn on saturated steps.
 ``wppc`` is the same controller without the PPC term: c_a = c_b = Qc = 0, no clip of cmd, no funnel.
+
+Actuator model (ppc, wppc; paper-notes 3 "estimator told about saturation", extended to lag). PX4 does not
+apply an acceleration setpoint at once: it becomes a thrust direction, the attitude loop turns the vehicle
+(about 0.15 s), the motors spin up. The USDE (9) takes the lumped disturbance as the part of x_b' that the
+input does not explain, delta_hat = F[x_b' - g u] (F the filter 1/(k s + 1)); with u the *command*, the lag
+error (u_applied - u_cmd) lands in delta_hat, and since u_d subtracts delta_hat it is fed back: a loop through
+the lag, delta_hat = F (1 - L) delta_hat + ..., L = 1/(tau s + 1), whose characteristic polynomial
+k tau s^2 + k s + 1 has damping 0.5 sqrt(k/tau) and (with the estimator and link delays on top) only ~60 ms of
+delay margin at k = 0.2 s: the +-0.3 m limit cycle seen in hover on sim_bridge with estimator noise. So the
+controller carries a first-order model of the response of each axis, per sample of length h with the
+limited command w = g_b u_limited held (zero-order hold) and a_m the modelled applied g u:
+    (A1) applied(s) = w + (a_m - w) exp(-s/tau),            0 <= s <= h
+    (A2) a_m+ = w + (a_m - w) exp(-h/tau)
+and the USDE's input filter (8) is integrated exactly over that input (phi = exp(-h/k)):
+    (A3) uf+ = uf + (1 - phi)(w - uf) + (a_m - w) tau (exp(-h/tau) - phi) / (tau - k)
+    (limit tau -> k: (a_m - w) (h/k) phi). delta_hat = (x_b - xbf)/k - uf as before (9).
+The critic's model of e_s' uses the applied input the same way, averaged over the step:
+    (A4) e_s'_hat = delta_hat_b + w + (a_m - w) (tau/h)(1 - exp(-h/tau)) - x_b_ref'.
+Saturation and lag are modelled together: the model is driven by the limited command, so the estimate
+neither winds up at the tilt/thrust limits nor sees the lag as a disturbance. tau = 0 gives back the
+printed USDE (w applied at once). Identification on sim_bridge (step responses of the applied
+acceleration, in process, measured estimate at 50 Hz): horizontal tau = 0.106 s plus 0.043 s dead time
+(first-order fit 0.147 s), vertical 0.010 s. A model that is slower than the vehicle leaves a small
+residual loop of phase-lead character and adds delay margin (linearised axis with K_p = 1, K_v = 1.8:
+the delay margin grows from 0.23 s at tau_m = 0.15 to 0.32 s at tau_m = 0.25), so the defaults model
+(0.25, 0.25, 0.1) s.
+
+Flight defaults (tuned on sim_bridge, no plan overrides): k = 0.15 s, K_p = 1, K_v = 1.8, c_a = c_b = 0.25,
+actuator_tau_s = (0.25, 0.25, 0.1). In-process: hover with default estimator noise, seeds 0-5, 0 envelope
+violations, also with 60, 80 and 100 ms of added loop delay; figure-8 with the paper's d_v(t) rms error
+0.21 m (was 0.29 m with the plans' former k = 1 s overrides), and still inside its envelope with 80 ms added.
+The offline paper examples (paper.py) have a lag-free plant and set tau = 0.
+
+Non-finite input: a NaN or inf in p, v or the reference never reaches the filters, the critic or the
+setpoint: ``step`` returns the last finite setpoint (zero = hover before the first one, and after
+``NONFINITE_HOLD_S`` of non-finite input), with ``valid = False``, and leaves the state untouched.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -83,6 +119,7 @@ class StepOutput:
     lambda_min_N: float  # nan where not applicable
     clip_count: int  # cumulative ln-argument clips
     cost_rate: float  # integrand of the variant's own cost at this step
+    valid: bool = True  # False: non-finite input; the setpoint is the held last one (or zero = hover)
 
 
 class PositionController(Protocol):
@@ -91,6 +128,54 @@ class PositionController(Protocol):
     def reset(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> None: ...
 
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput: ...
+
+
+# --- non-finite input guard (all variants) ---------------------------------------------------------------
+
+NONFINITE_HOLD_S = 0.2  # hold the last finite setpoint this long after the last valid step, then zero
+
+
+def finite_inputs(t_s: float, p: list[float], v: list[float], ref: RefSample) -> bool:
+    """True if the time, p, v and the reference are all finite (one sum: NaN and inf propagate into it)."""
+    r = ref.p_ned_m.tolist() + ref.v_ned_mps.tolist() + ref.a_ned_mps2.tolist()
+    return math.isfinite(t_s + sum(p) + sum(v) + sum(r))
+
+
+class NonFiniteHold:
+    """The output of a step whose input was not finite: the last finite setpoint while the last valid step
+    is at most ``NONFINITE_HOLD_S`` old, zero (hover: gravity is excluded) otherwise; ``valid = False``.
+    The controller's state is left as it was, so the next finite sample continues from there."""
+
+    def __init__(self) -> None:
+        self.last: StepOutput | None = None
+
+    def output(self, t_s: float, t_valid_s: float) -> StepOutput:
+        last = self.last
+        hold = last is not None and t_s - t_valid_s <= NONFINITE_HOLD_S  # False for a NaN time
+        z3 = np.zeros(3)
+        if last is None:
+            nan6 = np.full(6, math.nan)
+            return StepOutput(
+                z3,
+                z3.copy(),
+                z3.copy(),
+                z3.copy(),
+                np.full(3, math.nan),
+                np.full(3, math.nan),
+                nan6,
+                nan6.copy(),
+                math.nan,
+                True,
+                False,
+                z3.copy(),
+                np.zeros(0),
+                math.nan,
+                0,
+                math.nan,
+                valid=False,
+            )
+        a = np.array(last.accel_sp_ned_mps2, dtype=float) if hold else z3
+        return replace(last, accel_sp_ned_mps2=a, accel_raw_ned_mps2=a.copy(), valid=False)
 
 
 def _env_tuple(value: object, name: str) -> tuple[Envelope, ...]:
@@ -103,15 +188,16 @@ def _env_tuple(value: object, name: str) -> tuple[Envelope, ...]:
     return tuple(value)
 
 
-def _f3(value: object, name: str) -> tuple[float, float, float]:
+def _f3(value: object, name: str, zero_ok: bool = False) -> tuple[float, float, float]:
+    what = "non-negative" if zero_ok else "positive"
     if isinstance(value, int | float):
         t: tuple[float, ...] = (float(value),) * 3
     elif isinstance(value, tuple | list):
         t = tuple(float(v) for v in value)
     else:
-        raise ConfigError(f"{name} must be 3 positive numbers, got {value!r}")
-    if len(t) != 3 or not all(math.isfinite(v) and v > 0 for v in t):
-        raise ConfigError(f"{name} must be 3 positive numbers, got {value!r}")
+        raise ConfigError(f"{name} must be 3 {what} numbers, got {value!r}")
+    if len(t) != 3 or not all(math.isfinite(v) and (v >= 0 if zero_ok else v > 0) for v in t):
+        raise ConfigError(f"{name} must be 3 {what} numbers, got {value!r}")
     return t[0], t[1], t[2]
 
 
@@ -136,12 +222,21 @@ class PositionControllerConfig:
     # corrected controller (ppc / wppc)
     k_p: tuple[float, float, float] = (1.0, 1.0, 1.0)  # K_a, 1/s
     k_v: tuple[float, float, float] = (1.8, 1.8, 1.8)  # K_b, 1/s
-    # USDE filter time constant k, s: 10 periods at 50 Hz. Smaller k estimates faster but, with PX4's
-    # attitude-loop lag (0.1-0.25 s), k = 0.1 s already saturated a lagged point mass; 0.2 s did not.
-    usde_k_s: float = 0.2
+    # USDE filter time constant k, s (7.5 periods at 50 Hz). With the actuator model below, the lag no longer
+    # closes a loop through the estimate, and k sets the trade between disturbance rejection and delay
+    # margin (tuning on sim_bridge: module docstring, "Flight defaults").
+    usde_k_s: float = 0.15
+    # First-order model of the vehicle's response from the acceleration setpoint to the applied acceleration
+    # (x, y, z), s; 0 disables it (the USDE then takes the command as applied, as the paper does). Identified
+    # on sim_bridge: 0.15 s horizontal, 0.01 s vertical; the defaults deliberately model more lag (module
+    # docstring, "Actuator model"), which buys delay margin.
+    actuator_tau_s: tuple[float, float, float] = (0.25, 0.25, 0.1)
     cmd_filter_s: float = 0.05  # command-filter time constant for the virtual-velocity derivative, s
     barrier_gain_p: float = 0.25  # c_a, 1/s (slope of the barrier feedback at e = 0)
     barrier_gain_v: float = 0.25  # c_b, 1/s
+    # caps on each level's secant gain G = -rate/e (linear plus barrier, also outside an envelope), 1/s
+    barrier_max_gain_p: float = math.inf
+    barrier_max_gain_v: float = math.inf
     virtual_margin: float = 0.03  # rho: keep cmd this fraction of the e_v envelope width inside it
     q_p: float = 1.0
     q_v: float = 1.0
@@ -190,6 +285,7 @@ class PositionControllerConfig:
         object.__setattr__(self, "envelopes", _env_tuple(self.envelopes, "envelopes"))
         object.__setattr__(self, "k_p", _f3(self.k_p, "k_p"))
         object.__setattr__(self, "k_v", _f3(self.k_v, "k_v"))
+        object.__setattr__(self, "actuator_tau_s", _f3(self.actuator_tau_s, "actuator_tau_s", zero_ok=True))
         for name in (
             "usde_k_s",
             "cmd_filter_s",
@@ -212,6 +308,10 @@ class PositionControllerConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"controller {name} must be >= 0, got {v!r}")
+        for name in ("barrier_max_gain_p", "barrier_max_gain_v"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and v > 0 and v == v):
+                raise ConfigError(f"controller {name} must be > 0 (inf: no cap), got {v!r}")
         if not 0.0 <= self.virtual_margin < 0.5:
             raise ConfigError(f"controller virtual_margin must be in [0, 0.5), got {self.virtual_margin!r}")
         if not 0.0 < self.tilt_max_rad < math.pi / 2:
@@ -321,6 +421,9 @@ class AxisParams(NamedTuple):
     fun_pad: float = 0.5  # its initial half-width beyond |e_s(0)|
     gdt_max: float = 0.5  # sampled feedback: at most a decay of exp(-gdt_max) per sample
     dt_nominal: float = 0.02  # sample period assumed when dt <= 0 (first step after reset)
+    tau_act: float = 0.0  # actuator model: applied g u follows the command with this time constant, s
+    gmax_a: float = math.inf  # cap on the secant gain of level 1 (linear + barrier), 1/s
+    gmax_b: float = math.inf  # cap on the secant gain of level 2, 1/s
 
 
 class AxisState(NamedTuple):
@@ -337,6 +440,7 @@ class AxisState(NamedTuple):
     w: Vec3
     clips: int
     fun0: float = math.nan  # initial half-width of the e_s funnel (set on the first step)
+    am: float = 0.0  # modelled applied g u at the last sample (actuator model; = gu when tau_act = 0)
 
 
 _new_tuple = tuple.__new__  # builds a NamedTuple from a plain tuple without its Python-level __new__
@@ -369,6 +473,7 @@ class AxisPre(NamedTuple):
     cmdf: float
     clips: int
     fun0: float
+    am: float
 
 
 # Sampled feedback (inlined in axis_pre as "exact rate"): Sampled form of the feedback e' = rate = -G e (G
@@ -403,10 +508,25 @@ def axis_pre(
     k = p.k_usde
     h = dt if dt > 0.0 else p.dt_nominal  # the hold the feedback is designed for (first step: nominal)
     # 1. USDE, eq. (7)-(9), exact discretisation (usde.py: first-order hold on x, zero-order hold on g u)
+    # with the actuator model (tau_act > 0), uf filters the modelled applied input, eq. (A1)-(A3) of the
+    # module docstring, instead of the command
+    am = st.am
     if dt > 0.0:
         phi = math.exp(-dt / k)
         xbf = xb - k * (1.0 - phi) * (xb - st.xb) / dt + phi * (st.xbf - st.xb)
-        uf = st.uf + (1.0 - phi) * (st.gu - st.uf)
+        gu = st.gu
+        uf = st.uf + (1.0 - phi) * (gu - st.uf)
+        tau = p.tau_act
+        if tau > 0.0:
+            c = am - gu  # applied g u = gu + c exp(-s/tau) over the step, eq. (A1)
+            pa = math.exp(-dt / tau)
+            if abs(tau - k) > 1e-6 * k:  # eq. (A3): the exact response of the uf filter to it
+                uf += c * tau * (pa - phi) / (tau - k)
+            else:  # the limit tau -> k
+                uf += c * dt / k * phi
+            am = gu + c * pa  # eq. (A2)
+        else:
+            am = gu
         dh_b = (xb - xbf) / k - uf
     else:
         xbf, uf = st.xbf, st.uf
@@ -425,6 +545,9 @@ def axis_pre(
     de_a = fa_hat + p.b * xb - xad_dot
     # 2. level 1: virtual velocity
     gdt_max = p.gdt_max
+    gcap = p.gmax_a * h
+    if gcap < gdt_max:
+        gdt_max = gcap
     r_a = -p.k_a * e_a
     if p.c_a > 0.0:
         # beta(e_a) = b'(e_a) / b''(0), the normalised barrier gradient (envelope.barrier_feedback, inlined)
@@ -461,6 +584,10 @@ def axis_pre(
     xb_ref_dot = xbd_dot + dcmd
     # 3. level 2, eq. (20)
     e_s = e_b - cmd
+    gdt_max = p.gdt_max
+    gcap = p.gmax_b * h
+    if gcap < gdt_max:
+        gdt_max = gcap
     r_b = -p.k_b * e_s
     fun0 = st.fun0
     if p.c_b > 0.0:
@@ -513,6 +640,7 @@ def axis_pre(
             cmdf,
             clips,
             fun0,
+            am,
         ),
     )
 
@@ -551,13 +679,16 @@ def axis_post(
         psi += p.qc * b
     n, s, w = st.n, st.s, st.w
     if learn and 0.0 < dt <= p.learn_dt_max_s:
-        de_s = pre.dh_b + gu - pre.xb_ref_dot  # estimated e_s'
+        tau = p.tau_act  # the modelled applied g u, averaged over the coming step, eq. (A4)
+        ga = gu + (pre.am - gu) * tau / dt * -math.expm1(-dt / tau) if tau > 0.0 else gu
+        de_s = pre.dh_b + ga - pre.xb_ref_dot  # estimated e_s'
         de_a = pre.de_a
         phi = (2.0 * e_a * de_a, de_a * e_s + e_a * de_s, 2.0 * e_s * de_s)  # eq. (36), critic.axis_phi
         n, s, w = axis_weight_step(n, s, w, phi, psi, dt, p.ell, p.ups, p.w_lo, p.w_hi)
     if dt > 0.0 or st.cmdf != st.cmdf:
         new = _new_tuple(
-            AxisState, (xa, xb, pre.xaf, pre.xbf, pre.uf, gu, pre.cmd, pre.cmdf, n, s, w, clips, pre.fun0)
+            AxisState,
+            (xa, xb, pre.xaf, pre.xbf, pre.uf, gu, pre.cmd, pre.cmdf, n, s, w, clips, pre.fun0, pre.am),
         )
     else:  # hold: keep the sample the filters describe
         new = st._replace(gu=gu, n=n, s=s, w=w, clips=clips, cmd=pre.cmd, cmdf=pre.cmdf, fun0=pre.fun0)
@@ -592,6 +723,9 @@ def axis_params_from(cfg: PositionControllerConfig, axis: int, ppc: bool) -> Axi
         fun_pad=cfg.funnel_pad,
         gdt_max=cfg.max_decay_per_sample,
         dt_nominal=cfg.nominal_dt_s,
+        tau_act=cfg.actuator_tau_s[axis],
+        gmax_a=cfg.barrier_max_gain_p,
+        gmax_b=cfg.barrier_max_gain_v,
     )
 
 
@@ -612,6 +746,7 @@ class ChainPositionController:
         self._t0 = 0.0
         self._t_prev = math.nan
         self._states: tuple[AxisState, ...] = tuple(axis_reset(0.0, 0.0) for _ in range(3))
+        self._hold = NonFiniteHold()
 
     @property
     def states(self) -> tuple[AxisState, ...]:
@@ -624,15 +759,17 @@ class ChainPositionController:
 
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
         t_s = float(t_s)
-        if self._t_prev != self._t_prev:
-            self.reset(t_s, p_ned_m, v_ned_mps, ref)
-        dt = t_s - self._t_prev
-        t_env = t_s - self._t0
         p = p_ned_m.tolist()
         v = v_ned_mps.tolist()
         pd = ref.p_ned_m.tolist()
         vd = ref.v_ned_mps.tolist()
         ad = ref.a_ned_mps2.tolist()
+        if not math.isfinite(t_s + sum(p) + sum(v) + sum(pd) + sum(vd) + sum(ad)):  # finite_inputs, inlined
+            return self._hold.output(t_s, self._t_prev)
+        if self._t_prev != self._t_prev:
+            self.reset(t_s, p_ned_m, v_ned_mps, ref)
+        dt = t_s - self._t_prev
+        t_env = t_s - self._t0
         params, states = self._params, self._states
         pres = [
             axis_pre(params[i], states[i], t_env, dt, p[i], v[i], pd[i], vd[i], vd[i], ad[i], 1.0)
@@ -654,7 +791,9 @@ class ChainPositionController:
         self._states = tuple(new_states)
         if dt > 0.0:
             self._t_prev = t_s
-        return _chain_output(pres, raw, applied, sat, self._states, cost)
+        out = _chain_output(pres, raw, applied, sat, self._states, cost)
+        self._hold.last = out
+        return out
 
 
 def _chain_output(
@@ -735,5 +874,6 @@ def _chain_output(
         lambda_min_N=lam,
         clip_count=states[0].clips + states[1].clips + states[2].clips,
         cost_rate=cost,
+        valid=True,
     )
     return out

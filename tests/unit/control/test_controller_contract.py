@@ -14,8 +14,11 @@ from offboard.trajectory import Circle, Hover
 
 
 def _fly(variant: str, steps: int = 1500, seed: int = 1) -> tuple[float, list]:
-    """Point mass p'' = a_sp + wind, controller at ~50 Hz with jitter; returns (late max error, outputs)."""
-    ctl = make_position_controller(PositionControllerConfig(variant=variant))
+    """Point mass p'' = a_sp + wind, controller at ~50 Hz with jitter; returns (late max error, outputs).
+
+    The point mass applies the setpoint at once, so the controller is told so (actuator_tau_s = 0); the
+    lagged plant has its own tests (test_actuator_model.py)."""
+    ctl = make_position_controller(PositionControllerConfig(variant=variant, actuator_tau_s=(0.0, 0.0, 0.0)))
     traj = Circle([0, 0, -2], 2.0, 10.0, laps=3, ramp_s=3.0)
     rng = np.random.default_rng(seed)
     p, v, t = np.array([2.0, 0.0, -2.0]), np.zeros(3), 0.0
