@@ -184,6 +184,7 @@ class FlightRunner:
         self.connection = connection or link.url
         self.record_raw = record_raw
         self._interrupts = 0
+        self._invalid_run = 0  # consecutive control steps with non-finite controller input
         self._autopilot_version = ""
         self._rec: Any = None
         self._machine: FlightMachine | None = None
@@ -263,7 +264,14 @@ class FlightRunner:
 
     def _run(self) -> FlightResult:
         t_wall0 = time.monotonic()
-        self._stats: dict[str, Any] = {"err": [], "viol": 0, "first_t": None, "last_t": None, "missed": 0}
+        self._stats: dict[str, Any] = {
+            "err": [],
+            "viol": 0,
+            "first_t": None,
+            "last_t": None,
+            "missed": 0,
+            "invalid": 0,
+        }
         reason = ""
         outcome = "aborted"
         try:
@@ -300,7 +308,7 @@ class FlightRunner:
             mx,
             int(st["viol"]),
             len(err),
-            extra={"missed_steps": st["missed"]},
+            extra={"missed_steps": st["missed"], "invalid_steps": st["invalid"]},
         )
         try:
             self.link.close()
@@ -310,6 +318,7 @@ class FlightRunner:
             summary = result.to_json_dict()
             summary.pop("log")
             summary["missed_steps"] = st["missed"]
+            summary["invalid_steps"] = st["invalid"]
             summary["autopilot_version"] = self._autopilot_version
             summary["dropped"] = getattr(self._rec, "dropped", 0)
             path = str(self._rec.finish(summary))
@@ -481,6 +490,7 @@ class FlightRunner:
                     accel = np.asarray(out.accel_sp_ned_mps2, dtype=float)
                     inside = bool(out.inside)
                     recorded = (ref, out)
+                    self._note_validity(bool(getattr(out, "valid", True)), t_s, p, v, accel)
                 else:
                     accel = np.zeros(3)
                     inside = True
@@ -533,6 +543,24 @@ class FlightRunner:
                 mg = float(out.margin) if (out is not None and d.control) else math.nan
                 self.progress(d.phase.value, t_s if t_s is not None else 0.0, e, mg)
 
+    def _note_validity(self, valid: bool, t_s: float, p: Any, v: Any, accel: np.ndarray) -> None:
+        """An event when the controller's input turns non-finite (it then holds its last setpoint, or
+        hover) and one when it is finite again; not one per step."""
+        st = self._stats
+        if not valid:
+            st["invalid"] += 1
+            self._invalid_run += 1
+            if self._invalid_run == 1:
+                self._event(
+                    "warning",
+                    f"non-finite controller input (position {np.asarray(p).tolist()}, velocity "
+                    f"{np.asarray(v).tolist()} or the reference): holding setpoint {_v(accel)}",
+                    t_s,
+                )
+        elif self._invalid_run:
+            self._event("info", f"controller input finite again after {self._invalid_run} step(s)", t_s)
+            self._invalid_run = 0
+
     def _command_args(self, cmd: Cmd, armed: bool) -> tuple[int, list[float]]:
         if cmd is Cmd.HOLD:
             return MAV_CMD_DO_SET_MODE, set_mode_params(*MODE_HOLD, armed)
@@ -571,9 +599,10 @@ class FlightRunner:
 
     def _record_control(self, t_s: float, ref: Any, out: Any, phase: Phase) -> None:
         st = self._stats
-        if not out.inside:
+        valid = bool(getattr(out, "valid", True))  # a held output (non-finite input) has no error to count
+        if valid and not out.inside:
             st["viol"] += 1
-        if phase is Phase.TRACK:
+        if valid and phase is Phase.TRACK:
             st["err"].append(np.asarray(out.e_p_m, dtype=float).copy())
         self.steps.append(
             {
@@ -582,6 +611,7 @@ class FlightRunner:
                 "e_p_m": np.asarray(out.e_p_m).copy(),
                 "inside": bool(out.inside),
                 "margin": float(out.margin),
+                "valid": valid,
             }
         )
         if self._rec is None:

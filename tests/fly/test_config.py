@@ -159,7 +159,10 @@ def test_check_warns_for_envelopes_faster_than_the_loop_and_limits_beyond_px4(tm
 def test_unknown_controller_gain_is_a_config_error(tmp_path: Path) -> None:
     from offboard.flight.check import check_plan
 
-    text = (FLIGHTS / "hover.toml").read_text().replace("barrier_gain_v = 0.2", "barrier_gain_w = 0.2")
+    text = (FLIGHTS / "hover.toml").read_text().replace(
+        "rate_hz = 50\n", "rate_hz = 50\n[controller.gains]\nbarrier_gain_w = 0.2\n"
+    )
+    assert "barrier_gain_w" in text
     path = _write(tmp_path, text)
     with pytest.raises(ConfigError, match=r"\[controller.gains\] barrier_gain_w: unknown gain"):
         check_plan(load_plan(path))

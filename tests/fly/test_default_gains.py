@@ -1,0 +1,110 @@
+"""The shipped plans fly the controller's defaults, and the defaults fly: in-process flights on a real
+sim_bridge Simulation with its default estimator noise (seeded), across seeds and with added loop delay
+(the estimator output delay: everything the loop sees arrives that much later), plus a flight whose
+telemetry turns non-finite."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from offboard.config import FlightPlan, load_plan
+from offboard.flight.runner import FlightRunner, controller_config
+from offboard.recording.reader import read_log
+from offboard.transport.inprocess import InProcessLink
+from sim_bridge.simulation import SimConfig, Simulation
+
+FLIGHTS = Path(__file__).resolve().parents[2] / "flights"
+SIM_DELAY_S = SimConfig().estimator_delay_s  # sim_bridge's own estimator delay (10 ms)
+
+
+def _fly(plan: FlightPlan, seed: int, added_delay_s: float = 0.0, disturbance: str = "none") -> Any:
+    sim = Simulation(
+        SimConfig(seed=seed, disturbance=disturbance, estimator_delay_s=SIM_DELAY_S + added_delay_s)
+    )
+    runner = FlightRunner(
+        plan, InProcessLink(sim, position_rate_hz=plan.controller.rate_hz), record_raw=False
+    )
+    return runner.run()
+
+
+@pytest.mark.parametrize("path", sorted(FLIGHTS.glob("*.toml")), ids=lambda p: p.stem)
+def test_shipped_plans_use_the_controller_defaults(path: Path) -> None:
+    raw = tomllib.loads(path.read_text())
+    ctl = raw.get("controller", {})
+    assert "usde_k_s" not in ctl and "k_p_per_s" not in ctl and "k_v_per_s" not in ctl
+    assert not ctl.get("gains"), ctl.get("gains")
+    cfg = controller_config(load_plan(path))
+    assert cfg.usde_k_s == 0.15 and cfg.actuator_tau_s == (0.25, 0.25, 0.1)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_hover_with_default_gains_and_noise_has_no_envelope_violation(seed: int) -> None:
+    res = _fly(load_plan(FLIGHTS / "hover.toml"), seed)
+    assert res.outcome == "completed", res.reason
+    assert res.envelope_violations == 0
+    assert max(res.max_position_m) < 0.1, res.max_position_m  # no limit cycle (it was +-0.3 m)
+    assert max(res.rms_position_m) < 0.03, res.rms_position_m
+
+
+@pytest.mark.parametrize("added_delay_s", [0.06, 0.08])
+def test_default_loop_tolerates_added_delay(added_delay_s: float) -> None:
+    plan = load_plan(FLIGHTS / "hover.toml")
+    for seed in (0, 1, 2):
+        res = _fly(plan, seed, added_delay_s)
+        assert res.outcome == "completed", res.reason
+        assert res.envelope_violations == 0, (seed, res.envelope_violations)
+        assert max(res.max_position_m) < 0.1, (seed, res.max_position_m)
+
+
+def test_figure8_with_the_paper_disturbance_and_added_delay_stays_inside() -> None:
+    """The paper's d_v(t) (up to ~3 m/s^2 at up to 4 rad/s) on the figure-8, with 80 ms added delay."""
+    res = _fly(load_plan(FLIGHTS / "figure8.toml"), 1, 0.08, disturbance="paper")
+    assert res.outcome == "completed", res.reason
+    assert res.envelope_violations == 0
+    assert float(np.linalg.norm(res.rms_position_m)) < 0.3, res.rms_position_m
+
+
+def test_non_finite_telemetry_holds_the_setpoint_and_is_logged(tmp_path: Path) -> None:
+    plan = load_plan(FLIGHTS / "hover.toml")
+    plan = dataclasses.replace(plan, plan=dataclasses.replace(plan.plan, duration_s=3.0))
+    sim = Simulation(SimConfig(seed=1))
+    link = InProcessLink(sim, position_rate_hz=50.0)
+    log = tmp_path / "nan.mcap"
+    runner = FlightRunner(plan, link, log_path=log, record_raw=False)
+    orig_wait, orig_send = link.wait_position, link.send_accel_ned
+    sent: list[np.ndarray] = []
+    poisoned = [0]
+
+    def wait(after_seq: int, timeout_s: float) -> Any:
+        tel = orig_wait(after_seq, timeout_s)
+        machine = runner._machine
+        if machine is not None and machine.phase.value == "track" and poisoned[0] < 5:
+            poisoned[0] += 1  # five samples in a row: NaN position, then inf velocity
+            bad = np.full(3, math.nan) if poisoned[0] < 4 else tel.position_ned_m
+            vel = tel.velocity_ned_mps if poisoned[0] < 4 else np.array([math.inf, 0.0, 0.0])
+            return dataclasses.replace(tel, position_ned_m=bad, velocity_ned_mps=vel)
+        return tel
+
+    def send(accel: np.ndarray, time_boot_ms: int) -> Any:
+        sent.append(np.array(accel, dtype=float))
+        return orig_send(accel, time_boot_ms)
+
+    link.wait_position = wait  # type: ignore[method-assign]
+    link.send_accel_ned = send  # type: ignore[method-assign]
+    res = runner.run()
+    assert poisoned[0] == 5
+    assert res.outcome == "completed", res.reason
+    assert all(np.all(np.isfinite(a)) for a in sent)
+    assert res.extra["invalid_steps"] == 5
+    assert [s["valid"] for s in runner.steps].count(False) == 5
+    assert res.envelope_violations == 0 and all(math.isfinite(x) for x in res.rms_position_m)
+    texts = [m["message"] for m in read_log(log).messages("/events")]
+    assert sum("non-finite controller input" in t for t in texts) == 1, texts
+    assert any("finite again after 5 step(s)" in t for t in texts), texts
