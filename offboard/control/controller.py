@@ -58,7 +58,8 @@ Saturation and lag are modelled together: the model is driven by the limited com
 neither winds up at the tilt/thrust limits nor sees the lag as a disturbance. tau = 0 gives back the
 printed USDE (w applied at once). Identification on sim_bridge (step responses of the applied
 acceleration, in process, measured estimate at 50 Hz): horizontal tau = 0.106 s plus 0.043 s dead time
-(first-order fit 0.147 s), vertical 0.010 s. A model that is slower than the vehicle leaves a small
+(first-order fit 0.145-0.147 s), vertical 0.010 s; tests/fly/test_actuator_identification.py repeats the
+identification and checks the default against it. A model that is slower than the vehicle leaves a small
 residual loop of phase-lead character and adds delay margin (linearised axis with K_p = 1, K_v = 1.8:
 the delay margin grows from 0.23 s at tau_m = 0.15 to 0.32 s at tau_m = 0.25), so the defaults model
 (0.25, 0.25, 0.1) s.
