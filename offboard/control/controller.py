@@ -54,6 +54,10 @@ and the USDE's input filter (8) is integrated exactly over that input (phi = exp
     (limit tau -> k: (a_m - w) (h/k) phi). delta_hat = (x_b - xbf)/k - uf as before (9).
 The critic's model of e_s' uses the applied input the same way, averaged over the step:
     (A4) e_s'_hat = delta_hat_b + w + (a_m - w) (tau/h)(1 - exp(-h/tau)) - x_b_ref'.
+The reference's own acceleration is led through the inverse of the model, so the modelled applied input
+follows it without the lag (x_bd'' by a backward difference of x_bd' over the sample, bounded by
+FF_LEAD_MAX against a jump in the reference):
+    (A5) u_d = G [x_b_ref' + tau x_bd'' - delta_hat_b - K_b e_s - c_b beta_s(e_s)].
 Saturation and lag are modelled together: the model is driven by the limited command, so the estimate
 neither winds up at the tilt/thrust limits nor sees the lag as a disturbance. tau = 0 gives back the
 printed USDE (w applied at once). Identification on sim_bridge (step responses of the applied
@@ -67,7 +71,8 @@ the delay margin grows from 0.23 s at tau_m = 0.15 to 0.32 s at tau_m = 0.25), s
 Flight defaults (tuned on sim_bridge, no plan overrides): k = 0.15 s, K_p = 1, K_v = 1.8, c_a = c_b = 0.25,
 actuator_tau_s = (0.25, 0.25, 0.1). In-process: hover with default estimator noise, seeds 0-5, 0 envelope
 violations, also with 60, 80 and 100 ms of added loop delay; figure-8 with the paper's d_v(t) rms error
-0.21 m (was 0.29 m with the plans' former k = 1 s overrides), and still inside its envelope with 80 ms added.
+0.20 m (was 0.29 m with the plans' former k = 1 s overrides), and still inside its envelope with 80 ms added;
+without disturbance the lead (A5) halves the figure-8 and square errors (square rms 0.033 -> 0.020 m).
 The offline paper examples (paper.py) have a lag-free plant and set tau = 0.
 
 Non-finite input: a NaN or inf in p, v or the reference never reaches the filters, the critic or the
@@ -96,6 +101,7 @@ from offboard.errors import ConfigError
 from offboard.trajectory import RefSample
 
 G_MPS2 = 9.80665
+FF_LEAD_MAX = 2.0  # bound on the feed-forward lead tau x_bd'' of eq. (A5) (a jump in x_bd' is one spike)
 VARIANTS = ("ppc", "paper", "wppc", "pid")
 
 
@@ -442,6 +448,7 @@ class AxisState(NamedTuple):
     clips: int
     fun0: float = math.nan  # initial half-width of the e_s funnel (set on the first step)
     am: float = 0.0  # modelled applied g u at the last sample (actuator model; = gu when tau_act = 0)
+    adp: float = math.nan  # x_bd' at the last sample (feed-forward lead, eq. (A5)); nan: none yet
 
 
 _new_tuple = tuple.__new__  # builds a NamedTuple from a plain tuple without its Python-level __new__
@@ -475,6 +482,7 @@ class AxisPre(NamedTuple):
     clips: int
     fun0: float
     am: float
+    adp: float
 
 
 # Sampled feedback (inlined in axis_pre as "exact rate"): Sampled form of the feedback e' = rate = -G e (G
@@ -615,7 +623,15 @@ def axis_pre(
         gdt = -r_b / e_s * h
         if gdt >= 1e-6:
             r_b = -(1.0 - math.exp(-(gdt if gdt < gdt_max else gdt_max))) / h * e_s
-    u_d = (xb_ref_dot - dh_b + r_b) / g_b
+    # feed-forward through the actuator model, eq. (A5): the reference acceleration led by tau
+    lead = 0.0
+    if p.tau_act > 0.0 and dt > 0.0 and st.adp == st.adp:
+        lead = p.tau_act * (xbd_dot - st.adp) / dt
+        if lead > FF_LEAD_MAX:
+            lead = FF_LEAD_MAX
+        elif lead < -FF_LEAD_MAX:
+            lead = -FF_LEAD_MAX
+    u_d = (xb_ref_dot + lead - dh_b + r_b) / g_b
     # 4. optimal term, eq. (35)
     wts = st.w
     u_star = -0.5 * g_b / p.r * (wts[1] * e_a + 2.0 * wts[2] * e_s)  # critic.axis_policy, inlined
@@ -642,6 +658,7 @@ def axis_pre(
             clips,
             fun0,
             am,
+            xbd_dot if dt > 0.0 else st.adp,
         ),
     )
 
@@ -689,7 +706,23 @@ def axis_post(
     if dt > 0.0 or st.cmdf != st.cmdf:
         new = _new_tuple(
             AxisState,
-            (xa, xb, pre.xaf, pre.xbf, pre.uf, gu, pre.cmd, pre.cmdf, n, s, w, clips, pre.fun0, pre.am),
+            (
+                xa,
+                xb,
+                pre.xaf,
+                pre.xbf,
+                pre.uf,
+                gu,
+                pre.cmd,
+                pre.cmdf,
+                n,
+                s,
+                w,
+                clips,
+                pre.fun0,
+                pre.am,
+                pre.adp,
+            ),
         )
     else:  # hold: keep the sample the filters describe
         new = st._replace(gu=gu, n=n, s=s, w=w, clips=clips, cmd=pre.cmd, cmdf=pre.cmdf, fun0=pre.fun0)

@@ -9,6 +9,7 @@ import pytest
 
 from offboard.control import VARIANTS, PositionControllerConfig, make_position_controller
 from offboard.control.controller import (
+    FF_LEAD_MAX,
     NONFINITE_HOLD_S,
     AxisParams,
     axis_params_from,
@@ -54,11 +55,25 @@ def test_modelled_lag_keeps_the_lag_out_of_the_disturbance_estimate() -> None:
     # without the model, the lag error u_applied - u_cmd lands in delta_hat
     assert dh_model < 0.05, dh_model
     assert dh_none > 3 * dh_model, (dh_none, dh_model)
-    # Tracking stays good. (Without the model the estimate also cancels the lag's effect on the smooth
-    # reference, so this delay-free plant tracks it even closer, at the price of the loop through the lag
-    # that limit-cycles with noise and link delay: tests/fly/test_default_gains.py.)
-    assert ep_model < 0.06, ep_model
-    assert ep_none < 0.06, ep_none
+    # and with the reference led through the model (A5) the lag costs no tracking either (without the model
+    # the estimate cancels the lag's effect too, but by a loop through the lag that limit-cycles with
+    # noise and link delay: tests/fly/test_default_gains.py)
+    assert ep_model < ep_none, (ep_model, ep_none)
+
+
+def test_feed_forward_lead_is_bounded_at_a_reference_jump() -> None:
+    par = axis_params_from(PositionControllerConfig(), 0, True)
+    st = axis_reset(0.0, 0.0)
+    pre = axis_pre(par, st, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+    st, _ = axis_post(par, st, pre, 0.0, 0.0, 0.0, 0.0, 1.0, False)
+    pre = axis_pre(par, st, 0.02, 0.02, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+    st, _ = axis_post(par, st, pre, 0.02, 0.0, 0.0, 0.0, 1.0, False)
+    assert st.adp == 0.0
+    lead = [
+        axis_pre(par, st, 0.04, 0.02, 0.0, 0.0, 0.0, 0.0, 0.0, a, 1.0).u_d - a for a in (0.1, 50.0, -50.0)
+    ]
+    assert lead[0] == pytest.approx(par.tau_act * 0.1 / 0.02, rel=1e-9)  # tau x_bd'' below the bound
+    assert lead[1] == pytest.approx(FF_LEAD_MAX) and lead[2] == pytest.approx(-FF_LEAD_MAX)
 
 
 def test_uf_is_the_exact_filter_of_the_modelled_applied_input() -> None:
