@@ -200,6 +200,11 @@ class TrajectorySection:
             f"must be in [0, 600] s, got {self.ramp_s}",
         )
         _req(
+            self.kind not in ("circle", "figure8") or self.ramp_s <= self.laps * self.period_s,
+            "ramp_s",
+            f"must not exceed laps * period_s ({self.laps * self.period_s:g} s), got {self.ramp_s}",
+        )
+        _req(
             _finite(self.scale) and 0.01 <= self.scale <= 10.0,
             "scale",
             f"must be in [0.01, 10], got {self.scale}",

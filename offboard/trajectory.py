@@ -180,6 +180,11 @@ class _Phase:
         self.laps = _positive(laps, "laps")
         if not (ramp_s >= 0.0 and math.isfinite(ramp_s)):
             raise ConfigError(f"ramp_s must be >= 0, got {ramp_s!r}")
+        if ramp_s > self.laps * period_s:
+            raise ConfigError(
+                f"ramp_s ({ramp_s:g} s) must not exceed laps * period_s ({self.laps * period_s:g} s): "
+                "the ramps up and down would overlap and the reference would run backwards"
+            )
         self.ramp_s = float(ramp_s)
         self.duration_s = self.laps * period_s + self.ramp_s
         self.theta_end = 2.0 * math.pi * self.laps

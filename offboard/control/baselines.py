@@ -135,7 +135,7 @@ def quad_paper_params(cfg: PositionControllerConfig) -> PaperParams:
     return PaperParams(
         k_gain=np.array([*cfg.k_p, *cfg.k_v]),
         k_usde=cfg.usde_k_s,
-        q=np.full(6, cfg.q_p),
+        q=np.array([cfg.q_p] * 3 + [cfg.q_v] * 3),
         r_inv=np.eye(3) / cfg.r,
         r=np.eye(3) * cfg.r,
         qc=np.full(6, cfg.qc),
@@ -163,6 +163,7 @@ class PaperPositionController:
     def reset(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> None:
         self._t0 = self._t_prev = float(t_s)
         self.state = paper_reset(self.params, np.concatenate([p_ned_m, v_ned_mps]), 3)
+        self._hold = NonFiniteHold()  # never replay a previous flight's setpoint
 
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
         t_s = float(t_s)
@@ -304,6 +305,7 @@ class PidPositionController:
     def reset(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> None:
         self._t0 = self._t_prev = float(t_s)
         self.state = pid_reset(v_ned_mps)
+        self._hold = NonFiniteHold()  # never replay a previous flight's setpoint
 
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
         t_s = float(t_s)

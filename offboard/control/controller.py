@@ -319,8 +319,16 @@ class PositionControllerConfig:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v > 0 and v == v):
                 raise ConfigError(f"controller {name} must be > 0 (inf: no cap), got {v!r}")
-        if not 0.0 <= self.virtual_margin < 0.5:
-            raise ConfigError(f"controller virtual_margin must be in [0, 0.5), got {self.virtual_margin!r}")
+        if not 0.0 < self.virtual_margin < 0.5:
+            raise ConfigError(f"controller virtual_margin must be in (0, 0.5), got {self.virtual_margin!r}")
+        for name in ("funnel_inf", "max_decay_per_sample", "nominal_dt_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"controller {name} must be > 0, got {v!r}")
+        for name in ("funnel_rate", "funnel_pad"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"controller {name} must be >= 0, got {v!r}")
         if not 0.0 < self.tilt_max_rad < math.pi / 2:
             raise ConfigError(f"controller tilt_max_rad must be in (0, pi/2), got {self.tilt_max_rad!r}")
         if not self.thr_min < self.hover_thrust < self.thr_max:
@@ -790,6 +798,7 @@ class ChainPositionController:
         self._t0 = float(t_s)
         self._t_prev = float(t_s)
         self._states = tuple(axis_reset(float(p_ned_m[i]), float(v_ned_mps[i])) for i in range(3))
+        self._hold = NonFiniteHold()  # never replay a previous flight's setpoint
 
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
         t_s = float(t_s)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
 
 from offboard import cli
@@ -23,7 +22,6 @@ def ex2() -> dict:
 
 def test_ex1_ppc_stays_inside_and_costs_no_more_than_wppc(ex1: dict) -> None:
     assert ex1["ppc"]["violations"] == 0
-    assert ex1["ppc"]["ln_clips"] >= 0
     assert ex1["ppc"]["J_common"] <= ex1["wppc"]["J_common"]
     # the paper's own comparison: WPPC leaves the envelope (Figure 7)
     assert ex1["wppc"]["violations"] > 0
@@ -94,4 +92,4 @@ def test_plots_are_written(tmp_path, capsys: pytest.CaptureFixture[str]) -> None
     names = sorted(p.name for p in tmp_path.glob("*.png"))
     assert names == ["ex1_cost.png", "ex1_errors.png", "ex1_usde.png", "ex1_weights.png"]
     assert all(p.stat().st_size > 10_000 for p in tmp_path.glob("*.png"))
-    assert np.isfinite(len(capsys.readouterr().out))
+    assert "ex1:" in capsys.readouterr().out  # the table was printed too

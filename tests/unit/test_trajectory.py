@@ -96,6 +96,21 @@ def test_circle_laps_radius_and_rest_ends() -> None:
     assert float(np.linalg.norm(tr.sample(7.0).v_ned_mps)) == pytest.approx(2 * math.pi / 6 * 2)
 
 
+def test_the_angle_never_runs_backwards_and_overlapping_ramps_are_refused() -> None:
+    tr = Circle([0, 0, 0], 1.0, 2.0, laps=1, ramp_s=2.0)  # ramps just fit
+    angles = np.unwrap(
+        [
+            math.atan2(tr.sample(float(t)).p_ned_m[1], tr.sample(float(t)).p_ned_m[0])
+            for t in np.linspace(0, tr.duration_s, 400)
+        ]
+    )
+    assert np.all(np.diff(angles) >= -1e-12)
+    with pytest.raises(ConfigError, match="ramp_s"):
+        Circle([0, 0, 0], 1.0, 2.0, laps=1, ramp_s=3.0)
+    with pytest.raises(ConfigError, match="ramp_s"):
+        Figure8([0, 0, 0], 4.0, 2.0, 2.0, laps=1, ramp_s=3.0)
+
+
 def test_figure8_extents_and_centre_start() -> None:
     tr = Figure8([0, 0, -1], 6.0, 2.0, 8.0)
     ps = np.array([tr.sample(float(t)).p_ned_m for t in np.linspace(0, 8, 4001)])

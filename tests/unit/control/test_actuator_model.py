@@ -175,3 +175,22 @@ def test_non_finite_input_gives_hover_before_any_output_and_after_the_hold(varia
     np.testing.assert_array_equal(late.accel_sp_ned_mps2, np.zeros(3))
     nan_t = ctl.step(math.nan, p, v, REF)
     assert not nan_t.valid and np.all(np.isfinite(nan_t.accel_sp_ned_mps2))
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_reset_forgets_the_held_setpoint(variant: str) -> None:
+    # A NaN sample just after reset must give hover, never the previous flight's last command.
+    ctl = _ctl(variant)
+    p, v = np.array([3.0, -2.0, -0.5]), np.array([1.0, 0.0, 0.0])
+    last = ctl.step(0.02, p, v, REF)
+    assert np.any(last.accel_sp_ned_mps2 != 0)
+    ctl.reset(10.0, REF.p_ned_m, REF.v_ned_mps, REF)
+    out = ctl.step(10.02, NAN3, NAN3, REF)
+    assert not out.valid
+    np.testing.assert_array_equal(out.accel_sp_ned_mps2, np.zeros(3))
+
+
+@pytest.mark.parametrize("name", ["virtual_margin", "funnel_inf", "nominal_dt_s", "max_decay_per_sample"])
+def test_gains_that_would_divide_by_zero_are_refused(name: str) -> None:
+    with pytest.raises(ConfigError, match=name):
+        PositionControllerConfig(**{name: 0.0})
