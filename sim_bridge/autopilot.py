@@ -263,6 +263,7 @@ class Autopilot:
         self.p_hover = p["MPC_THR_HOVER"]
         self.p_thr_min = p["MPC_THR_MIN"]
         self.p_thr_max = p["MPC_THR_MAX"]
+        self.p_thr_xy_marg = p["MPC_THR_XY_MARG"]
         self.p_tilt_air = p["MPC_TILTMAX_AIR"] * d2r
         self.p_tilt_lnd = p["MPC_TILTMAX_LND"] * d2r
         self.p_decouple = p["MPC_ACC_DECOUPLE"] >= 0.5
@@ -896,14 +897,13 @@ class Autopilot:
         collective /= bz  # dot(body_z, world_z)
         collective = min(collective, -self.p_thr_min)
         tx, ty, tz = bx * collective, by * collective, bz * collective
-        # saturate: vertical first, then what is left horizontally (PositionControl::update)
+        # PositionControl::_velocityControl's saturation (it runs for acceleration-only setpoints too):
+        # vertical first while keeping a horizontal margin (MPC_THR_XY_MARG), then what is left horizontally
         thr_max = self.p_thr_max
-        if -tz > thr_max:
-            s = thr_max / -tz
-            tz = -thr_max
-            tx, ty = tx * s, ty * s
-        xy_max_sq = thr_max * thr_max - tz * tz
         xy = math.hypot(tx, ty)
+        allocated_xy = min(xy, self.p_thr_xy_marg)
+        tz = max(tz, -math.sqrt(max(thr_max * thr_max - allocated_xy * allocated_xy, 0.0)))
+        xy_max_sq = thr_max * thr_max - tz * tz
         if xy * xy > xy_max_sq:
             s = math.sqrt(max(xy_max_sq, 0.0)) / xy
             tx, ty = tx * s, ty * s

@@ -122,6 +122,8 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_THR_HOVER", 0.5, "norm", 0.1, 0.8, False, "hover thrust"),
     ParamSpec("MPC_THR_MIN", 0.12, "norm", 0.05, 1.0, False, "minimum collective thrust in flight"),
     ParamSpec("MPC_THR_MAX", 1.0, "norm", 0.0, 1.0, False, "maximum collective thrust"),
+    ParamSpec("MPC_THR_XY_MARG", 0.3, "norm", 0.0, 0.5, False,
+              "horizontal thrust margin kept when vertical thrust saturates (PX4 default)"),
     ParamSpec("MPC_TILTMAX_AIR", 45.0, "deg", 20.0, 89.0, False, "maximum tilt in air"),
     ParamSpec("MPC_TILTMAX_LND", 12.0, "deg", 10.0, 89.0, False, "maximum tilt when landing"),
     ParamSpec("MPC_ACC_DECOUPLE", 1, "", 0, 1, True, "decouple vertical acceleration from tilt"),

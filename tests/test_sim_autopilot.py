@@ -218,6 +218,18 @@ def test_acceleration_setpoint_becomes_tilt_and_thrust_like_px4() -> None:
     assert ap.thrust_sp == pytest.approx(0.12)
 
 
+def test_saturated_thrust_keeps_px4s_horizontal_margin() -> None:
+    # PositionControl::_velocityControl: vertical thrust is limited to sqrt(thr_max^2 - min(|t_xy|, 0.3)^2)
+    # so 0.3 of horizontal thrust survives a saturated climb; then xy gets what is left.
+    sim = _airborne_offboard()
+    ap = sim.autopilot
+    _fly(sim, 0.1, lambda s: _acc(s, (3.0, 0.0, -9.5)))
+    tx, ty, tz = ap.thrust_ned
+    assert math.hypot(tx, ty, tz) == pytest.approx(1.0, rel=1e-9)  # saturated at MPC_THR_MAX
+    assert math.hypot(tx, ty) == pytest.approx(0.3, rel=1e-9)
+    assert tz == pytest.approx(-math.sqrt(1.0 - 0.3**2), rel=1e-9)
+
+
 def test_acceleration_only_takeoff_needs_an_upward_request() -> None:
     sim = Simulation(SimConfig.ideal())
     _acc(sim)
