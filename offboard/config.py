@@ -318,9 +318,12 @@ class FailsafeSection:
 
     def __post_init__(self) -> None:
         _req(
-            _finite(self.stale_telemetry_s) and 0.02 <= self.stale_telemetry_s <= 10.0,
+            _finite(self.stale_telemetry_s) and 0.02 <= self.stale_telemetry_s <= 1.0,
             "stale_telemetry_s",
-            f"must be in [0.02, 10] s, got {self.stale_telemetry_s}",
+            # the last setpoint is re-sent open loop until this timeout, which also keeps PX4's own
+            # offboard-loss failsafe (COM_OF_LOSS_T) from acting: keep the blind time short
+            f"must be in [0.02, 1] s (the last setpoint is re-sent blind until then), "
+            f"got {self.stale_telemetry_s}",
         )
         _req(
             _finite(self.connect_timeout_s) and 0.1 <= self.connect_timeout_s <= 600.0,

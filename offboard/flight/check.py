@@ -104,7 +104,8 @@ def check_plan(plan: FlightPlan) -> CheckReport:
     if plan.failsafe.stale_telemetry_s >= PX4_COM_OF_LOSS_T_S:
         warnings.append(
             f"{src}: [failsafe] stale_telemetry_s = {plan.failsafe.stale_telemetry_s:g} s is not "
-            f"shorter than PX4's COM_OF_LOSS_T {PX4_COM_OF_LOSS_T_S:g} s: PX4 fails over first"
+            f"shorter than PX4's COM_OF_LOSS_T {PX4_COM_OF_LOSS_T_S:g} s: the last setpoint is re-sent blind "
+            "that long, and PX4's own offboard-loss failsafe cannot act meanwhile"
         )
 
     # the reference against the vehicle and the limits

@@ -222,7 +222,10 @@ class FlightMachine:
         # First interrupt.
         if obs.interrupts >= 1 and not st.interrupted:
             self.state = replace(self.state, interrupted=True)
-            if (st.airborne or obs.armed) and ph in (Phase.ARM, Phase.TAKEOFF, Phase.TRACK):
+            # In ARM the arm command may already be on its way (or granted and not yet reported): land
+            # rather than walk away, so a vehicle that arms after all is brought down and disarms.
+            flying = st.airborne or obs.armed or ph is Phase.ARM
+            if flying and ph in (Phase.ARM, Phase.TAKEOFF, Phase.TRACK):
                 self._land(obs, "interrupted: landing")
                 return
             if ph not in (Phase.LAND, Phase.WAIT_DISARM):
@@ -250,6 +253,11 @@ class FlightMachine:
             return
 
         rep = obs.command
+        if ph is Phase.LAND and st.pending is Cmd.LAND and obs.mode == "AUTO.LAND" and not st.granted:
+            # The vehicle already shows AUTO.LAND: the landing is happening whatever became of the ACK
+            # (never cancel a landing with Hold because an ACK was lost).
+            self.state = st = replace(st, granted=True)
+            rep = None
         if rep is not None and st.pending is not None and rep.cmd is st.pending:
             if not rep.accepted:
                 why = f"{rep.cmd.value} refused: {rep.reason}" if rep.reason else f"{rep.cmd.value} refused"

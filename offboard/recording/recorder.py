@@ -189,22 +189,28 @@ class Recorder:
 
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.path, "wb")  # noqa: SIM115  (closed by finish)
+            self._file = open(self.path, "xb")  # noqa: SIM115  (closed by finish); never overwrite a log
+        except FileExistsError:
+            raise LogError(f"{self.path}: a log already exists there (logs are never overwritten)") from None
         except OSError as exc:
             raise LogError(f"{self.path}: cannot open the log for writing: {exc.strerror or exc}") from None
-        self._writer = Writer(
-            self._file,
-            chunk_size=chunk_size,
-            compression=CompressionType.ZSTD,
-        )
-        self._writer.start(profile=PROFILE, library=LIBRARY)
-        for spec in TOPICS.values():
-            self._channel(spec)
-        for name, record in (metadata or {}).items():
-            self._writer.add_metadata(name, _as_str_map(record))
-        if plan_path is not None:
-            self._attach(Path(plan_path))
-        self._writer.flush()
+        try:
+            self._writer = Writer(
+                self._file,
+                chunk_size=chunk_size,
+                compression=CompressionType.ZSTD,
+            )
+            self._writer.start(profile=PROFILE, library=LIBRARY)
+            for spec in TOPICS.values():
+                self._channel(spec)
+            for name, record in (metadata or {}).items():
+                self._writer.add_metadata(name, _as_str_map(record))
+            if plan_path is not None:
+                self._attach(Path(plan_path))
+            self._writer.flush()
+        except OSError as exc:  # a full disk or a device that takes no data
+            self._file.close()
+            raise LogError(f"{self.path}: cannot write the log: {exc.strerror or exc}") from None
         self._thread = threading.Thread(target=self._run, name=f"recorder:{self.path.name}", daemon=True)
         self._thread.start()
         _live.add(self)

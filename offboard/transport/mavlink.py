@@ -399,8 +399,10 @@ class MavlinkLink:
                 self._send(msg)
                 tries += 1
                 timeout = self._cmd_timeout_s
+                in_progress_deadline = time.monotonic() + 30.0  # a vehicle stuck IN_PROGRESS never hangs us
                 while not pend.event.wait(timeout):
-                    if pend.in_progress:  # IN_PROGRESS re-arms a 3 s timeout (MAVSDK)
+                    if pend.in_progress and time.monotonic() < in_progress_deadline:
+                        # IN_PROGRESS re-arms a 3 s timeout (MAVSDK)
                         pend.in_progress = False
                         timeout = 3.0
                         continue

@@ -37,7 +37,9 @@ def _host_port(url: str, rest: str, kind: str, allow_zero: bool) -> tuple[str, i
     m = re.fullmatch(r"(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]*):(\d{1,5})", rest)
     if not m:
         raise ConnectionUrlError(f"bad connection URL {url!r}: expected {kind}://HOST:PORT (forms: {_FORMS})")
-    host, port = m.group(1).strip("[]"), int(m.group(2))
+    if m.group(1).startswith("["):
+        raise ConnectionUrlError(f"bad connection URL {url!r}: IPv6 addresses are not supported (use IPv4)")
+    host, port = m.group(1), int(m.group(2))
     if port > 65535 or (port == 0 and not allow_zero):
         raise ConnectionUrlError(f"bad connection URL {url!r}: port {port} out of range 1..65535")
     if not host:

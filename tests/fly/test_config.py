@@ -142,14 +142,14 @@ def test_check_warns_for_envelopes_faster_than_the_loop_and_limits_beyond_px4(tm
     fast = text.replace("[envelope.vx]\nl_low = 1.0\nl_up = 1.0\nth0 = 2.0\nthinf = 0.6\na_per_s = 0.5",
                         "[envelope.vx]\nl_low = 1.0\nl_up = 1.0\nth0 = 2.0\nthinf = 0.6\na_per_s = 3.0")
     fast = fast.replace("tilt_max_deg = 35.0", "tilt_max_deg = 60.0")
-    fast = fast.replace("stale_telemetry_s = 0.5", "stale_telemetry_s = 1.5")
+    fast = fast.replace("stale_telemetry_s = 0.5", "stale_telemetry_s = 1.0")
     assert fast != text
     rep = check_plan(load_plan(_write(tmp_path, fast)))
     joined = "\n".join(rep.warnings)
     assert "[envelope.vx] a_per_s = 3 1/s shrinks faster than the closed loop" in joined
     assert "min(K_p, K_v) = 1 1/s" in joined
     assert "[limits] tilt_max_deg = 60 is beyond PX4's MPC_TILTMAX_AIR" in joined
-    assert "[failsafe] stale_telemetry_s = 1.5 s is not shorter than PX4's COM_OF_LOSS_T" in joined
+    assert "[failsafe] stale_telemetry_s = 1 s is not shorter than PX4's COM_OF_LOSS_T" in joined
     # gains in the plan move the bound: with K_p = K_v = 4 the same envelope is fine
     tuned = fast.replace("rate_hz = 50\n", "rate_hz = 50\nk_p_per_s = 4.0\nk_v_per_s = 4.0\n", 1)
     rep = check_plan(load_plan(_write(tmp_path, tuned)))

@@ -321,3 +321,34 @@ def test_vehicle_clock_maps_boot_time_never_goes_back_and_detects_reboots() -> N
     t = c.update_ms(100)  # boot time jumped back by ~5 s: the vehicle rebooted
     assert c.rebooted and t == pytest.approx(0.04)
     assert c.update_ms(120) == pytest.approx(0.06)  # and time goes on from where it was
+
+
+def test_interrupt_while_the_arm_command_is_in_flight_lands_rather_than_walking_away() -> None:
+    drv = Driver()
+    d = drv.run_until(Phase.ARM)
+    assert d.command is Cmd.ARM
+    drv.pending = None  # the ACK has not come back yet
+    drv.obs = replace(drv.obs, armed=False, landed=True)  # nor has the heartbeat shown it armed
+    d = drv.step(interrupts=1)
+    assert d.phase is Phase.LAND and d.command is Cmd.LAND
+    # the vehicle never armed: it is down and disarmed, so the flight ends at once
+    drv.step(interrupts=1)
+    d = drv.step(interrupts=1)
+    assert drv.m.phase is Phase.ABORTED and drv.m.reason == "interrupted: landed and disarmed"
+    assert Cmd.HOLD not in drv.commands
+
+
+def test_lost_land_ack_never_cancels_a_landing_the_vehicle_shows() -> None:
+    drv = Driver()
+    drv.answer[Cmd.LAND] = CommandReport(Cmd.LAND, False, "no COMMAND_ACK after 4 tries")
+    drv.run_until(Phase.TRACK)
+    for _ in range(2000):
+        d = drv.step()
+        if d.command is Cmd.LAND:
+            break
+    drv.obs = replace(drv.obs, mode="AUTO.LAND")  # the command went through; only its ACK was lost
+    d = drv.step()
+    assert d.phase is Phase.WAIT_DISARM
+    assert Cmd.HOLD not in drv.commands
+    d = drv.step(armed=False, landed=True)
+    assert d.phase is Phase.DONE

@@ -49,6 +49,7 @@ def test_serial_baud() -> None:
         ("serial://ttyACM0:57600", "expected serial:///dev/ttyX:BAUD"),
         ("serial:///dev/ttyACM0:7", "baud 7 out of range"),
         ("udpin:0.0.0.0:port", "expected udpin://HOST:PORT"),
+        ("udpin://[::1]:14540", "IPv6 addresses are not supported"),
     ],
 )
 def test_bad_urls_are_one_line_errors_naming_the_url(url: str, expect: str) -> None:

@@ -323,6 +323,18 @@ def test_bad_files_give_one_line_errors_naming_the_path(tmp_path: Path) -> None:
         assert str(p) in str(info.value) and "\n" not in str(info.value)
 
 
+def test_an_existing_log_is_never_overwritten_and_an_unwritable_one_is_one_line(tmp_path: Path) -> None:
+    first = tmp_path / "flight.mcap"
+    Recorder(first, {"run": {"plan": "a"}}, None).finish({})
+    before = first.read_bytes()
+    with pytest.raises(LogError, match="already exists"):
+        Recorder(first, {"run": {"plan": "b"}}, None)
+    assert first.read_bytes() == before
+    with pytest.raises(LogError) as info:
+        Recorder(Path("/dev/full"), {}, None) if Path("/dev/full").exists() else Recorder(tmp_path, {}, None)
+    assert "\n" not in str(info.value)
+
+
 def test_default_log_path(tmp_path: Path) -> None:
     now = datetime(2026, 5, 4, 3, 2, 1, tzinfo=UTC)
     p = default_log_path("flights/circle.toml", tmp_path / "flights" / "logs", now=now)
