@@ -322,6 +322,8 @@ class FlightRunner:
             summary["autopilot_version"] = self._autopilot_version
             summary["dropped"] = getattr(self._rec, "dropped", 0)
             path = str(self._rec.finish(summary))
+            if self._rec.error:  # the log is incomplete: say so with the result, not only in the logging
+                result.extra["log_error"] = self._rec.error
         elif self.log_path is not None:
             path = None
         result.log = path

@@ -73,6 +73,8 @@ def print_result(result: FlightResult, json_out: bool, command: str) -> int:
         print(f"log: {r.log if r.log else '(none)'}")
     elif json_out:
         print(json.dumps(r.to_json_dict()))
+    if r.extra.get("log_error"):
+        print(f"offboard {command}: warning: the log is incomplete: {r.extra['log_error']}", file=sys.stderr)
     missed = int(r.extra.get("missed_steps", 0))
     if r.samples and missed > 0.05 * r.samples:
         print(
