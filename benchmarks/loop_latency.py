@@ -42,7 +42,7 @@ import contextlib
 import numpy as np
 from pymavlink.dialects.v20 import common as mav2
 
-from offboard.flight.session import SimChild
+from offboard.flight.session import SimChild, sim_command
 from offboard.transport.mavlink import MavlinkLink
 
 ANSWER_WINDOW_NS = 50_000_000
@@ -325,23 +325,7 @@ def main() -> int:
     args = ap.parse_args()
     rates = [float(r) for r in args.rates.split(",")]
     relay = RelayProcess()
-    child = SimChild(
-        [
-            sys.executable,
-            "-m",
-            "sim_bridge",
-            "--bind",
-            "127.0.0.1",
-            "--remote-host",
-            "127.0.0.1",
-            "--api-port",
-            "0",
-            "--api-remote-port",
-            str(relay.sim_port),
-            "--no-gcs",
-            "--exit-with-parent",
-        ]
-    )
+    child = SimChild(sim_command(relay.sim_port, speed=1.0, disturbance="none", seed=0))
     rows: list[dict[str, Any]] = []
     try:
         child.wait_ready(15.0)

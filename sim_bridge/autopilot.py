@@ -36,6 +36,7 @@ import math
 from dataclasses import dataclass, field
 
 from sim_bridge.params import G_MPS2, Airframe, HomeConfig, Px4Params
+from sim_bridge.plant import rotate_frd_to_ned
 
 NAN = math.nan
 
@@ -170,16 +171,6 @@ def _wrap_pi(a: float) -> float:
 def _body_z_ned(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
     w, x, y, z = q
     return 2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)
-
-
-def _rotate(q: tuple[float, float, float, float], v: tuple[float, float, float]
-            ) -> tuple[float, float, float]:
-    w, x, y, z = q
-    vx, vy, vz = v
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz), vz + w * tz + (x * ty - y * tx))
 
 
 class Autopilot:
@@ -534,7 +525,7 @@ class Autopilot:
                 c, s = math.cos(psi), math.sin(psi)
                 sp.vel = [c * vel[0] - s * vel[1], s * vel[0] + c * vel[1], vel[2]]
             if not m & (M_AX | M_AY | M_AZ):
-                sp.acc = list(_rotate(self.q, (acc[0], acc[1], acc[2])))
+                sp.acc = list(rotate_frd_to_ned(self.q, (acc[0], acc[1], acc[2])))
         if m & M_FORCE and any(not math.isnan(a) for a in sp.acc):
             self._say(SEV_ERROR, "SET_POSITION_TARGET_LOCAL_NED force not supported")
             return

@@ -32,6 +32,7 @@ from pymavlink.dialects.v20 import development as mavlink
 
 from sim_bridge import autopilot as ap
 from sim_bridge.params import SPEC_BY_NAME, SPEED_SCALED_PARAMS
+from sim_bridge.plant import rotate_frd_to_ned
 from sim_bridge.simulation import Simulation
 
 log = logging.getLogger("sim_bridge.server")
@@ -404,7 +405,7 @@ class SimServer:
             tr = sim.truth
             q = tr.q_ned_frd
             acc = tr.a_ned_mps2
-            fx, fy, fz = ap._rotate(ap._qconj(q), (acc[0], acc[1], acc[2] - 9.80665))  # specific force
+            fx, fy, fz = rotate_frd_to_ned(ap._qconj(q), (acc[0], acc[1], acc[2] - 9.80665))  # specific force
             w = tr.w_frd_radps
             _, _, alt, _ = sim.global_position()
             pressure = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
@@ -447,7 +448,7 @@ class SimServer:
                 return None
             link.last_odom_ms = lp.time_boot_ms
             _, q, w = sim.attitude()
-            bv = ap._rotate(ap._qconj(q), (lp.vx, lp.vy, lp.vz))
+            bv = rotate_frd_to_ned(ap._qconj(q), (lp.vx, lp.vy, lp.vz))
             nan = [math.nan] * 21
             return m.odometry_encode(lp.time_boot_ms * 1000, 1, 12, lp.x, lp.y, lp.z, list(q), bv[0], bv[1],
                                      bv[2], w[0], w[1], w[2], nan, nan, 0, 6, 100)
