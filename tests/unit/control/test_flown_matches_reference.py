@@ -1,0 +1,265 @@
+"""The flown per-axis step (controller.axis_pre / axis_post) against the reference functions it inlines.
+
+axis_pre / axis_post re-inline, for speed, the USDE step (usde.usde_step_scalar), the barrier feedback
+(envelope.barrier_feedback / barrier_grad), the barrier cost (envelope.barrier), the critic policy and
+regressor (critic.axis_policy / axis_phi); the weight law itself is called (critic.axis_weight_step). The
+unit tests of those modules check the reference functions only, so this test steps the flown functions on
+a seeded random sequence (errors near and beyond the envelope bounds, saturated steps, repeated and long
+samples, actuator model tau = 0, tau != k and tau = k) and recomputes every quantity from the references.
+
+Differences in definition (not bugs), and what is compared instead:
+- Actuator model (tau > 0): usde_step_scalar takes the input as applied at once. The flown uf filters the
+  modelled applied input, eq. (A1)-(A3) of the controller docstring. The filtered state xbf is compared
+  with usde_step_scalar as is; uf and delta_hat with usde_step_scalar plus the response of the uf filter to
+  the modelled lag (a_m - w) exp(-s/tau), which the test integrates numerically (scipy quad), not from the
+  closed form of (A3); the step average of (A4) likewise. (A2) is checked as the plain exponential decay.
+- Outside the envelope (e within CLIP_FRAC of the width of a bound, or beyond) barrier_feedback clips e
+  and returns a finite value; the flown level instead applies the fastest allowed decay (the barrier is
+  infinite there), rate = -(1 - exp(-gdt_max)) e / h. Both count one clip. The test expects the flown rule
+  there and barrier_feedback inside.
+- The sampled-feedback map r -> -(1 - exp(-min(G h, gdt_max))) e / h (G = -r/e) and the command filter
+  have no reference function; the test restates the first from the controller docstring and takes
+  xb_ref' (the command filter output) from the flown AxisPre.
+- axis_basis is not evaluated in flight (only its gradient, via Phi); the test checks that the Phi it feeds to
+  axis_weight_step (whose result the flown weights must equal) is the directional derivative of axis_basis.
+The funnel on e_s (funnel_rate > 0, off by default) is not covered here.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from offboard.control.controller import (
+    FF_LEAD_MAX,
+    AxisParams,
+    AxisState,
+    PositionControllerConfig,
+    axis_params_from,
+    axis_post,
+    axis_pre,
+    axis_reset,
+)
+from offboard.control.critic import axis_basis, axis_phi, axis_policy, axis_weight_step
+from offboard.control.envelope import Envelope, barrier, barrier_feedback
+from offboard.control.usde import usde_step_scalar
+
+TOL = 1e-12
+
+
+def close(a: float, b: float, what: str, i: int) -> None:
+    assert math.isfinite(a) and math.isfinite(b), f"step {i}: {what} not finite ({a}, {b})"
+    assert abs(a - b) <= TOL * (1.0 + abs(b)), f"step {i}: {what}: flown {a!r} != reference {b!r}"
+
+
+def lag_uf_response(c: float, h: float, tau: float, k: float) -> float:
+    """Response at h of k uf' + uf = c exp(-s/tau) from uf(0) = 0 (the lag part of the input), numerically."""
+    val, _ = quad(lambda s: math.exp(-(h - s) / k) / k * c * math.exp(-s / tau), 0.0, h, epsabs=1e-15)
+    return val
+
+
+def lag_mean(c: float, h: float, tau: float) -> float:
+    """Mean over [0, h] of c exp(-s/tau), by quadrature."""
+    val, _ = quad(lambda s: c * math.exp(-s / tau), 0.0, h, epsabs=1e-15)
+    return val / h
+
+
+def sampled_rate(r: float, e: float, h: float, gdt_max: float) -> float:
+    """Controller docstring, step 3: the rate -G e applied as -(1 - exp(-min(G h, gdt_max))) e / h."""
+    if e == 0.0:
+        return r
+    gdt = -r / e * h
+    if gdt < 1e-6:
+        return r
+    return -(1.0 - math.exp(-min(gdt, gdt_max))) / h * e
+
+
+def level_rate(
+    e: float, k_lin: float, c: float, tl: float, tu: float, h: float, gdt_max: float
+) -> tuple[float, int]:
+    """Reference rate of one level: -k e - c beta(e) (barrier_feedback) inside, fastest decay outside."""
+    r = -k_lin * e
+    clips = 0
+    if c > 0.0:
+        beta, clips = barrier_feedback(e, tl, tu)
+        r = -gdt_max / h * e if clips else r - c * beta
+    return sampled_rate(r, e, h, gdt_max), clips
+
+
+def _draw_error(rng: np.random.Generator, lo: float, up: float) -> float:
+    """An error anywhere in the envelope, often close to (or just beyond) a bound."""
+    u = rng.random()
+    if u < 0.4:
+        return float(rng.uniform(0.9 * lo, 0.9 * up))
+    edge = up if rng.random() < 0.5 else lo
+    frac = float(rng.choice([0.95, 0.99, 0.998, 0.9995, 1.0005, 1.05]))
+    return edge * frac
+
+
+CASES = [
+    # (config overrides, axis): tau = 0, tau != k, tau = k (limit branch of (A3)); a wide per-sample cap so
+    # the barrier feedback is not hidden by the decay cap; unequal envelope sides
+    ({"actuator_tau_s": (0.0, 0.0, 0.0)}, 0),
+    ({}, 0),
+    ({}, 2),
+    ({"actuator_tau_s": (0.15, 0.15, 0.15), "usde_k_s": 0.15}, 1),
+    ({"max_decay_per_sample": 20.0, "barrier_max_gain_v": 300.0}, 0),
+    ({"actuator_tau_s": (0.0, 0.0, 0.0), "max_decay_per_sample": 20.0, "barrier_max_gain_p": 400.0}, 2),
+]
+
+
+@pytest.mark.parametrize(("overrides", "axis"), CASES)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_flown_axis_step_matches_reference_functions(overrides: dict[str, Any], axis: int, seed: int) -> None:
+    envs = list(PositionControllerConfig().envelopes)
+    envs[axis] = Envelope(0.6, 1.4, 2.0, 0.4, 0.8)  # asymmetric: l_low != l_up
+    envs[axis + 3] = Envelope(1.3, 0.7, 3.0, 1.0, 0.6)
+    cfg = PositionControllerConfig(envelopes=tuple(envs), **overrides)
+    p: AxisParams = axis_params_from(cfg, axis, ppc=True)
+    rng = np.random.default_rng(seed)
+    tau, k = p.tau_act, p.k_usde
+    xa, xb = float(rng.normal()), float(rng.normal())
+    st: AxisState = axis_reset(xa, xb)
+    t = 0.0
+    seen = {"clip_a": 0, "clip_b": 0, "sat": 0, "hold": 0, "learn": 0, "pinned": 0, "long": 0}
+    for i in range(600):
+        r = rng.random()
+        if i == 0:
+            dt = 0.0  # reset step: no sample period yet
+        elif r < 0.06:
+            dt = 0.0
+        elif r < 0.08:
+            dt = -0.005
+        elif r < 0.12:
+            dt = float(rng.uniform(0.11, 0.3))  # longer than learn_dt_max_s
+        else:
+            dt = float(rng.uniform(0.005, 0.04))
+        if dt > 0.0:
+            t += dt
+        t_env = t
+        th_a = p.env_a.theta(t_env)
+        th_b = p.env_b.theta(t_env)
+        tl_a, tu_a = p.env_a.l_low * th_a, p.env_a.l_up * th_a
+        tl_b, tu_b = p.env_b.l_low * th_b, p.env_b.l_up * th_b
+        xad, xbd = float(rng.normal()), float(rng.normal())
+        xbd_dot = float(rng.normal(scale=2.0))
+        xad_dot = xbd  # quadrotor: p_d' = v_d (axis_pre takes it separately)
+        xa = xad + _draw_error(rng, -tl_a, tu_a)
+        xb = xbd + _draw_error(rng, -tl_b, tu_b)
+        g_b = float(rng.uniform(0.5, 2.0))
+
+        pre = axis_pre(p, st, t_env, dt, xa, xb, xad, xad_dot, xbd, xbd_dot, g_b)
+        h = dt if dt > 0.0 else p.dt_nominal
+
+        # envelope bounds
+        close(pre.lo_a, -tl_a, "lo_a", i)
+        close(pre.up_a, tu_a, "up_a", i)
+        close(pre.lo_b, -tl_b, "lo_b", i)
+        close(pre.up_b, tu_b, "up_b", i)
+        e_a, e_b = xa - xad, xb - xbd
+        close(pre.e_a, e_a, "e_a", i)
+        close(pre.e_b, e_b, "e_b", i)
+
+        # 1. USDE: usde_step_scalar, plus the actuator model's lag (A1)-(A3) when tau > 0
+        xbf_r, uf_r, dh_r = usde_step_scalar(st.xb, st.xbf, st.uf, xb, st.gu, dt, k)
+        am_r = st.am
+        if dt > 0.0 and tau > 0.0:
+            c = st.am - st.gu
+            lag = lag_uf_response(c, dt, tau, k)
+            uf_r += lag
+            dh_r -= lag
+            am_r = st.gu + c * math.exp(-dt / tau)
+        elif dt > 0.0:
+            am_r = st.gu
+        close(pre.xbf, xbf_r, "USDE xbf", i)
+        close(pre.uf, uf_r, "USDE uf", i)
+        close(pre.dh_b, dh_r, "USDE delta_hat", i)
+        close(pre.am, am_r, "modelled applied input a_m (A2)", i)
+        close(pre.de_a, xb - xad_dot, "e_a' estimate", i)  # known chain: f_a = 0, B = 1
+
+        # 2. level 1: barrier feedback on e_a, sampled, then the clip of cmd into the e_b envelope
+        gmax = min(p.gdt_max, p.gmax_a * h)
+        r_a, clips_a = level_rate(e_a, p.k_a, p.c_a, tl_a, tu_a, h, gmax)
+        if dt > 0.0 or st.cmdf != st.cmdf:
+            cmd = (xad_dot + r_a) / p.b - xbd
+            wid = p.rho * (tu_b + tl_b)
+            lo, hi = wid - tl_b, tu_b - wid
+            if cmd < lo or cmd > hi:
+                seen["pinned"] += 1
+            cmd = min(max(cmd, lo), hi)
+        else:
+            cmd = st.cmd  # repeated sample: the command is held
+            seen["hold"] += 1
+        close(pre.cmd, cmd, "virtual command (level-1 barrier feedback)", i)
+
+        # 3. level 2: barrier feedback on e_s in the e_b envelope re-centred on cmd, feed-forward lead (A5)
+        e_s = e_b - pre.cmd
+        close(pre.e_s, e_s, "e_s", i)
+        gmax = min(p.gdt_max, p.gmax_b * h)
+        r_b, clips_b = level_rate(e_s, p.k_b, p.c_b, pre.cmd + tl_b, tu_b - pre.cmd, h, gmax)
+        lead = 0.0
+        if tau > 0.0 and dt > 0.0 and st.adp == st.adp:
+            lead = min(max(tau * (xbd_dot - st.adp) / dt, -FF_LEAD_MAX), FF_LEAD_MAX)
+        close(pre.u_d, (pre.xb_ref_dot + lead - dh_r + r_b) / g_b, "u_d (level-2 barrier feedback)", i)
+        assert pre.clips - st.clips == clips_a + clips_b, f"step {i}: feedback clip count"
+        seen["clip_a"] += clips_a
+        seen["clip_b"] += clips_b
+
+        # 4. critic policy (35) with the weights before the update
+        u_star = axis_policy(e_a, e_s, st.w, g_b, p.r)
+        close(pre.u_star, u_star, "critic policy u*", i)
+
+        # applied input: sometimes saturated (then the critic does not learn), as the chain controller does
+        raw = pre.u_d + pre.u_star
+        u_max = float(rng.uniform(0.5, 3.0))
+        sat = abs(raw) > u_max
+        u_app = max(-u_max, min(u_max, raw)) if sat else raw
+        if rng.random() < 0.05:  # an input the controller did not ask for (e.g. the limiter's xy scaling)
+            u_app, sat = float(rng.normal()), True
+        seen["sat"] += sat
+        learn = not sat
+
+        new, psi = axis_post(p, st, pre, dt, xa, xb, u_app, g_b, learn)
+
+        # cost rate: quadratic terms plus Qc (b(e_a) + b(e_b)), envelope.barrier
+        b_a, cb_a = barrier(e_a, tl_a, tu_a)
+        b_b, cb_b = barrier(e_b, tl_b, tu_b)
+        psi_r = p.q_a * e_a**2 + p.q_s * e_s**2 + p.r * u_star**2 + p.qc * (b_a + b_b)
+        close(psi, psi_r, "cost rate psi (barrier cost)", i)
+        assert new.clips - pre.clips == cb_a + cb_b, f"step {i}: barrier cost clip count"
+
+        # weight law: Phi = axis_phi with the estimated error rates, e_s' from (A4), then axis_weight_step
+        gu = g_b * u_app
+        close(new.gu, gu, "applied g u", i)
+        if learn and 0.0 < dt <= p.learn_dt_max_s:
+            seen["learn"] += 1
+            ga = gu + (lag_mean(pre.am - gu, dt, tau) if tau > 0.0 else 0.0)
+            de_s = dh_r + ga - pre.xb_ref_dot
+            phi = axis_phi(e_a, e_s, xb - xad_dot, de_s)
+            # Phi is the derivative of axis_basis along (e_a', e_s') (central difference: exact, quadratic)
+            sp, sm = (
+                axis_basis(e_a + (xb - xad_dot), e_s + de_s),
+                axis_basis(e_a - (xb - xad_dot), e_s - de_s),
+            )
+            for j in range(3):
+                assert abs(phi[j] - 0.5 * (sp[j] - sm[j])) <= 1e-9 * (1.0 + abs(phi[j])), f"step {i}: dsigma"
+            n_r, s_r, w_r = axis_weight_step(st.n, st.s, st.w, phi, psi_r, dt, p.ell, p.ups, p.w_lo, p.w_hi)
+        else:
+            if dt > 0.11:
+                seen["long"] += 1
+            n_r, s_r, w_r = st.n, st.s, st.w
+        for j in range(6):
+            close(new.n[j], n_r[j], f"critic N[{j}]", i)
+        for j in range(3):
+            close(new.s[j], s_r[j], f"critic S[{j}]", i)
+            close(new.w[j], w_r[j], f"critic W[{j}]", i)
+        st = new
+
+    # the sequence did reach every branch it is meant to exercise
+    for name, count in seen.items():
+        assert count > 0, f"branch {name} never reached ({seen})"
+    assert max(abs(v) for v in st.w) > 1e-3, "the critic never learnt anything"
