@@ -333,14 +333,7 @@ class FlightRunner:
         self._event(SEVERITY_LEVEL.get(severity, "info"), f"vehicle: {text}")
 
     def _issue(self, cmd: Cmd, armed: bool) -> PendingCommand:
-        link = self.link
-        if cmd is Cmd.OFFBOARD:
-            return link.command_async(MAV_CMD_DO_SET_MODE, set_mode_params(*MODE_OFFBOARD, armed))
-        if cmd is Cmd.ARM:
-            return link.command_async(MAV_CMD_COMPONENT_ARM_DISARM, [1.0])
-        if cmd is Cmd.LAND:
-            return link.command_async(MAV_CMD_NAV_LAND, [math.nan] * 7)
-        return link.command_async(MAV_CMD_DO_SET_MODE, set_mode_params(*MODE_HOLD, armed))
+        return self.link.command_async(*self._command_args(cmd, armed))
 
     def _fly(self, t_wall0: float) -> None:
         plan = self.plan
