@@ -246,35 +246,25 @@ def run_ours(relay: RelayProcess, rate_hz: float, seconds: float, with_controlle
         plan = load_plan(Path(__file__).resolve().parents[1] / "flights" / "hover.toml")
         ctrl = make_controller(plan)
         hover = Hover(np.zeros(3))
-    stop = threading.Event()
-    result: dict[str, Any] = {}
+    first = [True]
 
-    def loop() -> None:
-        seq = link.snapshot().position_seq
-        first = True
-        while not stop.is_set():
-            tel = link.wait_position(seq, 0.1)
-            if tel.position_seq == seq:
-                continue
-            seq = tel.position_seq
-            p = tel.position_ned_m
-            if ctrl is not None:
-                t_s = tel.time_boot_ms * 1e-3
-                ref = hover.sample(0.0)
-                if first:
-                    ctrl.reset(t_s, p, tel.velocity_ned_mps, ref)
-                    first = False
-                a = ctrl.step(t_s, p, tel.velocity_ned_mps, ref).accel_sp_ned_mps2
-            else:
-                a = p
-            link.send_accel_ned(a, tel.time_boot_ms)
+    def on_position(tel: Any) -> None:  # on the link's reader thread, as the runner's control step
+        p = tel.position_ned_m
+        if ctrl is not None:
+            t_s = tel.time_boot_ms * 1e-3
+            ref = hover.sample(0.0)
+            if first[0]:
+                ctrl.reset(t_s, p, tel.velocity_ned_mps, ref)
+                first[0] = False
+            a = ctrl.step(t_s, p, tel.velocity_ned_mps, ref).accel_sp_ned_mps2
+        else:
+            a = p
+        link.send_accel_ned(a, tel.time_boot_ms)
 
-    th = threading.Thread(target=loop, daemon=True)
-    th.start()
+    link.set_position_handler(on_position)
     time.sleep(1.0)
     pos, sps = relay.measure(seconds)
-    stop.set()
-    th.join(timeout=1.0)
+    link.set_position_handler(None)
     link.close()
     result = analyse(pos, sps, "boot", seconds)
     return result

@@ -45,6 +45,7 @@ from offboard.transport.link import (
     MSG_LOCAL_POSITION_NED,
     TYPE_MASK_ACCEL_ONLY,
     PendingCommand,
+    Telemetry,
     VehicleLink,
     set_mode_params,
 )
@@ -164,6 +165,34 @@ def _v(x: np.ndarray) -> list[float]:
     return [float(c) for c in np.asarray(x).ravel()]
 
 
+@dataclass
+class _Loop:
+    """The control loop's state between passes (one pass at a time, under ``FlightRunner._step_lock``)."""
+
+    machine: FlightMachine
+    controller: Any
+    vclock: Any
+    t_wall0: float
+    rate_hz: float
+    last_seq: int = 0
+    last_hb: int = -1
+    pending: PendingCommand | None = None
+    pending_cmd: Cmd | None = None
+    last_accel: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    refs: FlightReferences | None = None
+    t_s: float | None = None
+    last_t: float | None = None
+    out: Any = None
+    inside: bool = True
+    p: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    v: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    phase: Phase = Phase.CONNECT
+    control: bool = False
+    done: bool = False
+    final: tuple[Cmd, bool] | None = None  # the abort's command, sent synchronously after the loop
+    error: BaseException | None = None  # raised in a pass on the link's reader thread
+
+
 class FlightRunner:
     def __init__(
         self,
@@ -190,6 +219,8 @@ class FlightRunner:
         self._machine: FlightMachine | None = None
         self.steps: list[dict[str, Any]] = []  # per control step (tests read these)
         self._lock = threading.Lock()
+        self._step_lock = threading.Lock()  # one loop pass at a time (reader thread or this one)
+        self._loop: _Loop | None = None
 
     # called from signal handlers or other threads
     def interrupt(self) -> None:
@@ -382,161 +413,202 @@ class FlightRunner:
         if not res.accepted:
             self._event("warning", f"SET_MESSAGE_INTERVAL LOCAL_POSITION_NED {rate:g} Hz: {res.reason}")
 
+        loop = self._loop = _Loop(machine=machine, controller=controller, vclock=vclock, t_wall0=t_wall0,
+                                  rate_hz=rate)
         period_wall_s = 1.0 / rate / self.speed
-        last_seq = 0
-        last_hb = -1
-        pending: PendingCommand | None = None
-        pending_cmd: Cmd | None = None
-        last_accel = np.zeros(3)
-        refs: FlightReferences | None = None
-        t_s: float | None = None
-        last_t: float | None = None
-        out: Any = None
-        inside = True
+        # A link with a reader thread steps the loop on that thread (recv -> decode -> step -> send, no
+        # hand-off); this thread then only supervises: silence (re-send, stale telemetry), progress, and
+        # the abort's synchronous command. A link without one (in-process) is stepped from here.
+        set_handler = getattr(link, "set_position_handler", None)
+        if set_handler is not None:
+            set_handler(self._on_position)
         last_progress = 0.0
-        recorded: tuple[Any, Any] | None = None
-        p = np.zeros(3)
-        v = np.zeros(3)
-
-        while True:
-            tel = link.wait_position(last_seq, 1.5 * period_wall_s)
-            now = time.monotonic()
-            new = tel.position_seq > last_seq
-            if tel.heartbeat_count != last_hb:
-                last_hb = tel.heartbeat_count
-                self._write(
-                    "/vehicle/status",
-                    {
-                        "t_s": t_s if t_s is not None else 0.0,
-                        "armed": tel.armed,
-                        "mode": tel.mode,
-                        "landed_state": tel.landed_state,
-                        "battery_v": tel.battery_v,
-                        "battery_remaining": tel.battery_remaining,
-                    },
-                )
-            if new:
-                last_seq = tel.position_seq
-                recorded = None
-                t_s = vclock.update_ms(tel.time_boot_ms)
-                p = tel.position_ned_m
-                v = tel.velocity_ned_mps
-                if self._stats["first_t"] is None:
-                    self._stats["first_t"] = t_s
-                self._stats["last_t"] = t_s
-            age = (now - tel.position_mono_s) * self.speed if tel.position_seq else 0.0
-            report: CommandReport | None = None
-            if pending is not None and pending.done():
-                r = pending.result()
-                assert pending_cmd is not None
-                report = CommandReport(pending_cmd, r.accepted, r.reason)
-                self._event(
-                    "info" if r.accepted else "error",
-                    f"{pending_cmd.value}: {'accepted' if r.accepted else r.reason}",
-                    t_s,
-                )
-                pending = None
-                pending_cmd = None
-            obs = Observation(
-                wall_s=now - t_wall0,
-                t_s=t_s,
-                heartbeat=tel.heartbeat_count > 0,
-                position_valid=tel.position_valid,
-                telemetry_age_s=age,
-                mode=tel.mode,
-                armed=tel.armed,
-                landed=tel.landed_state != MAV_LANDED_STATE_IN_AIR,
-                inside=inside,
-                interrupts=self.interrupts,
-                command=report,
-                rebooted=vclock.rebooted,
+        try:
+            while True:
+                seen = loop.last_seq
+                tel = link.wait_position(seen, 1.5 * period_wall_s)
+                with self._step_lock:
+                    if loop.done:
+                        break
+                    if tel.position_seq > loop.last_seq:
+                        self._step(loop, tel, True)  # not stepped by the reader thread (or there is none)
+                    elif loop.last_seq == seen:
+                        self._step(loop, tel, False)  # no new position within 1.5 periods
+                    if loop.done:
+                        break
+                if self.progress is not None:
+                    now = time.monotonic()
+                    if now - last_progress > 0.2:
+                        last_progress = now
+                        self._report_progress(loop)
+        finally:
+            if set_handler is not None:
+                set_handler(None)
+        if loop.error is not None:
+            raise loop.error
+        if loop.final is not None:  # the abort's Hold: sent now, synchronously (its ACK comes via the reader)
+            cmd, armed = loop.final
+            r = link.command(*self._command_args(cmd, armed))
+            self._event(
+                "info" if r.accepted else "error",
+                f"{cmd.value}: {'accepted' if r.accepted else r.reason}",
+                loop.t_s,
             )
-            d = machine.decide(obs)
-            if d.changed:
-                self._phase_event(d.phase, d.reason, t_s)
-            if d.command is not None:
-                self._event("info", f"command {d.command.value}", t_s)
-                if machine.done:  # the abort's Hold: send it now, synchronously, then stop
-                    r = link.command(*self._command_args(d.command, tel.armed))
-                    self._event(
-                        "info" if r.accepted else "error",
-                        f"{d.command.value}: {'accepted' if r.accepted else r.reason}",
-                        t_s,
-                    )
-                else:
-                    pending = self._issue(d.command, tel.armed)
-                    pending_cmd = d.command
+
+    def _on_position(self, tel: Telemetry) -> None:
+        """The link's position handler: one control step on the link's reader thread."""
+        loop = self._loop
+        if loop is None:
+            return
+        with self._step_lock:
+            if loop.done or tel.position_seq <= loop.last_seq:
+                return
+            try:
+                self._step(loop, tel, True)
+            except BaseException as exc:  # raised again on the runner's thread
+                loop.error = exc
+                loop.done = True
+
+    def _report_progress(self, loop: _Loop) -> None:
+        assert self.progress is not None
+        out, control = loop.out, loop.control
+        e = float(np.linalg.norm(out.e_p_m)) if (out is not None and control) else math.nan
+        mg = float(out.margin) if (out is not None and control) else math.nan
+        self.progress(loop.phase.value, loop.t_s if loop.t_s is not None else 0.0, e, mg)
+
+    def _step(self, loop: _Loop, tel: Telemetry, new: bool) -> None:
+        """One pass of the loop (under ``_step_lock``): a new position (``new``) is one control step and one
+        setpoint; otherwise the last setpoint is re-sent. The machine decides in both cases."""
+        link, machine, controller = self.link, loop.machine, loop.controller
+        now = time.monotonic()
+        t_s = loop.t_s
+        if tel.heartbeat_count != loop.last_hb:
+            loop.last_hb = tel.heartbeat_count
+            self._write(
+                "/vehicle/status",
+                {
+                    "t_s": t_s if t_s is not None else 0.0,
+                    "armed": tel.armed,
+                    "mode": tel.mode,
+                    "landed_state": tel.landed_state,
+                    "battery_v": tel.battery_v,
+                    "battery_remaining": tel.battery_remaining,
+                },
+            )
+        recorded: tuple[Any, Any] | None = None
+        if new:
+            loop.last_seq = tel.position_seq
+            t_s = loop.t_s = loop.vclock.update_ms(tel.time_boot_ms)
+            loop.p = tel.position_ned_m
+            loop.v = tel.velocity_ned_mps
+            if self._stats["first_t"] is None:
+                self._stats["first_t"] = t_s
+            self._stats["last_t"] = t_s
+        p, v = loop.p, loop.v
+        age = (now - tel.position_mono_s) * self.speed if tel.position_seq else 0.0
+        report: CommandReport | None = None
+        pending = loop.pending
+        if pending is not None and pending.done():
+            r = pending.result()
+            assert loop.pending_cmd is not None
+            report = CommandReport(loop.pending_cmd, r.accepted, r.reason)
+            self._event(
+                "info" if r.accepted else "error",
+                f"{loop.pending_cmd.value}: {'accepted' if r.accepted else r.reason}",
+                t_s,
+            )
+            loop.pending = None
+            loop.pending_cmd = None
+        obs = Observation(
+            wall_s=now - loop.t_wall0,
+            t_s=t_s,
+            heartbeat=tel.heartbeat_count > 0,
+            position_valid=tel.position_valid,
+            telemetry_age_s=age,
+            mode=tel.mode,
+            armed=tel.armed,
+            landed=tel.landed_state != MAV_LANDED_STATE_IN_AIR,
+            inside=loop.inside,
+            interrupts=self.interrupts,
+            command=report,
+            rebooted=loop.vclock.rebooted,
+        )
+        d = machine.decide(obs)
+        loop.phase, loop.control = d.phase, d.control
+        if d.changed:
+            self._phase_event(d.phase, d.reason, t_s)
+        if d.command is not None:
+            self._event("info", f"command {d.command.value}", t_s)
             if machine.done:
-                break
-            if d.reset_controller and t_s is not None:
-                if refs is None:
-                    refs = references_at(plan, p)
-                    self._event(
-                        "info", f"references relative to the start position {np.round(p, 3).tolist()}", t_s
-                    )
-                ref = self._reference(refs, d.reference, t_s, machine)
-                controller.reset(t_s, p, v, ref)
-                last_t = None
-            if d.stream and new and t_s is not None:
-                t_in = tel.position_mono_s
-                if d.control and refs is not None:
-                    ref = self._reference(refs, d.reference, t_s, machine)
-                    out = controller.step(t_s, p, v, ref)
-                    accel = np.asarray(out.accel_sp_ned_mps2, dtype=float)
-                    inside = bool(out.inside)
-                    recorded = (ref, out)
-                    self._note_validity(bool(getattr(out, "valid", True)), t_s, p, v, accel)
-                else:
-                    accel = np.zeros(3)
-                    inside = True
-                if not np.all(np.isfinite(accel)):
-                    self._event(
-                        "error", f"controller produced a non-finite setpoint {accel}; sending hover", t_s
-                    )
-                    accel = np.zeros(3)
-                link.send_accel_ned(accel, tel.time_boot_ms)
-                t_out = time.monotonic()
-                last_accel = accel
-                # Recording only after the setpoint is out: the loop latency never includes the log.
-                if recorded is not None:
-                    self._record_control(t_s, recorded[0], recorded[1], d.phase)
-                    recorded = None
-                self._write(
-                    "/setpoint",
-                    {
-                        "t_s": t_s,
-                        "type_mask": TYPE_MASK_ACCEL_ONLY,
-                        "frame": MAV_FRAME_LOCAL_NED,
-                        "acceleration_ned_mps2": _v(accel),
-                    },
+                loop.final = (d.command, tel.armed)  # the runner's thread sends it (it waits for the ACK)
+            else:
+                loop.pending = self._issue(d.command, tel.armed)
+                loop.pending_cmd = d.command
+        if machine.done:
+            loop.done = True
+            return
+        if d.reset_controller and t_s is not None:
+            if loop.refs is None:
+                loop.refs = references_at(self.plan, p)
+                self._event(
+                    "info", f"references relative to the start position {np.round(p, 3).tolist()}", t_s
                 )
-                dt = (t_s - last_t) if last_t is not None else 0.0
-                missed = last_t is not None and dt > 1.5 / rate
-                if missed:
-                    self._stats["missed"] += 1
-                last_t = t_s
-                self._write(
-                    "/loop/timing",
-                    {"t_s": t_s, "dt_s": dt, "compute_s": t_out - t_in, "missed": missed},
-                )
-            elif d.stream and not new and t_s is not None:
-                link.send_accel_ned(last_accel, tel.time_boot_ms)  # telemetry stalled: re-send
-                self._write(
-                    "/setpoint",
-                    {
-                        "t_s": t_s,
-                        "type_mask": TYPE_MASK_ACCEL_ONLY,
-                        "frame": MAV_FRAME_LOCAL_NED,
-                        "acceleration_ned_mps2": _v(last_accel),
-                    },
-                )
-            if new and t_s is not None:
-                self._record_telemetry(tel, t_s)
-            if self.progress is not None and now - last_progress > 0.2:
-                last_progress = now
-                e = float(np.linalg.norm(out.e_p_m)) if (out is not None and d.control) else math.nan
-                mg = float(out.margin) if (out is not None and d.control) else math.nan
-                self.progress(d.phase.value, t_s if t_s is not None else 0.0, e, mg)
+            ref = self._reference(loop.refs, d.reference, t_s, machine)
+            controller.reset(t_s, p, v, ref)
+            loop.last_t = None
+        if d.stream and new and t_s is not None:
+            t_in = tel.position_mono_s
+            if d.control and loop.refs is not None:
+                ref = self._reference(loop.refs, d.reference, t_s, machine)
+                out = loop.out = controller.step(t_s, p, v, ref)
+                accel = np.asarray(out.accel_sp_ned_mps2, dtype=float)
+                loop.inside = bool(out.inside)
+                recorded = (ref, out)
+                self._note_validity(bool(getattr(out, "valid", True)), t_s, p, v, accel)
+            else:
+                accel = np.zeros(3)
+                loop.inside = True
+            if not np.all(np.isfinite(accel)):
+                self._event("error", f"controller produced a non-finite setpoint {accel}; sending hover", t_s)
+                accel = np.zeros(3)
+            link.send_accel_ned(accel, tel.time_boot_ms)
+            t_out = time.monotonic()
+            loop.last_accel = accel
+            # Recording only after the setpoint is out: the loop latency never includes the log.
+            if recorded is not None:
+                self._record_control(t_s, recorded[0], recorded[1], d.phase)
+            self._write(
+                "/setpoint",
+                {
+                    "t_s": t_s,
+                    "type_mask": TYPE_MASK_ACCEL_ONLY,
+                    "frame": MAV_FRAME_LOCAL_NED,
+                    "acceleration_ned_mps2": _v(accel),
+                },
+            )
+            last_t = loop.last_t
+            dt = (t_s - last_t) if last_t is not None else 0.0
+            missed = last_t is not None and dt > 1.5 / loop.rate_hz
+            if missed:
+                self._stats["missed"] += 1
+            loop.last_t = t_s
+            self._write(
+                "/loop/timing",
+                {"t_s": t_s, "dt_s": dt, "compute_s": t_out - t_in, "missed": missed},
+            )
+        elif d.stream and not new and t_s is not None:
+            link.send_accel_ned(loop.last_accel, tel.time_boot_ms)  # telemetry stalled: re-send
+            self._write(
+                "/setpoint",
+                {
+                    "t_s": t_s,
+                    "type_mask": TYPE_MASK_ACCEL_ONLY,
+                    "frame": MAV_FRAME_LOCAL_NED,
+                    "acceleration_ned_mps2": _v(loop.last_accel),
+                },
+            )
+        if new and t_s is not None:
+            self._record_telemetry(tel, t_s)
 
     def _note_validity(self, valid: bool, t_s: float, p: Any, v: Any, accel: np.ndarray) -> None:
         """An event when the controller's input turns non-finite (it then holds its last setpoint, or

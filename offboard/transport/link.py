@@ -137,6 +137,16 @@ class Telemetry:
         )
 
 
+def evolve(tel: Telemetry, **changes: object) -> Telemetry:
+    """``dataclasses.replace`` for the hot path: a copy of ``tel`` with ``changes`` (field names only; no
+    validation, Telemetry has no ``__post_init__``). About 1 us instead of ``replace``'s 15 us."""
+    new = object.__new__(Telemetry)
+    d = new.__dict__
+    d.update(tel.__dict__)
+    d.update(changes)
+    return new
+
+
 RawHook = Callable[[str, bytes, int, int, int, int, str], None]
 """(direction "in"|"out", raw frame, msgid, sysid, compid, seq, message name)"""
 

@@ -1,9 +1,12 @@
 """A MAVLink vehicle link on pymavlink's mavutil connections (framing and CRCs are pymavlink's).
 
 One reader thread decodes every message (and is the only reader of the socket); one heartbeat thread
-sends our HEARTBEAT at 1 Hz; commands are matched to their COMMAND_ACK, re-sent on timeout (0.5 s x 3
-re-sends by default, as MAVSDK) and carry the vehicle's STATUSTEXTs as their reasons. Every frame in and
-out can be passed to a raw hook (the recorder).
+sends our HEARTBEAT at 1 Hz. A position handler (``set_position_handler``) runs on the reader thread for
+every new LOCAL_POSITION_NED, so a control loop goes recv -> decode -> step -> encode -> send on one thread
+with no wake-up of and GIL hand-off to another. Commands are matched to their COMMAND_ACK, re-sent on
+timeout (0.5 s x 3 re-sends by default, as MAVSDK) and carry the vehicle's STATUSTEXTs as their reasons.
+Every frame in and out can be passed to a raw hook (the recorder); an incoming position's frame only after
+the position handler has run.
 
 Identity: we send HEARTBEAT type MAV_TYPE_GCS (6), autopilot MAV_AUTOPILOT_INVALID (8) from sysid 246,
 compid 191 (onboard computer). Type GCS is what PX4 counts as a ground-station link (px4-offboard.md §6:
@@ -21,9 +24,8 @@ import select
 import threading
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -43,6 +45,7 @@ from offboard.transport.link import (
     RawHook,
     Telemetry,
     TextHook,
+    evolve,
 )
 from offboard.transport.url import ConnectionSpec, parse_url
 
@@ -111,6 +114,7 @@ class MavlinkLink:
         self._executor: ThreadPoolExecutor | None = None
         self._last_pos_boot_ms: int | None = None
         self._pos_hist: deque[Telemetry] = deque(maxlen=CATCH_UP)
+        self._on_position: Callable[[Telemetry], None] | None = None
         self.messages_in = 0
         self.autopilot_version = ""  # "major.minor.patch" from AUTOPILOT_VERSION, once requested
         self.messages_out = 0
@@ -206,32 +210,58 @@ class MavlinkLink:
                         return
                     time.sleep(0.01)
                 continue
-            if self._handle(msg):
-                # A new position woke the control loop: hand it the GIL now rather than after the
-                # interpreter's switch interval (5 ms), which would otherwise dominate the loop latency.
-                time.sleep(0)
+            tel = self._handle(msg)
+            if tel is not None:  # a new position: the hot path, before anything else
+                handler = self._on_position
+                if handler is not None:
+                    try:
+                        handler(tel)
+                    except Exception:  # a failing handler must never kill the reader
+                        log.exception("position handler failed")
+                with self._cond:
+                    self._cond.notify_all()
+                if handler is None:
+                    # A new position woke a control loop waiting in wait_position: hand it the GIL now
+                    # rather than after the interpreter's switch interval.
+                    time.sleep(0)
+            self._raw_in(msg)  # the recorder's copy of the frame only after the control step
 
-    def _handle(self, msg: Any) -> bool:
-        """Update the snapshot from one message; True when it was a new LOCAL_POSITION_NED."""
+    def _raw_in(self, msg: Any) -> None:
+        hook = self.raw_hook
+        if hook is None:
+            return
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
-            return False
+            return
+        try:
+            hook(
+                "in",
+                bytes(msg.get_msgbuf()),
+                msg.get_msgId(),
+                msg.get_srcSystem(),
+                msg.get_srcComponent(),
+                msg.get_seq(),
+                mtype,
+            )
+        except Exception:  # the recorder must never break the link
+            log.exception("raw hook failed")
+
+    def set_position_handler(self, handler: Callable[[Telemetry], None] | None) -> None:
+        """Call ``handler(telemetry)`` on the reader thread for every new LOCAL_POSITION_NED, in order, after
+        the snapshot has been updated and before ``wait_position`` waiters wake. It must not block on the
+        link (no ``command``: its ACK comes through this thread); ``command_async`` and sends are fine.
+        ``None`` removes it; once this returns, a removed handler is no longer called for new positions
+        (one already running may finish)."""
+        self._on_position = handler
+
+    def _handle(self, msg: Any) -> Telemetry | None:
+        """Update the snapshot from one message; the new snapshot when it was a new LOCAL_POSITION_NED.
+        Waiters are notified by the caller for positions (after the position handler), here otherwise."""
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            return None
         now = time.monotonic()
         self.messages_in += 1
-        hook = self.raw_hook
-        if hook is not None:
-            try:
-                hook(
-                    "in",
-                    bytes(msg.get_msgbuf()),
-                    msg.get_msgId(),
-                    msg.get_srcSystem(),
-                    msg.get_srcComponent(),
-                    msg.get_seq(),
-                    mtype,
-                )
-            except Exception:  # the recorder must never break the link
-                log.exception("raw hook failed")
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
         with self._cond:
             tel = self._tel
@@ -241,7 +271,7 @@ class MavlinkLink:
                         self._target = (sysid, compid)
                         self._hb_wake.set()  # answer at once: the vehicle latches its first peer
                     if sysid == self._target[0]:
-                        self._tel = replace(
+                        self._tel = evolve(
                             tel,
                             heartbeat_count=tel.heartbeat_count + 1,
                             autopilot=msg.autopilot,
@@ -253,34 +283,33 @@ class MavlinkLink:
                             heartbeat_mono_s=now,
                         )
                         self._cond.notify_all()
-                return False
+                return None
             if sysid != self._target[0] or tel.heartbeat_count == 0:
-                return False
+                return None
             if mtype == "LOCAL_POSITION_NED":
                 if self._last_pos_boot_ms == msg.time_boot_ms:
-                    return False  # a duplicate, not new telemetry
+                    return None  # a duplicate, not new telemetry
                 self._last_pos_boot_ms = msg.time_boot_ms
-                self._tel = replace(
+                new = self._tel = evolve(
                     tel,
                     position_seq=tel.position_seq + 1,
                     time_boot_ms=msg.time_boot_ms,
-                    position_ned_m=np.array([msg.x, msg.y, msg.z], dtype=float),
-                    velocity_ned_mps=np.array([msg.vx, msg.vy, msg.vz], dtype=float),
+                    position_ned_m=np.array((msg.x, msg.y, msg.z)),
+                    velocity_ned_mps=np.array((msg.vx, msg.vy, msg.vz)),
                     position_mono_s=now,
                 )
-                self._pos_hist.append(self._tel)
-                self._cond.notify_all()
-                return True
+                self._pos_hist.append(new)
+                return new
             elif mtype == "ATTITUDE_QUATERNION":
-                self._tel = replace(tel, q_ned_frd=np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float))
+                self._tel = evolve(tel, q_ned_frd=np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float))
             elif mtype == "AUTOPILOT_VERSION":
                 sw = int(msg.flight_sw_version)
                 self.autopilot_version = f"{(sw >> 24) & 0xFF}.{(sw >> 16) & 0xFF}.{(sw >> 8) & 0xFF}"
             elif mtype == "EXTENDED_SYS_STATE":
-                self._tel = replace(tel, landed_state=msg.landed_state)
+                self._tel = evolve(tel, landed_state=msg.landed_state)
             elif mtype == "SYS_STATUS":
                 v = msg.voltage_battery / 1000.0 if msg.voltage_battery != 65535 else math.nan
-                self._tel = replace(tel, battery_v=v, battery_remaining=msg.battery_remaining)
+                self._tel = evolve(tel, battery_v=v, battery_remaining=msg.battery_remaining)
             elif mtype == "COMMAND_ACK":
                 p = self._pending.get(msg.command)
                 tgt_ok = getattr(msg, "target_system", 0) in (0, self._src[0])
@@ -300,7 +329,7 @@ class MavlinkLink:
                         th(msg.severity, text)
                     except Exception:
                         log.exception("text hook failed")
-        return False
+        return None
 
     # --- telemetry ---------------------------------------------------------------------------------------
 
@@ -324,7 +353,7 @@ class MavlinkLink:
                 for old in self._pos_hist:
                     if old.position_seq == after_seq + 1:
                         # the older sample, with the newest heartbeat/status fields
-                        return replace(
+                        return evolve(
                             latest,
                             position_seq=old.position_seq,
                             time_boot_ms=old.time_boot_ms,
