@@ -48,6 +48,19 @@ from offboard.transport.mavlink import MavlinkLink
 ANSWER_WINDOW_NS = 50_000_000
 
 
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # Linux; SCM_TIMESTAMPNS has the same value
+_ANC_SIZE = socket.CMSG_SPACE(16)  # struct timespec
+
+
+def _kernel_stamp_ns(anc: list[tuple[int, int, bytes]]) -> int:
+    """The kernel's receive time (CLOCK_REALTIME) of a datagram; now, when the kernel gave none."""
+    for level, kind, payload in anc:
+        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(payload) >= 16:
+            sec, nsec = struct.unpack("qq", payload[:16])
+            return sec * 1_000_000_000 + nsec
+    return time.time_ns()
+
+
 def _f32(x: float) -> float:
     return struct.unpack("<f", struct.pack("<f", x))[0]
 
@@ -60,6 +73,9 @@ class Relay:
         self.sim_sock.bind(("127.0.0.1", 0))
         self.cli_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.cli_sock.bind(("127.0.0.1", 0))
+        # The kernel stamps each datagram from the client as it arrives: the setpoint's time never
+        # includes the relay's own wake-up and scheduling.
+        self.cli_sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
         self.sim_addr: tuple[str, int] | None = None
         self.client_port = 0
         self._parse_in = mav2.MAVLink(None)
@@ -94,7 +110,7 @@ class Relay:
             if not self.client_port:
                 continue
             msgs = self._parse_in.parse_buffer(data) or []
-            t = time.perf_counter_ns()
+            t = time.time_ns()  # CLOCK_REALTIME, the clock of the kernel's receive stamps below
             self.cli_sock.sendto(data, ("127.0.0.1", self.client_port))
             if self.recording:
                 for m in msgs:
@@ -105,12 +121,12 @@ class Relay:
         self.cli_sock.settimeout(0.2)
         while not self._stop.is_set():
             try:
-                data, _ = self.cli_sock.recvfrom(65535)
+                data, anc, _flags, _addr = self.cli_sock.recvmsg(65535, _ANC_SIZE)
             except TimeoutError:
                 continue
             except OSError:
                 return
-            t = time.perf_counter_ns()
+            t = _kernel_stamp_ns(anc)
             if self.sim_addr is not None:
                 self.sim_sock.sendto(data, self.sim_addr)
             if self.recording:

@@ -13,6 +13,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -242,3 +243,63 @@ def test_demo_json_and_ctrl_c_lands_then_exits_non_zero(tmp_path: Path) -> None:
     status = fl.messages("/vehicle/status")
     assert status[-1]["armed"] is False
     assert math.isfinite(summary["duration_s"])
+
+
+def test_position_handler_runs_on_the_reader_thread_for_every_position_in_order(vehicle: Vehicle) -> None:
+    link = vehicle.link
+    link.open(10.0)
+    assert link.set_message_interval(32, 100.0).accepted
+    calls: list[tuple[int, str]] = []
+
+    def handler(tel: Any) -> None:
+        calls.append((tel.position_seq, threading.current_thread().name))
+        if len(calls) == 3:
+            raise RuntimeError("a failing handler must not stop the reader")
+
+    link.set_position_handler(handler)
+    time.sleep(0.6)
+    tel = link.wait_position(link.snapshot().position_seq, 1.0)
+    assert calls and calls[-1][0] >= tel.position_seq  # waiters wake only after the handler has run
+    link.set_position_handler(None)
+    n = len(calls)
+    time.sleep(0.2)
+    assert len(calls) == n  # removed: no more calls
+    seqs = [s for s, _ in calls]
+    assert len(seqs) > 10 and seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # every one, in order
+    assert {name for _, name in calls} == {"offboard-rx"}
+
+
+def test_runner_steps_on_the_reader_thread_and_re_sends_from_its_own(vehicle: Vehicle) -> None:
+    plan = _short(load_plan(FLIGHTS / "hover.toml"), 30.0, command_retries=0)
+    link = vehicle.link
+    orig_send, orig_wait = link.send_accel_ned, link.wait_position
+    sent: list[tuple[int, str]] = []
+    stopped: list[float] = []
+
+    def send(accel: Any, time_boot_ms: int) -> None:
+        sent.append((time_boot_ms, threading.current_thread().name))
+        orig_send(accel, time_boot_ms)
+
+    def wait(after_seq: int, timeout_s: float) -> Any:
+        tel = orig_wait(after_seq, timeout_s)
+        if not stopped and tel.armed and tel.position_ned_m[2] < -1.0:
+            os.kill(vehicle.child.proc.pid, signal.SIGSTOP)  # silence: the runner's thread re-sends
+            stopped.append(time.monotonic())
+        return tel
+
+    link.send_accel_ned = send  # type: ignore[method-assign]
+    link.wait_position = wait  # type: ignore[method-assign]
+    try:
+        _, res = _run(plan, vehicle)
+    finally:
+        if stopped:
+            os.kill(vehicle.child.proc.pid, signal.SIGCONT)
+    assert res.outcome == "aborted" and res.reason.startswith("telemetry stale"), res.reason
+    first = {}
+    for boot, name in sent:
+        first.setdefault(boot, name)
+    # each position's own setpoint went out from the reader thread (the first one, answered before the
+    # runner's thread started its loop, may be stepped there)
+    assert list(first.values())[1:] == ["offboard-rx"] * (len(first) - 1)
+    resent = [name for i, (boot, name) in enumerate(sent) if any(b == boot for b, _ in sent[:i])]
+    assert resent and set(resent) == {threading.main_thread().name}  # the silence: re-sent by the runner
