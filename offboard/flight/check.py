@@ -100,7 +100,11 @@ def check_plan(plan: FlightPlan) -> CheckReport:
     ):
         val = getattr(lim, key)
         if val > px4:
-            warnings.append(f"{src}: [limits] {key} = {val:g} is beyond PX4's {name} default {px4:g} m/s")
+            warnings.append(
+                f"{src}: [limits] {key} = {val:g} is beyond PX4's {name} default {px4:g} m/s (PX4 applies "
+                "it only in its own modes, e.g. after a failover; nothing enforces it on acceleration"
+                " setpoints)"
+            )
     if plan.failsafe.stale_telemetry_s >= PX4_COM_OF_LOSS_T_S:
         warnings.append(
             f"{src}: [failsafe] stale_telemetry_s = {plan.failsafe.stale_telemetry_s:g} s is not "

@@ -250,6 +250,13 @@ class FlightRunner:
 
             self.link.raw_hook = raw
 
+    def open_log(self) -> None:
+        """Open the flight log now, before connecting: a path that cannot be written (or already holds a
+        log) raises LogError here, as the user's error, rather than aborting a flight. ``run`` opens it
+        itself when this was not called."""
+        if self._rec is None:
+            self._open_recorder()
+
     # --- run -----------------------------------------------------------------------------------------------
 
     def run(self) -> FlightResult:
@@ -275,7 +282,7 @@ class FlightRunner:
         reason = ""
         outcome = "aborted"
         try:
-            self._open_recorder()
+            self.open_log()
             self.link.text_hook = self._on_text
             self._fly(t_wall0)
             m = self._machine

@@ -54,6 +54,15 @@ def _log_path(plan: FlightPlan, log: str | None, no_log: bool) -> Path | None:
     return Path(default_log_path(plan.name))
 
 
+def warn_plan(plan: FlightPlan, command: str) -> None:
+    """The warnings of ``offboard check PLAN``, on stderr before flying (the plan is valid; they say where
+    it asks for more than the loop or the vehicle can give)."""
+    from offboard.flight.check import check_plan
+
+    for w in check_plan(plan).warnings:
+        print(f"offboard {command}: warning: {w}", file=sys.stderr)
+
+
 def print_result(result: FlightResult, json_out: bool, command: str) -> int:
     r = result
     flew = r.duration_s > 0.0 or r.log is not None
@@ -103,6 +112,11 @@ def run_flight(
         plan, link, log_path=log_path, speed=speed, progress=progress, connection=connection
     )
     try:
+        runner.open_log()  # a log that cannot be written is the user's error, before anything flies
+    except OffboardError:
+        link.close()
+        raise
+    try:
         with interrupts_to(runner):
             result = runner.run()
     finally:
@@ -120,9 +134,11 @@ def fly_session(
     controller_config(plan)  # a bad gain is a ConfigError before anything starts
     if not 0.1 <= speed <= 100.0:
         raise OffboardError(f"--speed {speed:g}: must be in [0.1, 100]")
+    warn_plan(plan, command)
     link = MavlinkLink(
         url, command_timeout_s=plan.failsafe.command_timeout_s, command_retries=plan.failsafe.command_retries
     )  # a bad URL raises here
+    link.bind()  # so does an address that cannot be bound or a device that cannot be opened
     return run_flight(
         plan,
         link,
@@ -259,6 +275,7 @@ def demo_session(
     controller_config(plan)
     if not 0.1 <= speed <= 100.0:
         raise OffboardError(f"--speed {speed:g}: must be in [0.1, 100]")
+    warn_plan(plan, "demo")
     link = MavlinkLink(
         "udpin://127.0.0.1:0",
         command_timeout_s=plan.failsafe.command_timeout_s,

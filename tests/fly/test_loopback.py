@@ -242,3 +242,34 @@ def test_demo_json_and_ctrl_c_lands_then_exits_non_zero(tmp_path: Path) -> None:
     status = fl.messages("/vehicle/status")
     assert status[-1]["armed"] is False
     assert math.isfinite(summary["duration_s"])
+
+
+def test_unwritable_log_and_unbindable_address_are_user_errors_before_flying(tmp_path: Path) -> None:
+    # Nothing listens: if either check came after connecting, this would wait for a vehicle and abort (1).
+    plan = tmp_path / "p.toml"
+    plan.write_text((FLIGHTS / "hover.toml").read_text().replace(
+        "[failsafe]\n", "[failsafe]\nconnect_timeout_s = 5.0\n"))
+    existing = tmp_path / "old.mcap"
+    existing.write_bytes(b"a previous flight")
+    url = f"udpin://127.0.0.1:{_free_udp_port()}"
+    r = _offboard("fly", str(plan), "--connect", url, "--log", str(existing), timeout=20.0)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and str(existing) in r.stderr and "already exists" in r.stderr
+    assert existing.read_bytes() == b"a previous flight"
+    r = _offboard("fly", str(plan), "--connect", "udpin://192.0.2.1:14540", "--no-log", timeout=20.0)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and "udpin://192.0.2.1:14540" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_fly_prints_the_plan_check_warnings_before_flying(tmp_path: Path) -> None:
+    plan = tmp_path / "p.toml"
+    plan.write_text((FLIGHTS / "hover.toml").read_text()
+                    .replace("tilt_max_deg = 35.0", "tilt_max_deg = 50.0")
+                    .replace("[failsafe]\n", "[failsafe]\nconnect_timeout_s = 1.0\n"))
+    url = f"udpin://127.0.0.1:{_free_udp_port()}"
+    r = _offboard("fly", str(plan), "--connect", url, "--no-log")
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 2, r.stderr
+    assert lines[0].startswith("offboard fly: warning: ") and "tilt_max_deg = 50" in lines[0]
+    assert url in lines[1] and "heartbeat" in lines[1]
