@@ -229,10 +229,9 @@ class FlightRunner:
         run = {
             "plan": self.plan.name,
             "connection": self.connection,
-            "autopilot_version": "",
             "variant": self.plan.controller.variant,
             "versions": f"offboard {__version__}, pymavlink {ver('pymavlink')}, numpy {ver('numpy')}, "
-            f"mcap {ver('mcap')}",
+            f"numba {ver('numba')}, mcap {ver('mcap')}",
         }
         run.update(host_info())
         meta = {
