@@ -260,10 +260,9 @@ class FlightRunner:
         run = {
             "plan": self.plan.name,
             "connection": self.connection,
-            "autopilot_version": "",
             "variant": self.plan.controller.variant,
             "versions": f"offboard {__version__}, pymavlink {ver('pymavlink')}, numpy {ver('numpy')}, "
-            f"mcap {ver('mcap')}",
+            f"numba {ver('numba')}, mcap {ver('mcap')}",
         }
         run.update(host_info())
         meta = {
@@ -280,6 +279,13 @@ class FlightRunner:
                 rec.mavlink(direction, time.time_ns(), buf, msgid, sysid, compid, seq, name=name)
 
             self.link.raw_hook = raw
+
+    def open_log(self) -> None:
+        """Open the flight log now, before connecting: a path that cannot be written (or already holds a
+        log) raises LogError here, as the user's error, rather than aborting a flight. ``run`` opens it
+        itself when this was not called."""
+        if self._rec is None:
+            self._open_recorder()
 
     # --- run -----------------------------------------------------------------------------------------------
 
@@ -306,7 +312,7 @@ class FlightRunner:
         reason = ""
         outcome = "aborted"
         try:
-            self._open_recorder()
+            self.open_log()
             self.link.text_hook = self._on_text
             self._fly(t_wall0)
             m = self._machine
