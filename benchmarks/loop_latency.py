@@ -1,20 +1,26 @@
 """Telemetry-in to setpoint-out latency of the offboard loop, ours next to MAVSDK's, in one run.
 
-Setup (all on loopback, real UDP): sim_bridge (child process) <-> a timestamping UDP relay <-> the client.
-The relay is the "vehicle side" clock: it stamps each LOCAL_POSITION_NED as it forwards it to the client and
-each SET_POSITION_TARGET_LOCAL_NED as it receives it back. Latency = setpoint received - position sent for
-the first setpoint that answers that position. Matching:
+Setup (all on loopback, real UDP): sim_bridge (child process) <-> a timestamping UDP relay (its own
+process) <-> the client (this process). The relay is the "vehicle side" clock: it stamps each
+LOCAL_POSITION_NED just before it forwards it to the client, and each SET_POSITION_TARGET_LOCAL_NED with
+the kernel's receive time of its datagram (SO_TIMESTAMPNS; both stamps CLOCK_REALTIME). So neither the
+relay's own scheduling (a second process, its own GIL) nor its wake-up on the setpoint is part of any
+loop's latency; it is the same neutral clock for both loops. Latency = setpoint received - position sent
+for the first setpoint that answers that position. Matching:
 - ours: the setpoint's time_boot_ms echoes the position's (what the runner sends), exact;
 - MAVSDK: the loop sends the position back as the acceleration (a = p), so the relay matches the float32
   values exactly; MAVSDK's own 20 Hz re-sends of an old setpoint never match a newer position.
 
 Loops:
-- offboard link: MavlinkLink.wait_position -> send_accel_ned (the runner's transport path);
-- offboard link + ppc: the same with the real controller step (Contract 2) in between;
+- offboard link: MavlinkLink.set_position_handler -> send_accel_ned, on the link's reader thread (the
+  runner's path: it steps its loop in that handler);
+- offboard link + ppc: the same with the real controller step (the hover plan's ppc) in between;
 - MAVSDK: mavsdk 4.x (cmavsdk): Telemetry.subscribe_position_velocity_ned callback ->
   Offboard.set_acceleration_ned.
-Rates 50, 100, 250 Hz via SET_MESSAGE_INTERVAL (MAVSDK: set_rate_position_velocity_ned).
-"Missed" = positions with a new time_boot_ms that got no answer within 50 ms.
+The process runs every loop with the runner's interpreter settings (switch interval 0.2 ms, the start-up
+heap frozen out of the garbage collector). Rates 50, 100, 250 Hz via SET_MESSAGE_INTERVAL (MAVSDK:
+set_rate_position_velocity_ned). "Missed" = positions with a new time_boot_ms that got no answer within
+50 ms.
 
     python benchmarks/loop_latency.py [--seconds 8] [--rates 50,100,250] [--json]
 """
@@ -22,6 +28,7 @@ Rates 50, 100, 250 Hz via SET_MESSAGE_INTERVAL (MAVSDK: set_rate_position_veloci
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import os
@@ -42,6 +49,7 @@ import contextlib
 import numpy as np
 from pymavlink.dialects.v20 import common as mav2
 
+from offboard.flight.runner import SWITCH_INTERVAL_S
 from offboard.flight.session import SimChild, sim_command
 from offboard.transport.mavlink import MavlinkLink
 
@@ -279,6 +287,7 @@ def run_ours(relay: RelayProcess, rate_hz: float, seconds: float, with_controlle
 
     link.set_position_handler(on_position)
     time.sleep(1.0)
+    gc.freeze()  # as FlightRunner.run
     pos, sps = relay.measure(seconds)
     link.set_position_handler(None)
     link.close()
@@ -311,6 +320,7 @@ def run_mavsdk(relay: RelayProcess, rate_hz: float, seconds: float) -> dict[str,
 
     handle = tel.subscribe_position_velocity_ned(on_pv)
     time.sleep(1.0)
+    gc.freeze()  # as FlightRunner.run
     pos, sps = relay.measure(seconds)
     with contextlib.suppress(Exception):
         tel.unsubscribe_position_velocity_ned(handle)
@@ -330,6 +340,7 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     rates = [float(r) for r in args.rates.split(",")]
+    sys.setswitchinterval(SWITCH_INTERVAL_S)  # as FlightRunner.run, for every loop
     relay = RelayProcess()
     child = SimChild(sim_command(relay.sim_port, speed=1.0, disturbance="none", seed=0))
     rows: list[dict[str, Any]] = []

@@ -14,6 +14,7 @@ The log is always finished: normal end, abort, interrupt, SIGTERM (via ``interru
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import signal
@@ -51,6 +52,8 @@ from offboard.transport.link import (
 )
 
 log = logging.getLogger(__name__)
+
+SWITCH_INTERVAL_S = 2e-4  # the interpreter's thread switch interval while flying (default 5 ms)
 
 ProgressFn = Callable[[str, float, float, float], None]  # (phase, t_s, |e_p| m, margin)
 SEVERITY_LEVEL = {
@@ -293,10 +296,14 @@ class FlightRunner:
         # Threads hand the GIL over within 0.2 ms instead of 5 ms: the recorder's writer thread must never
         # hold the control loop up for a whole switch interval.
         old_switch = sys.getswitchinterval()
-        sys.setswitchinterval(2e-4)
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        # Everything alive before the flight (modules, pymavlink's dialect, numpy: ~50k objects) is never
+        # scanned again: a full collection in flight costs what the flight allocated, not ~13 ms.
+        gc.freeze()
         try:
             return self._run()
         finally:
+            gc.unfreeze()
             sys.setswitchinterval(old_switch)
 
     def _run(self) -> FlightResult:
