@@ -189,7 +189,7 @@ class MavlinkLink:
         fd = conn.fd
         while not self._stop.is_set():
             try:
-                msg = conn.recv_msg()
+                msg = self._recv_msg(conn)
             except (OSError, ValueError) as exc:
                 if self._stop.is_set():
                     return
@@ -225,6 +225,21 @@ class MavlinkLink:
                     # rather than after the interpreter's switch interval.
                     time.sleep(0)
             self._raw_in(msg)  # the recorder's copy of the frame only after the control step
+
+    @staticmethod
+    def _recv_msg(conn: Any) -> Any:
+        """The next message, or None when no more bytes are waiting: mavutil's ``recv_msg`` without its
+        per-message bookkeeping (``post_message``: per-sysid message tables, loss counters and flight-mode
+        strings this link never reads; 13 us a message in flight, paid for every message that arrives just
+        before a position). Framing, CRC and decoding stay pymavlink's ``parse_char``."""
+        mav = conn.mav
+        while True:
+            data = conn.recv(mav.bytes_needed())
+            if data and conn.first_byte:
+                conn.auto_mavlink_version(data)
+            msg = mav.parse_char(data)  # also parses what an earlier datagram left in the buffer
+            if msg is not None or not data:
+                return msg
 
     def _raw_in(self, msg: Any) -> None:
         hook = self.raw_hook
