@@ -15,6 +15,8 @@ Loops:
 - offboard link: MavlinkLink.set_position_handler -> send_accel_ned, on the link's reader thread (the
   runner's path: it steps its loop in that handler);
 - offboard link + ppc: the same with the real controller step (the hover plan's ppc) in between;
+- offboard runner: the product's whole loop, FlightRunner flying the hover plan at that rate (ppc, machine,
+  references, MCAP log with every raw frame), measured while it tracks; each rate is one short flight;
 - MAVSDK: mavsdk 4.x (cmavsdk): Telemetry.subscribe_position_velocity_ned callback ->
   Offboard.set_acceleration_ned.
 The process runs every loop with the runner's interpreter settings (switch interval 0.2 ms, the start-up
@@ -22,7 +24,7 @@ heap frozen out of the garbage collector). Rates 50, 100, 250 Hz via SET_MESSAGE
 set_rate_position_velocity_ned). "Missed" = positions with a new time_boot_ms that got no answer within
 50 ms.
 
-    python benchmarks/loop_latency.py [--seconds 8] [--rates 50,100,250] [--json]
+    python benchmarks/loop_latency.py [--seconds 8] [--rates 50,100,250] [--no-runner] [--json]
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ import socket
 import statistics
 import struct
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -295,6 +298,43 @@ def run_ours(relay: RelayProcess, rate_hz: float, seconds: float, with_controlle
     return result
 
 
+def run_runner(relay: RelayProcess, rate_hz: float, seconds: float, log_dir: Path) -> dict[str, Any]:
+    """The product's loop itself: FlightRunner flying the hover plan (ppc, MCAP log with raw frames), measured
+    while it tracks (machine decision, reference, controller step, setpoint, recording: everything)."""
+    import dataclasses
+
+    from offboard.config import load_plan
+    from offboard.flight.runner import FlightResult, FlightRunner
+
+    plan = load_plan(Path(__file__).resolve().parents[1] / "flights" / "hover.toml")
+    plan = dataclasses.replace(
+        plan,
+        plan=dataclasses.replace(plan.plan, takeoff_duration_s=3.0, settle_s=0.5, duration_s=seconds + 2.0),
+        controller=dataclasses.replace(plan.controller, rate_hz=rate_hz),
+    )
+    link = MavlinkLink("udpin://127.0.0.1:0")
+    link.bind()
+    relay.start(link.local_port)
+    runner = FlightRunner(plan, link, log_path=log_dir / f"runner_{rate_hz:g}hz.mcap", speed=1.0)
+    done: list[FlightResult] = []
+    th = threading.Thread(target=lambda: done.append(runner.run()), name="runner", daemon=True)
+    th.start()
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline and th.is_alive():
+        m = runner._machine
+        if m is not None and m.phase.value == "track":
+            break
+        time.sleep(0.02)
+    else:
+        raise RuntimeError(f"the runner never reached track: {done[0].reason if done else 'timeout'}")
+    time.sleep(0.5)
+    pos, sps = relay.measure(seconds)
+    th.join(timeout=60.0)
+    if not done or done[0].outcome != "completed":
+        raise RuntimeError(f"the runner's flight did not complete: {done[0].reason if done else 'timeout'}")
+    return analyse(pos, sps, "boot", seconds)
+
+
 def run_mavsdk(relay: RelayProcess, rate_hz: float, seconds: float) -> dict[str, Any]:
     import mavsdk
     from mavsdk.plugins.offboard.offboard import AccelerationNed, Offboard
@@ -337,6 +377,7 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=8.0, help="measurement time per loop and rate")
     ap.add_argument("--rates", default="50,100,250", help="telemetry rates to measure, Hz")
     ap.add_argument("--no-mavsdk", action="store_true")
+    ap.add_argument("--no-runner", action="store_true", help="skip the rows that fly the whole runner")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     rates = [float(r) for r in args.rates.split(",")]
@@ -344,6 +385,8 @@ def main() -> int:
     relay = RelayProcess()
     child = SimChild(sim_command(relay.sim_port, speed=1.0, disturbance="none", seed=0))
     rows: list[dict[str, Any]] = []
+    tmp = tempfile.TemporaryDirectory(prefix="loop_latency_")
+    log_dir = Path(tmp.name)
     try:
         child.wait_ready(15.0)
         for rate in rates:
@@ -351,6 +394,8 @@ def main() -> int:
                 ("offboard link", lambda r=rate: run_ours(relay, r, args.seconds, False)),
                 ("offboard link + ppc", lambda r=rate: run_ours(relay, r, args.seconds, True)),
             ]
+            if not args.no_runner:
+                loops.append(("offboard runner", lambda r=rate: run_runner(relay, r, args.seconds, log_dir)))
             if not args.no_mavsdk:
                 loops.append(("mavsdk 4.x", lambda r=rate: run_mavsdk(relay, r, args.seconds)))
             for name, fn in loops:
@@ -367,6 +412,7 @@ def main() -> int:
     finally:
         child.stop()
         relay.close()
+        tmp.cleanup()
     print()
     print(f"{'loop':<20} {'rate':>6} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} {'loop Hz':>8} {'missed':>8}")
     for r in rows:
