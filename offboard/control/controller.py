@@ -75,6 +75,12 @@ violations, also with 60, 80 and 100 ms of added loop delay; figure-8 with the p
 without disturbance the lead (A5) halves the figure-8 and square errors (square rms 0.033 -> 0.020 m).
 The offline paper examples (paper.py) have a lag-free plant and set tau = 0.
 
+Flown code: ChainPositionController runs this whole step (three axes, limits, critic, outputs) as one
+compiled numba kernel on float64 arrays (kernel.py, which documents the array layout). The functions below
+(axis_pre, axis_post, limit_accel, and ReferenceChainController composing them) are the same step in readable
+Python, the reference the kernel is tested against (tests/unit/control/test_flown_matches_reference.py);
+offline tools (paper.py, Example 1) use them directly.
+
 Non-finite input: a NaN or inf in p, v or the reference never reaches the filters, the critic or the
 setpoint: ``step`` returns the last finite setpoint (zero = hover before the first one, and after
 ``NONFINITE_HOLD_S`` of non-finite input), with ``valid = False``, and leaves the state untouched.
@@ -88,6 +94,7 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
+from offboard.control import kernel as _k
 from offboard.control.critic import (
     ZERO_SYM3,
     ZERO_VEC3,
@@ -97,11 +104,11 @@ from offboard.control.critic import (
     sym3_lambda_min,
 )
 from offboard.control.envelope import CLIP_FRAC, Envelope
+from offboard.control.kernel import FF_LEAD_MAX
 from offboard.errors import ConfigError
 from offboard.trajectory import RefSample
 
 G_MPS2 = 9.80665
-FF_LEAD_MAX = 2.0  # bound on the feed-forward lead tau x_bd'' of eq. (A5) (a jump in x_bd' is one spike)
 VARIANTS = ("ppc", "paper", "wppc", "pid")
 
 
@@ -773,13 +780,227 @@ def axis_params_from(cfg: PositionControllerConfig, axis: int, ppc: bool) -> Axi
 
 # --- Contract 2 wrapper: the corrected quadrotor controller (ppc / wppc) -------------------------------
 
+# Packing between the readable NamedTuples and the kernel's float64 arrays (kernel.py documents the layout).
+
+
+def axis_params_values(p: AxisParams) -> list[float]:
+    """AxisParams as one axis block of the kernel's ``par`` (kernel.P_*)."""
+    v = [0.0] * _k.NPA
+    ea, eb = p.env_a, p.env_b
+    v[_k.P_EA_LLOW : _k.P_EA_A + 1] = [ea.l_low, ea.l_up, ea.th0, ea.thinf, ea.a]
+    v[_k.P_EB_LLOW : _k.P_EB_A + 1] = [eb.l_low, eb.l_up, eb.th0, eb.thinf, eb.a]
+    v[_k.P_K_A : _k.P_UPS + 1] = [
+        p.k_a, p.k_b, p.k_usde, p.tau_cmd, p.c_a, p.c_b, p.rho, p.q_a, p.q_s, p.r, p.qc, p.ell, p.ups,
+    ]  # fmt: skip
+    v[_k.P_W_LO : _k.P_W_LO + 3] = p.w_lo
+    v[_k.P_W_HI : _k.P_W_HI + 3] = p.w_hi
+    v[_k.P_KNOWN : _k.P_GMAX_B + 1] = [
+        1.0 if p.known_chain else 0.0, p.b, p.learn_dt_max_s, p.fun_a, p.fun_inf, p.fun_pad, p.gdt_max,
+        p.dt_nominal, p.tau_act, p.gmax_a, p.gmax_b,
+    ]  # fmt: skip
+    v[_k.P_CLIP] = CLIP_FRAC
+    v[_k.P_FFMAX] = FF_LEAD_MAX
+    return [float(x) for x in v]
+
+
+def limits_values(lim: AccelLimits | None) -> list[float]:
+    """AccelLimits (None: off) as the controller-level block of the kernel's ``par`` (kernel.L_*)."""
+    if lim is None:
+        return [0.0, math.radians(45.0), 0.5, 0.12, 1.0, 0.3, G_MPS2, 1.0]
+    v = [1.0, lim.tilt_max_rad, lim.hover_thrust, lim.thr_min, lim.thr_max, lim.thr_xy_margin, lim.g_mps2]
+    return [float(x) for x in v] + [1.0 if lim.decouple else 0.0]
+
+
+def axis_state_values(s: AxisState) -> list[float]:
+    """AxisState as one axis block of the kernel's ``st`` (kernel.X_*, the AxisState fields in order)."""
+    return [float(x) for x in (s.xa, s.xb, s.xaf, s.xbf, s.uf, s.gu, s.cmd, s.cmdf, *s.n, *s.s, *s.w)] + [
+        float(s.clips),
+        float(s.fun0),
+        float(s.am),
+        float(s.adp),
+    ]
+
+
+def axis_state_of(st: np.ndarray, so: int) -> AxisState:
+    """The AxisState stored at st[so : so + kernel.NST]."""
+    v = st[so : so + _k.NST].tolist()
+    n0, n1, n2, n3, n4, n5 = v[_k.X_N : _k.X_S]
+    s0, s1, s2 = v[_k.X_S : _k.X_W]
+    w0, w1, w2 = v[_k.X_W : _k.X_CLIPS]
+    return AxisState(
+        v[_k.X_XA],
+        v[_k.X_XB],
+        v[_k.X_XAF],
+        v[_k.X_XBF],
+        v[_k.X_UF],
+        v[_k.X_GU],
+        v[_k.X_CMD],
+        v[_k.X_CMDF],
+        (n0, n1, n2, n3, n4, n5),
+        (s0, s1, s2),
+        (w0, w1, w2),
+        int(v[_k.X_CLIPS]),
+        v[_k.X_FUN0],
+        v[_k.X_AM],
+        v[_k.X_ADP],
+    )
+
+
+def axis_pre_of(pre: np.ndarray, qo: int = 0) -> AxisPre:
+    """The AxisPre stored at pre[qo : qo + kernel.NPRE]."""
+    v = pre[qo : qo + _k.NPRE].tolist()
+    v[_k.Q_CLIPS] = int(v[_k.Q_CLIPS])
+    return AxisPre(*v)
+
+
+def axis_pre_flown(
+    p: AxisParams,
+    st: AxisState,
+    t_env: float,
+    dt: float,
+    xa: float,
+    xb: float,
+    xad: float,
+    xad_dot: float,
+    xbd: float,
+    xbd_dot: float,
+    g_b: float,
+) -> AxisPre:
+    """axis_pre computed by the flown kernel (kernel.axis_pre_flown: the 3-axis step's inner function)."""
+    pre = np.empty(_k.NPRE)
+    _k.axis_pre_flown(
+        np.array(axis_params_values(p)),
+        0,
+        np.array(axis_state_values(st)),
+        0,
+        pre,
+        float(t_env),
+        float(dt),
+        float(xa),
+        float(xb),
+        float(xad),
+        float(xad_dot),
+        float(xbd),
+        float(xbd_dot),
+        float(g_b),
+    )
+    return axis_pre_of(pre)
+
+
+def axis_post_flown(
+    p: AxisParams,
+    st: AxisState,
+    pre: AxisPre,
+    dt: float,
+    xa: float,
+    xb: float,
+    u_applied: float,
+    g_b: float,
+    learn: bool,
+) -> tuple[AxisState, float]:
+    """axis_post computed by the flown kernel (kernel.axis_post_flown): (new state, psi)."""
+    s = np.array(axis_state_values(st))
+    psi = _k.axis_post_flown(
+        np.array(axis_params_values(p)),
+        0,
+        s,
+        0,
+        np.array([float(x) for x in pre]),
+        float(dt),
+        float(xa),
+        float(xb),
+        float(u_applied),
+        float(g_b),
+        bool(learn),
+    )
+    return axis_state_of(s, 0), float(psi)
+
+
+def _as_vec3(x: object) -> np.ndarray:
+    return np.array(x, dtype=np.float64).reshape(-1)  # a fresh, writable, C-contiguous float64 copy
+
 
 class ChainPositionController:
-    """ppc (default) and wppc for the quadrotor position loop: three chain axes, PX4 limits."""
+    """ppc (default) and wppc for the quadrotor position loop: three chain axes, PX4 limits. The step runs
+    the compiled kernel (kernel.py) on float64 arrays; ReferenceChainController is the same in Python."""
 
     def __init__(self, cfg: PositionControllerConfig) -> None:
         if cfg.variant not in ("ppc", "wppc"):
             raise ConfigError(f"ChainPositionController runs ppc or wppc, not {cfg.variant!r}")
+        self.variant = cfg.variant
+        self.cfg = cfg
+        ppc = cfg.variant == "ppc"
+        self._params = tuple(axis_params_from(cfg, i, ppc) for i in range(3))
+        self._limits = AccelLimits.of(cfg) if cfg.limits_enabled else None
+        par = limits_values(self._limits)
+        for p in self._params:
+            par += axis_params_values(p)
+        self._par = np.array(par)
+        st = [0.0, math.nan]  # t0, t_prev (nan: not reset yet; the first step resets)
+        for _ in range(3):
+            st += axis_state_values(axis_reset(0.0, 0.0))
+        self._st = np.array(st)
+        self._kernel = _k.step_kernel()  # compiled or loaded from the cache now, not on a flight's first step
+        self._hold = NonFiniteHold()
+
+    @property
+    def states(self) -> tuple[AxisState, ...]:
+        """A snapshot of the three axes' state (AxisState, as ReferenceChainController keeps it)."""
+        return tuple(axis_state_of(self._st, _k.SAX + i * _k.NST) for i in range(3))
+
+    def reset(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> None:
+        t = float(t_s)
+        st = [t, t]
+        for i in range(3):
+            st += axis_state_values(axis_reset(float(p_ned_m[i]), float(v_ned_mps[i])))
+        self._st[:] = st
+        self._hold = NonFiniteHold()  # never replay a previous flight's setpoint
+
+    def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
+        out = np.empty(_k.OUT_SIZE)
+        args = (p_ned_m, v_ned_mps, ref.p_ned_m, ref.v_ned_mps, ref.a_ned_mps2)
+        try:
+            code, margin, lam, clips, cost, sat = self._kernel(t_s, *args, self._par, self._st, out)
+        except TypeError:  # not float64 C-contiguous arrays (or t not a real number): convert, never compile
+            vecs = (_as_vec3(a) for a in args)
+            code, margin, lam, clips, cost, sat = self._kernel(float(t_s), *vecs, self._par, self._st, out)
+        if code != _k.STEP_OK:
+            if code == _k.STEP_NONFINITE:
+                return self._hold.output(float(t_s), float(self._st[_k.S_TPREV]))
+            if code == _k.STEP_BAD_SHAPE:
+                raise ValueError("p, v and the reference p, v, a must be 3-vectors")
+            self._hold = NonFiniteHold()  # STEP_RESET: the first step reset the controller, as reset() does
+        res = object.__new__(StepOutput)  # the frozen dataclass's __init__ costs ~5 us; fill its __dict__
+        res.__dict__.update(
+            accel_sp_ned_mps2=out[0:3],
+            accel_raw_ned_mps2=out[3:6],
+            u_d_mps2=out[6:9],
+            u_star_mps2=out[9:12],
+            e_p_m=out[12:15],
+            e_v_mps=out[15:18],
+            lower=out[18:24],
+            upper=out[24:30],
+            margin=margin,
+            inside=margin > 0.0,
+            saturated=sat,
+            delta_hat_mps2=out[30:33],
+            weights=out[33:42],
+            lambda_min_N=lam,
+            clip_count=clips,
+            cost_rate=cost,
+            valid=True,
+        )
+        self._hold.last = res
+        return res
+
+
+class ReferenceChainController:
+    """The readable reference of ChainPositionController in pure Python (axis_pre -> limit_accel -> axis_post
+    per step), the same interface and outputs; tests compare the flown kernel against it."""
+
+    def __init__(self, cfg: PositionControllerConfig) -> None:
+        if cfg.variant not in ("ppc", "wppc"):
+            raise ConfigError(f"ReferenceChainController runs ppc or wppc, not {cfg.variant!r}")
         self.variant = cfg.variant
         self.cfg = cfg
         ppc = cfg.variant == "ppc"

@@ -1,11 +1,21 @@
-"""The flown per-axis step (controller.axis_pre / axis_post) against the reference functions it inlines.
+"""The flown step (the compiled kernel, offboard/control/kernel.py) against the reference functions.
 
-axis_pre / axis_post re-inline, for speed, the USDE step (usde.usde_step_scalar), the barrier feedback
+The kernel inlines, compiled, the USDE step (usde.usde_step_scalar), the barrier feedback
 (envelope.barrier_feedback / barrier_grad), the barrier cost (envelope.barrier), the critic policy and
-regressor (critic.axis_policy / axis_phi); the weight law itself is called (critic.axis_weight_step). The
-unit tests of those modules check the reference functions only, so this test steps the flown functions on
-a seeded random sequence (errors near and beyond the envelope bounds, saturated steps, repeated and long
-samples, actuator model tau = 0, tau != k and tau = k) and recomputes every quantity from the references.
+regressor (critic.axis_policy / axis_phi), the weight law (critic.axis_weight_step), lambda_min(N)
+(critic.sym3_lambda_min) and PX4's limits (controller.limit_accel); controller.axis_pre / axis_post are the
+readable Python form of its per-axis part. The unit tests of those modules check the reference functions
+only, so:
+- the per-axis test steps the kernel's own per-axis functions (kernel.axis_pre_flown / axis_post_flown, the
+  inner functions of the flown 3-axis step, through controller.axis_pre_flown / axis_post_flown) on a seeded
+  random sequence (errors near and beyond the envelope bounds, saturated steps, repeated and long samples,
+  actuator model tau = 0, tau != k and tau = k, the e_s funnel on) and recomputes every quantity from the
+  references, and checks controller.axis_pre / axis_post give the same;
+- the 3-axis test flies the kernel (ChainPositionController) and the Python composition of the reference
+  functions (ReferenceChainController: axis_pre -> limit_accel -> axis_post) side by side on seeded closed
+  loops that saturate PX4's limits, repeat and skip samples, feed non-finite inputs and reset, and compares
+  every StepOutput field and the state;
+- limit_accel and sym3_lambda_min are compared with their kernel versions on random inputs.
 
 Differences in definition (not bugs), and what is compared instead:
 - Actuator model (tau > 0): usde_step_scalar takes the input as applied at once. The flown uf filters the
@@ -22,7 +32,8 @@ Differences in definition (not bugs), and what is compared instead:
   xb_ref' (the command filter output) from the flown AxisPre.
 - axis_basis is not evaluated in flight (only its gradient, via Phi); the test checks that the Phi it feeds to
   axis_weight_step (whose result the flown weights must equal) is the directional derivative of axis_basis.
-The funnel on e_s (funnel_rate > 0, off by default) is not covered here.
+- The funnel on e_s (funnel_rate > 0): the test restates rho_s(t) from the controller docstring (step 3)
+  and intersects the re-centred bounds with it on the lagging side while cmd is pinned.
 """
 
 from __future__ import annotations
@@ -34,19 +45,29 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
+from offboard.control import kernel
 from offboard.control.controller import (
     FF_LEAD_MAX,
+    AccelLimits,
     AxisParams,
     AxisState,
+    ChainPositionController,
     PositionControllerConfig,
+    ReferenceChainController,
+    StepOutput,
     axis_params_from,
     axis_post,
+    axis_post_flown,
     axis_pre,
+    axis_pre_flown,
     axis_reset,
+    limit_accel,
+    limits_values,
 )
-from offboard.control.critic import axis_basis, axis_phi, axis_policy, axis_weight_step
+from offboard.control.critic import axis_basis, axis_phi, axis_policy, axis_weight_step, sym3_lambda_min
 from offboard.control.envelope import Envelope, barrier, barrier_feedback
 from offboard.control.usde import usde_step_scalar
+from offboard.trajectory import Circle, RefSample
 
 TOL = 1e-12
 
@@ -54,6 +75,11 @@ TOL = 1e-12
 def close(a: float, b: float, what: str, i: int) -> None:
     assert math.isfinite(a) and math.isfinite(b), f"step {i}: {what} not finite ({a}, {b})"
     assert abs(a - b) <= TOL * (1.0 + abs(b)), f"step {i}: {what}: flown {a!r} != reference {b!r}"
+
+
+def same(a: float, b: float) -> bool:
+    """Equal to TOL, or both nan (a field not initialised yet)."""
+    return a == b or abs(a - b) <= TOL * (1.0 + abs(b)) or (a != a and b != b)
 
 
 def lag_uf_response(c: float, h: float, tau: float, k: float) -> float:
@@ -109,6 +135,8 @@ CASES = [
     ({"actuator_tau_s": (0.15, 0.15, 0.15), "usde_k_s": 0.15}, 1),
     ({"max_decay_per_sample": 20.0, "barrier_max_gain_v": 300.0}, 0),
     ({"actuator_tau_s": (0.0, 0.0, 0.0), "max_decay_per_sample": 20.0, "barrier_max_gain_p": 400.0}, 2),
+    # the e_s funnel on (Example 2 uses it; flight defaults leave it off)
+    ({"funnel_rate": 3.0, "funnel_inf": 0.2, "funnel_pad": 0.05, "max_decay_per_sample": 20.0}, 1),
 ]
 
 
@@ -126,6 +154,9 @@ def test_flown_axis_step_matches_reference_functions(overrides: dict[str, Any], 
     st: AxisState = axis_reset(xa, xb)
     t = 0.0
     seen = {"clip_a": 0, "clip_b": 0, "sat": 0, "hold": 0, "learn": 0, "pinned": 0, "long": 0}
+    if p.fun_a > 0.0:
+        seen["funnel"] = 0
+    fun0 = math.nan  # the funnel's initial half-width, set on the first step
     for i in range(600):
         r = rng.random()
         if i == 0:
@@ -152,7 +183,10 @@ def test_flown_axis_step_matches_reference_functions(overrides: dict[str, Any], 
         xb = xbd + _draw_error(rng, -tl_b, tu_b)
         g_b = float(rng.uniform(0.5, 2.0))
 
-        pre = axis_pre(p, st, t_env, dt, xa, xb, xad, xad_dot, xbd, xbd_dot, g_b)
+        pre = axis_pre_flown(p, st, t_env, dt, xa, xb, xad, xad_dot, xbd, xbd_dot, g_b)
+        pre_py = axis_pre(p, st, t_env, dt, xa, xb, xad, xad_dot, xbd, xbd_dot, g_b)
+        for name, a, b in zip(pre._fields, pre, pre_py, strict=True):
+            assert same(a, b), f"step {i}: axis_pre.{name}: flown {a!r} != Python {b!r}"
         h = dt if dt > 0.0 else p.dt_nominal
 
         # envelope bounds
@@ -184,12 +218,12 @@ def test_flown_axis_step_matches_reference_functions(overrides: dict[str, Any], 
         # 2. level 1: barrier feedback on e_a, sampled, then the clip of cmd into the e_b envelope
         gmax = min(p.gdt_max, p.gmax_a * h)
         r_a, clips_a = level_rate(e_a, p.k_a, p.c_a, tl_a, tu_a, h, gmax)
+        cmd = (xad_dot + r_a) / p.b - xbd
+        wid = p.rho * (tu_b + tl_b)
+        lo, hi = wid - tl_b, tu_b - wid
+        pinned = 1 if cmd > hi else (-1 if cmd < lo else 0)  # from this sample's command, held or not
         if dt > 0.0 or st.cmdf != st.cmdf:
-            cmd = (xad_dot + r_a) / p.b - xbd
-            wid = p.rho * (tu_b + tl_b)
-            lo, hi = wid - tl_b, tu_b - wid
-            if cmd < lo or cmd > hi:
-                seen["pinned"] += 1
+            seen["pinned"] += pinned != 0
             cmd = min(max(cmd, lo), hi)
         else:
             cmd = st.cmd  # repeated sample: the command is held
@@ -200,7 +234,18 @@ def test_flown_axis_step_matches_reference_functions(overrides: dict[str, Any], 
         e_s = e_b - pre.cmd
         close(pre.e_s, e_s, "e_s", i)
         gmax = min(p.gdt_max, p.gmax_b * h)
-        r_b, clips_b = level_rate(e_s, p.k_b, p.c_b, pre.cmd + tl_b, tu_b - pre.cmd, h, gmax)
+        tl2, tu2 = pre.cmd + tl_b, tu_b - pre.cmd
+        if p.fun_a > 0.0:  # funnel |e_s| < rho_s(t) on the lagging side of a pinned command
+            if fun0 != fun0:
+                fun0 = max(abs(e_s) + p.fun_pad, p.fun_inf)
+            rho_s = (fun0 - p.fun_inf) * math.exp(-p.fun_a * t_env) + p.fun_inf
+            if pinned > 0 and rho_s < tl2:
+                tl2 = rho_s
+                seen["funnel"] += 1
+            elif pinned < 0 and rho_s < tu2:
+                tu2 = rho_s
+                seen["funnel"] += 1
+        r_b, clips_b = level_rate(e_s, p.k_b, p.c_b, tl2, tu2, h, gmax)
         lead = 0.0
         if tau > 0.0 and dt > 0.0 and st.adp == st.adp:
             lead = min(max(tau * (xbd_dot - st.adp) / dt, -FF_LEAD_MAX), FF_LEAD_MAX)
@@ -223,7 +268,12 @@ def test_flown_axis_step_matches_reference_functions(overrides: dict[str, Any], 
         seen["sat"] += sat
         learn = not sat
 
-        new, psi = axis_post(p, st, pre, dt, xa, xb, u_app, g_b, learn)
+        new, psi = axis_post_flown(p, st, pre, dt, xa, xb, u_app, g_b, learn)
+        new_py, psi_py = axis_post(p, st, pre_py, dt, xa, xb, u_app, g_b, learn)
+        close(psi, psi_py, "axis_post psi", i)
+        for name, a, b in zip(new._fields, new, new_py, strict=True):
+            for x, y in zip(np.atleast_1d(a), np.atleast_1d(b), strict=True):
+                assert same(x, y), f"step {i}: axis_post.{name}: flown {a} != Python {b}"
 
         # cost rate: quadratic terms plus Qc (b(e_a) + b(e_b)), envelope.barrier
         b_a, cb_a = barrier(e_a, tl_a, tu_a)
@@ -263,3 +313,136 @@ def test_flown_axis_step_matches_reference_functions(overrides: dict[str, Any], 
     for name, count in seen.items():
         assert count > 0, f"branch {name} never reached ({seen})"
     assert max(abs(v) for v in st.w) > 1e-3, "the critic never learnt anything"
+
+
+# --- the whole flown step: kernel (ChainPositionController) against ReferenceChainController --------------
+
+
+def same_output(a: StepOutput, b: StepOutput, what: str) -> None:
+    for name in StepOutput.__dataclass_fields__:
+        x, y = getattr(a, name), getattr(b, name)
+        if isinstance(y, np.ndarray):
+            assert isinstance(x, np.ndarray) and x.shape == y.shape and x.dtype == y.dtype, f"{what}: {name}"
+            ok = np.all((x == y) | (np.abs(x - y) <= TOL * (1.0 + np.abs(y))) | (np.isnan(x) & np.isnan(y)))
+            assert ok, f"{what}: {name}: kernel {x} != reference {y}"
+        elif isinstance(y, float):
+            assert type(x) is float, f"{what}: {name} is {type(x)}"
+            assert x == y or abs(x - y) <= TOL * (1.0 + abs(y)) or (x != x and y != y), f"{what}: {name}"
+        else:
+            assert type(x) is type(y) and x == y, f"{what}: {name}: kernel {x!r} != reference {y!r}"
+
+
+def same_states(a: tuple[AxisState, ...], b: tuple[AxisState, ...], what: str) -> None:
+    for ax, (sa, sb) in enumerate(zip(a, b, strict=True)):
+        for name, x, y in zip(AxisState._fields, sa, sb, strict=True):
+            xs, ys = np.atleast_1d(np.asarray(x, float)), np.atleast_1d(np.asarray(y, float))
+            ok = (xs == ys) | (np.abs(xs - ys) <= TOL * (1.0 + np.abs(ys))) | (np.isnan(xs) & np.isnan(ys))
+            assert np.all(ok), f"{what}: axis {ax} state {name}: kernel {x} != reference {y}"
+
+
+CHAIN_CASES = [
+    ("ppc", {}),
+    ("ppc", {"funnel_rate": 3.0, "funnel_inf": 0.2, "funnel_pad": 0.05}),
+    ("ppc", {"actuator_tau_s": (0.0, 0.0, 0.0)}),
+    ("ppc", {"actuator_tau_s": (0.15, 0.2, 0.05), "usde_k_s": 0.15, "acc_decouple": False}),
+    ("ppc", {"limits_enabled": False}),
+    ("wppc", {}),
+]
+
+
+@pytest.mark.parametrize(("variant", "overrides"), CHAIN_CASES)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_flown_chain_step_matches_reference_controller(
+    variant: str, overrides: dict[str, Any], seed: int
+) -> None:
+    """Kernel and Python reference side by side on a point mass that is pushed hard (tilt and thrust limits),
+    with jittered, repeated, backwards and long samples, non-finite inputs, and resets."""
+    cfg = PositionControllerConfig(variant=variant, **overrides)
+    flown, ref_ctl = ChainPositionController(cfg), ReferenceChainController(cfg)
+    rng = np.random.default_rng(seed)
+    traj = Circle([0, 0, -2], 2.0, 6.0, laps=10, ramp_s=1.0)
+    p, v, t = np.array([2.0, 0.0, -2.0]), np.zeros(3), 0.0
+    seen = {"sat": 0, "hold": 0, "nonfinite": 0, "reset": 0, "outside": 0, "learnt": 0}
+    for i in range(600):
+        r = rng.random()
+        if r < 0.03 and i > 0:
+            flown.reset(t, p, v, traj.sample(t))
+            ref_ctl.reset(t, p, v, traj.sample(t))
+            seen["reset"] += 1
+        ref = traj.sample(t)
+        pp, vv = p, v
+        if 0.03 <= r < 0.06:  # a non-finite sample: the held setpoint, state untouched
+            pp = p.copy()
+            pp[int(rng.integers(3))] = [math.nan, math.inf, -math.inf][int(rng.integers(3))]
+            seen["nonfinite"] += 1
+        elif 0.06 <= r < 0.09:  # a kick far outside the envelopes (the limits saturate)
+            vv = v + rng.normal(scale=8.0, size=3)
+        a, b = flown.step(t, pp, vv, ref), ref_ctl.step(t, pp, vv, ref)
+        same_output(a, b, f"step {i}")
+        same_states(flown.states, ref_ctl.states, f"step {i}")
+        seen["sat"] += a.saturated
+        seen["outside"] += not a.inside
+        seen["learnt"] += bool(np.any(a.weights != 0.0))
+        u = a.accel_sp_ned_mps2 + np.array([1.5, -1.0, 2.0])  # a disturbance the USDE must find
+        dt = [0.0, -0.004, 0.2, 0.02][int(rng.choice(4, p=[0.04, 0.02, 0.03, 0.91]))]
+        if dt == 0.02:
+            dt += float(rng.uniform(-0.008, 0.008))
+        else:
+            seen["hold"] += dt <= 0.0
+        if dt > 0.0:
+            v = v + dt * u
+            p = p + dt * v
+        t += dt
+    if cfg.limits_enabled:
+        assert seen["sat"] > 0, seen
+    for name in ("hold", "nonfinite", "reset", "outside", "learnt"):
+        assert seen[name] > 0, f"{name} never reached ({seen})"
+
+
+def test_flown_first_step_resets_like_reset_and_odd_inputs_are_converted() -> None:
+    """A fresh controller resets itself on its first step (kernel._reset_axes = axis_reset); integer,
+    read-only and strided inputs are converted (never a new compile), a wrong length is an error."""
+    cfg = PositionControllerConfig()
+    ref = RefSample(np.array([0.5, -0.2, -2.0]), np.array([0.1, 0.2, 0.0]), np.array([0.0, 0.3, 0.0]))
+    p, v = np.array([1.0, 0.0, -2.0]), np.array([0.0, 0.5, 0.0])
+    a, b = ChainPositionController(cfg), ChainPositionController(cfg)
+    b.reset(3.0, p, v, ref)
+    same_output(a.step(3.0, p, v, ref), b.step(3.0, p, v, ref), "first step")
+    c = ReferenceChainController(cfg)
+    c.reset(3.0, p, v, ref)
+    c.step(3.0, p, v, ref)
+    same_states(a.states, b.states, "first step")
+    same_states(a.states, c.states, "first step, reference")
+    ro = p.copy()
+    ro.flags.writeable = False
+    strided = np.repeat(v, 2)[::2]
+    n_sigs = len(kernel.step_kernel().signatures)
+    out_odd = a.step(3.02, ro, strided, RefSample(np.array([0, 0, -2]), ref.v_ned_mps, ref.a_ned_mps2))
+    ref2 = RefSample(np.array([0.0, 0.0, -2.0]), ref.v_ned_mps, ref.a_ned_mps2)
+    same_output(out_odd, b.step(3.02, p, v, ref2), "converted inputs")
+    assert len(kernel.step_kernel().signatures) == n_sigs == 1
+    with pytest.raises(ValueError, match="3-vectors"):
+        a.step(3.04, p[:2], v, ref)
+
+
+@pytest.mark.parametrize("decouple", [True, False])
+def test_flown_limit_accel_and_lambda_min_match_reference(decouple: bool) -> None:
+    rng = np.random.default_rng(7)
+    lim = AccelLimits(math.radians(35.0), 0.45, 0.1, 0.9, 0.3, 9.81, decouple)
+    par = np.array(limits_values(lim))
+    n_sat = 0
+    for _ in range(3000):
+        acc = rng.normal(scale=[6.0, 6.0, 10.0])
+        want = limit_accel(*acc.tolist(), lim)
+        got = kernel.limit_accel_flown(*acc.tolist(), par)
+        assert got[3] == want[3]
+        for x, y in zip(got[:3], want[:3], strict=True):
+            assert abs(x - y) <= TOL * (1.0 + abs(y)), (acc, got, want)
+        n_sat += want[3]
+        m = rng.normal(size=(3, 3))
+        n = m @ m.T if rng.random() < 0.8 else np.diag(rng.random(3))  # also the diagonal branch
+        n6 = np.array([n[0, 0], n[0, 1], n[0, 2], n[1, 1], n[1, 2], n[2, 2]])
+        lam = kernel.sym3_lambda_min_flown(n6)
+        close(lam, sym3_lambda_min(tuple(n6.tolist())), "lambda_min", 0)  # type: ignore[arg-type]
+        assert abs(lam - np.linalg.eigvalsh(n)[0]) <= 1e-9 * (1.0 + np.abs(n).max())
+    assert 300 < n_sat < 2900
