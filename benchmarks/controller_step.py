@@ -4,7 +4,10 @@
 
 Quadrotor case: each Contract 2 controller flies its own point mass at 50 Hz with a constant disturbance,
 following a circle (so the critic learns and nothing is trivially zero). Only the step call is timed.
-Target from issue 2: the ppc step at most 3x the minimal PD step.
+Target from issue 2: the ppc step at most 3x the minimal PD step. ppc and wppc fly the compiled kernel
+(offboard/control/kernel.py); the row "ppc (Python ref)" is the same step in its readable Python form
+(ReferenceChainController), for comparison. The kernel is compiled, or loaded from numba's cache, once
+per process, before anything is timed; the time that takes is printed (not part of any step).
 """
 
 from __future__ import annotations
@@ -19,8 +22,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from offboard.control import PositionControllerConfig, make_position_controller
-from offboard.trajectory import Circle, RefSample
+_t_import = time.perf_counter()
+from offboard.control import PositionControllerConfig, kernel, make_position_controller  # noqa: E402
+from offboard.control.controller import ReferenceChainController  # noqa: E402
+from offboard.trajectory import Circle, RefSample  # noqa: E402
+
+IMPORT_S = time.perf_counter() - _t_import  # includes importing numba
 
 KP = np.array([1.0, 1.0, 1.0])
 KD = np.array([2.5, 2.5, 2.5])
@@ -51,11 +58,12 @@ def _fly(step, steps: int) -> list[int]:
     return samples
 
 
-def _time_variant(variant: str, steps: int, repeats: int) -> tuple[float, float]:
+def _time_variant(variant: str, steps: int, repeats: int, python_ref: bool = False) -> tuple[float, float]:
     """(best median us per step, fraction of saturated steps)."""
     best, sat = [], 0.0
     for _ in range(repeats):
-        ctl = make_position_controller(PositionControllerConfig(variant=variant))
+        cfg = PositionControllerConfig(variant=variant)
+        ctl = ReferenceChainController(cfg) if python_ref else make_position_controller(cfg)
         ctl.reset(0.0, np.array([2.0, 0.0, -2.0]), np.zeros(3), TRAJ.sample(0.0))
         n_sat = [0]
 
@@ -82,16 +90,25 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
+    t = time.perf_counter()
+    kern = kernel.step_kernel()  # what the first ChainPositionController does; timed here, outside any step
+    ready_s = time.perf_counter() - t
+    how = "loaded from numba's cache" if sum(kern.stats.cache_hits.values()) else "compiled (no cache yet)"
     rows = []
     pd_us = _time_pd(args.steps, args.repeats)
     for variant in ("ppc", "wppc", "paper", "pid"):
         rows.append((variant, *_time_variant(variant, args.steps, args.repeats)))
+    rows.append(("ppc (Python ref)", *_time_variant("ppc", args.steps, args.repeats, python_ref=True)))
     pd_us = min(pd_us, _time_pd(args.steps, args.repeats))  # again after the variants (same conditions)
     print(f"controller step, quadrotor case, {args.steps} steps, median of each run, best of {args.repeats}")
-    print(f"{'variant':<10}{'us/step':>10}{'x PD':>8}{'saturated':>11}")
-    print(f"{'PD (min)':<10}{pd_us:>10.2f}{1.0:>8.2f}{'-':>11}")
+    print(f"{'variant':<18}{'us/step':>10}{'x PD':>8}{'saturated':>11}")
+    print(f"{'PD (min)':<18}{pd_us:>10.2f}{1.0:>8.2f}{'-':>11}")
     for variant, us, sat in rows:
-        print(f"{variant:<10}{us:>10.2f}{us / pd_us:>8.2f}{sat:>10.0%}")
+        print(f"{variant:<18}{us:>10.2f}{us / pd_us:>8.2f}{sat:>10.0%}")
+    print(
+        f"kernel: import of offboard.control (numba included) {IMPORT_S:.2f} s, "
+        f"step kernel ready in {ready_s:.2f} s ({how}), once per process"
+    )
     ppc = rows[0][1]
     print(f"target ppc <= 3x PD: {'met' if ppc <= 3 * pd_us else 'NOT met'} ({ppc / pd_us:.2f}x)")
     return 0
