@@ -6,8 +6,8 @@ Quadrotor case: each Contract 2 controller flies its own point mass at 50 Hz wit
 following a circle (so the critic learns and nothing is trivially zero). Only the step call is timed.
 Target from issue 2: the ppc step at most 3x the minimal PD step. ppc and wppc fly the compiled kernel
 (offboard/control/kernel.py); the row "ppc (Python ref)" is the same step in its readable Python form
-(ReferenceChainController), for comparison. The kernel is compiled, or loaded from numba's cache, once
-per process, before anything is timed; the time that takes is printed (not part of any step).
+(ReferenceChainController), for comparison; pid flies a kernel too. The kernels are compiled, or loaded
+from numba's cache, once per process before anything is timed; the time that takes is printed.
 """
 
 from __future__ import annotations
@@ -90,10 +90,12 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
-    t = time.perf_counter()
-    kern = kernel.step_kernel()  # what the first ChainPositionController does; timed here, outside any step
-    ready_s = time.perf_counter() - t
-    how = "loaded from numba's cache" if sum(kern.stats.cache_hits.values()) else "compiled (no cache yet)"
+    ready = []
+    for name, get in (("ppc/wppc", kernel.step_kernel), ("pid", kernel.pid_kernel)):
+        t = time.perf_counter()
+        kern = get()  # what the first controller of the variant does; timed here, outside any step
+        how = "from numba's cache" if sum(kern.stats.cache_hits.values()) else "compiled, no cache yet"
+        ready.append(f"{name} {time.perf_counter() - t:.2f} s ({how})")
     rows = []
     pd_us = _time_pd(args.steps, args.repeats)
     for variant in ("ppc", "wppc", "paper", "pid"):
@@ -106,8 +108,8 @@ def main() -> int:
     for variant, us, sat in rows:
         print(f"{variant:<18}{us:>10.2f}{us / pd_us:>8.2f}{sat:>10.0%}")
     print(
-        f"kernel: import of offboard.control (numba included) {IMPORT_S:.2f} s, "
-        f"step kernel ready in {ready_s:.2f} s ({how}), once per process"
+        f"kernels: import of offboard.control (numba included) {IMPORT_S:.2f} s; ready once per process, "
+        f"{', '.join(ready)}"
     )
     ppc = rows[0][1]
     print(f"target ppc <= 3x PD: {'met' if ppc <= 3 * pd_us else 'NOT met'} ({ppc / pd_us:.2f}x)")

@@ -15,6 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from offboard.control import kernel as _k
 from offboard.control.controller import (
     AccelLimits,
     ChainPositionController,
@@ -24,6 +25,7 @@ from offboard.control.controller import (
     StepOutput,
     finite_inputs,
     limit_accel,
+    limits_values,
 )
 from offboard.control.critic import QuadraticBasis, example2_basis, lambda_min, literal_weight_step, policy
 from offboard.control.envelope import EnvelopeSet, paper_r_c
@@ -287,8 +289,86 @@ def pid_step(
     return PidState(vel_int, v_prev, vf, vel_dot), sent, raw, sat
 
 
+def pid_params_values(cfg: PositionControllerConfig) -> list[float]:
+    """The pid kernel's ``par`` (kernel.py: the limits block L_*, then the D_* block)."""
+    lim = AccelLimits.of(cfg) if cfg.limits_enabled else None
+    k = PidGains.of(cfg)
+    v = limits_values(lim) + k.kp.tolist() + k.kvp.tolist() + k.kvi.tolist() + k.kvd.tolist()
+    v += [cfg.mpc_xy_vel_max_mps, cfg.mpc_z_vel_max_up_mps, cfg.mpc_z_vel_max_dn_mps, cfg.vel_dot_filter_s]
+    v.append(cfg.g_mps2)
+    for e in cfg.envelopes:
+        v += [e.l_low, e.l_up, e.th0, e.thinf, e.a]
+    assert len(v) == _k.PAX + _k.NPD
+    return [float(x) for x in v]
+
+
 class PidPositionController:
-    """Contract 2 wrapper of ``pid_step``."""
+    """Contract 2 pid: the compiled kernel (kernel._pid_step) of ``pid_step``; ReferencePidController is
+    the same in numpy."""
+
+    variant = "pid"
+
+    def __init__(self, cfg: PositionControllerConfig) -> None:
+        self.cfg = cfg
+        self._par = np.array(pid_params_values(cfg))
+        self._st = np.zeros(_k.SAX + _k.NSY)
+        self._st[_k.S_TPREV] = math.nan  # not reset yet; the first step resets
+        self._kernel = _k.pid_kernel()  # compiled or loaded from the cache now, not on a flight's first step
+        self._hold = NonFiniteHold()
+
+    @property
+    def state(self) -> PidState:
+        """A snapshot of the cascade's state."""
+        s = self._st[_k.SAX :]
+        return PidState(s[0:3].copy(), s[3:6].copy(), s[6:9].copy(), s[9:12].copy())
+
+    def reset(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> None:
+        st = pid_reset(v_ned_mps)
+        t = float(t_s)
+        self._st[:] = [t, t, *st.vel_int.tolist(), *st.v_prev.tolist(), *st.vf.tolist(), *st.vel_dot.tolist()]
+        self._hold = NonFiniteHold()  # never replay a previous flight's setpoint
+
+    def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
+        out = np.empty(_k.NOUT)
+        args = (p_ned_m, v_ned_mps, ref.p_ned_m, ref.v_ned_mps, ref.a_ned_mps2)
+        try:
+            code, margin, lam, clips, _, sat = self._kernel(t_s, *args, self._par, self._st, out)
+        except TypeError:  # not float64 C-contiguous arrays (or t not a real number): convert, never compile
+            vecs = (np.array(a, dtype=np.float64).reshape(-1) for a in args)
+            code, margin, lam, clips, _, sat = self._kernel(float(t_s), *vecs, self._par, self._st, out)
+        if code != _k.STEP_OK:
+            if code == _k.STEP_NONFINITE:
+                return self._hold.output(float(t_s), float(self._st[_k.S_TPREV]))
+            if code == _k.STEP_BAD_SHAPE:
+                raise ValueError("p, v and the reference p, v, a must be 3-vectors")
+            self._hold = NonFiniteHold()  # STEP_RESET: the first step reset the controller, as reset() does
+        e = out[12:18]  # [e_p, e_v]
+        res = object.__new__(StepOutput)  # the frozen dataclass's __init__ costs ~5 us; fill its __dict__
+        res.__dict__.update(
+            accel_sp_ned_mps2=out[0:3],
+            accel_raw_ned_mps2=out[3:6],
+            u_d_mps2=out[6:9],
+            u_star_mps2=out[9:12],
+            e_p_m=out[12:15],
+            e_v_mps=out[15:18],
+            lower=out[18:24],
+            upper=out[24:30],
+            margin=margin,
+            inside=margin > 0.0,
+            saturated=sat,
+            delta_hat_mps2=out[30:33],
+            weights=out[33:33],
+            lambda_min_N=lam,
+            clip_count=clips,
+            cost_rate=float(e @ e),  # pid minimises nothing: its "own" cost is e'Qe with Q = I (numpy's dot)
+            valid=True,
+        )
+        self._hold.last = res
+        return res
+
+
+class ReferencePidController:
+    """The readable reference of PidPositionController: Contract 2 wrapper of ``pid_step`` in numpy."""
 
     variant = "pid"
 

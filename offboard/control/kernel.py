@@ -647,6 +647,122 @@ def step_kernel() -> Callable[..., tuple[int, float, float, int, float, bool]]:
     return numba.njit(STEP_SIGNATURE, cache=True)(_chain_step)
 
 
+# --- pid: the PX4-style cascade (baselines.pid_step, PidPositionController.step) -------------------------
+# par: the limits block (L_*), then one block at PAX (D_*); st: S_T0, S_TPREV, then one block at SAX (Y_*);
+# out: the chain's O_* layout (u_star and delta_hat zero, no weights).
+D_KP = 0  # (3,) MPC_XY_P, MPC_XY_P, MPC_Z_P
+D_KVP = 3  # (3,) MPC_*_VEL_P_ACC
+D_KVI = 6  # (3,) MPC_*_VEL_I_ACC
+D_KVD = 9  # (3,) MPC_*_VEL_D_ACC
+D_XY_VEL_MAX = 12
+D_Z_VEL_UP = 13
+D_Z_VEL_DN = 14
+D_VDOT_TAU = 15  # vel_dot_filter_s
+D_G = 16  # g_mps2 (bound on the vertical integrator)
+D_ENV = 17  # 6 envelopes (px, py, pz, vx, vy, vz) of 5 values: l_low, l_up, th0, thinf, a
+NPD = D_ENV + 30
+Y_VEL_INT = 0  # (3,) velocity integrator, m/s^2
+Y_V_PREV = 3  # (3,)
+Y_VF = 6  # (3,) filter state of the velocity-derivative estimate
+Y_VEL_DOT = 9  # (3,)
+NSY = 12
+
+
+def _pid_step(
+    t: float, p: Any, v: Any, pd: Any, vd: Any, ad: Any, par: Any, st: Any, out: Any
+) -> tuple[int, float, float, int, float, bool]:
+    """One pid step; returns (STEP_* code, margin, nan, 0, nan, saturated). The cost rate e'e is left to
+    the wrapper (numpy's dot, whose rounding the reference has: J_own stays the same to the last digit)."""
+    if p.size != 3 or v.size != 3 or pd.size != 3 or vd.size != 3 or ad.size != 3:
+        return STEP_BAD_SHAPE, math.nan, math.nan, 0, math.nan, False
+    r = pd[0] + pd[1] + pd[2] + vd[0] + vd[1] + vd[2] + ad[0] + ad[1] + ad[2]
+    if not math.isfinite(t + (p[0] + p[1] + p[2]) + (v[0] + v[1] + v[2]) + r):  # controller.finite_inputs
+        return STEP_NONFINITE, math.nan, math.nan, 0, math.nan, False
+    q, y = PAX, SAX
+    code = STEP_OK
+    if st[S_TPREV] != st[S_TPREV]:  # baselines.pid_reset
+        st[S_T0] = t
+        st[S_TPREV] = t
+        for i in range(3):
+            st[y + Y_VEL_INT + i] = 0.0
+            st[y + Y_V_PREV + i] = v[i]
+            st[y + Y_VF + i] = v[i]
+            st[y + Y_VEL_DOT + i] = 0.0
+        code = STEP_RESET
+    dt = t - st[S_TPREV]
+    limits = par[L_ON] != 0.0
+    # vel_sp = v_d + P (p_d - p), limited (MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP/DN, only when flying with limits)
+    e0, e1, e2 = p[0] - pd[0], p[1] - pd[1], p[2] - pd[2]
+    s0 = vd[0] - par[q + D_KP] * e0
+    s1 = vd[1] - par[q + D_KP + 1] * e1
+    s2 = vd[2] - par[q + D_KP + 2] * e2
+    if limits:
+        hxy = math.hypot(s0, s1)
+        vmax = par[q + D_XY_VEL_MAX]
+        if hxy > vmax:
+            sc = vmax / hxy
+            s0, s1 = s0 * sc, s1 * sc
+        s2 = _pmin(_pmax(s2, -par[q + D_Z_VEL_UP]), par[q + D_Z_VEL_DN])
+    ve0, ve1, ve2 = s0 - v[0], s1 - v[1], s2 - v[2]
+    if dt > 0.0:  # filtered derivative of v (exact first-order filter, first-order hold)
+        tau = par[q + D_VDOT_TAU]
+        phi = math.exp(-dt / tau)
+        for i in range(3):
+            vp, vf = st[y + Y_V_PREV + i], st[y + Y_VF + i]
+            vf = v[i] - tau * (1.0 - phi) * (v[i] - vp) / dt + phi * (vf - vp)
+            st[y + Y_VF + i] = vf
+            st[y + Y_VEL_DOT + i] = (v[i] - vf) / tau
+            st[y + Y_V_PREV + i] = v[i]
+    # acc = a_d + P_v (vel_sp - v) + vel_int - D_v vel_dot
+    kvp, kvd, vi, vdot = q + D_KVP, q + D_KVD, y + Y_VEL_INT, y + Y_VEL_DOT
+    raw0 = ad[0] + par[kvp] * ve0 + st[vi] - par[kvd] * st[vdot]
+    raw1 = ad[1] + par[kvp + 1] * ve1 + st[vi + 1] - par[kvd + 1] * st[vdot + 1]
+    raw2 = ad[2] + par[kvp + 2] * ve2 + st[vi + 2] - par[kvd + 2] * st[vdot + 2]
+    if limits:
+        a0, a1, a2, sat = _limit_accel(raw0, raw1, raw2, par)
+    else:
+        a0, a1, a2, sat = raw0, raw1, raw2, False
+    if dt > 0.0:
+        ei0, ei1, ei2 = ve0, ve1, ve2
+        if sat:
+            ei0 -= (2.0 / par[kvp]) * (raw0 - a0)  # tracking anti-windup (xy)
+            ei1 -= (2.0 / par[kvp + 1]) * (raw1 - a1)
+            if (a2 > raw2 and ei2 < 0.0) or (a2 < raw2 and ei2 > 0.0):
+                ei2 = 0.0  # vertical: stop integrating into the saturation
+        kvi, g = q + D_KVI, par[q + D_G]
+        st[vi] = st[vi] + par[kvi] * ei0 * dt
+        st[vi + 1] = st[vi + 1] + par[kvi + 1] * ei1 * dt
+        st[vi + 2] = _pmax(_pmin(st[vi + 2] + par[kvi + 2] * ei2 * dt, g), -g)
+        st[S_TPREV] = t
+    out[O_ACCEL_SP], out[O_ACCEL_SP + 1], out[O_ACCEL_SP + 2] = a0, a1, a2
+    out[O_ACCEL_RAW], out[O_ACCEL_RAW + 1], out[O_ACCEL_RAW + 2] = raw0, raw1, raw2
+    out[O_U_D], out[O_U_D + 1], out[O_U_D + 2] = raw0, raw1, raw2
+    out[O_E_P], out[O_E_P + 1], out[O_E_P + 2] = e0, e1, e2
+    for i in range(3):
+        out[O_U_STAR + i] = 0.0
+        out[O_DELTA_HAT + i] = 0.0
+        out[O_E_V + i] = v[i] - vd[i]
+    te = t - st[S_T0]
+    te = te if te > 0.0 else 0.0
+    m = math.inf
+    for c in range(6):  # envelope.EnvelopeSet.bounds, eq. (3)-(5), and the margin
+        eo = q + D_ENV + 5 * c
+        th = (par[eo + 2] - par[eo + 3]) * math.exp(-par[eo + 4] * te) + par[eo + 3]
+        lo, up = -par[eo] * th, par[eo + 1] * th
+        out[O_LOWER + c] = lo
+        out[O_UPPER + c] = up
+        e = out[O_E_P + c]  # e_p then e_v: contiguous in out
+        mi = _pmin(e - lo, up - e) / (up - lo)
+        m = _pmin(m, mi) if c else mi
+    return code, m, math.nan, 0, math.nan, sat
+
+
+@functools.cache
+def pid_kernel() -> Callable[..., tuple[int, float, float, int, float, bool]]:
+    """The compiled pid step, same signature and return as step_kernel (out of length NOUT)."""
+    return numba.njit(STEP_SIGNATURE, cache=True)(_pid_step)
+
+
 @numba.njit(cache=True)
 def axis_pre_flown(
     par: Any,

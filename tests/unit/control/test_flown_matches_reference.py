@@ -46,6 +46,7 @@ import pytest
 from scipy.integrate import quad
 
 from offboard.control import kernel
+from offboard.control.baselines import PidPositionController, PidState, ReferencePidController
 from offboard.control.controller import (
     FF_LEAD_MAX,
     AccelLimits,
@@ -446,3 +447,48 @@ def test_flown_limit_accel_and_lambda_min_match_reference(decouple: bool) -> Non
         close(lam, sym3_lambda_min(tuple(n6.tolist())), "lambda_min", 0)  # type: ignore[arg-type]
         assert abs(lam - np.linalg.eigvalsh(n)[0]) <= 1e-9 * (1.0 + np.abs(n).max())
     assert 300 < n_sat < 2900
+
+
+# --- pid: the kernel (PidPositionController) against ReferencePidController (baselines.pid_step) ----------
+
+
+@pytest.mark.parametrize("overrides", [{}, {"limits_enabled": False}, {"acc_decouple": False}])
+def test_flown_pid_step_matches_reference_controller(overrides: dict[str, Any]) -> None:
+    """Side by side on a point mass with velocity kicks (velocity and acceleration limits, anti-windup),
+    repeated samples, non-finite inputs and resets. The reference's numpy exp and dot may round the last
+    bit differently, hence the tolerance rather than equality."""
+    cfg = PositionControllerConfig(variant="pid", **overrides)
+    flown, ref_ctl = PidPositionController(cfg), ReferencePidController(cfg)
+    rng = np.random.default_rng(3)
+    traj = Circle([0, 0, -2], 2.0, 6.0, laps=10, ramp_s=1.0)
+    p, v, t = np.array([2.0, 0.0, -2.0]), np.zeros(3), 0.0
+    seen = {"sat": 0, "hold": 0, "nonfinite": 0, "reset": 0, "outside": 0}
+    for i in range(800):
+        r = rng.random()
+        if r < 0.02 and i > 0:
+            flown.reset(t, p, v, traj.sample(t))
+            ref_ctl.reset(t, p, v, traj.sample(t))
+            seen["reset"] += 1
+        ref = traj.sample(t)
+        pp, vv = p, v
+        if 0.02 <= r < 0.05:
+            pp = p.copy()
+            pp[int(rng.integers(3))] = math.nan
+            seen["nonfinite"] += 1
+        elif 0.05 <= r < 0.1:
+            vv = v + rng.normal(scale=8.0, size=3)
+        a, b = flown.step(t, pp, vv, ref), ref_ctl.step(t, pp, vv, ref)
+        same_output(a, b, f"step {i}")
+        for name, x, y in zip(PidState._fields, flown.state, ref_ctl.state, strict=True):
+            np.testing.assert_allclose(x, y, rtol=TOL, atol=TOL, err_msg=f"step {i}: pid state {name}")
+        seen["sat"] += a.saturated
+        seen["outside"] += not a.inside
+        dt = 0.0 if rng.random() < 0.05 else 0.02
+        seen["hold"] += dt == 0.0
+        v = v + dt * (a.accel_sp_ned_mps2 + np.array([1.0, -1.0, 2.0]))
+        p = p + dt * v
+        t += dt
+    if cfg.limits_enabled:
+        assert seen["sat"] > 0, seen
+    for name in ("hold", "nonfinite", "reset", "outside"):
+        assert seen[name] > 0, f"{name} never reached ({seen})"
