@@ -20,11 +20,16 @@ Everything lives in float64 arrays, laid out by the index constants below:
 CLIP_FRAC and FF_LEAD_MAX are passed in ``par`` (``P_CLIP``, ``P_FFMAX``), not read as globals of another
 module: numba's cache is keyed on this file only and would keep a stale constant.
 
-Compilation: ``step_kernel()`` compiles (or loads from numba's on-disk cache) the 3-axis step for one
-explicit signature, the first time a ChainPositionController is built; a flight never compiles on its first
-control step, and an input of another type is converted by the wrapper instead of compiling a new version.
-``axis_pre_flown`` / ``axis_post_flown`` run the same inner functions for one axis (tests, offline tools);
-they compile lazily on first use.
+The pid variant (PX4-style cascade, baselines.pid_step) has a kernel of its own at the end of this file,
+with the same signature and output layout.
+
+Compilation: ``step_kernel()`` (``pid_kernel()``) compiles, or loads from numba's on-disk cache, the step
+for one explicit signature the first time a ChainPositionController (PidPositionController) is built, so a
+flight never compiles on its first control step, and an input of another type is converted by the wrapper
+instead of compiling a new version. Measured (2 shared cores, load ~1.5): a cold compile takes ~8 s
+(chain) and ~1.5 s (pid); a cached load ~0.4 s per process, most of it numba's own start-up, plus ~0.3 s
+to import numba. ``axis_pre_flown`` / ``axis_post_flown`` / ``limit_accel_flown`` / ``sym3_lambda_min_flown``
+run the same inner functions on their own (tests, offline tools); they compile lazily on first use.
 """
 
 from __future__ import annotations
