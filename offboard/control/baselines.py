@@ -330,11 +330,13 @@ class PidPositionController:
 
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
         out = np.empty(_k.NOUT)
-        args = (p_ned_m, v_ned_mps, ref.p_ned_m, ref.v_ned_mps, ref.a_ned_mps2)
+        pd, vd, ad = ref.p_ned_m, ref.v_ned_mps, ref.a_ned_mps2
         try:
-            code, margin, lam, clips, _, sat = self._kernel(t_s, *args, self._par, self._st, out)
+            code, margin, lam, clips, _, sat = self._kernel(
+                t_s, p_ned_m, v_ned_mps, pd, vd, ad, self._par, self._st, out
+            )
         except TypeError:  # not float64 C-contiguous arrays (or t not a real number): convert, never compile
-            vecs = (np.array(a, dtype=np.float64).reshape(-1) for a in args)
+            vecs = (np.array(a, dtype=np.float64).reshape(-1) for a in (p_ned_m, v_ned_mps, pd, vd, ad))
             code, margin, lam, clips, _, sat = self._kernel(float(t_s), *vecs, self._par, self._st, out)
         if code != _k.STEP_OK:
             if code == _k.STEP_NONFINITE:

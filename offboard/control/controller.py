@@ -958,11 +958,13 @@ class ChainPositionController:
 
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
         out = np.empty(_k.OUT_SIZE)
-        args = (p_ned_m, v_ned_mps, ref.p_ned_m, ref.v_ned_mps, ref.a_ned_mps2)
+        pd, vd, ad = ref.p_ned_m, ref.v_ned_mps, ref.a_ned_mps2
         try:
-            code, margin, lam, clips, cost, sat = self._kernel(t_s, *args, self._par, self._st, out)
+            code, margin, lam, clips, cost, sat = self._kernel(
+                t_s, p_ned_m, v_ned_mps, pd, vd, ad, self._par, self._st, out
+            )
         except TypeError:  # not float64 C-contiguous arrays (or t not a real number): convert, never compile
-            vecs = (_as_vec3(a) for a in args)
+            vecs = (_as_vec3(a) for a in (p_ned_m, v_ned_mps, pd, vd, ad))
             code, margin, lam, clips, cost, sat = self._kernel(float(t_s), *vecs, self._par, self._st, out)
         if code != _k.STEP_OK:
             if code == _k.STEP_NONFINITE:
