@@ -167,6 +167,9 @@ class PaperPositionController:
         self.state = paper_reset(self.params, np.concatenate([p_ned_m, v_ned_mps]), 3)
         self._hold = NonFiniteHold()  # never replay a previous flight's setpoint
 
+    def restart_envelope(self, t_s: float) -> None:
+        self._t0 = float(t_s)
+
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
         t_s = float(t_s)
         if not finite_inputs(t_s, p_ned_m.tolist(), v_ned_mps.tolist(), ref):
@@ -328,6 +331,9 @@ class PidPositionController:
         self._st[:] = [t, t, *st.vel_int.tolist(), *st.v_prev.tolist(), *st.vf.tolist(), *st.vel_dot.tolist()]
         self._hold = NonFiniteHold()  # never replay a previous flight's setpoint
 
+    def restart_envelope(self, t_s: float) -> None:
+        self._st[_k.S_T0] = float(t_s)
+
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
         out = np.empty(_k.NOUT)
         pd, vd, ad = ref.p_ned_m, ref.v_ned_mps, ref.a_ned_mps2
@@ -388,6 +394,9 @@ class ReferencePidController:
         self._t0 = self._t_prev = float(t_s)
         self.state = pid_reset(v_ned_mps)
         self._hold = NonFiniteHold()  # never replay a previous flight's setpoint
+
+    def restart_envelope(self, t_s: float) -> None:
+        self._t0 = float(t_s)
 
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
         t_s = float(t_s)

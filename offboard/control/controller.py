@@ -141,6 +141,11 @@ class PositionController(Protocol):
 
     def reset(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> None: ...
 
+    def restart_envelope(self, t_s: float) -> None:
+        """Restart the envelope time (eq. (4)-(5) run on t - t_s from now on), keeping the estimator, critic
+        and filter state: a new trajectory segment mid-air, where a reset would drop what was learnt."""
+        ...
+
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput: ...
 
 
@@ -956,6 +961,9 @@ class ChainPositionController:
         self._st[:] = st
         self._hold = NonFiniteHold()  # never replay a previous flight's setpoint
 
+    def restart_envelope(self, t_s: float) -> None:
+        self._st[_k.S_T0] = float(t_s)
+
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
         out = np.empty(_k.OUT_SIZE)
         pd, vd, ad = ref.p_ned_m, ref.v_ned_mps, ref.a_ned_mps2
@@ -1022,6 +1030,9 @@ class ReferenceChainController:
         self._t_prev = float(t_s)
         self._states = tuple(axis_reset(float(p_ned_m[i]), float(v_ned_mps[i])) for i in range(3))
         self._hold = NonFiniteHold()  # never replay a previous flight's setpoint
+
+    def restart_envelope(self, t_s: float) -> None:
+        self._t0 = float(t_s)
 
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
         t_s = float(t_s)

@@ -99,7 +99,8 @@ class Decision:
     stream: bool  # send setpoints this step
     control: bool  # run the controller (else stream the hold/zero setpoint)
     command: Cmd | None = None  # issue this command now
-    reset_controller: bool = False  # reset the controller (and envelope time) at this step
+    reset_controller: bool = False  # reset the controller (its estimator, critic and envelope time) now
+    restart_envelope: bool = False  # restart only the envelope time now (the estimator and critic go on)
     reference: str = "none"  # "none" | "takeoff" | "settle" | "track"
     changed: bool = False  # the phase changed at this step
     reason: str = ""  # why it changed (for events and the summary)
@@ -132,6 +133,7 @@ class FlightMachine:
         self._reason = ""
         self._command: Cmd | None = None
         self._reset = False
+        self._restart = False
 
     @property
     def phase(self) -> Phase:
@@ -186,6 +188,7 @@ class FlightMachine:
         self._reason = ""
         self._command = None
         self._reset = False
+        self._restart = False
         if not self.done:
             self._step(obs)
         st = self.state
@@ -201,6 +204,7 @@ class FlightMachine:
             control=control,
             command=self._command,
             reset_controller=self._reset,
+            restart_envelope=self._restart,
             reference=reference,
             changed=self._changed,
             reason=self._reason,
@@ -317,7 +321,9 @@ class FlightMachine:
         if ph is Phase.TAKEOFF:
             if self._elapsed(obs) >= cfg.takeoff_s + cfg.settle_s:
                 self._go(obs, Phase.TRACK, "takeoff complete", track_t_s=obs.t_s)
-                self._reset = True
+                # Mid-air: the disturbance estimate and the critic's weights stay; the plan's envelopes
+                # start now (their time is the trajectory's).
+                self._restart = True
             return
 
         if ph is Phase.TRACK:

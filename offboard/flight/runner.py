@@ -483,6 +483,8 @@ class FlightRunner:
                 ref = self._reference(refs, d.reference, t_s, machine)
                 controller.reset(t_s, p, v, ref)
                 last_t = None
+            if d.restart_envelope and t_s is not None:
+                controller.restart_envelope(t_s)
             if d.stream and new and t_s is not None:
                 t_in = tel.position_mono_s
                 if d.control and refs is not None:

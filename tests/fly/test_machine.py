@@ -127,18 +127,22 @@ def test_streaming_and_control_flags_per_phase() -> None:
     assert flags[Phase.WAIT_DISARM] == {(False, False)}
 
 
-def test_controller_reset_at_takeoff_and_track_start_and_takeoff_then_settle_reference() -> None:
+def test_controller_reset_at_takeoff_envelope_restart_at_track_and_takeoff_then_settle_reference() -> None:
     drv = Driver()
     resets = []
+    restarts = []
     refs = []
     for _ in range(2000):
         d = drv.step()
         if d.reset_controller:
             resets.append(d.phase)
+        if d.restart_envelope:
+            restarts.append(d.phase)
         refs.append(d.reference)
         if d.phase is Phase.LAND:
             break
-    assert resets == [Phase.TAKEOFF, Phase.TRACK]
+    assert resets == [Phase.TAKEOFF]  # on the ground, armed: a fresh controller
+    assert restarts == [Phase.TRACK]  # mid-air: only the envelope time restarts
     assert "takeoff" in refs and "settle" in refs and "track" in refs
     assert refs.index("takeoff") < refs.index("settle") < refs.index("track")
 
