@@ -583,7 +583,7 @@ class FlightRunner:
             else:
                 accel = np.zeros(3)
                 loop.inside = True
-            if not np.all(np.isfinite(accel)):
+            if not all(map(math.isfinite, accel.tolist())):  # (numpy's isfinite: ~15 us more in the loop)
                 self._event("error", f"controller produced a non-finite setpoint {accel}; sending hover", t_s)
                 accel = np.zeros(3)
             link.send_accel_ned(accel, tel.time_boot_ms)
