@@ -422,12 +422,13 @@ def main() -> int:
         )
     print()
     for rate in rates:
-        ours = next((r for r in rows if r["rate_hz"] == rate and r["loop"] == "offboard link"), None)
         theirs = next((r for r in rows if r["rate_hz"] == rate and r["loop"] == "mavsdk 4.x"), None)
-        if ours and theirs and ours["p50_ms"] > 0:
-            r50 = theirs["p50_ms"] / ours["p50_ms"]
-            r99 = theirs["p99_ms"] / ours["p99_ms"]
-            print(f"{rate:5.0f} Hz: MAVSDK / offboard latency ratio p50 {r50:.2f}, p99 {r99:.2f}")
+        for ours in (r for r in rows if r["rate_hz"] == rate and r["loop"].startswith("offboard")):
+            if theirs and ours["p50_ms"] > 0:
+                r50 = theirs["p50_ms"] / ours["p50_ms"]
+                r99 = theirs["p99_ms"] / ours["p99_ms"]
+                name = ours["loop"]
+                print(f"{rate:5.0f} Hz: MAVSDK / {name:<20} latency ratio p50 {r50:.2f}, p99 {r99:.2f}")
     if args.json:
         print(json.dumps(rows))
     return 0

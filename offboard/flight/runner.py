@@ -1,9 +1,17 @@
 """Wiring: vehicle link + flight machine + controller + recorder. One flight, end to end.
 
-Loop: wait for the next LOCAL_POSITION_NED (wall timeout 1.5 telemetry periods); each new one is one
-control step on the vehicle clock (``time_boot_ms``); the machine decides; while streaming, exactly one
-SET_POSITION_TARGET_LOCAL_NED (frame 1, type_mask 3135, acceleration only) goes out per step. When no
-new position arrives in time the last setpoint is re-sent, until the stale-telemetry policy acts.
+Loop: each new LOCAL_POSITION_NED is one control step on the vehicle clock (``time_boot_ms``); the machine
+decides; while streaming, exactly one SET_POSITION_TARGET_LOCAL_NED (frame 1, type_mask 3135, acceleration
+only) goes out per step. When no new position arrives within 1.5 telemetry periods (wall time) the last
+setpoint is re-sent, until the stale-telemetry policy acts.
+
+Threads: with a link that has a reader thread (MAVLink), the step runs in the link's position handler, on
+that thread: recv -> decode -> machine -> controller -> encode -> send with no wake-up of another thread
+(the hand-off cost most of the loop's latency). The runner's own thread waits on the link and supervises:
+it steps the silence (re-send, stale telemetry), reports progress and sends the abort's synchronous Hold
+(its ACK arrives through the reader thread, which must not wait for it). One pass at a time, under a lock;
+the machine stays pure. With the in-process link (no threads) the runner's thread steps every pass.
+Recording happens after the setpoint is out.
 
 Landing: AUTO.LAND (MAV_CMD_NAV_LAND) after the trajectory, then wait for the vehicle to disarm itself
 (PX4 auto-disarms COM_DISARM_LAND = 2 s after touchdown). This is what PX4 does best on its own (its
