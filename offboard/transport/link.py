@@ -174,6 +174,11 @@ class DoneCommand:
 
 
 class VehicleLink(Protocol):
+    """What the runner needs of a link. Optional beyond this: ``set_position_handler(handler | None)``, on a
+    link with a reader thread (MAVLink): ``handler(telemetry)`` on that thread for every new position, before
+    ``wait_position`` waiters wake; the runner then steps its loop there (the in-process link has no thread
+    and no handler: the runner steps what ``wait_position`` returns)."""
+
     url: str
     raw_hook: RawHook | None
     text_hook: TextHook | None
