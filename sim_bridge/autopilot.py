@@ -35,6 +35,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from sim_bridge import kernels as K
 from sim_bridge.params import G_MPS2, Airframe, HomeConfig, Px4Params
 from sim_bridge.plant import rotate_frd_to_ned
 
@@ -214,28 +217,21 @@ class Autopilot:
         self._rtl_climb_z = 0.0
         self._rtl_xy = (0.0, 0.0)
         self._prev_nav = ""
-        # controller state
+        # controller state; the attitude and rate loops' inputs, gains and state live in the float64 array
+        # _c (layout kernels.C_*) that the compiled kernels run on (sync_inner() writes the inputs)
+        self._c = np.zeros(K.C_SIZE)
+        self._c[K.C_Q] = 1.0
         self.est = Estimate()
-        self.q = (1.0, 0.0, 0.0, 0.0)
-        self.rates = (0.0, 0.0, 0.0)
         self.sp = Setpoint()  # what the position controller ran last
         self.thrust_ned = (0.0, 0.0, 0.0)  # normalised thrust vector (z up is negative)
         self.q_sp = (1.0, 0.0, 0.0, 0.0)
         self.thrust_sp = 0.0  # collective 0..1
         self.yawspeed_sp = 0.0
-        self.rate_sp = (0.0, 0.0, 0.0)
-        self.torque_sp = (0.0, 0.0, 0.0)
-        self.motors = (0.0, 0.0, 0.0, 0.0)
         self._vel_int = [0.0, 0.0, 0.0]
-        self._rate_int = [0.0, 0.0, 0.0]
-        self._prev_rates = (0.0, 0.0, 0.0)
-        self._angacc = [0.0, 0.0, 0.0]
         self._prev_vel: tuple[float, float, float] | None = None
         self._vel_dot = [0.0, 0.0, 0.0]
-        self._rate_dt = -1.0
         self._pos_dt = -1.0
         self._vel_dot_k = 0.0
-        self._kd_filter = 0.0
         self._cache_version = -1
         self._pv: dict[str, float] = {}
         self._read_params()
@@ -271,6 +267,65 @@ class Autopilot:
         self.p_rate_ilim = (p["MC_RR_INT_LIM"], p["MC_PR_INT_LIM"], p["MC_YR_INT_LIM"])
         self.p_vlim = (p["MPC_XY_VEL_MAX"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"])
         self.p_auto_lim = (p["MPC_XY_CRUISE"], p["MPC_Z_V_AUTO_UP"], p["MPC_Z_V_AUTO_DN"])
+        c = self._c
+        c[K.C_ATT_P:K.C_ATT_P + 3] = self.p_att_p
+        c[K.C_YAW_W] = self.p_yaw_w
+        c[K.C_RATE_MAX:K.C_RATE_MAX + 3] = self.p_rate_max
+        c[K.C_RATE_P:K.C_RATE_P + 3] = self.p_rate_p
+        c[K.C_RATE_I:K.C_RATE_I + 3] = self.p_rate_i
+        c[K.C_RATE_D:K.C_RATE_D + 2] = self.p_rate_d[:2]
+        c[K.C_RATE_ILIM:K.C_RATE_ILIM + 3] = self.p_rate_ilim
+
+    # ------------------------------------------------------------------ inner loops (compiled)
+    def sync_inner(self) -> None:
+        """Write what the attitude and rate loops read from the commander and the position loop into _c
+        (called before every compiled step: commands may have changed it)."""
+        c = self._c
+        c[K.C_ARMED] = 1.0 if self.armed else 0.0
+        c[K.C_TERMINATED] = 1.0 if self.terminated else 0.0
+        att = self._att_sp
+        if att is not None and att[0] is None and self.nav_state == "OFFBOARD":
+            c[K.C_BODY_RATE] = 1.0
+            c[K.C_BR], c[K.C_BR + 1], c[K.C_BR + 2] = att[1]
+        else:
+            c[K.C_BODY_RATE] = 0.0
+        c[K.C_QSP], c[K.C_QSP + 1], c[K.C_QSP + 2], c[K.C_QSP + 3] = self.q_sp
+        c[K.C_YAWSPEED] = self.yawspeed_sp
+        c[K.C_THRUST] = self.thrust_sp
+        st = self.takeoff_state
+        c[K.C_INTEG] = 1.0 if st == "flight" or st == "rampup" else 0.0
+
+    @property
+    def q(self) -> tuple[float, float, float, float]:
+        """The attitude the controller last saw (position or attitude loop)."""
+        c = self._c
+        return c.item(K.C_Q), c.item(K.C_Q + 1), c.item(K.C_Q + 2), c.item(K.C_Q + 3)
+
+    @q.setter
+    def q(self, q: tuple[float, float, float, float]) -> None:
+        c = self._c
+        c[K.C_Q], c[K.C_Q + 1], c[K.C_Q + 2], c[K.C_Q + 3] = q
+
+    @property
+    def rates(self) -> tuple[float, float, float]:
+        """The body rates the rate loop last saw [rad/s]."""
+        c = self._c
+        return c.item(K.C_RATES), c.item(K.C_RATES + 1), c.item(K.C_RATES + 2)
+
+    @property
+    def rate_sp(self) -> tuple[float, float, float]:
+        c = self._c
+        return c.item(K.C_RATE_SP), c.item(K.C_RATE_SP + 1), c.item(K.C_RATE_SP + 2)
+
+    @property
+    def torque_sp(self) -> tuple[float, float, float]:
+        c = self._c
+        return c.item(K.C_TORQUE), c.item(K.C_TORQUE + 1), c.item(K.C_TORQUE + 2)
+
+    @property
+    def motors(self) -> tuple[float, float, float, float]:
+        c = self._c
+        return c.item(K.C_MOTORS), c.item(K.C_MOTORS + 1), c.item(K.C_MOTORS + 2), c.item(K.C_MOTORS + 3)
 
     # ------------------------------------------------------------------ helpers
     def _say(self, severity: int, text: str) -> None:
@@ -503,7 +558,8 @@ class Autopilot:
 
     def _reset_integrals(self) -> None:
         self._vel_int = [0.0, 0.0, 0.0]
-        self._rate_int = [0.0, 0.0, 0.0]
+        c = self._c
+        c[K.C_RATE_INT] = c[K.C_RATE_INT + 1] = c[K.C_RATE_INT + 2] = 0.0
 
     # ------------------------------------------------------------------ setpoints
     def set_position_target(self, frame: int, type_mask: int, pos: tuple[float, float, float],
@@ -931,159 +987,25 @@ class Autopilot:
 
     # ------------------------------------------------------------------ attitude loop
     def attitude_step(self, q: tuple[float, float, float, float]) -> None:
-        """AttitudeControl::update: reduced attitude first, yaw weighted by MC_YAW_WEIGHT (quaternion
-        products written out: this runs 250 times per simulated second)."""
+        """AttitudeControl::update: reduced attitude first, yaw weighted by MC_YAW_WEIGHT (compiled:
+        kernels.attitude_update)."""
         self.q = q
-        if not self.armed:
-            self.rate_sp = (0.0, 0.0, 0.0)
-            return
-        att = self._att_sp
-        if att is not None and att[0] is None and self.nav_state == "OFFBOARD":
-            self.rate_sp = att[1]  # body-rate offboard: the rate controller takes them directly
-            return
-        qw, qx, qy, qz = q
-        dw, dx, dy, dz = self.q_sp
-        # body z axes (third column of R) of the attitude and of its setpoint
-        e0, e1, e2 = 2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy)
-        f0, f1, f2 = 2.0 * (dx * dz + dw * dy), 2.0 * (dy * dz - dw * dx), 1.0 - 2.0 * (dx * dx + dy * dy)
-        dot = e0 * f0 + e1 * f1 + e2 * f2
-        if dot < -0.9999:
-            rw, rx, ry, rz = dw, dx, dy, dz
-        else:
-            # shortest rotation from e to f, applied on top of q: qd_red = q(e, f) * q
-            cw = 1.0 + dot
-            cx, cy, cz = e1 * f2 - e2 * f1, e2 * f0 - e0 * f2, e0 * f1 - e1 * f0
-            n = 1.0 / math.sqrt(cw * cw + cx * cx + cy * cy + cz * cz)
-            cw, cx, cy, cz = cw * n, cx * n, cy * n, cz * n
-            rw = cw * qw - cx * qx - cy * qy - cz * qz
-            rx = cw * qx + cx * qw + cy * qz - cz * qy
-            ry = cw * qy - cx * qz + cy * qw + cz * qx
-            rz = cw * qz + cx * qy - cy * qx + cz * qw
-        # q_mix = qd_red^-1 * qd: the remaining pure yaw, scaled by the yaw weight
-        mw = rw * dw + rx * dx + ry * dy + rz * dz
-        mz = rw * dz - rx * dy + ry * dx - rz * dw
-        if mw < 0.0:
-            mw, mz = -mw, -mz
-        mw = 1.0 if mw > 1.0 else mw
-        mz = -1.0 if mz < -1.0 else 1.0 if mz > 1.0 else mz
-        yw = self.p_yaw_w
-        sw, sz = math.cos(yw * math.acos(mw)), math.sin(yw * math.asin(mz))
-        # qd_final = qd_red * (sw, 0, 0, sz)
-        fw = rw * sw - rz * sz
-        fx = rx * sw + ry * sz
-        fy = ry * sw - rx * sz
-        fz = rw * sz + rz * sw
-        # qe = q^-1 * qd_final; rate setpoint = 2 sign(qe_w) qe_vec * gains
-        ew = qw * fw + qx * fx + qy * fy + qz * fz
-        ex = qw * fx - qx * fw - qy * fz + qz * fy
-        ey = qw * fy + qx * fz - qy * fw - qz * fx
-        ez = qw * fz - qx * fy + qy * fx - qz * fw
-        k = 2.0 if ew >= 0.0 else -2.0
-        kr, kp, ky = self.p_att_p
-        # PX4 divides the yaw gain by the yaw weight to compensate the weighting of the yaw error
-        ky_eff = ky / yw if yw > 1e-4 else ky
-        rx_, ry_, rz_ = k * ex * kr, k * ey * kp, k * ez * ky_eff
-        ys = self.yawspeed_sp
-        if ys != 0.0:
-            # yaw-rate feed-forward: world z expressed in the body frame, times the yaw rate
-            rx_ += 2.0 * (qx * qz - qw * qy) * ys
-            ry_ += 2.0 * (qy * qz + qw * qx) * ys
-            rz_ += (1.0 - 2.0 * (qx * qx + qy * qy)) * ys
-        m0, m1, m2 = self.p_rate_max
-        self.rate_sp = (-m0 if rx_ < -m0 else m0 if rx_ > m0 else rx_,
-                        -m1 if ry_ < -m1 else m1 if ry_ > m1 else ry_,
-                        -m2 if rz_ < -m2 else m2 if rz_ > m2 else rz_)
+        self.sync_inner()
+        K.attitude_update(self._c)
 
     # ------------------------------------------------------------------ rate loop + mixer
     def rate_step(self, dt: float, rates: tuple[float, float, float]) -> tuple[float, float, float, float]:
         """RateControl (PID, D on the filtered measured angular acceleration, PX4's i-factor and
-        integrator limit) and the quad-X allocation. Unrolled: this runs 500 times per simulated second."""
-        self.rates = rates
-        r0, r1, r2 = rates
-        if not self.armed or self.terminated:
-            self.motors = (0.0, 0.0, 0.0, 0.0)
-            self._prev_rates = rates
-            return self.motors
-        if dt != self._rate_dt:
-            self._rate_dt = dt
-            self._kd_filter = 1.0 - math.exp(-dt * 2.0 * math.pi * 30.0)  # MC_DTERM_CUTOFF 30 Hz
-        kflt = self._kd_filter
-        inv_dt = 1.0 / dt
-        p0, p1, p2 = self._prev_rates
-        aa = self._angacc
-        a0 = aa[0] + kflt * ((r0 - p0) * inv_dt - aa[0])
-        a1 = aa[1] + kflt * ((r1 - p1) * inv_dt - aa[1])
-        a2 = aa[2] + kflt * ((r2 - p2) * inv_dt - aa[2])
-        aa[0], aa[1], aa[2] = a0, a1, a2
-        self._prev_rates = rates
-        s0, s1, s2 = self.rate_sp
-        e0, e1, e2 = s0 - r0, s1 - r1, s2 - r2
-        kp0, kp1, kp2 = self.p_rate_p
-        kd0, kd1, _ = self.p_rate_d
-        integ = self._rate_int
-        u0 = kp0 * e0 + integ[0] - kd0 * a0
-        u1 = kp1 * e1 + integ[1] - kd1 * a1
-        u2 = kp2 * e2 + integ[2]
-        if self.thrust_sp > 0.0 and (self.takeoff_state == "flight" or self.takeoff_state == "rampup"):
-            # PX4: the integral gain shrinks for large errors (i_factor), the integral is clamped
-            ki0, ki1, ki2 = self.p_rate_i
-            l0, l1, l2 = self.p_rate_ilim
-            c = _INV_RATE_I_SQ
-            f = 1.0 - e0 * e0 * c
-            v = integ[0] + (f if f > 0.0 else 0.0) * ki0 * e0 * dt
-            integ[0] = -l0 if v < -l0 else l0 if v > l0 else v
-            f = 1.0 - e1 * e1 * c
-            v = integ[1] + (f if f > 0.0 else 0.0) * ki1 * e1 * dt
-            integ[1] = -l1 if v < -l1 else l1 if v > l1 else v
-            f = 1.0 - e2 * e2 * c
-            v = integ[2] + (f if f > 0.0 else 0.0) * ki2 * e2 * dt
-            integ[2] = -l2 if v < -l2 else l2 if v > l2 else v
-        else:
-            integ[0] = integ[1] = integ[2] = 0.0
-        self.torque_sp = (u0, u1, u2)
-        collective = self.thrust_sp
-        if collective <= 0.0:
-            self.motors = (0.0, 0.0, 0.0, 0.0)
-            return self.motors
-        self.motors = self._mix(collective, u0, u1, u2)
+        integrator limit) and the quad-X allocation (compiled: kernels.rate_update)."""
+        c = self._c
+        c[K.C_RATES], c[K.C_RATES + 1], c[K.C_RATES + 2] = rates
+        self.sync_inner()
+        K.rate_update(c, dt)
         return self.motors
-
-    @staticmethod
-    def _mix(thrust: float, ur: float, up: float, uy: float) -> tuple[float, float, float, float]:
-        """Quad-X allocation: a unit roll/pitch torque command moves each motor by +-0.5 of full thrust, a
-        unit yaw command by +-1 (yaw authority is ~20x weaker physically), like PX4's normalised
-        pseudo-inverse. Motor order and signs as params.QUAD_X_LAYOUT (1 FR CCW, 2 RL CCW, 3 FL CW,
-        4 RR CW). Desaturation: roll/pitch are scaled to fit the 0..1 range, yaw gives way to them, then
-        the collective is shifted into range (roll/pitch before thrust, as PX4 without airmode)."""
-        a = 0.5 * (up - ur)  # motor 1 (motor 2 gets -a)
-        b = 0.5 * (up + ur)  # motor 3 (motor 4 gets -b)
-        y = 1.0 * uy  # motors 1, 2 (+y) and 3, 4 (-y)
-        aa = a if a > 0.0 else -a
-        bb = b if b > 0.0 else -b
-        span = 2.0 * (aa if aa > bb else bb)
-        if span > 1.0:
-            s = 1.0 / span
-            a, b, aa, bb = a * s, b * s, aa * s, bb * s
-        # largest yaw fraction that keeps the spread within 1 (the spread grows as aa + bb + 2 |y|)
-        ay = abs(y)
-        if ay > 0.0 and aa + bb + 2.0 * ay > 1.0 and 2.0 * ay > abs(aa - bb):
-            y *= max(0.0, (1.0 - aa - bb) / (2.0 * ay))
-        # spread of the four motors around the collective: +-a + y and +-b - y
-        hi = (aa + y) if aa + y > bb - y else (bb - y)
-        lo = (-aa + y) if -aa + y < -bb - y else (-bb - y)
-        t = thrust
-        if t + hi > 1.0:
-            t = 1.0 - hi
-        elif t + lo < 0.0:
-            t = -lo
-        t1, t2, t3, t4 = t + a + y, t - a + y, t + b - y, t - b - y
-        return (0.0 if t1 < 0.0 else 1.0 if t1 > 1.0 else t1, 0.0 if t2 < 0.0 else 1.0 if t2 > 1.0 else t2,
-                0.0 if t3 < 0.0 else 1.0 if t3 > 1.0 else t3, 0.0 if t4 < 0.0 else 1.0 if t4 > 1.0 else t4)
 
 
 _FAILSAFE_SP = Setpoint(vel=[0.0, 0.0, 0.0])
 _MODES_PREVENTING_ARMING = ("AUTO.LAND", "AUTO.RTL")
-_INV_RATE_I_SQ = 1.0 / math.radians(400.0) ** 2  # PX4 RateControl i_factor: error scale 400 deg/s
 
 
 def _setpoint_valid(sp: Setpoint) -> bool:

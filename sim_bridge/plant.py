@@ -1,8 +1,8 @@
 """PURE 6-DOF quadrotor: rigid body, quaternion attitude, 4 rotors with first-order lag, drag, ground.
 
 Frames: world = local NED (z down), body = FRD; ``q`` = [w, x, y, z] rotates FRD vectors into NED.
-State and arithmetic are plain Python floats: numpy on 3-vectors costs microseconds per call, and this
-step runs 1000 times per simulated second.
+The state is a float64 array advanced by the compiled kernel ``kernels.plant_steps`` (numba; the
+arithmetic below is written out there scalar by scalar, as it was in pure Python).
 
 Integration of one step ``dt`` (forces evaluated at the start of the step):
 
@@ -26,7 +26,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sim_bridge.params import G_MPS2, QUAD_X_LAYOUT, Airframe
+import numpy as np
+
+from sim_bridge import kernels as K
+from sim_bridge.params import Airframe
 
 
 @dataclass
@@ -42,8 +45,34 @@ class PlantState:
     on_ground: bool
 
 
+class _Slot:
+    """A named float of the state array (``plant.px`` reads and writes ``plant.x[X_P]``)."""
+
+    __slots__ = ("i",)
+
+    def __init__(self, i: int) -> None:
+        self.i = i
+
+    def __get__(self, obj: Plant, owner: type | None = None) -> float:
+        return obj.x.item(self.i)
+
+    def __set__(self, obj: Plant, value: float) -> None:
+        obj.x[self.i] = value
+
+
 class Plant:
-    """The quadrotor rigid body. Call :meth:`set_motor_commands` then :meth:`step` repeatedly."""
+    """The quadrotor rigid body. Call :meth:`set_motor_commands` then :meth:`step` repeatedly.
+
+    The state lives in the float64 array ``x`` (layout ``kernels.X_*``) that the compiled kernels advance;
+    the attributes ``px ... qz, wx ... wz, ax ... az`` are views of it."""
+
+    px, py, pz = _Slot(K.X_P), _Slot(K.X_P + 1), _Slot(K.X_P + 2)
+    vx, vy, vz = _Slot(K.X_V), _Slot(K.X_V + 1), _Slot(K.X_V + 2)
+    qw, qx, qy, qz = _Slot(K.X_Q), _Slot(K.X_Q + 1), _Slot(K.X_Q + 2), _Slot(K.X_Q + 3)
+    wx, wy, wz = _Slot(K.X_W), _Slot(K.X_W + 1), _Slot(K.X_W + 2)
+    ax, ay, az = _Slot(K.X_A), _Slot(K.X_A + 1), _Slot(K.X_A + 2)
+    wind_n, wind_e, wind_d = _Slot(K.X_WIND), _Slot(K.X_WIND + 1), _Slot(K.X_WIND + 2)  # air over ground
+    dist_n, dist_e, dist_d = _Slot(K.X_DIST), _Slot(K.X_DIST + 1), _Slot(K.X_DIST + 2)  # extra force/mass
 
     def __init__(self, airframe: Airframe, p_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
                  yaw_rad: float = 0.0) -> None:
@@ -52,45 +81,38 @@ class Plant:
         self._m = af.mass_kg
         self._ixx, self._iyy, self._izz = af.ixx_kgm2, af.iyy_kgm2, af.izz_kgm2
         self._kf = af.motor_constant_n_s2
-        self._cq = af.moment_constant_m
-        self._wmax = af.rotor_speed_max_radps
-        self._tau_up = af.motor_tau_up_s
-        self._tau_dn = af.motor_tau_down_s
-        self._c1x, self._c1y, self._c1z = af.drag_linear_n_per_mps
-        self._c2x, self._c2y, self._c2z = af.drag_quadratic_n_per_mps2
-        self._crot = af.rot_damping_nm_per_radps
-        self._ground_z = af.ground_z_ned_m
-        self._rx = tuple(sx * af.rotor_dx_m for sx, _, _ in QUAD_X_LAYOUT)
-        self._ry = tuple(sy * af.rotor_dy_m for _, sy, _ in QUAD_X_LAYOUT)
-        self._rdir = tuple(d for _, _, d in QUAD_X_LAYOUT)
-        self._dt_cached = -1.0
-        self._k_up = 0.0
-        self._k_dn = 0.0
-        # state
+        pp = np.zeros(K.PP_SIZE)
+        pp[K.PP_KF] = af.motor_constant_n_s2
+        pp[K.PP_CQ] = af.moment_constant_m
+        pp[K.PP_M] = af.mass_kg
+        pp[K.PP_DX], pp[K.PP_DY] = af.rotor_dx_m, af.rotor_dy_m
+        pp[K.PP_C1:K.PP_C1 + 3] = af.drag_linear_n_per_mps
+        pp[K.PP_C2:K.PP_C2 + 3] = af.drag_quadratic_n_per_mps2
+        pp[K.PP_I:K.PP_I + 3] = (af.ixx_kgm2, af.iyy_kgm2, af.izz_kgm2)
+        pp[K.PP_CROT] = af.rot_damping_nm_per_radps
+        pp[K.PP_GZ] = af.ground_z_ned_m
+        pp[K.PP_TAU_UP], pp[K.PP_TAU_DN] = af.motor_tau_up_s, af.motor_tau_down_s
+        pp[K.PP_WMAX] = af.rotor_speed_max_radps
+        self.pp = pp
+        # state (rotor speeds, commanded rotor speeds, wind and disturbance start at zero)
+        self.x = np.zeros(K.X_SIZE)
         self.px, self.py, self.pz = (float(c) for c in p_ned_m)
-        self.vx = self.vy = self.vz = 0.0
-        self.qw, self.qx, self.qy, self.qz = math.cos(yaw_rad / 2.0), 0.0, 0.0, math.sin(yaw_rad / 2.0)
-        self.wx = self.wy = self.wz = 0.0
-        self.rotor = [0.0, 0.0, 0.0, 0.0]  # rotor speeds [rad/s]
-        self._cmd = [0.0, 0.0, 0.0, 0.0]  # commanded rotor speeds [rad/s]
-        self.ax = self.ay = self.az = 0.0
-        self.on_ground = self.pz >= self._ground_z
-        # external inputs (set by the simulation each step)
-        self.wind_n = self.wind_e = self.wind_d = 0.0  # air velocity over ground, NED [m/s]
-        self.dist_n = self.dist_e = self.dist_d = 0.0  # extra specific force (disturbance), NED [m/s^2]
-        self.motors_enabled = True
+        self.qw, self.qz = math.cos(yaw_rad / 2.0), math.sin(yaw_rad / 2.0)
+        self.x[K.X_GND] = 1.0 if self.pz >= af.ground_z_ned_m else 0.0
+
+    @property
+    def on_ground(self) -> bool:
+        return self.x.item(K.X_GND) != 0.0
+
+    @property
+    def rotor(self) -> list[float]:
+        """Rotor speeds [rad/s]."""
+        return self.x[K.X_ROT:K.X_ROT + 4].tolist()
 
     # -- inputs -----------------------------------------------------------------------------------
     def set_motor_commands(self, u1: float, u2: float, u3: float, u4: float) -> None:
         """Normalised rotor thrust commands 0..1 (clamped; NaN counts as 0)."""
-        wmax = self._wmax
-        sqrt = math.sqrt
-        self._cmd = [
-            (wmax if u1 >= 1.0 else wmax * sqrt(u1)) if u1 > 0.0 else 0.0,
-            (wmax if u2 >= 1.0 else wmax * sqrt(u2)) if u2 > 0.0 else 0.0,
-            (wmax if u3 >= 1.0 else wmax * sqrt(u3)) if u3 > 0.0 else 0.0,
-            (wmax if u4 >= 1.0 else wmax * sqrt(u4)) if u4 > 0.0 else 0.0,
-        ]
+        K.set_motor_commands(self.x, self.pp, u1, u2, u3, u4)
 
     def set_wind(self, wind_ned_mps: tuple[float, float, float], dist_ned_mps2: tuple[float, float, float]
                  ) -> None:
@@ -99,136 +121,23 @@ class Plant:
 
     # -- integration ------------------------------------------------------------------------------
     def step(self, dt: float) -> None:
-        self.step_n(dt, 1)
+        K.plant_steps(self.x, self.pp, dt, 1)
 
     def step_n(self, dt: float, n: int) -> None:
-        """n steps of dt with the current motor commands and wind held (state kept in locals)."""
-        if dt != self._dt_cached:
-            self._dt_cached = dt
-            self._k_up = 1.0 - math.exp(-dt / self._tau_up)
-            self._k_dn = 1.0 - math.exp(-dt / self._tau_dn)
-        k_up, k_dn = self._k_up, self._k_dn
-        kf, cq, m = self._kf, self._cq, self._m
-        dx, dy = self.airframe.rotor_dx_m, self.airframe.rotor_dy_m
-        c1x, c1y, c1z, c2x, c2y, c2z = self._c1x, self._c1y, self._c1z, self._c2x, self._c2y, self._c2z
-        ixx, iyy, izz, crot = self._ixx, self._iyy, self._izz, self._crot
-        izz_iyy, ixx_izz, iyy_ixx = izz - iyy, ixx - izz, iyy - ixx
-        dt_ixx, dt_iyy, dt_izz = dt / ixx, dt / iyy, dt / izz
-        inv_m = 1.0 / m
-        wind_n, wind_e, wind_d = self.wind_n, self.wind_e, self.wind_d
-        dist_n, dist_e, dist_d = self.dist_n, self.dist_e, self.dist_d + G_MPS2
-        gz = self._ground_z
-        h = 0.5 * dt
-        hdt2 = 0.5 * dt * dt
-        c1, c2, c3, c4 = self._cmd
-        w1, w2, w3, w4 = self.rotor
-        px, py, pz = self.px, self.py, self.pz
-        vx, vy, vz = self.vx, self.vy, self.vz
-        qw, qx, qy, qz = self.qw, self.qx, self.qy, self.qz
-        wx, wy, wz = self.wx, self.wy, self.wz
-        ax = ay = az = 0.0
-        on_ground = self.on_ground
-        for _ in range(n):
-            # rotors: exact first-order lag (spin-up and spin-down time constants differ)
-            w1 += (c1 - w1) * (k_up if c1 > w1 else k_dn)
-            w2 += (c2 - w2) * (k_up if c2 > w2 else k_dn)
-            w3 += (c3 - w3) * (k_up if c3 > w3 else k_dn)
-            w4 += (c4 - w4) * (k_up if c4 > w4 else k_dn)
-            f1, f2, f3, f4 = kf * w1 * w1, kf * w2 * w2, kf * w3 * w3, kf * w4 * w4
-            thrust = f1 + f2 + f3 + f4
-            # torques (quad X layout, see params.QUAD_X_LAYOUT): r x F with F = (0, 0, -f)
-            tx = dy * (f2 + f3 - f1 - f4)
-            ty = dx * (f1 + f3 - f2 - f4)
-            tz = cq * (f1 + f2 - f3 - f4)
-            # R_ned_frd from q
-            xx, yy, zz = qx * qx, qy * qy, qz * qz
-            xy, xz, yz = qx * qy, qx * qz, qy * qz
-            sx, sy, sz = qw * qx, qw * qy, qw * qz
-            r00 = 1.0 - 2.0 * (yy + zz)
-            r01 = 2.0 * (xy - sz)
-            r02 = 2.0 * (xz + sy)
-            r10 = 2.0 * (xy + sz)
-            r11 = 1.0 - 2.0 * (xx + zz)
-            r12 = 2.0 * (yz - sx)
-            r20 = 2.0 * (xz - sy)
-            r21 = 2.0 * (yz + sx)
-            r22 = 1.0 - 2.0 * (xx + yy)
-            # body drag on the air-relative velocity (FRD), linear + quadratic
-            un, ue, ud = vx - wind_n, vy - wind_e, vz - wind_d
-            bu = r00 * un + r10 * ue + r20 * ud
-            bv = r01 * un + r11 * ue + r21 * ud
-            bw = r02 * un + r12 * ue + r22 * ud
-            fbx = -(c1x + c2x * (bu if bu > 0.0 else -bu)) * bu
-            fby = -(c1y + c2y * (bv if bv > 0.0 else -bv)) * bv
-            fbz = -(c1z + c2z * (bw if bw > 0.0 else -bw)) * bw - thrust
-            ax = (r00 * fbx + r01 * fby + r02 * fbz) * inv_m + dist_n
-            ay = (r10 * fbx + r11 * fby + r12 * fbz) * inv_m + dist_e
-            az = (r20 * fbx + r21 * fby + r22 * fbz) * inv_m + dist_d
-            # rotation: Euler's equations, updated axis by axis with the newest rates (Gauss-Seidel;
-            # near-symplectic: a torque-free tumble keeps its energy to ~1e-6 over 10 s at 1 kHz)
-            nwx = wx + (tx - crot * wx - izz_iyy * wy * wz) * dt_ixx
-            nwy = wy + (ty - crot * wy - ixx_izz * wz * nwx) * dt_iyy
-            nwz = wz + (tz - crot * wz - iyy_ixx * nwx * nwy) * dt_izz
-            # attitude: q <- q * exp(w_avg dt / 2)
-            ox, oy, oz = 0.5 * (wx + nwx), 0.5 * (wy + nwy), 0.5 * (wz + nwz)
-            wn2 = ox * ox + oy * oy + oz * oz
-            if wn2 > 1e-24:
-                a2 = wn2 * h * h  # (|w| dt / 2)^2
-                if a2 < 1e-4:  # Taylor series of cos and sin(x)/x, error < 1e-14
-                    cw = 1.0 - a2 * (0.5 - a2 / 24.0)
-                    sk = h * (1.0 - a2 * (1.0 / 6.0 - a2 / 120.0))
-                else:
-                    wn = math.sqrt(wn2)
-                    cw = math.cos(wn * h)
-                    sk = math.sin(wn * h) / wn
-                ex, ey, ez = ox * sk, oy * sk, oz * sk
-                nqw = qw * cw - qx * ex - qy * ey - qz * ez
-                nqx = qw * ex + qx * cw + qy * ez - qz * ey
-                nqy = qw * ey - qx * ez + qy * cw + qz * ex
-                nqz = qw * ez + qx * ey - qy * ex + qz * cw
-                nn = nqw * nqw + nqx * nqx + nqy * nqy + nqz * nqz
-                inv = 1.5 - 0.5 * nn  # first-order renormalisation (|q| stays within 1e-15 of 1)
-                qw, qx, qy, qz = nqw * inv, nqx * inv, nqy * inv, nqz * inv
-            wx, wy, wz = nwx, nwy, nwz
-            # translation: exact for constant acceleration over the step
-            px += vx * dt + ax * hdt2
-            py += vy * dt + ay * hdt2
-            pz += vz * dt + az * hdt2
-            vx += ax * dt
-            vy += ay * dt
-            vz += az * dt
-            # ground contact: never below the plane; rest while pressed down
-            on_ground = False
-            if pz >= gz:
-                pz = gz
-                if vz > 0.0:
-                    vz = 0.0
-                if az >= 0.0:  # pressed onto the ground: friction holds it, the ground levels it
-                    on_ground = True
-                    vx = vy = vz = 0.0
-                    ax = ay = az = 0.0
-                    wx = wy = wz = 0.0
-                    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-                    qw, qx, qy, qz = math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)
-        self.rotor = [w1, w2, w3, w4]
-        self.px, self.py, self.pz = px, py, pz
-        self.vx, self.vy, self.vz = vx, vy, vz
-        self.ax, self.ay, self.az = ax, ay, az
-        self.wx, self.wy, self.wz = wx, wy, wz
-        self.qw, self.qx, self.qy, self.qz = qw, qx, qy, qz
-        self.on_ground = on_ground
+        """n steps of dt with the current motor commands and wind held (compiled: kernels.plant_steps)."""
+        K.plant_steps(self.x, self.pp, dt, n)
 
     # -- outputs ----------------------------------------------------------------------------------
     def state(self) -> PlantState:
-        r = self.rotor
+        s = self.x.tolist()
         return PlantState(
-            p_ned_m=(self.px, self.py, self.pz),
-            v_ned_mps=(self.vx, self.vy, self.vz),
-            q_ned_frd=(self.qw, self.qx, self.qy, self.qz),
-            w_frd_radps=(self.wx, self.wy, self.wz),
-            rotor_speed_radps=(r[0], r[1], r[2], r[3]),
-            a_ned_mps2=(self.ax, self.ay, self.az),
-            on_ground=self.on_ground,
+            p_ned_m=(s[0], s[1], s[2]),
+            v_ned_mps=(s[3], s[4], s[5]),
+            q_ned_frd=(s[6], s[7], s[8], s[9]),
+            w_frd_radps=(s[10], s[11], s[12]),
+            rotor_speed_radps=(s[13], s[14], s[15], s[16]),
+            a_ned_mps2=(s[17], s[18], s[19]),
+            on_ground=s[K.X_GND] != 0.0,
         )
 
     def rotor_thrusts_n(self) -> tuple[float, float, float, float]:
@@ -244,7 +153,7 @@ class Plant:
         """Place the body (tests and scenario set-up)."""
         if p_ned_m is not None:
             self.px, self.py, self.pz = (float(c) for c in p_ned_m)
-            self.on_ground = self.pz >= self._ground_z
+            self.x[K.X_GND] = 1.0 if self.pz >= self.airframe.ground_z_ned_m else 0.0
         if v_ned_mps is not None:
             self.vx, self.vy, self.vz = (float(c) for c in v_ned_mps)
         if q_ned_frd is not None:
@@ -254,8 +163,9 @@ class Plant:
         if w_frd_radps is not None:
             self.wx, self.wy, self.wz = (float(c) for c in w_frd_radps)
         if rotor_speed_radps is not None:
-            self.rotor = [float(c) for c in rotor_speed_radps]
-            self._cmd = list(self.rotor)
+            r = [float(c) for c in rotor_speed_radps]
+            self.x[K.X_ROT:K.X_ROT + 4] = r
+            self.x[K.X_CMD:K.X_CMD + 4] = r
 
     def kinetic_energy_j(self) -> float:
         m = self._m

@@ -17,12 +17,12 @@ Loop structure per physics step (``physics_hz``, default 1 kHz), zero-order hold
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from sim_bridge import autopilot as ap
+from sim_bridge import kernels as K
 from sim_bridge.autopilot import Autopilot, Estimate
 from sim_bridge.params import (
     SPEED_SCALED_PARAMS,
@@ -127,8 +127,6 @@ class Simulation:
         self._has_disturbance = type(self.disturbance) is not Disturbance
         self.autopilot = Autopilot(self.params, self.airframe, cfg.home)
         self._rng = np.random.default_rng(cfg.seed * 7919 + 1)  # estimator noise, drawn in blocks
-        self._noise_buf: list[float] = []
-        self._noise_i = 0
         # loop divisors
         self.physics_hz = float(cfg.physics_hz)
         self.dt_s = 1.0 / self.physics_hz
@@ -147,15 +145,30 @@ class Simulation:
                                self._delay_steps % self._n_est if self._delay_steps else 0) or 1
         self._cycle = math.lcm(self._n_est, self._n_pos, self._n_att, self._n_rate, self._batch)
         d = self._delay_steps
-        self._schedule = [
+        self._schedule = np.array([
             (bool(d) and (j + d) % self._n_est == 0, j % self._n_est == 0, j % self._n_pos == 0,
              j % self._n_att == 0, j % self._n_rate == 0)
             for j in range(0, self._cycle, self._batch)
-        ]
-        self._pending: deque[tuple[float, float, float, float, float, float]] = deque()
+        ], dtype=np.uint8)
         self._step_index = 0
         self._t_target_s = 0.0
         self.time_s = 0.0
+        # the compiled loops' arrays (kernels.advance): plant x/pp and controller c are shared with the
+        # Plant and Autopilot objects; si/sf hold the loop bookkeeping, pend the estimator delay line
+        # (truth snapshots), noise the estimator noise (drawn from _rng in blocks), est the latest
+        # estimate (t, x, y, z, vx, vy, vz), dist one (wind, acc) row per plant chunk up to the next
+        # position tick
+        si = self._si = np.zeros(K.SI_SIZE, dtype=np.int64)
+        si[K.SI_BATCH], si[K.SI_CYCLE], si[K.SI_DELAY] = self._batch, self._cycle, d
+        cap = si[K.SI_CAP] = d // self._n_est + 4
+        si[K.SI_HAS_DIST] = 1 if self._has_disturbance else 0
+        self._sf = np.array([self.dt_s, self._dt_rate, cfg.position_noise_m, cfg.velocity_noise_mps])
+        self._has_noise = cfg.position_noise_m > 0.0 or cfg.velocity_noise_mps > 0.0
+        self._noise_need = 6 * (self._n_pos // self._n_est + 3)  # most one call can use
+        self._noise = np.zeros(0)
+        self._pend = np.zeros((cap, 6))
+        self._est_arr = np.zeros(7)
+        self._dist = np.zeros((self._n_pos // self._batch + 3, 6))
         p = self.plant
         self._est = Estimate(0.0, p.px, p.py, p.pz, 0.0, 0.0, 0.0, True)
         self.autopilot.est = self._est
@@ -163,7 +176,7 @@ class Simulation:
         self.wind_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.disturbance_ned_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
         # the first control pass at t = 0
-        self._control(0)
+        self._advance(0, 2)
 
     # ------------------------------------------------------------------ stepping
     @property
@@ -176,60 +189,63 @@ class Simulation:
             return 0
         self._t_target_s += dt_s
         n = int((self._t_target_s - self._step_index * self.dt_s) * self.physics_hz + 1e-9)
-        left = n
-        plant = self.plant
-        dt = self.dt_s
-        batch = self._batch
-        while left > 0:
-            i = self._step_index
-            k = min(batch - i % batch, left)
-            if self._has_disturbance:
-                # sampled at the middle of the batch and held over it (batch = 2 ms by default)
-                wind, acc = self.disturbance.sample((i + 0.5 * k) * dt)
-                self.wind_ned_mps, self.disturbance_ned_mps2 = wind, acc
-                plant.set_wind(wind, acc)
-            plant.step_n(dt, k)
-            i += k
-            left -= k
-            self._step_index = i
-            self.time_s = i * dt
-            if i % batch == 0:
-                self._control(i)
+        if n > 0:
+            self._advance(n, 0)
         return n
 
-    def _control(self, i: int) -> None:
-        # which loops run at step i: a precomputed pattern (it repeats every `_cycle` steps)
-        snap, est, pos, att, rate = self._schedule[(i % self._cycle) // self._batch]
+    def _advance(self, left: int, phase: int) -> None:
+        """Run `left` physics steps: the compiled kernel does the plant, estimator, attitude and rate
+        loops between position ticks; at each position tick it returns here for the commander and the
+        position controller (Python), then goes on (phase 1 finishes that tick)."""
         plant = self.plant
         apl = self.autopilot
-        if snap:
-            self._pending.append((plant.px, plant.py, plant.pz, plant.vx, plant.vy, plant.vz))
-        if est:
-            if self._delay_steps and self._pending and i >= self._delay_steps:
-                x, y, z, vx, vy, vz = self._pending.popleft()
-            else:
-                x, y, z, vx, vy, vz = plant.px, plant.py, plant.pz, plant.vx, plant.vy, plant.vz
-            sp, sv = self._pos_noise, self._vel_noise
-            if sp > 0.0 or sv > 0.0:
-                k = self._noise_i
-                buf = self._noise_buf
-                if k + 6 > len(buf):
-                    buf = self._noise_buf = self._rng.standard_normal(6 * 4096).tolist()
-                    k = 0
-                self._noise_i = k + 6
-                x, y, z = x + sp * buf[k], y + sp * buf[k + 1], z + sp * buf[k + 2]
-                vx, vy, vz = vx + sv * buf[k + 3], vy + sv * buf[k + 4], vz + sv * buf[k + 5]
-            self._est = Estimate(self.time_s, x, y, z, vx, vy, vz, True)
-        if pos:
+        si = self._si
+        dt = self.dt_s
+        x, pp, c, sf, sched, pend, est, dist = (plant.x, plant.pp, apl._c, self._sf, self._schedule,
+                                                self._pend, self._est_arr, self._dist)
+        while True:
+            i = self._step_index
+            if self._has_disturbance and left > 0:
+                self._sample_disturbance(i, left)
+            if self._has_noise and si.item(K.SI_NOISE) + self._noise_need > self._noise.shape[0]:
+                # the next block goes after what is left of this one: the noise sequence is unchanged
+                k = si.item(K.SI_NOISE)
+                self._noise = np.concatenate((self._noise[k:], self._rng.standard_normal(6 * 4096)))
+                si[K.SI_NOISE] = 0
+            apl.sync_inner()
+            left = K.advance(x, pp, c, si, sf, sched, pend, self._noise, est, dist, left, phase)
+            i = self._step_index = si.item(K.SI_I)
+            self.time_s = i * dt
+            if si.item(K.SI_EST_NEW):
+                si[K.SI_EST_NEW] = 0
+                t, ex, ey, ez, evx, evy, evz = est.tolist()
+                self._est = Estimate(t, ex, ey, ez, evx, evy, evz, True)
+            if not si.item(K.SI_STOPPED):
+                return
+            # a position tick: commander, land detector and position controller on the latest estimate
             apl.position_step(self.time_s, self._dt_pos, self._est, (plant.qw, plant.qx, plant.qy, plant.qz),
                               plant.on_ground)
             if apl.texts:
                 self._statustexts.extend(apl.drain_texts())
-        if att:
-            apl.attitude_step((plant.qw, plant.qx, plant.qy, plant.qz))
-        if rate:
-            m1, m2, m3, m4 = apl.rate_step(self._dt_rate, (plant.wx, plant.wy, plant.wz))
-            plant.set_motor_commands(m1, m2, m3, m4)
+            phase = 1
+
+    def _sample_disturbance(self, i: int, left: int) -> None:
+        """Fill one dist row per plant chunk from step i to the next position tick (or i + left); each
+        chunk's disturbance is sampled at its middle and held over it."""
+        end = min(i + left, (i // self._n_pos + 1) * self._n_pos)
+        batch = self._batch
+        dt = self.dt_s
+        dist = self._dist
+        sample = self.disturbance.sample
+        r = 0
+        wind = acc = (0.0, 0.0, 0.0)
+        while i < end:
+            k = min(batch - i % batch, end - i)
+            wind, acc = sample((i + 0.5 * k) * dt)
+            dist[r] = (wind[0], wind[1], wind[2], acc[0], acc[1], acc[2])
+            i += k
+            r += 1
+        self.wind_ned_mps, self.disturbance_ned_mps2 = wind, acc
 
     def _collect_texts(self) -> None:
         if self.autopilot.texts:
