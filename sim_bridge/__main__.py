@@ -13,9 +13,11 @@ from collections.abc import Sequence
 
 from sim_bridge import __version__
 from sim_bridge.params import AIRFRAMES, SPEC_BY_NAME, HomeConfig
-from sim_bridge.server import ServerConfig, SimServer
-from sim_bridge.simulation import SimConfig, Simulation
 from sim_bridge.wind import DISTURBANCE_NAMES, parse_disturbance
+
+# sim_bridge.simulation and .server are imported in main() after the options are parsed: they load the
+# compiled kernels (numba: ~1 s from its cache, several seconds to compile into a cold one), which --help
+# and a bad option do not need.
 
 
 def _port(text: str) -> int:
@@ -153,10 +155,35 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _watch_parent_during_startup(parent_pid: int, started: threading.Event) -> None:
+    """--exit-with-parent while start-up (a cold kernel compile) runs: exit at once if the parent dies."""
+    while not started.wait(0.5):
+        if os.getppid() != parent_pid:
+            logging.getLogger("sim_bridge").warning("parent process %d exited during start-up: stopping",
+                                                    parent_pid)
+            os._exit(0)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # Ctrl-C before the handlers are installed (e.g. during a cold compile)
+        print("sim-bridge: interrupted during start-up", file=sys.stderr)
+        return 130
+
+
+def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    parent_pid = os.getppid()
+    started = threading.Event()
+    if args.exit_with_parent:
+        threading.Thread(target=_watch_parent_during_startup, args=(parent_pid, started), daemon=True,
+                         name="sim-bridge-parent-watch").start()
+    from sim_bridge.server import ServerConfig, SimServer
+    from sim_bridge.simulation import SimConfig, Simulation
+
     disturbance = tuple(args.disturbance)
     if any(abs(c) > 0.0 for c in args.wind) and "wind" not in disturbance:
         disturbance = (*disturbance, "wind")
@@ -201,7 +228,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"  GCS link: listening on {info['gcs_listen']}, sending to {info['gcs_remote']} "
               f"(QGroundControl: UDP {args.gcs_remote_port})")
     print("SIM_BRIDGE_READY " + json.dumps(info, sort_keys=True), flush=True)
-    parent_pid = os.getppid()
+    started.set()
     try:
         while not stop.wait(0.5):
             if args.exit_with_parent and os.getppid() != parent_pid:
