@@ -3,7 +3,10 @@
 Prints sim_bridge's full stack (plant + motors + autopilot cascade + estimator + disturbance) next to a
 minimal point-mass integrator (p' = v, v' = a + g, semi-implicit, 1 kHz) measured in the same run, and
 the ratio between them. The scenario is a flight as the controller flies it: armed in OFFBOARD, an
-acceleration setpoint every 20 ms (50 Hz), the vehicle airborne.
+acceleration setpoint every 20 ms (50 Hz), the vehicle airborne. The plant, attitude and rate loops, mixer
+and estimator run compiled (numba, sim_bridge/kernels.py); commander, position loop and setpoint handling
+in Python. Also printed: how long importing the simulation took (loading the kernels from numba's cache,
+or compiling them into a cold one), which no flight pays once it has started.
 
     python benchmarks/sim_speed.py [--seconds 20] [--disturbance gusts] [--json]
 """
@@ -20,7 +23,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sim_bridge.simulation import SimConfig, Simulation
+_t0 = time.perf_counter()
+from sim_bridge.simulation import SimConfig, Simulation  # noqa: E402  (loads the compiled kernels)
+
+IMPORT_S = time.perf_counter() - _t0
 
 NAN = math.nan
 
@@ -94,6 +100,7 @@ def main() -> int:
     result["physics_hz"] = sim.physics_hz
     result["simulated_s"] = seconds
     result["load_average_1min"] = load
+    result["import_s"] = IMPORT_S
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
@@ -106,6 +113,8 @@ def main() -> int:
     x = seconds / wall_plain
     print(f"full stack costs {wall_plain / wall_pm:.0f}x the point mass per simulated second; "
           f"target >= 100x real time: {'met' if x >= 100.0 else 'NOT met'} ({x:.0f}x wall clock)")
+    print(f"importing the simulation (compiled kernels from numba's cache, or compiled into a cold one) "
+          f"took {IMPORT_S:.2f} s")
     return 0
 
 
