@@ -17,6 +17,8 @@ What it follows (PX4 1.16, see px4-offboard.md):
   limit, MPC_ACC_DECOUPLE); takeoff from the ground only when the setpoint asks to go up;
 * thrust vector + yaw -> attitude setpoint (``thrustToAttitude``), attitude P with yaw weighting
   (``AttitudeControl``), rate PID (``RateControl``), quad-X allocation with desaturation, motor commands.
+  The attitude P, rate PID and mixer run compiled (``kernels.attitude_update``, ``kernels.rate_update``)
+  on the float64 array ``Autopilot._c``; :meth:`Autopilot.sync_inner` copies their inputs into it.
 
 Simplified: the land detector takes the plant's ground contact as its "hit ground" cue (plus PX4's
 low-thrust/no-motion rule); the offboard-loss fallbacks Altitude and Stabilized run as Position; auto modes

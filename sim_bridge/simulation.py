@@ -12,6 +12,11 @@ Loop structure per physics step (``physics_hz``, default 1 kHz), zero-order hold
 * every ``1/attitude_hz`` (250 Hz): attitude controller;
 * every ``1/rate_hz`` (500 Hz): rate controller + mixer -> motor commands;
 * the plant integrates one step with the current motor commands and disturbance.
+
+The plant, estimator, attitude and rate loops and the mixer run compiled (``kernels.advance``, numba) from
+one position-loop tick to the next; commander, land detector, position controller, setpoints, commands and
+the disturbance models stay Python. The kernels are compiled, or loaded from numba's cache, when
+``sim_bridge.kernels`` is imported, so no step ever waits for a compile.
 """
 
 from __future__ import annotations
