@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 
@@ -223,6 +224,7 @@ class Autopilot:
         # _c (layout kernels.C_*) that the compiled kernels run on (sync_inner() writes the inputs)
         self._c = np.zeros(K.C_SIZE)
         self._c[K.C_Q] = 1.0
+        self._cm = cast("memoryview[float]", self._c.data)  # element access at half numpy's cost
         self.est = Estimate()
         self.sp = Setpoint()  # what the position controller ran last
         self.thrust_ned = (0.0, 0.0, 0.0)  # normalised thrust vector (z up is negative)
@@ -282,7 +284,7 @@ class Autopilot:
     def sync_inner(self) -> None:
         """Write what the attitude and rate loops read from the commander and the position loop into _c
         (called before every compiled step: commands may have changed it)."""
-        c = self._c
+        c = self._cm
         c[K.C_ARMED] = 1.0 if self.armed else 0.0
         c[K.C_TERMINATED] = 1.0 if self.terminated else 0.0
         att = self._att_sp
@@ -300,34 +302,34 @@ class Autopilot:
     @property
     def q(self) -> tuple[float, float, float, float]:
         """The attitude the controller last saw (position or attitude loop)."""
-        c = self._c
-        return c.item(K.C_Q), c.item(K.C_Q + 1), c.item(K.C_Q + 2), c.item(K.C_Q + 3)
+        c = self._cm
+        return c[K.C_Q], c[K.C_Q + 1], c[K.C_Q + 2], c[K.C_Q + 3]
 
     @q.setter
     def q(self, q: tuple[float, float, float, float]) -> None:
-        c = self._c
+        c = self._cm
         c[K.C_Q], c[K.C_Q + 1], c[K.C_Q + 2], c[K.C_Q + 3] = q
 
     @property
     def rates(self) -> tuple[float, float, float]:
         """The body rates the rate loop last saw [rad/s]."""
-        c = self._c
-        return c.item(K.C_RATES), c.item(K.C_RATES + 1), c.item(K.C_RATES + 2)
+        c = self._cm
+        return c[K.C_RATES], c[K.C_RATES + 1], c[K.C_RATES + 2]
 
     @property
     def rate_sp(self) -> tuple[float, float, float]:
-        c = self._c
-        return c.item(K.C_RATE_SP), c.item(K.C_RATE_SP + 1), c.item(K.C_RATE_SP + 2)
+        c = self._cm
+        return c[K.C_RATE_SP], c[K.C_RATE_SP + 1], c[K.C_RATE_SP + 2]
 
     @property
     def torque_sp(self) -> tuple[float, float, float]:
-        c = self._c
-        return c.item(K.C_TORQUE), c.item(K.C_TORQUE + 1), c.item(K.C_TORQUE + 2)
+        c = self._cm
+        return c[K.C_TORQUE], c[K.C_TORQUE + 1], c[K.C_TORQUE + 2]
 
     @property
     def motors(self) -> tuple[float, float, float, float]:
-        c = self._c
-        return c.item(K.C_MOTORS), c.item(K.C_MOTORS + 1), c.item(K.C_MOTORS + 2), c.item(K.C_MOTORS + 3)
+        c = self._cm
+        return c[K.C_MOTORS], c[K.C_MOTORS + 1], c[K.C_MOTORS + 2], c[K.C_MOTORS + 3]
 
     # ------------------------------------------------------------------ helpers
     def _say(self, severity: int, text: str) -> None:
@@ -560,7 +562,7 @@ class Autopilot:
 
     def _reset_integrals(self) -> None:
         self._vel_int = [0.0, 0.0, 0.0]
-        c = self._c
+        c = self._cm
         c[K.C_RATE_INT] = c[K.C_RATE_INT + 1] = c[K.C_RATE_INT + 2] = 0.0
 
     # ------------------------------------------------------------------ setpoints
@@ -999,10 +1001,10 @@ class Autopilot:
     def rate_step(self, dt: float, rates: tuple[float, float, float]) -> tuple[float, float, float, float]:
         """RateControl (PID, D on the filtered measured angular acceleration, PX4's i-factor and
         integrator limit) and the quad-X allocation (compiled: kernels.rate_update)."""
-        c = self._c
+        c = self._cm
         c[K.C_RATES], c[K.C_RATES + 1], c[K.C_RATES + 2] = rates
         self.sync_inner()
-        K.rate_update(c, dt)
+        K.rate_update(self._c, dt)
         return self.motors
 
 

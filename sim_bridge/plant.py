@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -54,10 +55,10 @@ class _Slot:
         self.i = i
 
     def __get__(self, obj: Plant, owner: type | None = None) -> float:
-        return obj.x.item(self.i)
+        return obj._xm[self.i]
 
     def __set__(self, obj: Plant, value: float) -> None:
-        obj.x[self.i] = value
+        obj._xm[self.i] = value
 
 
 class Plant:
@@ -96,13 +97,14 @@ class Plant:
         self.pp = pp
         # state (rotor speeds, commanded rotor speeds, wind and disturbance start at zero)
         self.x = np.zeros(K.X_SIZE)
+        self._xm = cast("memoryview[float]", self.x.data)  # element access at half numpy's cost
         self.px, self.py, self.pz = (float(c) for c in p_ned_m)
         self.qw, self.qz = math.cos(yaw_rad / 2.0), math.sin(yaw_rad / 2.0)
         self.x[K.X_GND] = 1.0 if self.pz >= af.ground_z_ned_m else 0.0
 
     @property
     def on_ground(self) -> bool:
-        return self.x.item(K.X_GND) != 0.0
+        return self._xm[K.X_GND] != 0.0
 
     @property
     def rotor(self) -> list[float]:

@@ -174,6 +174,9 @@ class Simulation:
         self._pend = np.zeros((cap, 6))
         self._est_arr = np.zeros(7)
         self._dist = np.zeros((self._n_pos // self._batch + 3, 6))
+        # element access from Python at half numpy's cost
+        self._sim = si.data
+        self._distm = self._dist.data.cast("B").cast("d")
         p = self.plant
         self._est = Estimate(0.0, p.px, p.py, p.pz, 0.0, 0.0, 0.0, True)
         self.autopilot.est = self._est
@@ -204,7 +207,7 @@ class Simulation:
         position controller (Python), then goes on (phase 1 finishes that tick)."""
         plant = self.plant
         apl = self.autopilot
-        si = self._si
+        si, sim = self._si, self._sim
         dt = self.dt_s
         x, pp, c, sf, sched, pend, est, dist = (plant.x, plant.pp, apl._c, self._sf, self._schedule,
                                                 self._pend, self._est_arr, self._dist)
@@ -212,20 +215,20 @@ class Simulation:
             i = self._step_index
             if self._has_disturbance and left > 0:
                 self._sample_disturbance(i, left)
-            if self._has_noise and si.item(K.SI_NOISE) + self._noise_need > self._noise.shape[0]:
+            if self._has_noise and sim[K.SI_NOISE] + self._noise_need > self._noise.shape[0]:
                 # the next block goes after what is left of this one: the noise sequence is unchanged
-                k = si.item(K.SI_NOISE)
+                k = sim[K.SI_NOISE]
                 self._noise = np.concatenate((self._noise[k:], self._rng.standard_normal(6 * 4096)))
-                si[K.SI_NOISE] = 0
+                sim[K.SI_NOISE] = 0
             apl.sync_inner()
             left = K.advance(x, pp, c, si, sf, sched, pend, self._noise, est, dist, left, phase)
-            i = self._step_index = si.item(K.SI_I)
+            i = self._step_index = sim[K.SI_I]
             self.time_s = i * dt
-            if si.item(K.SI_EST_NEW):
-                si[K.SI_EST_NEW] = 0
+            if sim[K.SI_EST_NEW]:
+                sim[K.SI_EST_NEW] = 0
                 t, ex, ey, ez, evx, evy, evz = est.tolist()
                 self._est = Estimate(t, ex, ey, ez, evx, evy, evz, True)
-            if not si.item(K.SI_STOPPED):
+            if not sim[K.SI_STOPPED]:
                 return
             # a position tick: commander, land detector and position controller on the latest estimate
             apl.position_step(self.time_s, self._dt_pos, self._est, (plant.qw, plant.qx, plant.qy, plant.qz),
@@ -240,16 +243,19 @@ class Simulation:
         end = min(i + left, (i // self._n_pos + 1) * self._n_pos)
         batch = self._batch
         dt = self.dt_s
-        dist = self._dist
+        d = self._distm  # the rows, flat
         sample = self.disturbance.sample
-        r = 0
+        j = 0
         wind = acc = (0.0, 0.0, 0.0)
         while i < end:
-            k = min(batch - i % batch, end - i)
+            k = batch - i % batch
+            if k > end - i:
+                k = end - i
             wind, acc = sample((i + 0.5 * k) * dt)
-            dist[r] = (wind[0], wind[1], wind[2], acc[0], acc[1], acc[2])
+            d[j], d[j + 1], d[j + 2] = wind
+            d[j + 3], d[j + 4], d[j + 5] = acc
             i += k
-            r += 1
+            j += 6
         self.wind_ned_mps, self.disturbance_ned_mps2 = wind, acc
 
     def _collect_texts(self) -> None:
