@@ -328,7 +328,7 @@ def main() -> int:
     child = SimChild(sim_command(relay.sim_port, speed=1.0, disturbance="none", seed=0))
     rows: list[dict[str, Any]] = []
     try:
-        child.wait_ready(15.0)
+        child.wait_ready(60.0)
         for rate in rates:
             loops = [
                 ("offboard link", lambda r=rate: run_ours(relay, r, args.seconds, False)),

@@ -17,6 +17,7 @@ PURE = [
     "sim_bridge/plant.py",
     "sim_bridge/autopilot.py",
     "sim_bridge/wind.py",
+    "sim_bridge/kernels.py",
 ]
 FORBIDDEN_IN_PURE = {"socket", "threading", "asyncio", "time", "pymavlink", "mcap", "subprocess", "selectors"}
 

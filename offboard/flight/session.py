@@ -153,6 +153,11 @@ def fly_session(
 # --- demo: sim_bridge as a child process --------------------------------------------------------------------
 
 
+# A cold numba cache (the first run after an install) compiles sim_bridge's kernels before it is ready:
+# about 6 s here, 25 s seen on a heavily loaded 2-core machine; warm, about 1 s.
+SIM_READY_TIMEOUT_S = 60.0
+
+
 def sim_command(remote_port: int, speed: float, disturbance: str, seed: int) -> list[str]:
     """sim_bridge on free loopback ports: its API link binds port 0 on 127.0.0.1 and sends to our port
     (PX4 SITL layout: the vehicle speaks first, we learn its address from that). No GCS link; the
@@ -227,8 +232,17 @@ class SimChild:
             del self._lines[:-50]
         self._ready_evt.set()
 
-    def wait_ready(self, timeout_s: float) -> None:
-        """Wait for the child's ready line; an OffboardError with its last words if it died first."""
+    def wait_ready(
+        self, timeout_s: float, notice: IO[str] | None = None, notice_after_s: float = 3.0
+    ) -> None:
+        """Wait for the child's ready line; an OffboardError with its last words if it died first. If it is
+        not ready within ``notice_after_s``, say once on ``notice`` why it can take a while."""
+        if notice is not None and not self._ready_evt.wait(min(notice_after_s, timeout_s)):
+            notice.write(
+                "starting sim_bridge: the first run on this machine compiles its kernels (numba), "
+                "which takes a few seconds ...\n"
+            )
+            notice.flush()
         self._ready_evt.wait(timeout_s)
         why = self.failure()
         if why is not None:
@@ -287,7 +301,7 @@ def demo_session(
     url = f"udpin://127.0.0.1:{port}"
     try:
         try:
-            child.wait_ready(15.0)
+            child.wait_ready(SIM_READY_TIMEOUT_S, notice=sys.stderr if sys.stderr.isatty() else None)
         except OffboardError:
             link.close()
             raise

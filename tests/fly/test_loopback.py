@@ -50,7 +50,7 @@ class Vehicle:
         self.link = MavlinkLink("udpin://127.0.0.1:0")
         self.link.bind()
         self.child = SimChild(sim_command(self.link.local_port, speed, disturbance, 1))
-        self.child.wait_ready(20.0)
+        self.child.wait_ready(60.0)
         assert self.child.ready is not None
         self.api_port = int(self.child.ready["api_port"])
         self.speed = speed
