@@ -388,7 +388,7 @@ def main() -> int:
     tmp = tempfile.TemporaryDirectory(prefix="loop_latency_")
     log_dir = Path(tmp.name)
     try:
-        child.wait_ready(15.0)
+        child.wait_ready(60.0)
         for rate in rates:
             loops = [
                 ("offboard link", lambda r=rate: run_ours(relay, r, args.seconds, False)),
