@@ -22,7 +22,7 @@ Loops:
 The process runs every loop with the runner's interpreter settings (switch interval 0.2 ms, the start-up
 heap frozen out of the garbage collector). Rates 50, 100, 250 Hz via SET_MESSAGE_INTERVAL (MAVSDK:
 set_rate_position_velocity_ned). "Missed" = positions with a new time_boot_ms that got no answer within
-50 ms.
+50 ms (setpoints are recorded 50 ms past the window's last position, so its edge is never a miss).
 
     python benchmarks/loop_latency.py [--seconds 8] [--rates 50,100,250] [--no-runner] [--json]
 """
@@ -95,7 +95,8 @@ class Relay:
         self._parse_out.robust_parsing = True
         self.positions: list[tuple[int, int, float, float, float]] = []  # (t_ns, boot_ms, x, y, z)
         self.setpoints: list[tuple[int, int, float, float, float]] = []
-        self.recording = False
+        self.recording = False  # positions
+        self.recording_sp = False  # setpoints: until the answer window after the last position has passed
         self._stop = threading.Event()
         self._threads = [
             threading.Thread(target=self._from_sim, daemon=True),
@@ -140,7 +141,7 @@ class Relay:
             t = _kernel_stamp_ns(anc)
             if self.sim_addr is not None:
                 self.sim_sock.sendto(data, self.sim_addr)
-            if self.recording:
+            if self.recording_sp:
                 for m in self._parse_out.parse_buffer(data) or []:
                     if m.get_msgId() == 84:
                         self.setpoints.append((t, m.time_boot_ms, m.afx, m.afy, m.afz))
@@ -150,10 +151,13 @@ class Relay:
 
     def measure(self, seconds: float) -> tuple[list[Any], list[Any]]:
         self.positions, self.setpoints = [], []
+        self.recording_sp = True
         self.recording = True
         time.sleep(seconds)
         self.recording = False
-        time.sleep(0.1)
+        time.sleep(ANSWER_WINDOW_NS * 1e-9 + 0.05)  # the last positions' answers still count
+        self.recording_sp = False
+        time.sleep(0.05)
         return list(self.positions), list(self.setpoints)
 
     def close(self) -> None:
