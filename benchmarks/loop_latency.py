@@ -18,7 +18,10 @@ Loops:
 - offboard runner: the product's whole loop, FlightRunner flying the hover plan at that rate (ppc, machine,
   references, MCAP log with every raw frame), measured while it tracks; each rate is one short flight;
 - MAVSDK: mavsdk 4.x (cmavsdk): Telemetry.subscribe_position_velocity_ned callback ->
-  Offboard.set_acceleration_ned.
+  Offboard.set_acceleration_ned;
+- MAVSDK + ppc: the same with the same controller step in the callback (its output computed, the echo
+  sent, for the matching above): the loop the issue asks for, written with MAVSDK.
+Ratios pair like with like: link with MAVSDK, link + ppc and the runner with MAVSDK + ppc.
 The process runs every loop with the runner's interpreter settings (switch interval 0.2 ms, the start-up
 heap frozen out of the garbage collector). Rates 50, 100, 250 Hz via SET_MESSAGE_INTERVAL (MAVSDK:
 set_rate_position_velocity_ned). "Missed" = positions with a new time_boot_ms that got no answer within
@@ -339,7 +342,9 @@ def run_runner(relay: RelayProcess, rate_hz: float, seconds: float, log_dir: Pat
     return analyse(pos, sps, "boot", seconds)
 
 
-def run_mavsdk(relay: RelayProcess, rate_hz: float, seconds: float) -> dict[str, Any]:
+def run_mavsdk(
+    relay: RelayProcess, rate_hz: float, seconds: float, with_controller: bool = False
+) -> dict[str, Any]:
     import mavsdk
     from mavsdk.plugins.offboard.offboard import AccelerationNed, Offboard
     from mavsdk.plugins.telemetry.telemetry import Telemetry
@@ -358,8 +363,31 @@ def run_mavsdk(relay: RelayProcess, rate_hz: float, seconds: float) -> dict[str,
     off = Offboard(system)
     tel.set_rate_position_velocity_ned(rate_hz)
 
+    ctrl = None
+    if with_controller:  # the same controller step as "offboard link + ppc", on MAVSDK's callback thread
+        from offboard.config import load_plan
+        from offboard.flight.runner import make_controller
+        from offboard.trajectory import Hover
+
+        plan = load_plan(Path(__file__).resolve().parents[1] / "flights" / "hover.toml")
+        ctrl = make_controller(plan)
+        ref = Hover(np.zeros(3)).sample(0.0)
+    first = [True]
+
     def on_pv(pv: Any, _ud: Any = None) -> None:
         p = pv.position
+        if ctrl is not None:
+            # MAVSDK's PositionVelocityNed carries no timestamp: controller time is our clock. The step's
+            # output is computed (its whole cost is in the loop) but the echo a = p is sent, which is what
+            # lets the relay match the setpoint to its position exactly.
+            t_s = time.monotonic()
+            pv_ned = np.array([p.north_m, p.east_m, p.down_m])
+            v = pv.velocity
+            v_ned = np.array([v.north_m_s, v.east_m_s, v.down_m_s])
+            if first[0]:
+                ctrl.reset(t_s, pv_ned, v_ned, ref)
+                first[0] = False
+            ctrl.step(t_s, pv_ned, v_ned, ref)
         off.set_acceleration_ned(AccelerationNed(p.north_m, p.east_m, p.down_m))
 
     handle = tel.subscribe_position_velocity_ned(on_pv)
@@ -402,6 +430,7 @@ def main() -> int:
                 loops.append(("offboard runner", lambda r=rate: run_runner(relay, r, args.seconds, log_dir)))
             if not args.no_mavsdk:
                 loops.append(("mavsdk 4.x", lambda r=rate: run_mavsdk(relay, r, args.seconds)))
+                loops.append(("mavsdk 4.x + ppc", lambda r=rate: run_mavsdk(relay, r, args.seconds, True)))
             for name, fn in loops:
                 res = fn()
                 res.update(loop=name, rate_hz=rate)
@@ -425,14 +454,20 @@ def main() -> int:
             f"{r['loop_hz']:8.1f} {r['missed']:>4}/{r['positions']:<4}"
         )
     print()
+    # like with like: the bare loops, and the loops that run the controller step
+    pairs = (
+        ("offboard link", "mavsdk 4.x"),
+        ("offboard link + ppc", "mavsdk 4.x + ppc"),
+        ("offboard runner", "mavsdk 4.x + ppc"),
+    )
     for rate in rates:
-        theirs = next((r for r in rows if r["rate_hz"] == rate and r["loop"] == "mavsdk 4.x"), None)
-        for ours in (r for r in rows if r["rate_hz"] == rate and r["loop"].startswith("offboard")):
-            if theirs and ours["p50_ms"] > 0:
+        at = {r["loop"]: r for r in rows if r["rate_hz"] == rate}
+        for name, other in pairs:
+            ours, theirs = at.get(name), at.get(other)
+            if ours and theirs and ours["p50_ms"] > 0:
                 r50 = theirs["p50_ms"] / ours["p50_ms"]
                 r99 = theirs["p99_ms"] / ours["p99_ms"]
-                name = ours["loop"]
-                print(f"{rate:5.0f} Hz: MAVSDK / {name:<20} latency ratio p50 {r50:.2f}, p99 {r99:.2f}")
+                print(f"{rate:5.0f} Hz: {other} / {name:<20} latency ratio p50 {r50:.2f}, p99 {r99:.2f}")
     if args.json:
         print(json.dumps(rows))
     return 0
