@@ -26,6 +26,7 @@ from offboard.control.controller import (
     finite_inputs,
     limit_accel,
     limits_values,
+    output_of,
 )
 from offboard.control.critic import QuadraticBasis, example2_basis, lambda_min, literal_weight_step, policy
 from offboard.control.envelope import EnvelopeSet, paper_r_c
@@ -351,26 +352,8 @@ class PidPositionController:
                 raise ValueError("p, v and the reference p, v, a must be 3-vectors")
             self._hold = NonFiniteHold()  # STEP_RESET: the first step reset the controller, as reset() does
         e = out[12:18]  # [e_p, e_v]
-        res = object.__new__(StepOutput)  # the frozen dataclass's __init__ costs ~5 us; fill its __dict__
-        res.__dict__.update(
-            accel_sp_ned_mps2=out[0:3],
-            accel_raw_ned_mps2=out[3:6],
-            u_d_mps2=out[6:9],
-            u_star_mps2=out[9:12],
-            e_p_m=out[12:15],
-            e_v_mps=out[15:18],
-            lower=out[18:24],
-            upper=out[24:30],
-            margin=margin,
-            inside=margin > 0.0,
-            saturated=sat,
-            delta_hat_mps2=out[30:33],
-            weights=out[33:33],
-            lambda_min_N=lam,
-            clip_count=clips,
-            cost_rate=float(e @ e),  # pid minimises nothing: its "own" cost is e'Qe with Q = I (numpy's dot)
-            valid=True,
-        )
+        # pid minimises nothing: its "own" cost is e'Qe with Q = I (numpy's dot); no critic weights
+        res = output_of(out, 0, margin, sat, lam, clips, float(e @ e))
         self._hold.last = res
         return res
 

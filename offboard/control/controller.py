@@ -197,6 +197,34 @@ class NonFiniteHold:
         return replace(last, accel_sp_ned_mps2=a, accel_raw_ned_mps2=a.copy(), valid=False)
 
 
+
+def output_of(
+    buf: np.ndarray, n_weights: int, margin: float, sat: bool, lam: float, clips: int, cost: float
+) -> StepOutput:
+    """A StepOutput whose arrays are views of ``buf`` in the kernel's O_* layout (kernel.py): applied and
+    raw setpoint, u_d, u*, e_p, e_v, lower, upper, delta_hat, then ``n_weights`` critic weights."""
+    res = object.__new__(StepOutput)  # the frozen dataclass's __init__ costs ~5 us; fill its __dict__
+    res.__dict__.update(
+        accel_sp_ned_mps2=buf[0:3],
+        accel_raw_ned_mps2=buf[3:6],
+        u_d_mps2=buf[6:9],
+        u_star_mps2=buf[9:12],
+        e_p_m=buf[12:15],
+        e_v_mps=buf[15:18],
+        lower=buf[18:24],
+        upper=buf[24:30],
+        margin=margin,
+        inside=margin > 0.0,
+        saturated=sat,
+        delta_hat_mps2=buf[30:33],
+        weights=buf[33 : 33 + n_weights],
+        lambda_min_N=lam,
+        clip_count=clips,
+        cost_rate=cost,
+        valid=True,
+    )
+    return res
+
 def _env_tuple(value: object, name: str) -> tuple[Envelope, ...]:
     if (
         not isinstance(value, tuple | list)
@@ -980,26 +1008,7 @@ class ChainPositionController:
             if code == _k.STEP_BAD_SHAPE:
                 raise ValueError("p, v and the reference p, v, a must be 3-vectors")
             self._hold = NonFiniteHold()  # STEP_RESET: the first step reset the controller, as reset() does
-        res = object.__new__(StepOutput)  # the frozen dataclass's __init__ costs ~5 us; fill its __dict__
-        res.__dict__.update(
-            accel_sp_ned_mps2=out[0:3],
-            accel_raw_ned_mps2=out[3:6],
-            u_d_mps2=out[6:9],
-            u_star_mps2=out[9:12],
-            e_p_m=out[12:15],
-            e_v_mps=out[15:18],
-            lower=out[18:24],
-            upper=out[24:30],
-            margin=margin,
-            inside=margin > 0.0,
-            saturated=sat,
-            delta_hat_mps2=out[30:33],
-            weights=out[33:42],
-            lambda_min_N=lam,
-            clip_count=clips,
-            cost_rate=cost,
-            valid=True,
-        )
+        res = output_of(out, 9, margin, sat, lam, clips, cost)
         self._hold.last = res
         return res
 
@@ -1133,24 +1142,5 @@ def _chain_output(
         if mi < m:
             m = mi
     lam = min(sym3_lambda_min(states[0].n), sym3_lambda_min(states[1].n), sym3_lambda_min(states[2].n))
-    out = object.__new__(StepOutput)  # the frozen dataclass's __init__ costs ~5 us; fill its __dict__
-    out.__dict__.update(
-        accel_sp_ned_mps2=buf[0:3],
-        accel_raw_ned_mps2=buf[3:6],
-        u_d_mps2=buf[6:9],
-        u_star_mps2=buf[9:12],
-        e_p_m=buf[12:15],
-        e_v_mps=buf[15:18],
-        lower=buf[18:24],
-        upper=buf[24:30],
-        margin=m,
-        inside=m > 0.0,
-        saturated=sat,
-        delta_hat_mps2=buf[30:33],
-        weights=buf[33:42],
-        lambda_min_N=lam,
-        clip_count=states[0].clips + states[1].clips + states[2].clips,
-        cost_rate=cost,
-        valid=True,
-    )
-    return out
+    clips = states[0].clips + states[1].clips + states[2].clips
+    return output_of(buf, 9, m, sat, lam, clips, cost)
