@@ -19,6 +19,7 @@ from offboard.control import kernel as _k
 from offboard.control.controller import (
     AccelLimits,
     ChainPositionController,
+    KernelController,
     NonFiniteHold,
     PositionController,
     PositionControllerConfig,
@@ -26,7 +27,6 @@ from offboard.control.controller import (
     finite_inputs,
     limit_accel,
     limits_values,
-    output_of,
 )
 from offboard.control.critic import QuadraticBasis, example2_basis, lambda_min, literal_weight_step, policy
 from offboard.control.envelope import EnvelopeSet, paper_r_c
@@ -306,7 +306,7 @@ def pid_params_values(cfg: PositionControllerConfig) -> list[float]:
     return [float(x) for x in v]
 
 
-class PidPositionController:
+class PidPositionController(KernelController):
     """Contract 2 pid: the compiled kernel (kernel._pid_step) of ``pid_step``; ReferencePidController is
     the same in numpy."""
 
@@ -318,6 +318,8 @@ class PidPositionController:
         self._st = np.zeros(_k.SAX + _k.NSY)
         self._st[_k.S_TPREV] = math.nan  # not reset yet; the first step resets
         self._kernel = _k.pid_kernel()  # compiled or loaded from the cache now, not on a flight's first step
+        self._out_size = _k.NOUT
+        self._n_weights = 0  # no critic
         self._hold = NonFiniteHold()
 
     @property
@@ -331,31 +333,9 @@ class PidPositionController:
         t = float(t_s)
         self._st[:] = [t, t, *st.vel_int.tolist(), *st.v_prev.tolist(), *st.vf.tolist(), *st.vel_dot.tolist()]
         self._hold = NonFiniteHold()  # never replay a previous flight's setpoint
-
-    def restart_envelope(self, t_s: float) -> None:
-        self._st[_k.S_T0] = float(t_s)
-
-    def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
-        out = np.empty(_k.NOUT)
-        pd, vd, ad = ref.p_ned_m, ref.v_ned_mps, ref.a_ned_mps2
-        try:
-            code, margin, lam, clips, _, sat = self._kernel(
-                t_s, p_ned_m, v_ned_mps, pd, vd, ad, self._par, self._st, out
-            )
-        except TypeError:  # not float64 C-contiguous arrays (or t not a real number): convert, never compile
-            vecs = (np.array(a, dtype=np.float64).reshape(-1) for a in (p_ned_m, v_ned_mps, pd, vd, ad))
-            code, margin, lam, clips, _, sat = self._kernel(float(t_s), *vecs, self._par, self._st, out)
-        if code != _k.STEP_OK:
-            if code == _k.STEP_NONFINITE:
-                return self._hold.output(float(t_s), float(self._st[_k.S_TPREV]))
-            if code == _k.STEP_BAD_SHAPE:
-                raise ValueError("p, v and the reference p, v, a must be 3-vectors")
-            self._hold = NonFiniteHold()  # STEP_RESET: the first step reset the controller, as reset() does
+    def _cost(self, out: np.ndarray, cost: float) -> float:
         e = out[12:18]  # [e_p, e_v]
-        # pid minimises nothing: its "own" cost is e'Qe with Q = I (numpy's dot); no critic weights
-        res = output_of(out, 0, margin, sat, lam, clips, float(e @ e))
-        self._hold.last = res
-        return res
+        return float(e @ e)  # pid minimises nothing: its "own" cost is e'Qe with Q = I (numpy's dot)
 
 
 class ReferencePidController:

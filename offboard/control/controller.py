@@ -89,6 +89,7 @@ setpoint: ``step`` returns the last finite setpoint (zero = hover before the fir
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import NamedTuple, Protocol
 
@@ -953,7 +954,48 @@ def _as_vec3(x: object) -> np.ndarray:
     return np.array(x, dtype=np.float64).reshape(-1)  # a fresh, writable, C-contiguous float64 copy
 
 
-class ChainPositionController:
+class KernelController:
+    """What the compiled controllers share (ChainPositionController, baselines.PidPositionController): the
+    parameter and state arrays, the kernel call (odd inputs converted, never compiled anew), its return
+    codes, the non-finite hold and the StepOutput over the kernel's buffer. Subclasses set ``_par``,
+    ``_st``, ``_kernel``, ``_out_size`` and ``_n_weights``, and may override ``_cost``."""
+
+    _par: np.ndarray
+    _st: np.ndarray
+    _kernel: Callable[..., tuple[int, float, float, int, float, bool]]
+    _out_size: int
+    _n_weights: int
+    _hold: NonFiniteHold
+
+    def restart_envelope(self, t_s: float) -> None:
+        self._st[_k.S_T0] = float(t_s)
+
+    def _cost(self, out: np.ndarray, cost: float) -> float:
+        """The cost rate StepOutput reports (the kernel's own by default)."""
+        return cost
+
+    def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
+        out = np.empty(self._out_size)
+        pd, vd, ad = ref.p_ned_m, ref.v_ned_mps, ref.a_ned_mps2
+        try:
+            code, margin, lam, clips, cost, sat = self._kernel(
+                t_s, p_ned_m, v_ned_mps, pd, vd, ad, self._par, self._st, out
+            )
+        except TypeError:  # not float64 C-contiguous arrays (or t not a real number): convert, never compile
+            vecs = (_as_vec3(a) for a in (p_ned_m, v_ned_mps, pd, vd, ad))
+            code, margin, lam, clips, cost, sat = self._kernel(float(t_s), *vecs, self._par, self._st, out)
+        if code != _k.STEP_OK:
+            if code == _k.STEP_NONFINITE:
+                return self._hold.output(float(t_s), float(self._st[_k.S_TPREV]))
+            if code == _k.STEP_BAD_SHAPE:
+                raise ValueError("p, v and the reference p, v, a must be 3-vectors")
+            self._hold = NonFiniteHold()  # STEP_RESET: the first step reset the controller, as reset() does
+        res = output_of(out, self._n_weights, margin, sat, lam, clips, self._cost(out, cost))
+        self._hold.last = res
+        return res
+
+
+class ChainPositionController(KernelController):
     """ppc (default) and wppc for the quadrotor position loop: three chain axes, PX4 limits. The step runs
     the compiled kernel (kernel.py) on float64 arrays; ReferenceChainController is the same in Python."""
 
@@ -974,6 +1016,8 @@ class ChainPositionController:
             st += axis_state_values(axis_reset(0.0, 0.0))
         self._st = np.array(st)
         self._kernel = _k.step_kernel()  # compiled or loaded from the cache now, not on a flight's first step
+        self._out_size = _k.OUT_SIZE
+        self._n_weights = 9  # three axes of [W1, W2, W3]
         self._hold = NonFiniteHold()
 
     @property
@@ -988,29 +1032,6 @@ class ChainPositionController:
             st += axis_state_values(axis_reset(float(p_ned_m[i]), float(v_ned_mps[i])))
         self._st[:] = st
         self._hold = NonFiniteHold()  # never replay a previous flight's setpoint
-
-    def restart_envelope(self, t_s: float) -> None:
-        self._st[_k.S_T0] = float(t_s)
-
-    def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
-        out = np.empty(_k.OUT_SIZE)
-        pd, vd, ad = ref.p_ned_m, ref.v_ned_mps, ref.a_ned_mps2
-        try:
-            code, margin, lam, clips, cost, sat = self._kernel(
-                t_s, p_ned_m, v_ned_mps, pd, vd, ad, self._par, self._st, out
-            )
-        except TypeError:  # not float64 C-contiguous arrays (or t not a real number): convert, never compile
-            vecs = (_as_vec3(a) for a in (p_ned_m, v_ned_mps, pd, vd, ad))
-            code, margin, lam, clips, cost, sat = self._kernel(float(t_s), *vecs, self._par, self._st, out)
-        if code != _k.STEP_OK:
-            if code == _k.STEP_NONFINITE:
-                return self._hold.output(float(t_s), float(self._st[_k.S_TPREV]))
-            if code == _k.STEP_BAD_SHAPE:
-                raise ValueError("p, v and the reference p, v, a must be 3-vectors")
-            self._hold = NonFiniteHold()  # STEP_RESET: the first step reset the controller, as reset() does
-        res = output_of(out, 9, margin, sat, lam, clips, cost)
-        self._hold.last = res
-        return res
 
 
 class ReferenceChainController:
