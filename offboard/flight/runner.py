@@ -62,6 +62,7 @@ from offboard.transport.link import (
 log = logging.getLogger(__name__)
 
 SWITCH_INTERVAL_S = 2e-4  # the interpreter's thread switch interval while flying (default 5 ms)
+RECORDER_WINDOW = 0.7  # of a telemetry period after each position: the recorder writes in it (pace())
 
 ProgressFn = Callable[[str, float, float, float], None]  # (phase, t_s, |e_p| m, margin)
 SEVERITY_LEVEL = {
@@ -503,19 +504,6 @@ class FlightRunner:
         link, machine, controller = self.link, loop.machine, loop.controller
         now = time.monotonic()
         t_s = loop.t_s
-        if tel.heartbeat_count != loop.last_hb:
-            loop.last_hb = tel.heartbeat_count
-            self._write(
-                "/vehicle/status",
-                {
-                    "t_s": t_s if t_s is not None else 0.0,
-                    "armed": tel.armed,
-                    "mode": tel.mode,
-                    "landed_state": tel.landed_state,
-                    "battery_v": tel.battery_v,
-                    "battery_remaining": tel.battery_remaining,
-                },
-            )
         recorded: tuple[Any, Any] | None = None
         if new:
             loop.last_seq = tel.position_seq
@@ -567,6 +555,7 @@ class FlightRunner:
                 loop.pending_cmd = d.command
         if machine.done:
             loop.done = True
+            self._record_status(loop, tel, t_s)
             return
         if d.reset_controller and t_s is not None:
             if loop.refs is None:
@@ -630,8 +619,29 @@ class FlightRunner:
                     "acceleration_ned_mps2": _v(loop.last_accel),
                 },
             )
+        self._record_status(loop, tel, t_s)  # (after the setpoint: a new heartbeat is not urgent)
         if new and t_s is not None:
             self._record_telemetry(tel, t_s)
+        if new and self._rec is not None:
+            # The loop is idle until shortly before the next position: the recorder's window to write in.
+            self._rec.pace(tel.position_mono_s + RECORDER_WINDOW / (loop.rate_hz * self.speed))
+
+    def _record_status(self, loop: _Loop, tel: Telemetry, t_s: float | None) -> None:
+        """``/vehicle/status`` once per new heartbeat."""
+        if tel.heartbeat_count == loop.last_hb:
+            return
+        loop.last_hb = tel.heartbeat_count
+        self._write(
+            "/vehicle/status",
+            {
+                "t_s": t_s if t_s is not None else 0.0,
+                "armed": tel.armed,
+                "mode": tel.mode,
+                "landed_state": tel.landed_state,
+                "battery_v": tel.battery_v,
+                "battery_remaining": tel.battery_remaining,
+            },
+        )
 
     def _note_validity(self, valid: bool, t_s: float, p: Any, v: Any, accel: np.ndarray) -> None:
         """An event when the controller's input turns non-finite (it then holds its last setpoint, or

@@ -9,6 +9,13 @@ every ``flush_interval_s`` (0.5 s by default), so a process killed with SIGKILL 
 of the last half second plus whatever was still queued; ``offboard recover`` / the reader salvage the rest.
 Chunks are zstd-compressed and at most ``chunk_size`` bytes (256 KiB) before compression.
 
+Pacing (a periodic control loop in the same process): the loop calls ``pace(until)`` after each step to
+say it is idle until ``until`` (``time.monotonic()``). While such calls keep coming, the writer works only
+in those windows (it waits for the next one otherwise, asking nothing of the GIL) and closes a chunk only
+when the window has room for it, so it never holds the interpreter when the loop's next telemetry
+arrives. Chunks then close after at most ``PACED_CHUNK_MESSAGES`` messages (a close costs ~1.2 us a
+message of mcap's Python). Without ``pace`` calls for ``PACE_LAPSE_S`` it writes freely again.
+
 ``finish(summary)`` is idempotent and thread-safe: it drains the queue, writes the "summary" metadata,
 the MCAP summary section and footer, and closes the file. An ``atexit`` hook finishes a recorder that
 its owner forgot (normal interpreter exit, including after an unhandled exception or SIGINT's
@@ -62,6 +69,10 @@ LIBRARY = "offboard-recorder"
 _SLICE_S = float(os.environ.get("OFFBOARD_REC_SLICE_S", "0.0001"))
 _YIELD_S = float(os.environ.get("OFFBOARD_REC_YIELD_S", "0.00005"))
 _IDLE_POLL_S = 0.002
+PACE_LAPSE_S = 0.1  # no pace() call for this long: the loop stopped pacing, write freely
+PACED_BACKLOG = 5_000  # paced, with more than this queued: write on past the window (never drop for it)
+PACED_CHUNK_MESSAGES = 400  # paced: close a chunk by this many messages (~0.5 ms), so it fits a window
+_FLUSH_COST_S_PER_MSG = 1.5e-6  # first guess of a chunk close's cost per message; then measured
 
 _KIND_MSG = 0
 _KIND_EVENT = 1
@@ -186,6 +197,12 @@ class Recorder:
         # flight-time mapping: the latest (log_time_ns, t_s) pair seen in a message
         self._time_pair: tuple[int, float] | None = None
         self._first_log_ns: int | None = None
+        # pacing: the owner's loop is idle until _pace_until_s (monotonic); _pace_at_s: when it last said so
+        self._pace_event = threading.Event()
+        self._pace_until_s = 0.0
+        self._pace_at_s = -math.inf
+        self._chunk_messages = 0  # messages in the chunk in progress
+        self._flush_cost_s_per_msg = _FLUSH_COST_S_PER_MSG
 
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -274,6 +291,13 @@ class Recorder:
         q = [float(v) for v in q_ned_frd]
         self._put((_KIND_POSE, "/pose", int(log_time_ns), (p, q, t_s)))
 
+    def pace(self, until_s: float) -> None:
+        """The caller's loop is idle until ``until_s`` (``time.monotonic()``): write now, and stop by then.
+        Call it after each step of a periodic loop (see the module's docstring); cheap, never blocks."""
+        self._pace_until_s = until_s
+        self._pace_at_s = time.monotonic()
+        self._pace_event.set()
+
     @property
     def queued(self) -> int:
         return len(self._queue)
@@ -288,6 +312,7 @@ class Recorder:
                 return self.path
             self._finished = True
             self._stop.set()
+            self._pace_event.set()  # a writer waiting for the loop's next window stops waiting
             if self._thread.is_alive() and self._thread is not threading.current_thread():
                 self._thread.join()
             try:
@@ -326,25 +351,30 @@ class Recorder:
     # --- writer thread -----------------------------------------------------------------------------------
 
     def _run(self) -> None:
-        """Drain in short slices; flush when due, preferably right after a burst has been written.
+        """Paced (see ``pace``): write in the loop's idle windows only. Free: drain in short slices and flush
+        when due, preferably right after a burst has been written.
 
-        Why it is shaped like this: the writer can only take the GIL while the control loop sleeps (or
-        after CPython's 5 ms switch interval), so what delays the loop is the writer *holding* the GIL
-        when the loop wakes up. Slices of at most ``_SLICE_S`` bound that delay; the flush (closing a
-        chunk, a few ms of Python in mcap's writer) is done just after the queue has been emptied, which
-        in a periodic loop is just after a step, when the loop has most of a period of sleep ahead.
+        Why it is shaped like this: what delays a control loop is the writer *holding* the GIL when the
+        loop's telemetry arrives (the loop then waits up to a switch interval for it, at every GIL release
+        in its step). Paced, the writer holds it only while the loop says it is idle; free, slices of at
+        most ``_SLICE_S`` bound that delay, and the flush (closing a chunk, a few ms of Python in mcap's
+        writer) is done just after the queue has been emptied, which in a periodic loop is just after a
+        step, when the loop has most of a period of sleep ahead.
         """
         last_flush = time.monotonic()
         try:
             while True:
+                now = time.monotonic()
+                if now - self._pace_at_s < PACE_LAPSE_S and not self._stop.is_set():
+                    last_flush = self._paced_window(last_flush)
+                    continue
                 n = self._drain_slice()
                 if self._queue:  # more to do: let a waiting control loop in first
                     time.sleep(_YIELD_S)  # (a plain sleep: cheaper than an Event wait)
                     continue
                 if time.monotonic() - last_flush >= self._flush_interval_s:
                     self._report_drops()
-                    self._flush()
-                    last_flush = time.monotonic()
+                    last_flush = self._flush()
                 if self._stop.is_set():
                     return
                 time.sleep(_YIELD_S if n else _IDLE_POLL_S)
@@ -352,6 +382,40 @@ class Recorder:
             self.error = f"{self.path}: writing the log failed: {exc}"
             log.error("%s; further messages are dropped", self.error)
             self._queue_size = 0  # every later put counts as a drop
+
+    def _paced_window(self, last_flush: float) -> float:
+        """Wait for the loop's next idle window, write until it ends, close the chunk if due and it fits."""
+        ev = self._pace_event
+        if not ev.wait(PACE_LAPSE_S):
+            return last_flush  # the loop stopped pacing (or is stalled): the caller writes freely
+        ev.clear()
+        until = self._pace_until_s
+        queue = self._queue
+        while queue and (time.monotonic() < until or len(queue) > PACED_BACKLOG):
+            self._write_item(queue.popleft())
+        now = time.monotonic()
+        due = now - last_flush >= self._flush_interval_s or self._chunk_messages >= PACED_CHUNK_MESSAGES
+        if due and not queue:
+            fits = now + self._chunk_messages * self._flush_cost_s_per_msg < until
+            overdue = now - last_flush >= 2.0 * self._flush_interval_s
+            if fits or overdue:
+                self._report_drops()
+                return self._flush()
+        return last_flush
+
+    def _flush(self) -> float:
+        """Flush, and learn what closing a chunk costs per message (the part that holds the GIL; fsync
+        releases it); the time it ended."""
+        n = self._chunk_messages
+        t0 = time.monotonic()
+        self._writer.flush()  # closes the chunk in progress, writes it and its index, flushes the stream
+        self._chunk_messages = 0
+        t1 = time.monotonic()
+        if self._fsync:
+            os.fsync(self._file.fileno())
+        if n >= 50:  # smoothed
+            self._flush_cost_s_per_msg = 0.8 * self._flush_cost_s_per_msg + 0.2 * (t1 - t0) / n
+        return time.monotonic()
 
     def _drain_slice(self) -> int:
         """Write queued messages for at most ``_SLICE_S`` (holding the GIL that long)."""
@@ -364,11 +428,6 @@ class Recorder:
             if n % 4 == 0 and time.perf_counter() > end:
                 break
         return n
-
-    def _flush(self) -> None:
-        self._writer.flush()  # closes the chunk in progress, writes it and its index, flushes the stream
-        if self._fsync:
-            os.fsync(self._file.fileno())
 
     def _drain(self, limit: int | None = None) -> int:
         n = 0
@@ -491,6 +550,7 @@ class Recorder:
         self._writer.add_message(channel, log_time_ns, data, log_time_ns, self._counts[topic] & 0xFFFFFFFF)
         self._counts[topic] += 1
         self.written += 1
+        self._chunk_messages += 1
 
     # --- setup helpers ----------------------------------------------------------------------------------
 

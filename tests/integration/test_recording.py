@@ -361,3 +361,79 @@ def test_flushes_while_running_so_a_reader_sees_recent_data(tmp_path: Path) -> N
         time.sleep(0.1)
     rec.finish({})
     assert count == 100  # on disk (unfinished file) within the flush interval, long before finish()
+
+
+def _timing(k: int) -> dict[str, object]:
+    return {"t_s": k * 4e-3, "dt_s": 0.004, "compute_s": 0.0002, "missed": False}
+
+
+def _chunks(path: Path) -> int:
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    return len(summary.chunk_indexes)
+
+
+def test_paced_writer_writes_only_in_the_loops_idle_windows(tmp_path: Path) -> None:
+    from offboard.recording import recorder as recmod
+
+    rec = Recorder(tmp_path / "paced.mcap", {}, None)
+    rec.pace(time.monotonic() + 0.001)
+    time.sleep(0.05)  # the writer is now waiting for windows
+    # A loop that is never idle: every window is already over when it is announced. Nothing is written.
+    end = time.monotonic() + 0.3
+    k = 0
+    while time.monotonic() < end:
+        rec.write("/loop/timing", T0 + k, _timing(k))
+        rec.pace(time.monotonic() - 1e-3)
+        k += 1
+        time.sleep(0.002)
+    assert rec.queued == k and rec.written == 0
+    # Windows with room: the backlog goes out within them, and chunks close in them (by message count).
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end and (rec.queued or rec.written < recmod.PACED_CHUNK_MESSAGES):
+        rec.write("/loop/timing", T0 + k, _timing(k))
+        k += 1
+        rec.pace(time.monotonic() + 0.003)
+        time.sleep(0.004)
+    assert rec.queued <= 1 and rec.written >= k - 1
+    # Pacing stops: the writer writes freely again after PACE_LAPSE_S.
+    for _ in range(10):
+        rec.write("/loop/timing", T0 + k, _timing(k))
+        k += 1
+    time.sleep(recmod.PACE_LAPSE_S + 0.1)
+    assert rec.queued == 0 and rec.written == k
+    rec.finish({})
+    assert read_log(tmp_path / "paced.mcap").count("/loop/timing") == k
+    assert rec.dropped == 0
+
+
+def test_paced_writer_never_drops_for_pacing_a_backlog_goes_out_past_the_window(tmp_path: Path) -> None:
+    from offboard.recording import recorder as recmod
+
+    rec = Recorder(tmp_path / "backlog.mcap", {}, None)
+    n = recmod.PACED_BACKLOG + 2000
+    rec.pace(time.monotonic() - 1e-3)
+    for k in range(n):
+        rec.write("/loop/timing", T0 + k, _timing(k))
+    end = time.monotonic() + 5.0
+    while time.monotonic() < end and rec.queued > recmod.PACED_BACKLOG:
+        rec.pace(time.monotonic() - 1e-3)  # still never idle
+        time.sleep(0.002)
+    assert rec.queued <= recmod.PACED_BACKLOG  # written past closed windows down to the backlog limit
+    rec.finish({})
+    assert rec.dropped == 0 and read_log(tmp_path / "backlog.mcap").count("/loop/timing") == n
+
+
+def test_paced_chunks_close_by_message_count(tmp_path: Path) -> None:
+    from offboard.recording import recorder as recmod
+
+    rec = Recorder(tmp_path / "chunks.mcap", {}, None, flush_interval_s=1e6)  # never by time
+    n = 5 * recmod.PACED_CHUNK_MESSAGES
+    for k in range(n):
+        rec.write("/loop/timing", T0 + k, _timing(k))
+        if k % 20 == 19:
+            rec.pace(time.monotonic() + 0.01)
+            time.sleep(0.003)
+    rec.finish({})
+    assert _chunks(tmp_path / "chunks.mcap") >= 4  # ~one per PACED_CHUNK_MESSAGES, plus finish's
