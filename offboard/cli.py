@@ -283,6 +283,11 @@ def _add_fly_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log", metavar="PATH", help="MCAP log path (default flights/logs/<time>_<plan>.mcap)")
     p.add_argument("--no-log", action="store_true", help="do not record a log")
     p.add_argument("--json", action="store_true", help="the last stdout line is the flight summary as JSON")
+    p.add_argument(
+        "--no-realtime",
+        action="store_true",
+        help="run the control step at normal priority (default: SCHED_FIFO 10 where permitted)",
+    )
 
 
 def _add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -324,6 +329,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         json_out=args.json,
         speed=args.speed,
         command="fly",
+        realtime=not args.no_realtime,
     )
 
 
@@ -361,6 +367,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         log=args.log,
         no_log=args.no_log,
         json_out=args.json,
+        realtime=not args.no_realtime,
     )
 
 

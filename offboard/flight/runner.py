@@ -227,6 +227,7 @@ class FlightRunner:
         self._interrupts = 0
         self._invalid_run = 0  # consecutive control steps with non-finite controller input
         self._autopilot_version = ""
+        self._scheduling = ""  # the control thread's scheduling, as the link reports it
         self._rec: Any = None
         self._machine: FlightMachine | None = None
         self.steps: list[dict[str, Any]] = []  # per control step (tests read these)
@@ -373,6 +374,8 @@ class FlightRunner:
             summary["missed_steps"] = st["missed"]
             summary["invalid_steps"] = st["invalid"]
             summary["autopilot_version"] = self._autopilot_version
+            if self._scheduling:
+                summary["control_thread"] = self._scheduling
             summary["dropped"] = getattr(self._rec, "dropped", 0)
             path = str(self._rec.finish(summary))
             if self._rec.error:  # the log is incomplete: say so with the result, not only in the logging
@@ -427,6 +430,9 @@ class FlightRunner:
                         f"no PX4 autopilot heartbeat on {self.connection} within {fs.connect_timeout_s:g} s"
                     ) from None
         self._event("info", f"autopilot heartbeat from sysid {tel.sysid} ({tel.mode})")
+        self._scheduling = str(getattr(link, "scheduling", ""))
+        if self._scheduling:
+            self._event("info", f"control step on the link's reader thread, scheduling {self._scheduling}")
         ver = link.command(MAV_CMD_REQUEST_MESSAGE, [148.0])  # AUTOPILOT_VERSION (as MAVSDK and QGC ask)
         self._autopilot_version = str(getattr(link, "autopilot_version", "")) if ver.accepted else ""
         if self._autopilot_version:

@@ -125,8 +125,21 @@ def run_flight(
     return print_result(result, json_out, command)
 
 
+# The link's reader thread runs the control step; fly and demo ask for SCHED_FIFO at this (low) real-time
+# priority for it, where permitted (--no-realtime: never).
+CONTROL_PRIORITY = 10
+
+
 def fly_session(
-    plan: FlightPlan, url: str, *, log: str | None, no_log: bool, json_out: bool, speed: float, command: str
+    plan: FlightPlan,
+    url: str,
+    *,
+    log: str | None,
+    no_log: bool,
+    json_out: bool,
+    speed: float,
+    command: str,
+    realtime: bool = True,
 ) -> int:
     from offboard.flight.runner import controller_config
     from offboard.transport.mavlink import MavlinkLink
@@ -136,7 +149,10 @@ def fly_session(
         raise OffboardError(f"--speed {speed:g}: must be in [0.1, 100]")
     warn_plan(plan, command)
     link = MavlinkLink(
-        url, command_timeout_s=plan.failsafe.command_timeout_s, command_retries=plan.failsafe.command_retries
+        url,
+        command_timeout_s=plan.failsafe.command_timeout_s,
+        command_retries=plan.failsafe.command_retries,
+        control_priority=CONTROL_PRIORITY if realtime else 0,
     )  # a bad URL raises here
     link.bind()  # so does an address that cannot be bound or a device that cannot be opened
     return run_flight(
@@ -282,6 +298,7 @@ def demo_session(
     log: str | None,
     no_log: bool,
     json_out: bool,
+    realtime: bool = True,
 ) -> int:
     from offboard.flight.runner import controller_config
     from offboard.transport.mavlink import MavlinkLink
@@ -294,6 +311,7 @@ def demo_session(
         "udpin://127.0.0.1:0",
         command_timeout_s=plan.failsafe.command_timeout_s,
         command_retries=plan.failsafe.command_retries,
+        control_priority=CONTROL_PRIORITY if realtime else 0,
     )
     link.bind()
     port = link.local_port

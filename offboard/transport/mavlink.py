@@ -92,6 +92,7 @@ class MavlinkLink:
         command_retries: int = 3,
         raw_hook: RawHook | None = None,
         text_hook: TextHook | None = None,
+        control_priority: int = 0,
     ) -> None:
         self.spec: ConnectionSpec = parse_url(url)
         self.url = url
@@ -118,6 +119,10 @@ class MavlinkLink:
         self.messages_in = 0
         self.autopilot_version = ""  # "major.minor.patch" from AUTOPILOT_VERSION, once requested
         self.messages_out = 0
+        # > 0: the reader thread (it runs the position handler: the control step) asks for SCHED_FIFO at
+        # this priority; ``scheduling`` says what it got.
+        self._control_priority = int(control_priority)
+        self.scheduling = "normal"
 
     # --- lifecycle -----------------------------------------------------------------------------------
 
@@ -184,7 +189,31 @@ class MavlinkLink:
 
     # --- reading ---------------------------------------------------------------------------------------
 
+    def _set_scheduling(self) -> None:
+        """On the reader thread: SCHED_FIFO at ``control_priority`` if asked and permitted. A waking
+        real-time thread runs at once instead of after the running process's time slice (on a loaded
+        machine, most of a position's latency). It sleeps in select() between positions, so it takes
+        little CPU; the kernel's RT throttling still leaves others 5 % of a core if it ever spins."""
+        prio = self._control_priority
+        if prio <= 0:
+            return
+        if not hasattr(os, "sched_setscheduler"):
+            self.scheduling = "normal (no SCHED_FIFO on this platform)"
+            return
+        try:
+            os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO, os.sched_param(prio))
+        except PermissionError:
+            self.scheduling = (
+                f"normal (SCHED_FIFO {prio} not permitted: needs root, CAP_SYS_NICE or an rtprio limit)"
+            )
+            return
+        except OSError as exc:
+            self.scheduling = f"normal (SCHED_FIFO {prio} refused: {exc.strerror or exc})"
+            return
+        self.scheduling = f"SCHED_FIFO {prio}"
+
     def _reader(self) -> None:
+        self._set_scheduling()
         conn = self._conn
         fd = conn.fd
         while not self._stop.is_set():

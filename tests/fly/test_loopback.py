@@ -243,6 +243,9 @@ def test_demo_json_and_ctrl_c_lands_then_exits_non_zero(tmp_path: Path) -> None:
     status = fl.messages("/vehicle/status")
     assert status[-1]["armed"] is False
     assert math.isfinite(summary["duration_s"])
+    # demo asks for a real-time control thread; the log says what it got
+    sched = fl.metadata["summary"]["control_thread"]
+    assert sched == "SCHED_FIFO 10" or sched.startswith("normal (SCHED_FIFO 10 not permitted"), sched
 
 
 def test_unwritable_log_and_unbindable_address_are_user_errors_before_flying(tmp_path: Path) -> None:
@@ -334,3 +337,47 @@ def test_runner_steps_on_the_reader_thread_and_re_sends_from_its_own(vehicle: Ve
     assert list(first.values())[1:] == ["offboard-rx"] * (len(first) - 1)
     resent = [name for i, (boot, name) in enumerate(sent) if any(b == boot for b, _ in sent[:i])]
     assert resent and set(resent) == {threading.main_thread().name}  # the silence: re-sent by the runner
+
+
+def _reader_policy(link: MavlinkLink) -> int:
+    deadline = time.monotonic() + 5.0
+    while link.scheduling == "normal" and link._control_priority > 0 and time.monotonic() < deadline:
+        time.sleep(0.01)  # the reader thread sets its own scheduling when it starts
+    reader = next(t for t in threading.enumerate() if t.name == "offboard-rx" and t.is_alive())
+    assert reader.native_id is not None
+    return os.sched_getscheduler(reader.native_id)
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getscheduler"), reason="no POSIX scheduling API")
+def test_the_control_thread_asks_for_sched_fifo_and_says_what_it_got() -> None:
+    link = MavlinkLink("udpin://127.0.0.1:0", control_priority=10)
+    link.bind()
+    try:
+        policy = _reader_policy(link)
+        if link.scheduling == "SCHED_FIFO 10":
+            assert policy == os.SCHED_FIFO
+            assert os.sched_getscheduler(0) != os.SCHED_FIFO  # only that thread, not the caller's
+        else:  # not permitted here: it says so, and why, and the thread runs as before
+            assert link.scheduling.startswith("normal (SCHED_FIFO 10 not permitted:"), link.scheduling
+            assert policy == os.SCHED_OTHER
+    finally:
+        link.close()
+    plain = MavlinkLink("udpin://127.0.0.1:0")  # what --no-realtime builds
+    plain.bind()
+    try:
+        assert _reader_policy(plain) == os.SCHED_OTHER and plain.scheduling == "normal"
+    finally:
+        plain.close()
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getscheduler"), reason="no POSIX scheduling API")
+def test_a_refused_priority_leaves_the_control_thread_normal_and_says_why() -> None:
+    link = MavlinkLink("udpin://127.0.0.1:0", control_priority=1000)  # beyond SCHED_FIFO's range: EINVAL
+    link.bind()
+    try:
+        policy = _reader_policy(link)
+        assert link.scheduling.startswith("normal (SCHED_FIFO 1000 "), link.scheduling
+        assert policy == os.SCHED_OTHER
+        assert any(t.name == "offboard-rx" and t.is_alive() for t in threading.enumerate())  # still reading
+    finally:
+        link.close()
