@@ -16,12 +16,16 @@ Loops:
   runner's path: it steps its loop in that handler);
 - offboard link + ppc: the same with the real controller step (the hover plan's ppc) in between;
 - offboard runner: the product's whole loop, FlightRunner flying the hover plan at that rate (ppc, machine,
-  references, MCAP log with every raw frame), measured while it tracks; each rate is one short flight;
+  references, MCAP log with every raw frame), measured while it tracks; each rate is one short flight. Its
+  link is built as `offboard fly` builds it: the control thread at SCHED_FIFO 10 where permitted;
+- runner, normal prio: the same as `offboard fly --no-realtime`;
 - MAVSDK: mavsdk 4.x (cmavsdk): Telemetry.subscribe_position_velocity_ned callback ->
   Offboard.set_acceleration_ned;
 - MAVSDK + ppc: the same with the same controller step in the callback (its output computed, the echo
-  sent, for the matching above): the loop the issue asks for, written with MAVSDK.
-Ratios pair like with like: link with MAVSDK, link + ppc and the runner with MAVSDK + ppc.
+  sent, for the matching above): the loop the issue asks for, written with MAVSDK;
+- MAVSDK + ppc, FIFO: the same with every thread MAVSDK starts at SCHED_FIFO 10, as our control thread.
+Ratios pair like with like: link with MAVSDK, link + ppc and the normal-priority runner with MAVSDK + ppc,
+the runner with MAVSDK + ppc at the same real-time priority. Each row says what scheduling it got.
 The process runs every loop with the runner's interpreter settings (switch interval 0.2 ms, the start-up
 heap frozen out of the garbage collector). Rates 50, 100, 250 Hz via SET_MESSAGE_INTERVAL (MAVSDK:
 set_rate_position_velocity_ned). "Missed" = positions with a new time_boot_ms that got no answer within
@@ -56,7 +60,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav2
 
 from offboard.flight.runner import SWITCH_INTERVAL_S
-from offboard.flight.session import SimChild, sim_command
+from offboard.flight.session import CONTROL_PRIORITY, SimChild, sim_command
 from offboard.transport.mavlink import MavlinkLink
 
 ANSWER_WINDOW_NS = 50_000_000
@@ -305,9 +309,13 @@ def run_ours(relay: RelayProcess, rate_hz: float, seconds: float, with_controlle
     return result
 
 
-def run_runner(relay: RelayProcess, rate_hz: float, seconds: float, log_dir: Path) -> dict[str, Any]:
+def run_runner(
+    relay: RelayProcess, rate_hz: float, seconds: float, log_dir: Path, realtime: bool = True
+) -> dict[str, Any]:
     """The product's loop itself: FlightRunner flying the hover plan (ppc, MCAP log with raw frames), measured
-    while it tracks (machine decision, reference, controller step, setpoint, recording: everything)."""
+    while it tracks (machine decision, reference, controller step, setpoint, recording: everything). Its link
+    is built as ``offboard fly`` builds it: the control thread at SCHED_FIFO where permitted, unless
+    ``realtime`` is False (``--no-realtime``)."""
     import dataclasses
 
     from offboard.config import load_plan
@@ -319,10 +327,11 @@ def run_runner(relay: RelayProcess, rate_hz: float, seconds: float, log_dir: Pat
         plan=dataclasses.replace(plan.plan, takeoff_duration_s=3.0, settle_s=0.5, duration_s=seconds + 2.0),
         controller=dataclasses.replace(plan.controller, rate_hz=rate_hz),
     )
-    link = MavlinkLink("udpin://127.0.0.1:0")
+    link = MavlinkLink("udpin://127.0.0.1:0", control_priority=CONTROL_PRIORITY if realtime else 0)
     link.bind()
     relay.start(link.local_port)
-    runner = FlightRunner(plan, link, log_path=log_dir / f"runner_{rate_hz:g}hz.mcap", speed=1.0)
+    log_path = log_dir / f"runner_{rate_hz:g}hz_{'rt' if realtime else 'normal'}.mcap"
+    runner = FlightRunner(plan, link, log_path=log_path, speed=1.0)
     done: list[FlightResult] = []
     th = threading.Thread(target=lambda: done.append(runner.run()), name="runner", daemon=True)
     th.start()
@@ -339,11 +348,53 @@ def run_runner(relay: RelayProcess, rate_hz: float, seconds: float, log_dir: Pat
     th.join(timeout=60.0)
     if not done or done[0].outcome != "completed":
         raise RuntimeError(f"the runner's flight did not complete: {done[0].reason if done else 'timeout'}")
-    return analyse(pos, sps, "boot", seconds)
+    result = analyse(pos, sps, "boot", seconds)
+    result["scheduling"] = link.scheduling
+    return result
+
+
+@contextlib.contextmanager
+def _fifo_for_new_threads(priority: int) -> Any:
+    """Threads created inside run at SCHED_FIFO ``priority`` (Linux threads inherit their creator's policy);
+    the calling thread returns to normal after. Yields what it got."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError) as exc:
+        yield [f"normal ({exc})"]
+        return
+    try:
+        yield [f"SCHED_FIFO {priority}"]
+    finally:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
+def _fifo_threads(exclude: set[int]) -> str:
+    """How many of this process's threads (but ``exclude``) run at SCHED_FIFO now."""
+    tids = [int(t) for t in os.listdir("/proc/self/task") if int(t) not in exclude]
+    return f"{sum(1 for t in tids if _policy(t) == os.SCHED_FIFO)} of {len(tids)} threads at SCHED_FIFO"
+
+
+def _policy(tid: int) -> int:
+    try:
+        return os.sched_getscheduler(tid)
+    except OSError:  # gone
+        return -1
 
 
 def run_mavsdk(
-    relay: RelayProcess, rate_hz: float, seconds: float, with_controller: bool = False
+    relay: RelayProcess, rate_hz: float, seconds: float, with_controller: bool = False, realtime: bool = False
+) -> dict[str, Any]:
+    """MAVSDK's loop; ``realtime``: every thread MAVSDK starts (its receiver and callback threads among them)
+    at the same SCHED_FIFO priority as our control thread, for a like-with-like pairing."""
+    before = {int(t) for t in os.listdir("/proc/self/task")}
+    with _fifo_for_new_threads(CONTROL_PRIORITY) if realtime else contextlib.nullcontext(["normal"]) as sched:
+        result = _run_mavsdk(relay, rate_hz, seconds, with_controller, lambda: _fifo_threads(before))
+    result["scheduling"] = f"{sched[0]}: {result.pop('threads')}" if realtime else sched[0]
+    return result
+
+
+def _run_mavsdk(
+    relay: RelayProcess, rate_hz: float, seconds: float, with_controller: bool, threads: Any
 ) -> dict[str, Any]:
     import mavsdk
     from mavsdk.plugins.offboard.offboard import AccelerationNed, Offboard
@@ -393,6 +444,7 @@ def run_mavsdk(
     handle = tel.subscribe_position_velocity_ned(on_pv)
     time.sleep(1.0)
     gc.freeze()  # as FlightRunner.run
+    started = threads()  # MAVSDK's own threads, alive now
     pos, sps = relay.measure(seconds)
     with contextlib.suppress(Exception):
         tel.unsubscribe_position_velocity_ned(handle)
@@ -401,7 +453,9 @@ def run_mavsdk(
             obj.destroy()
     with contextlib.suppress(Exception):
         m.destroy()
-    return analyse(pos, sps, "value", seconds)
+    result = analyse(pos, sps, "value", seconds)
+    result["threads"] = started
+    return result
 
 
 def main() -> int:
@@ -428,9 +482,16 @@ def main() -> int:
             ]
             if not args.no_runner:
                 loops.append(("offboard runner", lambda r=rate: run_runner(relay, r, args.seconds, log_dir)))
+                loops.append(
+                    ("runner, normal prio", lambda r=rate: run_runner(relay, r, args.seconds, log_dir, False))
+                )
             if not args.no_mavsdk:
                 loops.append(("mavsdk 4.x", lambda r=rate: run_mavsdk(relay, r, args.seconds)))
                 loops.append(("mavsdk 4.x + ppc", lambda r=rate: run_mavsdk(relay, r, args.seconds, True)))
+                if not args.no_runner:
+                    loops.append(
+                        ("mavsdk + ppc, FIFO", lambda r=rate: run_mavsdk(relay, r, args.seconds, True, True))
+                    )
             for name, fn in loops:
                 res = fn()
                 res.update(loop=name, rate_hz=rate)
@@ -438,7 +499,7 @@ def main() -> int:
                 print(
                     f"{name:<20} {rate:5.0f} Hz  p50 {res['p50_ms']:6.3f} ms  p99 {res['p99_ms']:6.3f} ms  "
                     f"max {res['max_ms']:7.3f} ms  loop {res['loop_hz']:6.1f} Hz  missed {res['missed']}"
-                    f"/{res['positions']}",
+                    f"/{res['positions']}" + (f"  ({res['scheduling']})" if "scheduling" in res else ""),
                     file=sys.stderr,
                     flush=True,
                 )
@@ -458,7 +519,8 @@ def main() -> int:
     pairs = (
         ("offboard link", "mavsdk 4.x"),
         ("offboard link + ppc", "mavsdk 4.x + ppc"),
-        ("offboard runner", "mavsdk 4.x + ppc"),
+        ("runner, normal prio", "mavsdk 4.x + ppc"),
+        ("offboard runner", "mavsdk + ppc, FIFO"),
     )
     for rate in rates:
         at = {r["loop"]: r for r in rows if r["rate_hz"] == rate}
