@@ -62,7 +62,7 @@ from offboard.transport.link import (
 log = logging.getLogger(__name__)
 
 SWITCH_INTERVAL_S = 2e-4  # the interpreter's thread switch interval while flying (default 5 ms)
-RECORDER_WINDOW = 0.7  # of a telemetry period after each position: the recorder writes in it (pace())
+RECORDER_WINDOW = 0.5  # of a telemetry period after each position: the recorder writes in it (pace())
 
 ProgressFn = Callable[[str, float, float, float], None]  # (phase, t_s, |e_p| m, margin)
 SEVERITY_LEVEL = {
@@ -203,6 +203,7 @@ class _Loop:
     done: bool = False
     final: tuple[Cmd, bool] | None = None  # the abort's command, sent synchronously after the loop
     error: BaseException | None = None  # raised in a pass on the link's reader thread
+    input_pending: Callable[[], bool] | None = None  # the link's "bytes are waiting" poll, if it has one
 
 
 class FlightRunner:
@@ -442,7 +443,7 @@ class FlightRunner:
             self._event("warning", f"SET_MESSAGE_INTERVAL LOCAL_POSITION_NED {rate:g} Hz: {res.reason}")
 
         loop = self._loop = _Loop(machine=machine, controller=controller, vclock=vclock, t_wall0=t_wall0,
-                                  rate_hz=rate)
+                                  rate_hz=rate, input_pending=getattr(link, "input_pending", None))
         period_wall_s = 1.0 / rate / self.speed
         # A link with a reader thread steps the loop on that thread (recv -> decode -> step -> send, no
         # hand-off); this thread then only supervises: silence (re-send, stale telemetry), progress, and
@@ -629,8 +630,11 @@ class FlightRunner:
         if new and t_s is not None:
             self._record_telemetry(tel, t_s)
         if new and self._rec is not None:
-            # The loop is idle until shortly before the next position: the recorder's window to write in.
-            self._rec.pace(tel.position_mono_s + RECORDER_WINDOW / (loop.rate_hz * self.speed))
+            # The loop is idle until the next position, which may come early (telemetry jitters): the
+            # recorder's window to write in ends at a fraction of a period, or when input is waiting.
+            self._rec.pace(
+                tel.position_mono_s + RECORDER_WINDOW / (loop.rate_hz * self.speed), loop.input_pending
+            )
 
     def _record_status(self, loop: _Loop, tel: Telemetry, t_s: float | None) -> None:
         """``/vehicle/status`` once per new heartbeat."""

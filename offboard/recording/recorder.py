@@ -9,12 +9,14 @@ every ``flush_interval_s`` (0.5 s by default), so a process killed with SIGKILL 
 of the last half second plus whatever was still queued; ``offboard recover`` / the reader salvage the rest.
 Chunks are zstd-compressed and at most ``chunk_size`` bytes (256 KiB) before compression.
 
-Pacing (a periodic control loop in the same process): the loop calls ``pace(until)`` after each step to
-say it is idle until ``until`` (``time.monotonic()``). While such calls keep coming, the writer works only
-in those windows (it waits for the next one otherwise, asking nothing of the GIL) and closes a chunk only
-when the window has room for it, so it never holds the interpreter when the loop's next telemetry
-arrives. Chunks then close after at most ``PACED_CHUNK_MESSAGES`` messages (a close costs ~1.2 us a
-message of mcap's Python). Without ``pace`` calls for ``PACE_LAPSE_S`` it writes freely again.
+Pacing (a periodic control loop in the same process): the loop calls ``pace(until, busy)`` after each
+step to say it is idle until ``until`` (``time.monotonic()``) or until ``busy()`` says its next input is
+waiting (a socket poll: telemetry arrives with jitter, a quarter of a period early is common). While such
+calls keep coming, the writer works only in those windows (it waits for the next one otherwise, asking
+nothing of the GIL) and closes a chunk only when the window has room for it, so it does not hold the
+interpreter when the loop's next telemetry arrives. Chunks then close after at most
+``PACED_CHUNK_MESSAGES`` messages (a close costs ~1.2 us a message of mcap's Python). Without ``pace``
+calls for ``PACE_LAPSE_S`` it writes freely again.
 
 ``finish(summary)`` is idempotent and thread-safe: it drains the queue, writes the "summary" metadata,
 the MCAP summary section and footer, and closes the file. An ``atexit`` hook finishes a recorder that
@@ -37,7 +39,7 @@ import socket
 import threading
 import time
 import weakref
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -71,7 +73,7 @@ _YIELD_S = float(os.environ.get("OFFBOARD_REC_YIELD_S", "0.00005"))
 _IDLE_POLL_S = 0.002
 PACE_LAPSE_S = 0.1  # no pace() call for this long: the loop stopped pacing, write freely
 PACED_BACKLOG = 5_000  # paced, with more than this queued: write on past the window (never drop for it)
-PACED_CHUNK_MESSAGES = 400  # paced: close a chunk by this many messages (~0.5 ms), so it fits a window
+PACED_CHUNK_MESSAGES = 200  # paced: close a chunk by this many messages (~0.25 ms), so it fits a window
 _FLUSH_COST_S_PER_MSG = 1.5e-6  # first guess of a chunk close's cost per message; then measured
 
 _KIND_MSG = 0
@@ -201,6 +203,7 @@ class Recorder:
         self._pace_event = threading.Event()
         self._pace_until_s = 0.0
         self._pace_at_s = -math.inf
+        self._pace_busy: Callable[[], bool] | None = None
         self._chunk_messages = 0  # messages in the chunk in progress
         self._flush_cost_s_per_msg = _FLUSH_COST_S_PER_MSG
 
@@ -291,9 +294,11 @@ class Recorder:
         q = [float(v) for v in q_ned_frd]
         self._put((_KIND_POSE, "/pose", int(log_time_ns), (p, q, t_s)))
 
-    def pace(self, until_s: float) -> None:
-        """The caller's loop is idle until ``until_s`` (``time.monotonic()``): write now, and stop by then.
-        Call it after each step of a periodic loop (see the module's docstring); cheap, never blocks."""
+    def pace(self, until_s: float, busy: Callable[[], bool] | None = None) -> None:
+        """The caller's loop is idle until ``until_s`` (``time.monotonic()``) or until ``busy()`` is true:
+        write now, and stop by then. Call it after each step of a periodic loop (see the module's
+        docstring); cheap, never blocks. ``busy`` is called from the writer thread, between messages."""
+        self._pace_busy = busy
         self._pace_until_s = until_s
         self._pace_at_s = time.monotonic()
         self._pace_event.set()
@@ -389,13 +394,19 @@ class Recorder:
         if not ev.wait(PACE_LAPSE_S):
             return last_flush  # the loop stopped pacing (or is stalled): the caller writes freely
         ev.clear()
-        until = self._pace_until_s
+        until, busy = self._pace_until_s, self._pace_busy
         queue = self._queue
-        while queue and (time.monotonic() < until or len(queue) > PACED_BACKLOG):
+        n = 0
+        while queue:
+            if len(queue) <= PACED_BACKLOG and (
+                time.monotonic() >= until or (busy is not None and n % 2 == 0 and busy())
+            ):
+                return last_flush  # the window is over: the loop's input is (about to be) there
             self._write_item(queue.popleft())
+            n += 1
         now = time.monotonic()
         due = now - last_flush >= self._flush_interval_s or self._chunk_messages >= PACED_CHUNK_MESSAGES
-        if due and not queue:
+        if due and not (busy is not None and busy()):
             fits = now + self._chunk_messages * self._flush_cost_s_per_msg < until
             overdue = now - last_flush >= 2.0 * self._flush_interval_s
             if fits or overdue:

@@ -290,6 +290,17 @@ class MavlinkLink:
         except Exception:  # the recorder must never break the link
             log.exception("raw hook failed")
 
+    def input_pending(self) -> bool:
+        """True when bytes from the vehicle are waiting to be read (a zero-timeout poll of the socket; any
+        thread). The recorder's writer stops its window on it, so the reader gets the GIL at once."""
+        fd = getattr(self._conn, "fd", None)
+        if fd is None:
+            return False
+        try:
+            return bool(select.select([fd], [], [], 0)[0])
+        except (OSError, ValueError):
+            return False
+
     def set_position_handler(self, handler: Callable[[Telemetry], None] | None) -> None:
         """Call ``handler(telemetry)`` on the reader thread for every new LOCAL_POSITION_NED, in order, after
         the snapshot has been updated and before ``wait_position`` waiters wake. It must not block on the
