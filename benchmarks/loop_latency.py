@@ -319,6 +319,7 @@ def run_runner(
     import dataclasses
 
     from offboard.config import load_plan
+    from offboard.flight.machine import Phase
     from offboard.flight.runner import FlightResult, FlightRunner
 
     plan = load_plan(Path(__file__).resolve().parents[1] / "flights" / "hover.toml")
@@ -337,8 +338,7 @@ def run_runner(
     th.start()
     deadline = time.monotonic() + 30.0
     while time.monotonic() < deadline and th.is_alive():
-        m = runner._machine
-        if m is not None and m.phase.value == "track":
+        if runner.phase is Phase.TRACK:
             break
         time.sleep(0.02)
     else:

@@ -242,6 +242,12 @@ class FlightRunner:
             self._interrupts += 1
 
     @property
+    def phase(self) -> Phase | None:
+        """The flight's phase now (None before the flight machine exists); any thread."""
+        m = self._machine
+        return m.phase if m is not None else None
+
+    @property
     def interrupts(self) -> int:
         with self._lock:
             return self._interrupts

@@ -18,6 +18,7 @@ import pytest
 
 from offboard.config import load_plan
 from offboard.control import PositionControllerConfig
+from offboard.flight.machine import Phase
 from offboard.flight.runner import FlightRunner
 from offboard.transport.inprocess import InProcessLink
 from sim_bridge.simulation import SimConfig, Simulation
@@ -36,8 +37,7 @@ def _step_response(axis: int, amp_mps2: float) -> tuple[np.ndarray, np.ndarray, 
     t_track: list[float] = []
 
     def send(accel: np.ndarray, time_boot_ms: int) -> object:
-        m = runner._machine
-        if m is not None and m.phase.value == "track":
+        if runner.phase is Phase.TRACK:
             t = sim.time_s
             if not t_track:
                 t_track.append(t)

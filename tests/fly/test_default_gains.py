@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from offboard.config import FlightPlan, load_plan
+from offboard.flight.machine import Phase
 from offboard.flight.runner import FlightRunner, controller_config
 from offboard.recording.reader import read_log
 from offboard.transport.inprocess import InProcessLink
@@ -84,8 +85,7 @@ def test_non_finite_telemetry_holds_the_setpoint_and_is_logged(tmp_path: Path) -
 
     def wait(after_seq: int, timeout_s: float) -> Any:
         tel = orig_wait(after_seq, timeout_s)
-        machine = runner._machine
-        if machine is not None and machine.phase.value == "track" and poisoned[0] < 5:
+        if runner.phase is Phase.TRACK and poisoned[0] < 5:
             poisoned[0] += 1  # five samples in a row: NaN position, then inf velocity
             bad = np.full(3, math.nan) if poisoned[0] < 4 else tel.position_ned_m
             vel = tel.velocity_ned_mps if poisoned[0] < 4 else np.array([math.inf, 0.0, 0.0])
