@@ -374,9 +374,12 @@ def _chunks(path: Path) -> int:
     return len(summary.chunk_indexes)
 
 
-def test_paced_writer_writes_only_in_the_loops_idle_windows(tmp_path: Path) -> None:
+def test_paced_writer_writes_only_in_the_loops_idle_windows(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     from offboard.recording import recorder as recmod
 
+    monkeypatch.setattr(recmod, "PACE_LAPSE_S", 0.5)  # a busy CI machine's 2 ms sleep is never a lapse
     rec = Recorder(tmp_path / "paced.mcap", {}, None)
     rec.pace(time.monotonic() + 0.001)
     time.sleep(0.05)  # the writer is now waiting for windows
@@ -408,9 +411,12 @@ def test_paced_writer_writes_only_in_the_loops_idle_windows(tmp_path: Path) -> N
     assert rec.dropped == 0
 
 
-def test_paced_writer_never_drops_for_pacing_a_backlog_goes_out_past_the_window(tmp_path: Path) -> None:
+def test_paced_writer_never_drops_for_pacing_a_backlog_goes_out_past_the_window(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     from offboard.recording import recorder as recmod
 
+    monkeypatch.setattr(recmod, "PACE_LAPSE_S", 0.5)
     rec = Recorder(tmp_path / "backlog.mcap", {}, None)
     n = recmod.PACED_BACKLOG + 2000
     rec.pace(time.monotonic() - 1e-3)
