@@ -10,11 +10,14 @@ import subprocess
 import sys
 import threading
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from offboard.config import FlightPlan
 from offboard.errors import NoVehicle, OffboardError
 from offboard.flight.runner import FlightResult, FlightRunner, interrupts_to
+
+if TYPE_CHECKING:
+    from offboard.transport.mavlink import MavlinkLink
 
 FLIGHTS_DIR = Path(__file__).resolve().parents[2] / "flights"
 
@@ -130,17 +133,12 @@ def run_flight(
 CONTROL_PRIORITY = 10
 
 
-def fly_session(
-    plan: FlightPlan,
-    url: str,
-    *,
-    log: str | None,
-    no_log: bool,
-    json_out: bool,
-    speed: float,
-    command: str,
-    realtime: bool = True,
-) -> int:
+def _bound_link(
+    plan: FlightPlan, url: str, *, speed: float, command: str, realtime: bool
+) -> MavlinkLink:
+    """What fly and demo check before anything starts (the controller config, --speed, the plan's
+    warnings on stderr), then their MAVLink link, bound: a bad URL, an address that cannot be bound or a
+    device that cannot be opened raises here, as the user's error."""
     from offboard.flight.runner import controller_config
     from offboard.transport.mavlink import MavlinkLink
 
@@ -153,8 +151,23 @@ def fly_session(
         command_timeout_s=plan.failsafe.command_timeout_s,
         command_retries=plan.failsafe.command_retries,
         control_priority=CONTROL_PRIORITY if realtime else 0,
-    )  # a bad URL raises here
-    link.bind()  # so does an address that cannot be bound or a device that cannot be opened
+    )
+    link.bind()
+    return link
+
+
+def fly_session(
+    plan: FlightPlan,
+    url: str,
+    *,
+    log: str | None,
+    no_log: bool,
+    json_out: bool,
+    speed: float,
+    command: str,
+    realtime: bool = True,
+) -> int:
+    link = _bound_link(plan, url, speed=speed, command=command, realtime=realtime)
     return run_flight(
         plan,
         link,
@@ -300,20 +313,7 @@ def demo_session(
     json_out: bool,
     realtime: bool = True,
 ) -> int:
-    from offboard.flight.runner import controller_config
-    from offboard.transport.mavlink import MavlinkLink
-
-    controller_config(plan)
-    if not 0.1 <= speed <= 100.0:
-        raise OffboardError(f"--speed {speed:g}: must be in [0.1, 100]")
-    warn_plan(plan, "demo")
-    link = MavlinkLink(
-        "udpin://127.0.0.1:0",
-        command_timeout_s=plan.failsafe.command_timeout_s,
-        command_retries=plan.failsafe.command_retries,
-        control_priority=CONTROL_PRIORITY if realtime else 0,
-    )
-    link.bind()
+    link = _bound_link(plan, "udpin://127.0.0.1:0", speed=speed, command="demo", realtime=realtime)
     port = link.local_port
     child = SimChild(sim_command(port, speed, disturbance, seed))
     url = f"udpin://127.0.0.1:{port}"
