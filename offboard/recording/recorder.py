@@ -11,12 +11,12 @@ Chunks are zstd-compressed and at most ``chunk_size`` bytes (256 KiB) before com
 
 Pacing (a periodic control loop in the same process): the loop calls ``pace(until, busy)`` after each
 step to say it is idle until ``until`` (``time.monotonic()``) or until ``busy()`` says its next input is
-waiting (a socket poll: telemetry arrives with jitter, a quarter of a period early is common). While such
-calls keep coming, the writer works only in those windows (it waits for the next one otherwise, asking
-nothing of the GIL) and closes a chunk only when the window has room for it, so it does not hold the
-interpreter when the loop's next telemetry arrives. Chunks then close after at most
-``PACED_CHUNK_MESSAGES`` messages (a close costs ~1.2 us a message of mcap's Python). Without ``pace``
-calls for ``PACE_LAPSE_S`` it writes freely again.
+waiting (a socket poll: telemetry jitters; from sim_bridge at 250 Hz one position in ten comes within
+2.25 ms of the one before). While such calls keep coming, the writer works only in those windows (it
+waits for the next one otherwise, asking nothing of the GIL) and closes a chunk only when the window has
+room for it, so it does not hold the interpreter when the loop's next telemetry arrives. Chunks then
+close after at most ``PACED_CHUNK_MESSAGES`` messages (a close costs ~1.2 us a message of mcap's
+Python). Without ``pace`` calls for ``PACE_LAPSE_S`` it writes freely again.
 
 ``finish(summary)`` is idempotent and thread-safe: it drains the queue, writes the "summary" metadata,
 the MCAP summary section and footer, and closes the file. An ``atexit`` hook finishes a recorder that

@@ -343,8 +343,8 @@ def _reader_policy(link: MavlinkLink) -> int:
     deadline = time.monotonic() + 5.0
     while link.scheduling == "normal" and link._control_priority > 0 and time.monotonic() < deadline:
         time.sleep(0.01)  # the reader thread sets its own scheduling when it starts
-    reader = next(t for t in threading.enumerate() if t.name == "offboard-rx" and t.is_alive())
-    assert reader.native_id is not None
+    reader = next(t for t in link._threads if t.name == "offboard-rx")  # this link's, not another's
+    assert reader.is_alive() and reader.native_id is not None
     return os.sched_getscheduler(reader.native_id)
 
 
@@ -378,6 +378,6 @@ def test_a_refused_priority_leaves_the_control_thread_normal_and_says_why() -> N
         policy = _reader_policy(link)
         assert link.scheduling.startswith("normal (SCHED_FIFO 1000 "), link.scheduling
         assert policy == os.SCHED_OTHER
-        assert any(t.name == "offboard-rx" and t.is_alive() for t in threading.enumerate())  # still reading
+        assert all(t.is_alive() for t in link._threads)  # its reader (and heartbeat) still run
     finally:
         link.close()
