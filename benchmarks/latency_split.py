@@ -15,12 +15,10 @@ Also prints the positions' inter-arrival times at the relay (the vehicle's strea
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import fcntl
 import struct
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -29,15 +27,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.loop_latency import RelayProcess
-from offboard.config import load_plan
-from offboard.flight.machine import Phase
-from offboard.flight.runner import SWITCH_INTERVAL_S, FlightRunner
+from benchmarks.loop_latency import RelayProcess, fly_measured
+from offboard.flight.runner import SWITCH_INTERVAL_S
 from offboard.flight.session import CONTROL_PRIORITY, SimChild, sim_command
 from offboard.transport.mavlink import MavlinkLink
 
 SIOCGSTAMPNS = 0x8907  # linux/sockios.h: the receive time of the last datagram read from the socket
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def _stamping(socket_ns: dict[int, int], decoded_ns: dict[int, int]) -> Any:
@@ -62,31 +57,14 @@ def _stamping(socket_ns: dict[int, int], decoded_ns: dict[int, int]) -> Any:
 def fly_once(
     relay: RelayProcess, rate_hz: float, seconds: float, log: bool, realtime: bool
 ) -> dict[str, Any]:
-    plan = load_plan(ROOT / "flights" / "hover.toml")
-    plan = dataclasses.replace(
-        plan,
-        plan=dataclasses.replace(plan.plan, takeoff_duration_s=3.0, settle_s=0.5, duration_s=seconds + 2.0),
-        controller=dataclasses.replace(plan.controller, rate_hz=rate_hz),
-    )
     socket_ns: dict[int, int] = {}
     decoded_ns: dict[int, int] = {}
     link = MavlinkLink("udpin://127.0.0.1:0", control_priority=CONTROL_PRIORITY if realtime else 0)
     link._recv_msg = _stamping(socket_ns, decoded_ns).__func__  # type: ignore[method-assign]
-    link.bind()
-    relay.start(link.local_port)
-    tmp = tempfile.TemporaryDirectory(prefix="latency_split_")
-    runner = FlightRunner(plan, link, log_path=Path(tmp.name) / "split.mcap" if log else None)
-    th = threading.Thread(target=runner.run, name="runner", daemon=True)
-    th.start()
-    deadline = time.monotonic() + 30.0
-    while runner.phase is not Phase.TRACK:
-        if time.monotonic() > deadline or not th.is_alive():
-            raise RuntimeError("the runner never reached track")
-        time.sleep(0.02)
-    time.sleep(0.5)
-    positions, setpoints = relay.measure(seconds)
-    th.join(60.0)
-    tmp.cleanup()
+    with tempfile.TemporaryDirectory(prefix="latency_split_") as tmp:
+        positions, setpoints = fly_measured(
+            relay, link, rate_hz, seconds, Path(tmp) / "split.mcap" if log else None
+        )
     first_sp: dict[int, int] = {}
     for t, boot, *_ in setpoints:
         first_sp.setdefault(boot, t)

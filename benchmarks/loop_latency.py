@@ -309,13 +309,12 @@ def run_ours(relay: RelayProcess, rate_hz: float, seconds: float, with_controlle
     return result
 
 
-def run_runner(
-    relay: RelayProcess, rate_hz: float, seconds: float, log_dir: Path, realtime: bool = True
-) -> dict[str, Any]:
-    """The product's loop itself: FlightRunner flying the hover plan (ppc, MCAP log with raw frames), measured
-    while it tracks (machine decision, reference, controller step, setpoint, recording: everything). Its link
-    is built as ``offboard fly`` builds it: the control thread at SCHED_FIFO where permitted, unless
-    ``realtime`` is False (``--no-realtime``)."""
+def fly_measured(
+    relay: RelayProcess, link: MavlinkLink, rate_hz: float, seconds: float, log_path: Path | None
+) -> tuple[list[Any], list[Any]]:
+    """FlightRunner flies the hover plan at ``rate_hz`` over ``link`` (bound here, behind the relay); the
+    relay's positions and setpoints over ``seconds`` while it tracks. Raises if the flight does not
+    complete."""
     import dataclasses
 
     from offboard.config import load_plan
@@ -328,10 +327,8 @@ def run_runner(
         plan=dataclasses.replace(plan.plan, takeoff_duration_s=3.0, settle_s=0.5, duration_s=seconds + 2.0),
         controller=dataclasses.replace(plan.controller, rate_hz=rate_hz),
     )
-    link = MavlinkLink("udpin://127.0.0.1:0", control_priority=CONTROL_PRIORITY if realtime else 0)
     link.bind()
     relay.start(link.local_port)
-    log_path = log_dir / f"runner_{rate_hz:g}hz_{'rt' if realtime else 'normal'}.mcap"
     runner = FlightRunner(plan, link, log_path=log_path, speed=1.0)
     done: list[FlightResult] = []
     th = threading.Thread(target=lambda: done.append(runner.run()), name="runner", daemon=True)
@@ -348,6 +345,19 @@ def run_runner(
     th.join(timeout=60.0)
     if not done or done[0].outcome != "completed":
         raise RuntimeError(f"the runner's flight did not complete: {done[0].reason if done else 'timeout'}")
+    return pos, sps
+
+
+def run_runner(
+    relay: RelayProcess, rate_hz: float, seconds: float, log_dir: Path, realtime: bool = True
+) -> dict[str, Any]:
+    """The product's loop itself: FlightRunner flying the hover plan (ppc, MCAP log with raw frames), measured
+    while it tracks (machine decision, reference, controller step, setpoint, recording: everything). Its link
+    is built as ``offboard fly`` builds it: the control thread at SCHED_FIFO where permitted, unless
+    ``realtime`` is False (``--no-realtime``)."""
+    link = MavlinkLink("udpin://127.0.0.1:0", control_priority=CONTROL_PRIORITY if realtime else 0)
+    log_path = log_dir / f"runner_{rate_hz:g}hz_{'rt' if realtime else 'normal'}.mcap"
+    pos, sps = fly_measured(relay, link, rate_hz, seconds, log_path)
     result = analyse(pos, sps, "boot", seconds)
     result["scheduling"] = link.scheduling
     return result
