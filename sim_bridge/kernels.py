@@ -434,6 +434,20 @@ def _tick_inner(x: np.ndarray, pp: np.ndarray, c: np.ndarray, sf: np.ndarray, ro
         set_motor_commands(x, pp, c[C_MOTORS], c[C_MOTORS + 1], c[C_MOTORS + 2], c[C_MOTORS + 3])
 
 
+@_jit
+def _tick(x: np.ndarray, pp: np.ndarray, c: np.ndarray, si: np.ndarray, sf: np.ndarray, sched: np.ndarray,
+          pend: np.ndarray, noise: np.ndarray, est: np.ndarray, i: int) -> bool:
+    """The batch boundary at step i: the estimator, then the attitude and rate loops, unless it is a
+    position-loop tick (si[SI_STOPPED] = 1, True: the caller stops there for the position loop)."""
+    row = sched[(i % si[SI_CYCLE]) // si[SI_BATCH]]
+    _tick_estimator(x, si, sf, row, pend, noise, est, i)
+    if row[S_POS]:
+        si[SI_STOPPED] = 1
+        return True
+    _tick_inner(x, pp, c, sf, row)
+    return False
+
+
 @numba.njit(numba.int64(_F1, _F1, _F1, _I1, _F1, _U2, _F2, _F1, _F1, _F2, numba.int64, numba.int64),
             cache=True, error_model="numpy")
 def advance(x: np.ndarray, pp: np.ndarray, c: np.ndarray, si: np.ndarray, sf: np.ndarray,
@@ -451,12 +465,8 @@ def advance(x: np.ndarray, pp: np.ndarray, c: np.ndarray, si: np.ndarray, sf: np
     dt = sf[SF_DT]
     si[SI_STOPPED] = 0
     if phase == 2:
-        row = sched[(i % cycle) // batch]
-        _tick_estimator(x, si, sf, row, pend, noise, est, i)
-        if row[S_POS]:
-            si[SI_STOPPED] = 1
+        if _tick(x, pp, c, si, sf, sched, pend, noise, est, i):
             return n
-        _tick_inner(x, pp, c, sf, row)
     elif phase == 1:
         _tick_inner(x, pp, c, sf, sched[(i % cycle) // batch])
     has_dist = si[SI_HAS_DIST] != 0
@@ -475,11 +485,6 @@ def advance(x: np.ndarray, pp: np.ndarray, c: np.ndarray, si: np.ndarray, sf: np
         i += k
         left -= k
         si[SI_I] = i
-        if i % batch == 0:
-            row = sched[(i % cycle) // batch]
-            _tick_estimator(x, si, sf, row, pend, noise, est, i)
-            if row[S_POS]:
-                si[SI_STOPPED] = 1
-                return left
-            _tick_inner(x, pp, c, sf, row)
+        if i % batch == 0 and _tick(x, pp, c, si, sf, sched, pend, noise, est, i):
+            return left
     return left
