@@ -374,6 +374,76 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 _COMMANDS += [_add_check, _add_fly, _add_demo]
 
 
+# --- know the vehicle: identify (issue 10) -----------------------------------------------------------------
+
+
+def _add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "identify",
+        help="identify the vehicle's acceleration response (lag, dead time), hover thrust and noise",
+        description="Take off, fly acceleration steps per axis in hover on top of the controller (a bounded "
+        "manoeuvre inside a 1 m box), land, and fit per axis a first-order lag with dead time to the "
+        "response, the hover thrust and the estimate's noise; --out writes a vehicle profile that plans "
+        "name with [vehicle] profile. --from-log refits the log of an earlier identification flight. A "
+        "fit with too little excitation or too large a residual is refused.",
+    )
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--connect", metavar="URL", help="fly on this vehicle (URL forms as for fly)")
+    src.add_argument("--from-log", type=Path, metavar="LOG", help="refit an identification flight's log")
+    p.add_argument(
+        "--out", type=Path, metavar="PATH", help="write the profile (e.g. flights/vehicles/NAME.toml)"
+    )
+    p.add_argument("--name", help="the profile's name (default: the --out file's stem)")
+    p.add_argument(
+        "--plan", type=Path, metavar="PLAN", help="hover plan to fly (default flights/identify.toml)"
+    )
+    p.add_argument("--log", metavar="PATH", help="MCAP log path (default flights/logs/<time>_identify.mcap)")
+    p.add_argument(
+        "--speed", type=float, default=1.0, help="the vehicle's simulation speed factor (default 1)"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object with the fit")
+    p.set_defaults(handler=_cmd_identify)
+
+
+def _cmd_identify(args: argparse.Namespace) -> int:
+    from offboard.flight.identify_flight import fit_and_report, identify_session
+
+    given = [
+        f"{flag} {value}"
+        for flag, value in (
+            ("--connect", args.connect),
+            ("--from-log", args.from_log),
+            ("--plan", args.plan),
+            ("--speed", args.speed if args.speed != 1.0 else None),
+            ("--out", args.out),
+        )
+        if value is not None
+    ]
+    command = " ".join(["offboard identify", *given])  # recorded in the profile's header
+    if args.from_log is not None:
+        return fit_and_report(
+            args.from_log,
+            out=args.out,
+            name=args.name,
+            command=command,
+            connection=f"(refit of {args.from_log})",
+            json_out=args.json,
+        )
+    return identify_session(
+        args.connect,
+        plan_path=args.plan,
+        out=args.out,
+        name=args.name,
+        log=args.log,
+        speed=args.speed,
+        json_out=args.json,
+        command=command,
+    )
+
+
+_COMMANDS.append(_add_identify)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)

@@ -30,6 +30,9 @@ A plan file has these tables (every key optional unless marked; units in the key
                   (default 15), command_timeout_s (per try, default 0.5), command_retries (default 3),
                   on_breach: "continue" (count, default) | "land" | "hold",
                   land_timeout_s (from the land command to disarm, default 60).
+``[vehicle]``     profile: a vehicle profile by name ("sim_bridge": flights/vehicles/sim_bridge.toml) or path
+                  (relative to the plan); the plan then takes the controller's actuator model and the hover
+                  thrust from it where it does not set them itself (offboard/vehicle.py).
 
 An unknown, mistyped or out-of-range key is a ConfigError naming the file, the table and the key.
 """
@@ -358,6 +361,12 @@ class FailsafeSection:
 
 
 @dataclass(frozen=True)
+class VehicleSection:
+    profile: str | None = None  # as the plan names it
+    profile_path: Path | None = None  # the file it was read from
+
+
+@dataclass(frozen=True)
 class FlightPlan:
     plan: PlanSection
     trajectory: TrajectorySection
@@ -366,6 +375,7 @@ class FlightPlan:
     limits: LimitsSection = field(default_factory=LimitsSection)
     failsafe: FailsafeSection = field(default_factory=FailsafeSection)
     source: Path | None = None
+    vehicle: VehicleSection = field(default_factory=VehicleSection)
 
     def __post_init__(self) -> None:
         if self.trajectory.kind == "hover" and self.plan.duration_s is None:
@@ -390,6 +400,9 @@ class FlightPlan:
         for ch, env in self.envelope.channels.items():
             for f in fields(env):
                 out[f"envelope.{ch}.{f.name}"] = str(getattr(env, f.name))
+        if self.vehicle.profile is not None:
+            out["vehicle.profile"] = self.vehicle.profile
+            out["vehicle.profile_path"] = str(self.vehicle.profile_path)
         if self.source is not None:
             out["source"] = str(self.source)
         return out
@@ -542,7 +555,7 @@ _SPEC_FAILSAFE = {
     "on_breach": "str",
     "land_timeout_s": "float",
 }
-_TOP = ("plan", "trajectory", "controller", "envelope", "limits", "failsafe")
+_TOP = ("plan", "trajectory", "controller", "envelope", "limits", "failsafe", "vehicle")
 
 
 def load_plan(path: str | Path) -> FlightPlan:
@@ -586,7 +599,43 @@ def plan_from_dict(data: Mapping[str, Any], path: Path) -> FlightPlan:
         channels[ch] = ld.section(f"envelope.{ch}", tbl, EnvelopeChannel, _SPEC_ENV)
     limits = ld.section("limits", data.get("limits", {}), LimitsSection, _SPEC_LIMITS)
     failsafe = ld.section("failsafe", data.get("failsafe", {}), FailsafeSection, _SPEC_FAILSAFE)
+    vehicle = ld.section("vehicle", data.get("vehicle", {}), VehicleSection, {"profile": "str"})
+    if vehicle.profile is not None:
+        ctrl, limits, vehicle = _apply_profile(ld, data, ctrl, limits, vehicle)
     try:
-        return FlightPlan(plan, traj, ctrl, EnvelopeSection(channels), limits, failsafe, source=path)
+        return FlightPlan(
+            plan, traj, ctrl, EnvelopeSection(channels), limits, failsafe, source=path, vehicle=vehicle
+        )
     except FieldError as exc:
         raise ld.fail("plan", exc.key, exc.message) from None
+
+
+def _apply_profile(
+    ld: _Loader,
+    data: Mapping[str, Any],
+    ctrl: ControllerSection,
+    limits: LimitsSection,
+    vehicle: VehicleSection,
+) -> tuple[ControllerSection, LimitsSection, VehicleSection]:
+    """What a ``[vehicle] profile`` gives the plan (offboard/vehicle.py), where the plan does not set it."""
+    from dataclasses import replace
+
+    from offboard.vehicle import load_profile, resolve_profile
+
+    assert vehicle.profile is not None
+    path = resolve_profile(vehicle.profile, ld.path.parent)
+    try:
+        prof = load_profile(path)
+    except ConfigError as exc:
+        raise ld.fail("vehicle", "profile", str(exc)) from None
+    over = prof.plan_overrides()
+    gains = dict(ctrl.gains)
+    gains.setdefault("actuator_tau_s", over["actuator_tau_s"])
+    ctrl = replace(ctrl, gains=gains)
+    lim_tbl = data.get("limits", {})
+    if "hover_thrust" in over and not (isinstance(lim_tbl, dict) and "hover_thrust" in lim_tbl):
+        try:
+            limits = replace(limits, hover_thrust=over["hover_thrust"])
+        except FieldError as exc:
+            raise ld.fail("vehicle", "profile", f"{path}: hover_thrust: {exc.message}") from None
+    return ctrl, limits, replace(vehicle, profile_path=path)

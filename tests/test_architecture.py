@@ -11,6 +11,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PURE = [
     "offboard/control",
     "offboard/trajectory.py",
+    "offboard/identify.py",
     "offboard/frames.py",
     "offboard/flight/machine.py",
     "offboard/review/metrics.py",

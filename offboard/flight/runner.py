@@ -217,8 +217,10 @@ class FlightRunner:
         progress: ProgressFn | None = None,
         connection: str = "",
         record_raw: bool = True,
+        controller_factory: Callable[[FlightPlan], Any] | None = None,
     ) -> None:
         self.plan = plan
+        self.controller_factory = controller_factory or make_controller  # (identify wraps the plan's)
         self.link = link
         self.log_path = log_path
         self.speed = max(1e-3, float(speed))
@@ -415,7 +417,7 @@ class FlightRunner:
             url=self.connection,
         )
         machine = self._machine = FlightMachine(mcfg)
-        controller = make_controller(plan)
+        controller = self.controller_factory(plan)
         from offboard.clock import VehicleClock
 
         vclock = VehicleClock()

@@ -1,0 +1,238 @@
+"""Vehicle profiles: what ``offboard identify`` measured about a vehicle, as a TOML file in flights/vehicles/.
+
+A plan names one (``[vehicle] profile = "sim_bridge"`` for flights/vehicles/sim_bridge.toml, or a path
+relative to the plan); the plan then gets from it what follows for the controller (``plan_overrides``),
+unless the plan sets that itself:
+
+- ``[controller.gains] actuator_tau_s``, the controller's first-order model of the applied acceleration
+  (offboard/control/controller.py, "Actuator model"): per axis tau + dead time (the first-order lag with the
+  same mean delay) plus ``ACTUATOR_MODEL_MARGIN_S``, since a model slower than the vehicle adds delay margin
+  (same docstring: the defaults (0.25, 0.25, 0.1) s model about 0.1 s more than identified on sim_bridge).
+  The dead time is recorded; the controller has no dead-time model to give it to.
+- ``[limits] hover_thrust`` (MPC_THR_HOVER for the controller's tilt and thrust limits), when identified.
+
+File layout (units in the key names; every table required but [hover]):
+
+    [vehicle]   name, description, identified_utc, command, connection, log, method, offboard_version
+    [response]  per axis [x, y, z]: tau_s, dead_time_s, gain, first_order_tau_s, fit_residual_mps,
+                excitation_mps2; rate_hz
+    [hover]     hover_thrust (0..1)
+    [noise]     position_m, velocity_mps (1 sigma per axis, the estimate in hover)
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from offboard.errors import ConfigError
+
+VEHICLES_DIR = Path(__file__).resolve().parents[1] / "flights" / "vehicles"
+ACTUATOR_MODEL_MARGIN_S = 0.1
+
+Vec3 = tuple[float, float, float]
+
+_INFO_KEYS = (
+    "name",
+    "description",
+    "identified_utc",
+    "command",
+    "connection",
+    "log",
+    "method",
+    "offboard_version",
+)
+_RESPONSE_VEC_KEYS = (
+    "tau_s",
+    "dead_time_s",
+    "gain",
+    "first_order_tau_s",
+    "fit_residual_mps",
+    "excitation_mps2",
+)
+_TABLES = ("vehicle", "response", "hover", "noise")
+
+
+@dataclass(frozen=True)
+class VehicleProfile:
+    name: str
+    tau_s: Vec3
+    dead_time_s: Vec3
+    gain: Vec3
+    first_order_tau_s: Vec3
+    fit_residual_mps: Vec3
+    excitation_mps2: Vec3
+    rate_hz: float
+    position_noise_m: Vec3
+    velocity_noise_mps: Vec3
+    hover_thrust: float | None = None
+    description: str = ""
+    identified_utc: str = ""
+    command: str = ""
+    connection: str = ""
+    log: str = ""
+    method: str = ""
+    offboard_version: str = ""
+    source: Path | None = None
+
+    @property
+    def actuator_model_tau_s(self) -> Vec3:
+        """The controller's actuator model this profile gives (module docstring)."""
+        t = [
+            round(a + d + ACTUATOR_MODEL_MARGIN_S, 3)
+            for a, d in zip(self.tau_s, self.dead_time_s, strict=True)
+        ]
+        return (t[0], t[1], t[2])
+
+    def plan_overrides(self) -> dict[str, Any]:
+        """``{"actuator_tau_s": ..., "hover_thrust": ...}``: what a plan naming this profile gets."""
+        out: dict[str, Any] = {"actuator_tau_s": self.actuator_model_tau_s}
+        if self.hover_thrust is not None:
+            out["hover_thrust"] = self.hover_thrust
+        return out
+
+
+def resolve_profile(name: str, plan_dir: Path | None = None) -> Path:
+    """A profile name (``sim_bridge``: flights/vehicles/sim_bridge.toml) or a path (relative: to the plan)."""
+    if "/" not in name and "\\" not in name and not name.endswith(".toml"):
+        return VEHICLES_DIR / f"{name}.toml"
+    p = Path(name)
+    if not p.is_absolute() and plan_dir is not None:
+        p = plan_dir / p
+    return p
+
+
+def _fail(path: Path, table: str, key: str | None, message: str) -> ConfigError:
+    return ConfigError(f"{path}: [{table}]" + (f" {key}" if key else "") + f": {message}")
+
+
+def _num(path: Path, table: str, key: str, v: object) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v)):
+        raise _fail(path, table, key, f"expected a finite number, got {v!r}")
+    return float(v)
+
+
+def _vec(path: Path, table: str, key: str, v: object) -> Vec3:
+    if not isinstance(v, list) or len(v) != 3:
+        raise _fail(path, table, key, f"expected an array of 3 numbers [x, y, z], got {v!r}")
+    a, b, c = (_num(path, table, key, x) for x in v)
+    return (a, b, c)
+
+
+def _table(
+    path: Path, data: Mapping[str, Any], name: str, allowed: tuple[str, ...], required: tuple[str, ...]
+) -> dict[str, Any]:
+    tbl = data.get(name)
+    if tbl is None:
+        if required:
+            raise _fail(path, name, None, "missing table")
+        return {}
+    if not isinstance(tbl, dict):
+        raise _fail(path, name, None, f"expected a table, got {tbl!r}")
+    for key in tbl:
+        if key not in allowed:
+            raise _fail(path, name, key, f"unknown key (allowed: {', '.join(allowed)})")
+    for key in required:
+        if key not in tbl:
+            raise _fail(path, name, key, "missing required key")
+    return tbl
+
+
+def load_profile(path: str | Path) -> VehicleProfile:
+    """Read and validate a vehicle profile; each problem is a one-line ConfigError naming file, table, key."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such vehicle profile") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}: cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: invalid TOML: {exc}") from None
+    for key in data:
+        if key not in _TABLES:
+            raise _fail(p, key, None, f"unknown table (allowed: {', '.join(_TABLES)})")
+    info = _table(p, data, "vehicle", _INFO_KEYS, ("name",))
+    for key, v in info.items():
+        if not isinstance(v, str):
+            raise _fail(p, "vehicle", key, f"expected a string, got {v!r}")
+    keys = (*_RESPONSE_VEC_KEYS, "rate_hz")
+    resp = _table(p, data, "response", keys, keys)
+    vecs = {k: _vec(p, "response", k, resp[k]) for k in _RESPONSE_VEC_KEYS}
+    for key in ("tau_s", "dead_time_s", "first_order_tau_s"):
+        if not all(0.0 <= x <= 2.0 for x in vecs[key]):
+            raise _fail(p, "response", key, f"must be in [0, 2] s, got {list(vecs[key])}")
+    rate = _num(p, "response", "rate_hz", resp["rate_hz"])
+    hover = _table(p, data, "hover", ("hover_thrust",), ())
+    th: float | None = None
+    if "hover_thrust" in hover:
+        th = _num(p, "hover", "hover_thrust", hover["hover_thrust"])
+        if not 0.05 <= th <= 0.95:
+            raise _fail(p, "hover", "hover_thrust", f"must be in [0.05, 0.95], got {th}")
+    noise = _table(p, data, "noise", ("position_m", "velocity_mps"), ("position_m", "velocity_mps"))
+    return VehicleProfile(
+        name=str(info["name"]),
+        tau_s=vecs["tau_s"],
+        dead_time_s=vecs["dead_time_s"],
+        gain=vecs["gain"],
+        first_order_tau_s=vecs["first_order_tau_s"],
+        fit_residual_mps=vecs["fit_residual_mps"],
+        excitation_mps2=vecs["excitation_mps2"],
+        rate_hz=rate,
+        position_noise_m=_vec(p, "noise", "position_m", noise["position_m"]),
+        velocity_noise_mps=_vec(p, "noise", "velocity_mps", noise["velocity_mps"]),
+        hover_thrust=th,
+        **{k: str(info.get(k, "")) for k in _INFO_KEYS if k != "name"},
+        source=p,
+    )
+
+
+def _s(x: str) -> str:
+    return '"' + x.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _v(x: Vec3, nd: int) -> str:
+    return "[" + ", ".join(f"{round(c, nd)}" for c in x) + "]"
+
+
+def profile_toml(prof: VehicleProfile) -> str:
+    """The profile as TOML text (``load_profile`` reads it back to the same values, rounded)."""
+    lines = [
+        f"# Vehicle profile {prof.name!r}: identified by `offboard identify` (offboard/identify.py) on "
+        f"{prof.identified_utc}.",
+        f"# Command: {prof.command}",
+        "# Model per NED axis: the applied acceleration follows the setpoint after dead_time_s with a",
+        "# first-order lag tau_s and gain; velocities as the estimate reports them (latency included).",
+        "# A plan naming this profile gets [controller.gains] actuator_tau_s = tau_s + dead_time_s + "
+        f"{ACTUATOR_MODEL_MARGIN_S} s = {list(prof.actuator_model_tau_s)}",
+        "# and [limits] hover_thrust (offboard/vehicle.py).",
+        "",
+        "[vehicle]",
+    ]
+    for key in _INFO_KEYS:
+        lines.append(f"{key} = {_s(prof.name if key == 'name' else getattr(prof, key))}")
+    lines += [
+        "",
+        "[response]",
+        f"tau_s = {_v(prof.tau_s, 4)}",
+        f"dead_time_s = {_v(prof.dead_time_s, 4)}",
+        f"gain = {_v(prof.gain, 3)}",
+        f"first_order_tau_s = {_v(prof.first_order_tau_s, 4)}",
+        f"fit_residual_mps = {_v(prof.fit_residual_mps, 5)}",
+        f"excitation_mps2 = {_v(prof.excitation_mps2, 3)}",
+        f"rate_hz = {round(prof.rate_hz, 2)}",
+        "",
+    ]
+    if prof.hover_thrust is not None:
+        lines += ["[hover]", f"hover_thrust = {round(prof.hover_thrust, 4)}", ""]
+    lines += [
+        "[noise]",
+        f"position_m = {_v(prof.position_noise_m, 5)}",
+        f"velocity_mps = {_v(prof.velocity_noise_mps, 5)}",
+        "",
+    ]
+    return "\n".join(lines)
