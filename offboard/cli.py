@@ -394,6 +394,7 @@ def _add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
         "--out", type=Path, metavar="PATH", help="write the profile (e.g. flights/vehicles/NAME.toml)"
     )
     p.add_argument("--name", help="the profile's name (default: the --out file's stem)")
+    p.add_argument("--description", default="", help="the profile's description (what vehicle this is)")
     p.add_argument(
         "--plan", type=Path, metavar="PLAN", help="hover plan to fly (default flights/identify.toml)"
     )
@@ -428,6 +429,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
             command=command,
             connection=f"(refit of {args.from_log})",
             json_out=args.json,
+            description=args.description,
         )
     return identify_session(
         args.connect,
@@ -438,6 +440,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         speed=args.speed,
         json_out=args.json,
         command=command,
+        description=args.description,
     )
 
 

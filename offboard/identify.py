@@ -8,6 +8,11 @@ as the controller sees it through the estimate, i.e. including the telemetry and
     (I2) a' = (w - a) / tau                             first-order lag of the applied acceleration
     (I3) v(t_i) = v0_j + c_j (t_i - t_j) + K * integral_{t_0}^{t_i} a dt    measured velocity at sample i
 
+and, with the measured positions, a linear drag (SIH and sim_bridge both have one; without it the lag
+would be fitted to stand in for it):
+
+    (I4) v' = K a - D v + c_j,   so (I3) gains the term  -D (p(t_i) - p(t_j)),
+
 with one offset v0_j and drift c_j per segment j of ``SEGMENT_S`` (a constant acceleration bias: wind, hover
 thrust error; the segments keep a slow model error from accumulating) and one gain K per axis. (I2) is
 integrated exactly over the piecewise-constant w (the same exact discretisation as the controller's
@@ -40,7 +45,7 @@ SEGMENT_S = 2.0  # length of the segments with their own velocity offset and dri
 TAU_GRID_S = np.concatenate([np.arange(0.002, 0.02, 0.002), np.arange(0.02, 0.6001, 0.0025)])
 DEAD_GRID_S = np.arange(0.0, 0.2001, 0.0025)
 # Refusal thresholds (fit quality)
-MIN_EXCITATION_MPS2 = 0.2  # rms of the detrended setpoint on the axis
+MIN_EXCITATION_MPS2 = 0.6  # rms of the detrended setpoint on the axis (hover noise feedback alone: ~0.3)
 MAX_RESIDUAL_RATIO = 0.5  # rms residual / rms of the (segment-detrended) velocity: R^2 >= 0.75
 LEAD_S = 0.2  # each axis's fit window starts this long before its first step (hover, a settled state)
 GAIN_RANGE = (0.5, 2.0)  # K outside: the axis is not doing what the model says
@@ -61,7 +66,8 @@ class Manoeuvre:
     by ``amplitude_mps2``, then ``tail_s`` of hover. Inside a box of half-width ``box_m`` around the position
     at the start only: outside it, no excitation (the controller brings the vehicle back)."""
 
-    amplitude_mps2: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    # vertical larger: PX4's vertical velocity estimate is the noisier one (baro); tilt 8.7 deg at 1.5 m/s^2
+    amplitude_mps2: tuple[float, float, float] = (1.5, 1.5, 2.0)
     quiet_s: float = 2.0
     steps: tuple[tuple[float, float], ...] = ((1.0, 0.8), (-1.0, 0.8), (1.0, 0.4), (-1.0, 0.4), (0.0, 1.2))
     tail_s: float = 1.0
@@ -121,6 +127,7 @@ class AxisFit:
     tau_s: float  # first-order lag (I2)
     dead_time_s: float  # d (I1)
     gain: float  # K (I3): applied / commanded
+    drag_per_s: float  # D (I4): velocity-proportional deceleration (0 when fitted without positions)
     residual_mps: float  # rms velocity residual of the best fit
     excitation_mps2: float  # rms of the detrended setpoint
     response_mps: float  # rms of the segment-detrended measured velocity
@@ -213,17 +220,20 @@ def fit_axis(
     segment_s: float = SEGMENT_S,
     tau_grid_s: np.ndarray = TAU_GRID_S,
     dead_grid_s: np.ndarray = DEAD_GRID_S,
+    p_m: np.ndarray | None = None,
 ) -> AxisFit:
     """Fit (I1)-(I3) to one axis: sample times (s, increasing), setpoints sent at them and velocities measured
-    at them. Raises IdentifyError for data that cannot be fitted (too short, not increasing, non-finite)."""
+    at them; with the measured positions ``p_m`` also the drag D of (I4). Raises IdentifyError for data that
+    cannot be fitted (too short, not increasing, non-finite)."""
     t = np.asarray(t_s, dtype=float)
     u = np.asarray(u_mps2, dtype=float)
     v = np.asarray(v_mps, dtype=float)
-    if not (t.shape == u.shape == v.shape and t.ndim == 1):
+    p = np.zeros_like(t) if p_m is None else np.asarray(p_m, dtype=float)
+    if not (t.shape == u.shape == v.shape == p.shape and t.ndim == 1):
         raise IdentifyError(f"axis {axis}: times, setpoints and velocities differ in shape")
     if len(t) < 50:
         raise IdentifyError(f"axis {axis}: only {len(t)} samples in the identification window (need 50)")
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(u)) and np.all(np.isfinite(v))):
+    if not all(bool(np.all(np.isfinite(a))) for a in (t, u, v, p)):
         raise IdentifyError(f"axis {axis}: non-finite samples in the identification window")
     if np.any(np.diff(t) <= 0):
         raise IdentifyError(f"axis {axis}: sample times are not increasing")
@@ -231,32 +241,48 @@ def fit_axis(
     pinv = np.linalg.pinv(basis)
     pv = v - basis @ (pinv @ v)  # the velocity with (I3)'s offsets and drifts projected out
     response = float(np.sqrt(np.mean(pv**2)))
+    # (I4): integral of v over the segment = p - p(segment start); projected like the rest
+    q = p - basis[:, 0::2] @ np.array([p[basis[:, 2 * j] > 0][0] for j in range(basis.shape[1] // 2)])
+    pq = q - basis @ (pinv @ q)
+    qq, qv = float(pq @ pq), float(pq @ pv)
+    vv = float(pv @ pv)
+    n = len(t)
     ut = np.column_stack([np.ones_like(t), t - t[0]])
     u_det = u - ut @ np.linalg.lstsq(ut, u, rcond=None)[0]
     excitation = float(np.sqrt(np.mean(u_det**2)))
 
-    def best_for(dead: float) -> tuple[float, int, float]:
+    def best_for(dead: float) -> tuple[float, int, float, float]:
         x = lagged_integral(t, u, tau_grid_s, dead)
         px = x - basis @ (pinv @ x)
-        den = np.einsum("ij,ij->j", px, px)
-        k = np.einsum("ij,i->j", px, pv) / np.where(den > 0, den, 1.0)
-        res = pv[:, None] - px * k
-        rms = np.sqrt(np.mean(res**2, axis=0))
+        xx = np.einsum("ij,ij->j", px, px)
+        xv = px.T @ pv
+        xq = px.T @ pq
+        if qq > 1e-12:  # K and D together: the 2x2 normal equations per tau
+            det = xx * qq - xq**2
+            det = np.where(np.abs(det) > 1e-300, det, 1e-300)
+            k = (xv * qq - xq * qv) / det
+            mdrag = (xx * qv - xq * xv) / det  # the coefficient of q, -D
+        else:
+            k = xv / np.where(xx > 0, xx, 1.0)
+            mdrag = np.zeros_like(k)
+        ss = np.maximum(vv - k * xv - mdrag * qv, 0.0)  # the residual of a least-squares solution
+        rms = np.sqrt(ss / n)
         j = int(np.argmin(rms))
-        return float(rms[j]), j, float(k[j])
+        return float(rms[j]), j, float(k[j]), float(-mdrag[j])
 
-    best = (math.inf, 0, 1.0, 0.0)
+    best = (math.inf, 0, 1.0, 0.0, 0.0)
     first_order = best_for(0.0)
     for dead in dead_grid_s.tolist():
-        rms, j, k = first_order if dead == 0.0 else best_for(dead)
+        rms, j, k, drag = first_order if dead == 0.0 else best_for(dead)
         if rms < best[0]:
-            best = (rms, j, k, dead)
-    rms, j, k, dead = best
+            best = (rms, j, k, drag, dead)
+    rms, j, k, drag, dead = best
     return AxisFit(
         axis=axis,
         tau_s=float(tau_grid_s[j]),
         dead_time_s=float(dead),
         gain=k,
+        drag_per_s=drag,
         residual_mps=rms,
         excitation_mps2=excitation,
         response_mps=response,
@@ -366,6 +392,7 @@ class Identification:
                     "tau_s": r(a.tau_s),
                     "dead_time_s": r(a.dead_time_s),
                     "gain": r(a.gain, 3),
+                    "drag_per_s": r(a.drag_per_s, 3),
                     "first_order_tau_s": r(a.first_order_tau_s),
                     "residual_mps": r(a.residual_mps, 5),
                     "response_mps": r(a.response_mps),
@@ -396,7 +423,7 @@ def identify(data: IdentifyData) -> Identification:
     for i in range(3):
         lo, hi = man.axis_window_s(i)
         m = (t >= t[0] + lo) & (t < t[0] + hi)
-        fits.append(fit_axis(t[m], u[m, i], v[m, i], axis=AXES[i]))
+        fits.append(fit_axis(t[m], u[m, i], v[m, i], axis=AXES[i], p_m=p[m, i]))
     quiet = t < t[0] + man.quiet_s
     pos_noise = tuple(estimate_noise(t[quiet], p[quiet, i]) for i in range(3))
     vel_noise = tuple(estimate_noise(t[quiet], v[quiet, i]) for i in range(3))

@@ -14,7 +14,7 @@ unless the plan sets that itself:
 File layout (units in the key names; every table required but [hover]):
 
     [vehicle]   name, description, identified_utc, command, connection, log, method, offboard_version
-    [response]  per axis [x, y, z]: tau_s, dead_time_s, gain, first_order_tau_s, fit_residual_mps,
+    [response]  per axis [x, y, z]: tau_s, dead_time_s, gain, drag_per_s, first_order_tau_s, fit_residual_mps,
                 excitation_mps2; rate_hz
     [hover]     hover_thrust (0..1)
     [noise]     position_m, velocity_mps (1 sigma per axis, the estimate in hover)
@@ -50,6 +50,7 @@ _RESPONSE_VEC_KEYS = (
     "tau_s",
     "dead_time_s",
     "gain",
+    "drag_per_s",
     "first_order_tau_s",
     "fit_residual_mps",
     "excitation_mps2",
@@ -63,6 +64,7 @@ class VehicleProfile:
     tau_s: Vec3
     dead_time_s: Vec3
     gain: Vec3
+    drag_per_s: Vec3
     first_order_tau_s: Vec3
     fit_residual_mps: Vec3
     excitation_mps2: Vec3
@@ -179,6 +181,7 @@ def load_profile(path: str | Path) -> VehicleProfile:
         tau_s=vecs["tau_s"],
         dead_time_s=vecs["dead_time_s"],
         gain=vecs["gain"],
+        drag_per_s=vecs["drag_per_s"],
         first_order_tau_s=vecs["first_order_tau_s"],
         fit_residual_mps=vecs["fit_residual_mps"],
         excitation_mps2=vecs["excitation_mps2"],
@@ -206,7 +209,8 @@ def profile_toml(prof: VehicleProfile) -> str:
         f"{prof.identified_utc}.",
         f"# Command: {prof.command}",
         "# Model per NED axis: the applied acceleration follows the setpoint after dead_time_s with a",
-        "# first-order lag tau_s and gain; velocities as the estimate reports them (latency included).",
+        "# first-order lag tau_s and gain, against a linear drag drag_per_s; velocities as the estimate",
+        "# reports them (latency included).",
         "# A plan naming this profile gets [controller.gains] actuator_tau_s = tau_s + dead_time_s + "
         f"{ACTUATOR_MODEL_MARGIN_S} s = {list(prof.actuator_model_tau_s)}",
         "# and [limits] hover_thrust (offboard/vehicle.py).",
@@ -221,6 +225,7 @@ def profile_toml(prof: VehicleProfile) -> str:
         f"tau_s = {_v(prof.tau_s, 4)}",
         f"dead_time_s = {_v(prof.dead_time_s, 4)}",
         f"gain = {_v(prof.gain, 3)}",
+        f"drag_per_s = {_v(prof.drag_per_s, 3)}",
         f"first_order_tau_s = {_v(prof.first_order_tau_s, 4)}",
         f"fit_residual_mps = {_v(prof.fit_residual_mps, 5)}",
         f"excitation_mps2 = {_v(prof.excitation_mps2, 3)}",

@@ -34,7 +34,7 @@ FLIGHTS_DIR = Path(__file__).resolve().parents[2] / "flights"
 IDENTIFY_PLAN = FLIGHTS_DIR / "identify.toml"
 METHOD = (
     "acceleration steps per axis on top of the plan's controller in hover (offboard/identify.py Manoeuvre); "
-    "fit of a first-order lag with dead time and gain to the measured velocity (eq. I1-I3)"
+    "fit of a first-order lag with dead time, gain and linear drag to the measured velocity (eq. I1-I4)"
 )
 
 
@@ -219,6 +219,7 @@ def make_profile(
         tau_s=v3(lambda a: a.tau_s),
         dead_time_s=v3(lambda a: a.dead_time_s),
         gain=v3(lambda a: a.gain),
+        drag_per_s=v3(lambda a: a.drag_per_s),
         first_order_tau_s=v3(lambda a: a.first_order_tau_s),
         fit_residual_mps=v3(lambda a: a.residual_mps),
         excitation_mps2=v3(lambda a: a.excitation_mps2),
@@ -237,11 +238,14 @@ def make_profile(
 
 
 def render_text(ident: Identification) -> str:
-    lines = ["axis  tau_s   dead_s  tau+d_s  1st-order_s  gain   resid_m/s  response_m/s  excit_m/s2"]
+    lines = [
+        "axis  tau_s   dead_s  tau+d_s  1st-order_s  gain   drag_1/s  resid_m/s  response_m/s  excit_m/s2"
+    ]
     for a in ident.axes:
         lines.append(
             f"{a.axis:<5} {a.tau_s:6.4f}  {a.dead_time_s:6.4f}  {a.equivalent_lag_s:6.4f}   "
-            f"{a.first_order_tau_s:6.4f}       {a.gain:5.3f}  {a.residual_mps:8.5f}   {a.response_mps:8.4f}"
+            f"{a.first_order_tau_s:6.4f}       {a.gain:5.3f}  {a.drag_per_s:6.3f}    {a.residual_mps:8.5f}   "
+            f"{a.response_mps:8.4f}"
             f"      {a.excitation_mps2:6.3f}"
         )
     th = (
@@ -268,6 +272,7 @@ def fit_and_report(
     command: str,
     connection: str,
     json_out: bool,
+    description: str = "",
 ) -> int:
     """Fit the log, refuse a fit that is not to be trusted (IdentifyError), print it, write the profile."""
     ident = identify(identification_data(log_path))
@@ -281,6 +286,7 @@ def fit_and_report(
             command=command,
             connection=connection,
             log=str(log_path),
+            description=description,
         )
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(profile_toml(prof), encoding="utf-8")
@@ -308,6 +314,7 @@ def identify_session(
     speed: float,
     json_out: bool,
     command: str,
+    description: str = "",
 ) -> int:
     """``offboard identify --connect URL``: fly, then fit the flight's log."""
     from offboard.flight.session import print_result
@@ -334,5 +341,11 @@ def identify_session(
         print("offboard identify: error: the flight's log was not written", file=sys.stderr)
         return 1
     return fit_and_report(
-        Path(result.log), out=out, name=name, command=command, connection=url, json_out=json_out
+        Path(result.log),
+        out=out,
+        name=name,
+        command=command,
+        connection=url,
+        json_out=json_out,
+        description=description,
     )

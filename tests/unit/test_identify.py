@@ -32,6 +32,7 @@ def synthetic_axis(
     noise_mps: float = 0.0,
     pos_noise_m: float = 0.0,
     bias_mps2: float = 0.0,
+    drag_per_s: float = 0.0,
     amplitude_mps2: float = 1.0,
     axis: int = 0,
     seed: int = 0,
@@ -57,7 +58,7 @@ def synthetic_axis(
         w_hist[i * sub + delay_n : (i + 1) * sub + delay_n] = u
         for j in range(i * sub, (i + 1) * sub):
             a += (gain * w_hist[j] - a) * (dt_f / tau_s)
-            v += (a + bias_mps2) * dt_f
+            v += (a + bias_mps2 - drag_per_s * v) * dt_f
             p += v * dt_f
     return t, np.array(us), np.array(ps), np.array(vs)
 
@@ -86,6 +87,19 @@ def test_fit_with_noise_bias_and_gain() -> None:
     assert fit.gain == pytest.approx(0.8, abs=0.05)
     assert fit.residual_mps == pytest.approx(0.02, rel=0.2)  # the noise, nothing more
     assert fit.problem() is None
+
+
+def test_fit_with_drag_needs_the_positions() -> None:
+    t, u, p, v = synthetic_axis(0.1, 0.04, drag_per_s=0.5)
+    lo, hi = Manoeuvre().axis_window_s(0)
+    m = (t >= lo) & (t < hi)
+    fit = fit_axis(t[m], u[m], v[m], p_m=p[m])
+    assert fit.tau_s == pytest.approx(0.1, abs=0.006)
+    assert fit.dead_time_s == pytest.approx(0.04, abs=0.006)
+    assert fit.drag_per_s == pytest.approx(0.5, abs=0.02)
+    assert fit.residual_mps < 1e-3
+    without = fit_axis(t[m], u[m], v[m])  # the drag then shows as a model error
+    assert without.drag_per_s == 0.0 and without.residual_mps > 3 * fit.residual_mps
 
 
 def test_lagged_integral_matches_the_closed_form_of_a_step() -> None:
@@ -153,8 +167,8 @@ def test_identify_all_axes_noise_and_hover_thrust() -> None:
 
 
 def test_check_names_the_axis_that_failed() -> None:
-    good = AxisFit("x", 0.1, 0.04, 1.0, 0.01, 1.0, 0.2, 0.15, 200)
-    bad = AxisFit("z", 0.1, 0.04, 1.0, 0.01, 0.01, 0.2, 0.15, 200)
+    good = AxisFit("x", 0.1, 0.04, 1.0, 0.0, 0.01, 1.0, 0.2, 0.15, 200)
+    bad = AxisFit("z", 0.1, 0.04, 1.0, 0.0, 0.01, 0.01, 0.2, 0.15, 200)
     from offboard.identify import Identification
 
     ident = Identification((good, good, bad), 0.5, (0.0,) * 3, (0.0,) * 3, 50.0, 14.0)
@@ -177,7 +191,7 @@ def test_estimate_noise_ignores_a_smooth_signal() -> None:
 
 
 def test_manoeuvre_timeline_and_box() -> None:
-    man = Manoeuvre()
+    man = Manoeuvre(amplitude_mps2=(1.0, 1.0, 1.0))
     assert man.duration_s == pytest.approx(2.0 + 3 * 3.6 + 1.0)
     assert not man.nominal_ned_mps2(1.9).any()
     np.testing.assert_allclose(man.nominal_ned_mps2(2.1), [1.0, 0.0, 0.0])
