@@ -403,6 +403,11 @@ def _add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
         "--speed", type=float, default=1.0, help="the vehicle's simulation speed factor (default 1)"
     )
     p.add_argument("--json", action="store_true", help="print one JSON object with the fit")
+    p.add_argument(
+        "--no-realtime",
+        action="store_true",
+        help="run the control step at normal priority (default: SCHED_FIFO 10 where permitted)",
+    )
     p.set_defaults(handler=_cmd_identify)
 
 
@@ -441,6 +446,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         json_out=args.json,
         command=command,
         description=args.description,
+        realtime=not args.no_realtime,
     )
 
 

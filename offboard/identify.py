@@ -64,20 +64,37 @@ class Manoeuvre:
 
     Timeline: ``quiet_s`` of hover, then for x, y, z in turn the pattern ``steps`` (sign, duration s) scaled
     by ``amplitude_mps2``, then ``tail_s`` of hover. Inside a box of half-width ``box_m`` around the position
-    at the start only: outside it, no excitation (the controller brings the vehicle back)."""
+    at the start and below ``speed_max_mps`` only: outside, no excitation (the controller brings the vehicle
+    back)."""
 
     # vertical larger: PX4's vertical velocity estimate is the noisier one (baro); tilt 8.7 deg at 1.5 m/s^2
     amplitude_mps2: tuple[float, float, float] = (1.5, 1.5, 2.0)
     quiet_s: float = 2.0
-    steps: tuple[tuple[float, float], ...] = ((1.0, 0.8), (-1.0, 0.8), (1.0, 0.4), (-1.0, 0.4), (0.0, 1.2))
+    # eight edges at spacings 0.2-0.8 s (a spread of frequencies), zero mean, then hover
+    steps: tuple[tuple[float, float], ...] = (
+        (1.0, 0.8),
+        (-1.0, 0.8),
+        (1.0, 0.4),
+        (-1.0, 0.4),
+        (1.0, 0.2),
+        (-1.0, 0.2),
+        (1.0, 0.6),
+        (-1.0, 0.6),
+        (0.0, 1.0),
+    )
     tail_s: float = 1.0
     box_m: float = 1.0
+    speed_max_mps: float = 1.0
 
     def __post_init__(self) -> None:
         if not all(math.isfinite(a) and 0.0 <= a <= 4.0 for a in self.amplitude_mps2):
             raise IdentifyError(f"identification amplitude_mps2 must be in [0, 4], got {self.amplitude_mps2}")
         if not (math.isfinite(self.box_m) and 0.1 <= self.box_m <= 5.0):
             raise IdentifyError(f"identification box_m must be in [0.1, 5] m, got {self.box_m}")
+        if not (math.isfinite(self.speed_max_mps) and 0.1 <= self.speed_max_mps <= 5.0):
+            raise IdentifyError(
+                f"identification speed_max_mps must be in [0.1, 5] m/s, got {self.speed_max_mps}"
+            )
         if self.quiet_s < 0 or self.tail_s < 0 or any(d <= 0 for _, d in self.steps):
             raise IdentifyError("identification durations must be positive")
 
@@ -111,9 +128,14 @@ class Manoeuvre:
         t0 = self.quiet_s + axis * self.axis_s
         return t0 - LEAD_S, t0 + self.axis_s
 
-    def excitation_ned_mps2(self, t_s: float, offset_ned_m: np.ndarray) -> np.ndarray:
-        """``nominal_ned_mps2``, or zero while the vehicle is more than ``box_m`` from the start point."""
+    def excitation_ned_mps2(
+        self, t_s: float, offset_ned_m: np.ndarray, velocity_ned_mps: np.ndarray | None = None
+    ) -> np.ndarray:
+        """``nominal_ned_mps2``, or zero while the vehicle is more than ``box_m`` from the start point or
+        faster than ``speed_max_mps`` on an axis (a stalled link holds the last setpoint: the speed grows)."""
         if float(np.max(np.abs(offset_ned_m))) > self.box_m:
+            return np.zeros(3)
+        if velocity_ned_mps is not None and float(np.max(np.abs(velocity_ned_mps))) > self.speed_max_mps:
             return np.zeros(3)
         return self.nominal_ned_mps2(t_s)
 
@@ -257,18 +279,19 @@ def fit_axis(
         xx = np.einsum("ij,ij->j", px, px)
         xv = px.T @ pv
         xq = px.T @ pq
-        if qq > 1e-12:  # K and D together: the 2x2 normal equations per tau
+        k = xv / np.where(xx > 0, xx, 1.0)  # K alone (D = 0)
+        mdrag = np.zeros_like(k)
+        if qq > 1e-12:  # K and D together: the 2x2 normal equations per tau; D >= 0 (a drag, not a push)
             det = xx * qq - xq**2
             det = np.where(np.abs(det) > 1e-300, det, 1e-300)
-            k = (xv * qq - xq * qv) / det
-            mdrag = (xx * qv - xq * xv) / det  # the coefficient of q, -D
-        else:
-            k = xv / np.where(xx > 0, xx, 1.0)
-            mdrag = np.zeros_like(k)
+            k2 = (xv * qq - xq * qv) / det
+            m2 = (xx * qv - xq * xv) / det  # the coefficient of q, -D
+            use = m2 <= 0.0
+            k, mdrag = np.where(use, k2, k), np.where(use, m2, 0.0)
         ss = np.maximum(vv - k * xv - mdrag * qv, 0.0)  # the residual of a least-squares solution
         rms = np.sqrt(ss / n)
         j = int(np.argmin(rms))
-        return float(rms[j]), j, float(k[j]), float(-mdrag[j])
+        return float(rms[j]), j, float(k[j]), float(-mdrag[j]) + 0.0  # (no -0.0)
 
     best = (math.inf, 0, 1.0, 0.0, 0.0)
     first_order = best_for(0.0)

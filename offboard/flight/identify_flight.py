@@ -63,7 +63,8 @@ class ExcitingController:
         if self._t0_s is None:
             self._t0_s, self._p0_ned_m = t_s, p.copy()
         assert self._p0_ned_m is not None
-        e = self.manoeuvre.excitation_ned_mps2(t_s - self._t0_s, p - self._p0_ned_m)
+        v = np.asarray(v_ned_mps, dtype=float)
+        e = self.manoeuvre.excitation_ned_mps2(t_s - self._t0_s, p - self._p0_ned_m, v)
         if not e.any():
             return out
         return dataclasses.replace(out, accel_sp_ned_mps2=np.asarray(out.accel_sp_ned_mps2, dtype=float) + e)
@@ -315,9 +316,11 @@ def identify_session(
     json_out: bool,
     command: str,
     description: str = "",
+    realtime: bool = True,
 ) -> int:
-    """``offboard identify --connect URL``: fly, then fit the flight's log."""
-    from offboard.flight.session import print_result
+    """``offboard identify --connect URL``: fly, then fit the flight's log. The control step runs at the
+    priority ``offboard fly`` gives it (``realtime``): a late step is a longer dead time in the fit."""
+    from offboard.flight.session import CONTROL_PRIORITY, print_result
     from offboard.recording import default_log_path
     from offboard.transport.mavlink import MavlinkLink
 
@@ -327,7 +330,10 @@ def identify_session(
         raise OffboardError(f"--speed {speed:g}: must be in [0.1, 100]")
     log_path = Path(log) if log else Path(default_log_path("identify"))
     link = MavlinkLink(
-        url, command_timeout_s=plan.failsafe.command_timeout_s, command_retries=plan.failsafe.command_retries
+        url,
+        command_timeout_s=plan.failsafe.command_timeout_s,
+        command_retries=plan.failsafe.command_retries,
+        control_priority=CONTROL_PRIORITY if realtime else 0,
     )
     link.bind()
     try:

@@ -181,7 +181,7 @@ def test_cli_identifies_sim_bridge_over_loopback(tmp_path: Path, capsys: pytest.
     probe.bind()
     port = probe.local_port
     probe.close()
-    child = SimChild(sim_command(port, 2.0, "none", 1))
+    child = SimChild(sim_command(port, 1.0, "none", 1))  # real time: a loaded machine shows as dead time
     try:
         child.wait_ready(60.0)
         out = tmp_path / "sim.toml"
@@ -191,8 +191,6 @@ def test_cli_identifies_sim_bridge_over_loopback(tmp_path: Path, capsys: pytest.
                 "identify",
                 "--connect",
                 f"udpin://127.0.0.1:{port}",
-                "--speed",
-                "2",
                 "--out",
                 str(out),
                 "--log",

@@ -11,6 +11,7 @@ import pytest
 
 from offboard.config import load_plan
 from offboard.flight.identify_flight import IDENTIFY_PLAN, fly_identification, identification_data
+from offboard.flight.session import CONTROL_PRIORITY
 from offboard.identify import identify
 from offboard.transport.mavlink import MavlinkLink
 from offboard.vehicle import load_profile
@@ -33,6 +34,7 @@ def test_px4_sih_identification_matches_the_shipped_profile(
         px4.offboard_url,
         command_timeout_s=plan.failsafe.command_timeout_s,
         command_retries=plan.failsafe.command_retries,
+        control_priority=CONTROL_PRIORITY,  # as offboard identify flies: a late step is dead time
     )
     link.bind()
     log = tmp_path / "identify.mcap"

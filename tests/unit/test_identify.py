@@ -192,13 +192,15 @@ def test_estimate_noise_ignores_a_smooth_signal() -> None:
 
 def test_manoeuvre_timeline_and_box() -> None:
     man = Manoeuvre(amplitude_mps2=(1.0, 1.0, 1.0))
-    assert man.duration_s == pytest.approx(2.0 + 3 * 3.6 + 1.0)
+    assert man.duration_s == pytest.approx(2.0 + 3 * 5.0 + 1.0)
     assert not man.nominal_ned_mps2(1.9).any()
     np.testing.assert_allclose(man.nominal_ned_mps2(2.1), [1.0, 0.0, 0.0])
     np.testing.assert_allclose(man.nominal_ned_mps2(2.0 + 0.9), [-1.0, 0.0, 0.0])
-    np.testing.assert_allclose(man.nominal_ned_mps2(2.0 + 3.6 + 0.1), [0.0, 1.0, 0.0])
-    np.testing.assert_allclose(man.nominal_ned_mps2(2.0 + 7.2 + 0.1), [0.0, 0.0, 1.0])
+    np.testing.assert_allclose(man.nominal_ned_mps2(2.0 + 5.0 + 0.1), [0.0, 1.0, 0.0])
+    np.testing.assert_allclose(man.nominal_ned_mps2(2.0 + 10.0 + 0.1), [0.0, 0.0, 1.0])
     assert not man.nominal_ned_mps2(man.duration_s - 0.5).any()
     assert not man.excitation_ned_mps2(2.1, np.array([0.0, 1.2, 0.0])).any()  # outside the box: none
+    assert man.excitation_ned_mps2(2.1, np.zeros(3), np.array([0.9, 0.0, 0.0])).any()
+    assert not man.excitation_ned_mps2(2.1, np.zeros(3), np.array([0.0, 0.0, -1.1])).any()  # too fast
     with pytest.raises(IdentifyError, match="box_m"):
         Manoeuvre(box_m=0.0)
