@@ -4,10 +4,9 @@
 
 Quadrotor case: each Contract 2 controller flies its own point mass at 50 Hz with a constant disturbance,
 following a circle (so the critic learns and nothing is trivially zero). Only the step call is timed.
-Target from issue 2: the ppc step at most 3x the minimal PD step. ppc and wppc fly the compiled kernel
-(offboard/control/kernel.py); the row "ppc (Python ref)" is the same step in its readable Python form
-(ReferenceChainController), for comparison; pid flies a kernel too. The kernels are compiled, or loaded
-from numba's cache, once per process before anything is timed; the time that takes is printed.
+Target from issue 2: the ppc step at most 3x the minimal PD step. ppc, wppc and pid fly the compiled
+kernels (offboard/control/kernel/, the one copy of each step); paper is numpy. The kernels are compiled,
+or loaded from numba's cache, once per process before anything is timed; the time that takes is printed.
 """
 
 from __future__ import annotations
@@ -24,7 +23,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 _t_import = time.perf_counter()
 from offboard.control import PositionControllerConfig, kernel, make_position_controller  # noqa: E402
-from offboard.control.controller import ReferenceChainController  # noqa: E402
 from offboard.trajectory import Circle, RefSample  # noqa: E402
 
 IMPORT_S = time.perf_counter() - _t_import  # includes importing numba
@@ -58,12 +56,12 @@ def _fly(step, steps: int) -> list[int]:
     return samples
 
 
-def _time_variant(variant: str, steps: int, repeats: int, python_ref: bool = False) -> tuple[float, float]:
+def _time_variant(variant: str, steps: int, repeats: int) -> tuple[float, float]:
     """(best median us per step, fraction of saturated steps)."""
     best, sat = [], 0.0
     for _ in range(repeats):
         cfg = PositionControllerConfig(variant=variant)
-        ctl = ReferenceChainController(cfg) if python_ref else make_position_controller(cfg)
+        ctl = make_position_controller(cfg)
         ctl.reset(0.0, np.array([2.0, 0.0, -2.0]), np.zeros(3), TRAJ.sample(0.0))
         n_sat = [0]
 
@@ -100,7 +98,6 @@ def main() -> int:
     pd_us = _time_pd(args.steps, args.repeats)
     for variant in ("ppc", "wppc", "paper", "pid"):
         rows.append((variant, *_time_variant(variant, args.steps, args.repeats)))
-    rows.append(("ppc (Python ref)", *_time_variant("ppc", args.steps, args.repeats, python_ref=True)))
     pd_us = min(pd_us, _time_pd(args.steps, args.repeats))  # again after the variants (same conditions)
     print(f"controller step, quadrotor case, {args.steps} steps, median of each run, best of {args.repeats}")
     print(f"{'variant':<18}{'us/step':>10}{'x PD':>8}{'saturated':>11}")

@@ -43,11 +43,12 @@ from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from offboard.control.controller import VARIANTS
+from offboard.control.envelope import Envelope, EnvelopeError
 from offboard.errors import ConfigError
 
 CHANNELS = ("px", "py", "pz", "vx", "vy", "vz")
 TRAJECTORY_KINDS = ("hover", "waypoints", "circle", "figure8", "paper_example2")
-VARIANTS = ("ppc", "paper", "wppc", "pid")
 MAX_RATE_HZ = 250.0
 
 # PX4 1.14-1.16 parameter defaults and ranges (px4-offboard.md §5, §6).
@@ -247,26 +248,8 @@ class ControllerSection:
 
 
 @dataclass(frozen=True)
-class EnvelopeChannel:
-    l_low: float
-    l_up: float
-    th0: float
-    thinf: float
-    a_per_s: float
-
-    def __post_init__(self) -> None:
-        for key in ("l_low", "l_up", "th0", "thinf", "a_per_s"):
-            v = getattr(self, key)
-            _req(_finite(v) and v > 0.0, key, f"must be a finite number > 0, got {v}")
-        _req(self.th0 >= self.thinf, "th0", f"must be >= thinf ({self.thinf}), got {self.th0}")
-
-    def theta(self, t_s: float) -> float:  # eq. (5)
-        return (self.th0 - self.thinf) * math.exp(-self.a_per_s * t_s) + self.thinf
-
-
-@dataclass(frozen=True)
 class EnvelopeSection:
-    channels: Mapping[str, EnvelopeChannel] = field(default_factory=dict)  # missing -> controller default
+    channels: Mapping[str, Envelope] = field(default_factory=dict)  # missing -> controller default
 
 
 @dataclass(frozen=True)
@@ -456,7 +439,7 @@ class _Loader:
                 raise self.fail(table, f.name, "missing required key")
         try:
             return cls(**kwargs)
-        except FieldError as exc:
+        except (FieldError, EnvelopeError) as exc:
             raise self.fail(table, exc.key, exc.message) from None
 
     def convert(self, table: str, key: str, kind: str, v: object) -> Any:
@@ -579,11 +562,11 @@ def plan_from_dict(data: Mapping[str, Any], path: Path) -> FlightPlan:
     env_tbl = data.get("envelope", {})
     if not isinstance(env_tbl, dict):
         raise ld.fail("envelope", None, f"expected a table, got {_type_name(env_tbl)}")
-    channels: dict[str, EnvelopeChannel] = {}
+    channels: dict[str, Envelope] = {}
     for ch, tbl in env_tbl.items():
         if ch not in CHANNELS:
             raise ld.fail(f"envelope.{ch}", None, f"unknown channel (allowed: {', '.join(CHANNELS)})")
-        channels[ch] = ld.section(f"envelope.{ch}", tbl, EnvelopeChannel, _SPEC_ENV)
+        channels[ch] = ld.section(f"envelope.{ch}", tbl, Envelope, _SPEC_ENV)
     limits = ld.section("limits", data.get("limits", {}), LimitsSection, _SPEC_LIMITS)
     failsafe = ld.section("failsafe", data.get("failsafe", {}), FailsafeSection, _SPEC_FAILSAFE)
     try:

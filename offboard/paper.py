@@ -4,7 +4,7 @@
 20 s; the controller is sampled every 5 ms and its output held over the step (zero-order hold). This is
 the same discrete controller code that flies (Example 2 goes through Contract 2, make_position_controller).
 
-Printed parameters are used as printed (paper-notes 1). Values the paper omits, chosen here:
+Printed parameters are used as printed (docs/method.md §1). Values the paper omits, chosen here:
 - Example 1: none in the plant; the chain controller (ppc/wppc) treats f as unknown and estimates row 1
   with the USDE as well (coupling B = 1 of x2 into x1' is taken as known structure).
 - Example 2: drag Pi = 0.1 I N s/m (not given), gravity g = 9.8 m/s^2 entering as -g h3 / m exactly as
@@ -27,17 +27,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from offboard.control.baselines import PaperParams, paper_reset, paper_step
-from offboard.control.controller import (
-    AxisParams,
-    PositionControllerConfig,
-    axis_post,
-    axis_pre,
-    axis_reset,
-    make_position_controller,
-)
+from offboard.control.chain import AxisParams, axis_post, axis_pre, axis_reset
+from offboard.control.config import PositionControllerConfig
+from offboard.control.controller import make_position_controller
 from offboard.control.critic import example1_basis
 from offboard.control.envelope import Envelope, EnvelopeSet
+from offboard.control.literal import PaperParams, paper_reset, paper_step
 from offboard.errors import ConfigError
 from offboard.trajectory import RefSample, paper_example2_reference
 

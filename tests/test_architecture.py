@@ -77,3 +77,76 @@ def test_the_checker_sees_imports() -> None:
     # Guard against a checker that passes because it reads nothing.
     assert {"argparse", "offboard.errors"} <= _imports(ROOT / "offboard" / "cli.py")
     assert _modules("offboard/control"), "offboard/control must exist and hold modules"
+
+
+# --- no import cycle among the modules of offboard and sim_bridge ------------------------------------------
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _internal_imports(path: Path, known: set[str]) -> set[str]:
+    """The project modules ``path`` imports anywhere (module level, in functions, under TYPE_CHECKING):
+    ``import a.b`` -> a.b; ``from a import b`` -> a.b if that is a module, else a; relative imports
+    resolved against the module's package."""
+    name = _module_name(path)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+                base = ".".join([*anchor, *([base] if base else [])])
+            for alias in node.names:
+                sub = f"{base}.{alias.name}"
+                found.add(sub if sub in known else base)
+    return {m for m in found if m in known and m != name}
+
+
+def _import_graph() -> dict[str, set[str]]:
+    paths = [p for pkg in ("offboard", "sim_bridge") for p in sorted((ROOT / pkg).rglob("*.py"))]
+    known = {_module_name(p) for p in paths}
+    return {_module_name(p): _internal_imports(p, known) for p in paths}
+
+
+def _find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle (a -> b -> ... -> a) if there is any (iterative depth-first search)."""
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    for root in sorted(graph):
+        if state.get(root):
+            continue
+        path, stack = [root], [iter(sorted(graph[root]))]
+        state[root] = 1
+        while stack:
+            nxt = next(stack[-1], None)
+            if nxt is None:
+                state[path.pop()] = 2
+                stack.pop()
+            elif state.get(nxt) == 1:
+                return [*path[path.index(nxt) :], nxt]
+            elif not state.get(nxt):
+                state[nxt] = 1
+                path.append(nxt)
+                stack.append(iter(sorted(graph[nxt])))
+    return None
+
+
+def test_no_import_cycle_in_offboard_or_sim_bridge() -> None:
+    graph = _import_graph()
+    cycle = _find_cycle(graph)
+    assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
+
+
+def test_the_cycle_finder_finds_cycles() -> None:
+    graph = _import_graph()
+    assert "offboard.control.kernel.axis" in graph["offboard.control.kernel.chain_step"]  # it reads imports
+    assert "offboard.errors" in graph["offboard.config"]
+    assert _find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}) == ["a", "b", "c", "a"]
+    assert _find_cycle({"a": {"b"}, "b": set()}) is None

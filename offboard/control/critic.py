@@ -8,7 +8,7 @@ Weight law, eq. (36)-(42):  N' = -ell N + Phi Phi',  S' = -ell S + Phi psi,  P =
 The least-squares fixed point is the W that best satisfies the Bellman/HJB residual  Phi' W + psi = 0 (36).
 
 Two forms:
-- ``normalised`` (default controller, paper-notes 2.5): Phi and psi are divided by m = sqrt(1 + Phi'Phi)
+- ``normalised`` (default controller, docs/method.md §2.5): Phi and psi are divided by m = sqrt(1 + Phi'Phi)
   (same fixed point, since the residual is scaled by 1/m), so lambda_max(N) < 1/ell and the explicit step
   W+ = W - h Ups P is stable while h Ups / ell < 2; h is capped at ell / Ups to keep it so. W is kept in a
   box (projection), by default W_i >= 0 on the square terms so the learnt value stays a valid cost.
@@ -147,7 +147,7 @@ def example1_basis() -> QuadraticBasis:
 
 
 def example2_basis() -> QuadraticBasis:
-    """The paper's "15 neurons" for e = [e_p, e_v] (6 states) are not defined (paper-notes 2.8). Chosen:
+    """The paper's "15 neurons" for e = [e_p, e_v] (6 states) are not defined (docs/method.md §2.8). Chosen:
     the 6 squares, the 3 per-axis products e_pi e_vi, and the 3 + 3 cross-axis products within e_p and e_v."""
     pairs = [(i, i) for i in range(6)] + [(i, i + 3) for i in range(3)]
     pairs += [(0, 1), (0, 2), (1, 2), (3, 4), (3, 5), (4, 5)]
@@ -182,5 +182,5 @@ def literal_weight_step(
 
 
 def lambda_min(n: np.ndarray) -> float:
-    """lambda_min(N), the excitation measure of eq. (44) (paper-notes 2.6)."""
+    """lambda_min(N), the excitation measure of eq. (44) (docs/method.md §2.6)."""
     return float(np.linalg.eigvalsh(n)[0])

@@ -1,16 +1,16 @@
 """Prescribed-performance envelopes, margins, the paper's log term and a two-sided barrier (pure).
 
 Symbol map (paper -> code): theta_i(t) -> ``theta``, theta_i0 -> ``th0``, theta_i_inf -> ``thinf``,
-a_i -> ``a``, l_low (underlined l) -> ``l_low``, l_up (overlined l) -> ``l_up``,
+a_i -> ``a_per_s``, l_low (underlined l) -> ``l_low``, l_up (overlined l) -> ``l_up``,
 theta_l = l_low * theta -> ``th_l``, theta_u = l_up * theta -> ``th_u``.
 
 Envelope, eq. (3)-(5):  -th_l(t) < e(t) < th_u(t),  theta(t) = (th0 - thinf) exp(-a t) + thinf.
 
 Paper log term, eq. (24)-(25):  r_c = -e' Qc C e,  C = diag(ln((th_u - e) / (th_l + e))).
 Outside the envelope the logarithm is undefined; the argument's numerator and denominator are clipped
-to ``CLIP_FRAC`` of the width (th_u + th_l) and every clip is counted (paper-notes 2.4).
+to ``CLIP_FRAC`` of the width (th_u + th_l) and every clip is counted (docs/method.md §2.4).
 
-Two-sided barrier (paper-notes 3), used by the corrected controller:
+Two-sided barrier (docs/method.md §3), used by the corrected controller:
     b(e) = -ln(1 - e/th_u) - ln(1 + e/th_l) - e (1/th_u - 1/th_l)
 b(0) = 0, b'(0) = 0, b'' = 1/(th_u - e)^2 + 1/(th_l + e)^2 > 0, so b >= 0 and b -> inf at both bounds.
     b'(e) = e / (th_u (th_u - e)) + e / (th_l (th_l + e))
@@ -30,26 +30,37 @@ from offboard.errors import ConfigError
 CLIP_FRAC = 1e-3  # clip ln()/barrier arguments to this fraction of the envelope width inside the bound
 
 
+class EnvelopeError(ConfigError):
+    """An envelope value out of range; ``key`` names the field (the plan loader adds file and table)."""
+
+    def __init__(self, key: str, message: str) -> None:
+        super().__init__(f"envelope {key}: {message}")
+        self.key = key
+        self.message = message
+
+
 @dataclass(frozen=True)
 class Envelope:
-    """One channel's envelope, eq. (4)-(5)."""
+    """One channel's envelope, eq. (3)-(5): -l_low th(t) < e < l_up th(t), th(t) = (th0 - thinf) exp(-a t)
+    + thinf; th0, thinf in the channel's unit (m or m/s), a_per_s in 1/s. A plan's [envelope.<ch>] table
+    has exactly these keys (offboard/config.py loads it into this class)."""
 
     l_low: float
     l_up: float
     th0: float
     thinf: float
-    a: float
+    a_per_s: float
 
     def __post_init__(self) -> None:
-        for name in ("l_low", "l_up", "th0", "thinf", "a"):
+        for name in ("l_low", "l_up", "th0", "thinf", "a_per_s"):
             v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"envelope {name} must be a positive finite number, got {v!r}")
+            if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
+                raise EnvelopeError(name, f"must be a finite number > 0, got {v}")
         if self.th0 < self.thinf:
-            raise ConfigError(f"envelope th0 ({self.th0}) must be >= thinf ({self.thinf})")
+            raise EnvelopeError("th0", f"must be >= thinf ({self.thinf}), got {self.th0}")
 
     def theta(self, t_s: float) -> float:
-        return (self.th0 - self.thinf) * math.exp(-self.a * max(t_s, 0.0)) + self.thinf  # eq. (4)-(5)
+        return (self.th0 - self.thinf) * math.exp(-self.a_per_s * max(t_s, 0.0)) + self.thinf  # eq. (4)-(5)
 
     def bounds(self, t_s: float) -> tuple[float, float]:
         """(lower, upper) = (-th_l, th_u) at t_s."""
@@ -74,7 +85,7 @@ class EnvelopeSet:
             np.array([e.l_up for e in envs]),
             np.array([e.th0 for e in envs]),
             np.array([e.thinf for e in envs]),
-            np.array([e.a for e in envs]),
+            np.array([e.a_per_s for e in envs]),
         )
 
     def theta(self, t_s: float | np.ndarray) -> np.ndarray:

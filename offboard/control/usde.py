@@ -3,7 +3,7 @@
 Continuous form (paper): filters  k xf' + xf = x  and  k uf' + uf = (g u)  (eq. (7)-(8)), estimate of the
 lumped disturbance delta = f + d:   delta_hat = (x - xf)/k - uf   (eq. (9)).
 (The paper filters u and multiplies by g(x) afterwards; for a state-dependent g the product (g u) is what
-must be filtered, paper-notes 2.8. ``paper`` keeps the printed order; see baselines.py.)
+must be filtered, docs/method.md §2.8. ``paper`` keeps the printed order; see literal.py.)
 
 Discretisation (exact, stable at any sample period h > 0, phi = exp(-h/k)):
 - (g u) is held constant over the step (zero-order hold: it is what the actuator got), so
@@ -12,8 +12,8 @@ Discretisation (exact, stable at any sample period h > 0, phi = exp(-h/k)):
       xf+ = x+ - k s (1 - phi) + (xf - x) phi,
   hence (x+ - xf+)/k = s (1 - phi) + phi (x - xf)/k: for h >> k the estimate becomes the finite-difference
   derivative minus the input, never an unstable recursion.
-Filter state starts at xf(0) = x(0) and uf(0) = gu(0) (else delta_hat(0) = x(0)/k, paper-notes 2.8).
-Theorem 1's residual is about k * max|delta'| (paper-notes 2.8: the bound of eq. (19) needs delta',
+Filter state starts at xf(0) = x(0) and uf(0) = gu(0) (else delta_hat(0) = x(0)/k, docs/method.md §2.8).
+Theorem 1's residual is about k * max|delta'| (docs/method.md §2.8: the bound of eq. (19) needs delta',
 not delta).
 """
 

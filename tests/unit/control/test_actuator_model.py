@@ -1,4 +1,4 @@
-"""The actuator model of ppc/wppc (controller.py docstring, eq. (A1)-(A4)) and the non-finite input guard."""
+"""The actuator model of ppc/wppc (docs/controller.md, eq. (A1)-(A5)) and the non-finite input guard."""
 
 from __future__ import annotations
 
@@ -8,15 +8,8 @@ import numpy as np
 import pytest
 
 from offboard.control import VARIANTS, PositionControllerConfig, make_position_controller
-from offboard.control.controller import (
-    FF_LEAD_MAX,
-    NONFINITE_HOLD_S,
-    AxisParams,
-    axis_params_from,
-    axis_post,
-    axis_pre,
-    axis_reset,
-)
+from offboard.control.chain import FF_LEAD_MAX, AxisParams, axis_params_from, axis_post, axis_pre, axis_reset
+from offboard.control.output import NONFINITE_HOLD_S
 from offboard.errors import ConfigError
 from offboard.trajectory import Circle, RefSample
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from offboard.control import VARIANTS, PositionControllerConfig, make_position_controller
-from offboard.control.controller import AccelLimits, limit_accel
+from offboard.control.limits import AccelLimits, limit_accel
 from offboard.errors import ConfigError
 from offboard.trajectory import Circle, Hover
 
@@ -99,8 +99,10 @@ def test_limits_tilt_and_thrust_like_px4() -> None:
 
 
 def test_bad_config_is_a_config_error() -> None:
+    with pytest.raises(ConfigError, match="variant must be one of ppc, paper, wppc, pid"):
+        make_position_controller(PositionControllerConfig(variant="lqr"))  # the registry names the variants
     with pytest.raises(ConfigError, match="variant"):
-        PositionControllerConfig(variant="lqr")
+        PositionControllerConfig(variant="")
     with pytest.raises(ConfigError, match="k_p"):
         PositionControllerConfig(k_p=(1.0, -1.0, 1.0))
 

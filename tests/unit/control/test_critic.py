@@ -54,7 +54,7 @@ def test_weight_law_recovers_riccati_with_feedback_gain() -> None:
 
 
 def test_without_excitation_lambda_min_collapses() -> None:
-    # paper-notes 2.6: a regulated state gives no excitation, N loses rank
+    # docs/method.md §2.6: a regulated state gives no excitation, N loses rank
     n, s, w = ZERO_SYM3, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
     for i in range(500):
         e_a = math.exp(-0.05 * i)

@@ -86,7 +86,7 @@ def test_paper_log_term_values_sign_and_clip() -> None:
     c, clips = paper_log_term(np.array([0.0, 1.0]), th_l, th_u)
     assert clips == 0
     np.testing.assert_allclose(c, [math.log(3.0 / 2.0), math.log(2.0 / 3.0)])
-    # r_c = -e' Qc C e is a reward (negative) near the lower bound: paper-notes 2.3
+    # r_c = -e' Qc C e is a reward (negative) near the lower bound: docs/method.md §2.3
     r_low, _, _ = paper_r_c(np.array([-1.9, 0.0]), th_l, th_u, np.ones(2))
     r_up, _, _ = paper_r_c(np.array([2.9, 0.0]), th_l, th_u, np.ones(2))
     assert r_low < -5.0 and r_up > 5.0

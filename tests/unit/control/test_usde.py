@@ -48,7 +48,7 @@ def test_estimate_error_after_0p1s_within_k_times_max_ddelta() -> None:
     t, est, true = _run(h=0.001, k=k, t_end=5.0)
     late = t >= 0.1
     err = np.max(np.abs(est[late] - true[late]))
-    bound = k * A * W  # paper-notes 2.8: the residual is about k * max|delta'|
+    bound = k * A * W  # docs/method.md §2.8: the residual is about k * max|delta'|
     assert err <= 1.2 * bound, (err, bound)
     assert err >= 0.3 * bound  # and it really is a lag of order k, not zero (the test can see the filter)
 

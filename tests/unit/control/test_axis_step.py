@@ -1,39 +1,31 @@
-"""The flown step (the compiled kernel, offboard/control/kernel.py) against the reference functions.
+"""One axis of the chain step (the compiled kernel, offboard/control/kernel/axis.py, the one copy) against the
+reference functions of each formula, and the 3-axis step's own edges.
 
-The kernel inlines, compiled, the USDE step (usde.usde_step_scalar), the barrier feedback
-(envelope.barrier_feedback / barrier_grad), the barrier cost (envelope.barrier), the critic policy and
-regressor (critic.axis_policy / axis_phi), the weight law (critic.axis_weight_step), lambda_min(N)
-(critic.sym3_lambda_min) and PX4's limits (controller.limit_accel); controller.axis_pre / axis_post are the
-readable Python form of its per-axis part. The unit tests of those modules check the reference functions
-only, so:
-- the per-axis test steps the kernel's own per-axis functions (kernel.axis_pre_flown / axis_post_flown, the
-  inner functions of the flown 3-axis step, through controller.axis_pre_flown / axis_post_flown) on a seeded
-  random sequence (errors near and beyond the envelope bounds, saturated steps, repeated and long samples,
-  actuator model tau = 0, tau != k and tau = k, the e_s funnel on) and recomputes every quantity from the
-  references, and checks controller.axis_pre / axis_post give the same;
-- the 3-axis test flies the kernel (ChainPositionController) and the Python composition of the reference
-  functions (ReferenceChainController: axis_pre -> limit_accel -> axis_post) side by side on seeded closed
-  loops that saturate PX4's limits, repeat and skip samples, feed non-finite inputs and reset, and compares
-  every StepOutput field and the state;
-- limit_accel and sym3_lambda_min are compared with their kernel versions on random inputs.
+The kernel inlines the USDE step (usde.usde_step_scalar), the barrier feedback (envelope.barrier_feedback /
+barrier_grad), the barrier cost (envelope.barrier), the critic policy and regressor (critic.axis_policy /
+axis_phi) and the weight law (critic.axis_weight_step); the unit tests of those modules check them against
+analytic results. The per-axis test steps the kernel's axis (chain.axis_pre / axis_post) on a seeded random
+sequence (errors near and beyond the envelope bounds, saturated steps, repeated and long samples, actuator
+model tau = 0, tau != k and tau = k, the e_s funnel on) and recomputes every quantity from those functions.
+That the compiled kernels compute what their source computes as plain Python: test_kernels_jit.py.
 
 Differences in definition (not bugs), and what is compared instead:
 - Actuator model (tau > 0): usde_step_scalar takes the input as applied at once. The flown uf filters the
-  modelled applied input, eq. (A1)-(A3) of the controller docstring. The filtered state xbf is compared
-  with usde_step_scalar as is; uf and delta_hat with usde_step_scalar plus the response of the uf filter to
-  the modelled lag (a_m - w) exp(-s/tau), which the test integrates numerically (scipy quad), not from the
+  modelled applied input, eq. (A1)-(A3) of docs/controller.md. The filtered state xbf is compared with
+  usde_step_scalar as is; uf and delta_hat with usde_step_scalar plus the response of the uf filter to the
+  modelled lag (a_m - w) exp(-s/tau), which the test integrates numerically (scipy quad), not from the
   closed form of (A3); the step average of (A4) likewise. (A2) is checked as the plain exponential decay.
 - Outside the envelope (e within CLIP_FRAC of the width of a bound, or beyond) barrier_feedback clips e
   and returns a finite value; the flown level instead applies the fastest allowed decay (the barrier is
   infinite there), rate = -(1 - exp(-gdt_max)) e / h. Both count one clip. The test expects the flown rule
   there and barrier_feedback inside.
 - The sampled-feedback map r -> -(1 - exp(-min(G h, gdt_max))) e / h (G = -r/e) and the command filter
-  have no reference function; the test restates the first from the controller docstring and takes
-  xb_ref' (the command filter output) from the flown AxisPre.
+  have no reference function; the test restates the first from docs/controller.md and takes xb_ref' (the
+  command filter output) from the kernel's AxisPre.
 - axis_basis is not evaluated in flight (only its gradient, via Phi); the test checks that the Phi it feeds to
   axis_weight_step (whose result the flown weights must equal) is the directional derivative of axis_basis.
-- The funnel on e_s (funnel_rate > 0): the test restates rho_s(t) from the controller docstring (step 3)
-  and intersects the re-centred bounds with it on the lagging side while cmd is pinned.
+- The funnel on e_s (funnel_rate > 0): the test restates rho_s(t) from docs/controller.md (step 3) and
+  intersects the re-centred bounds with it on the lagging side while cmd is pinned.
 """
 
 from __future__ import annotations
@@ -46,29 +38,23 @@ import pytest
 from scipy.integrate import quad
 
 from offboard.control import kernel
-from offboard.control.baselines import PidPositionController, PidState, ReferencePidController
-from offboard.control.controller import (
+from offboard.control.chain import (
     FF_LEAD_MAX,
-    AccelLimits,
     AxisParams,
     AxisState,
     ChainPositionController,
-    PositionControllerConfig,
-    ReferenceChainController,
-    StepOutput,
     axis_params_from,
     axis_post,
-    axis_post_flown,
     axis_pre,
-    axis_pre_flown,
     axis_reset,
-    limit_accel,
-    limits_values,
 )
+from offboard.control.config import PositionControllerConfig
 from offboard.control.critic import axis_basis, axis_phi, axis_policy, axis_weight_step, sym3_lambda_min
 from offboard.control.envelope import Envelope, barrier, barrier_feedback
+from offboard.control.kernel import common as kernel_common
+from offboard.control.output import StepOutput
 from offboard.control.usde import usde_step_scalar
-from offboard.trajectory import Circle, RefSample
+from offboard.trajectory import RefSample
 
 TOL = 1e-12
 
@@ -76,11 +62,6 @@ TOL = 1e-12
 def close(a: float, b: float, what: str, i: int) -> None:
     assert math.isfinite(a) and math.isfinite(b), f"step {i}: {what} not finite ({a}, {b})"
     assert abs(a - b) <= TOL * (1.0 + abs(b)), f"step {i}: {what}: flown {a!r} != reference {b!r}"
-
-
-def same(a: float, b: float) -> bool:
-    """Equal to TOL, or both nan (a field not initialised yet)."""
-    return a == b or abs(a - b) <= TOL * (1.0 + abs(b)) or (a != a and b != b)
 
 
 def lag_uf_response(c: float, h: float, tau: float, k: float) -> float:
@@ -96,7 +77,7 @@ def lag_mean(c: float, h: float, tau: float) -> float:
 
 
 def sampled_rate(r: float, e: float, h: float, gdt_max: float) -> float:
-    """Controller docstring, step 3: the rate -G e applied as -(1 - exp(-min(G h, gdt_max))) e / h."""
+    """docs/controller.md, step 3: the rate -G e applied as -(1 - exp(-min(G h, gdt_max))) e / h."""
     if e == 0.0:
         return r
     gdt = -r / e * h
@@ -143,7 +124,7 @@ CASES = [
 
 @pytest.mark.parametrize(("overrides", "axis"), CASES)
 @pytest.mark.parametrize("seed", [0, 1])
-def test_flown_axis_step_matches_reference_functions(overrides: dict[str, Any], axis: int, seed: int) -> None:
+def test_axis_step_matches_reference_functions(overrides: dict[str, Any], axis: int, seed: int) -> None:
     envs = list(PositionControllerConfig().envelopes)
     envs[axis] = Envelope(0.6, 1.4, 2.0, 0.4, 0.8)  # asymmetric: l_low != l_up
     envs[axis + 3] = Envelope(1.3, 0.7, 3.0, 1.0, 0.6)
@@ -184,10 +165,7 @@ def test_flown_axis_step_matches_reference_functions(overrides: dict[str, Any], 
         xb = xbd + _draw_error(rng, -tl_b, tu_b)
         g_b = float(rng.uniform(0.5, 2.0))
 
-        pre = axis_pre_flown(p, st, t_env, dt, xa, xb, xad, xad_dot, xbd, xbd_dot, g_b)
-        pre_py = axis_pre(p, st, t_env, dt, xa, xb, xad, xad_dot, xbd, xbd_dot, g_b)
-        for name, a, b in zip(pre._fields, pre, pre_py, strict=True):
-            assert same(a, b), f"step {i}: axis_pre.{name}: flown {a!r} != Python {b!r}"
+        pre = axis_pre(p, st, t_env, dt, xa, xb, xad, xad_dot, xbd, xbd_dot, g_b)
         h = dt if dt > 0.0 else p.dt_nominal
 
         # envelope bounds
@@ -269,12 +247,7 @@ def test_flown_axis_step_matches_reference_functions(overrides: dict[str, Any], 
         seen["sat"] += sat
         learn = not sat
 
-        new, psi = axis_post_flown(p, st, pre, dt, xa, xb, u_app, g_b, learn)
-        new_py, psi_py = axis_post(p, st, pre_py, dt, xa, xb, u_app, g_b, learn)
-        close(psi, psi_py, "axis_post psi", i)
-        for name, a, b in zip(new._fields, new, new_py, strict=True):
-            for x, y in zip(np.atleast_1d(a), np.atleast_1d(b), strict=True):
-                assert same(x, y), f"step {i}: axis_post.{name}: flown {a} != Python {b}"
+        new, psi = axis_post(p, st, pre, dt, xa, xb, u_app, g_b, learn)
 
         # cost rate: quadratic terms plus Qc (b(e_a) + b(e_b)), envelope.barrier
         b_a, cb_a = barrier(e_a, tl_a, tu_a)
@@ -316,7 +289,7 @@ def test_flown_axis_step_matches_reference_functions(overrides: dict[str, Any], 
     assert max(abs(v) for v in st.w) > 1e-3, "the critic never learnt anything"
 
 
-# --- the whole flown step: kernel (ChainPositionController) against ReferenceChainController --------------
+# --- the 3-axis step: its first step, odd inputs, lambda_min -----------------------------------------
 
 
 def same_output(a: StepOutput, b: StepOutput, what: str) -> None:
@@ -341,67 +314,8 @@ def same_states(a: tuple[AxisState, ...], b: tuple[AxisState, ...], what: str) -
             assert np.all(ok), f"{what}: axis {ax} state {name}: kernel {x} != reference {y}"
 
 
-CHAIN_CASES = [
-    ("ppc", {}),
-    ("ppc", {"funnel_rate": 3.0, "funnel_inf": 0.2, "funnel_pad": 0.05}),
-    ("ppc", {"actuator_tau_s": (0.0, 0.0, 0.0)}),
-    ("ppc", {"actuator_tau_s": (0.15, 0.2, 0.05), "usde_k_s": 0.15, "acc_decouple": False}),
-    ("ppc", {"limits_enabled": False}),
-    ("wppc", {}),
-]
-
-
-@pytest.mark.parametrize(("variant", "overrides"), CHAIN_CASES)
-@pytest.mark.parametrize("seed", [0, 1])
-def test_flown_chain_step_matches_reference_controller(
-    variant: str, overrides: dict[str, Any], seed: int
-) -> None:
-    """Kernel and Python reference side by side on a point mass that is pushed hard (tilt and thrust limits),
-    with jittered, repeated, backwards and long samples, non-finite inputs, and resets."""
-    cfg = PositionControllerConfig(variant=variant, **overrides)
-    flown, ref_ctl = ChainPositionController(cfg), ReferenceChainController(cfg)
-    rng = np.random.default_rng(seed)
-    traj = Circle([0, 0, -2], 2.0, 6.0, laps=10, ramp_s=1.0)
-    p, v, t = np.array([2.0, 0.0, -2.0]), np.zeros(3), 0.0
-    seen = {"sat": 0, "hold": 0, "nonfinite": 0, "reset": 0, "outside": 0, "learnt": 0}
-    for i in range(600):
-        r = rng.random()
-        if r < 0.03 and i > 0:
-            flown.reset(t, p, v, traj.sample(t))
-            ref_ctl.reset(t, p, v, traj.sample(t))
-            seen["reset"] += 1
-        ref = traj.sample(t)
-        pp, vv = p, v
-        if 0.03 <= r < 0.06:  # a non-finite sample: the held setpoint, state untouched
-            pp = p.copy()
-            pp[int(rng.integers(3))] = [math.nan, math.inf, -math.inf][int(rng.integers(3))]
-            seen["nonfinite"] += 1
-        elif 0.06 <= r < 0.09:  # a kick far outside the envelopes (the limits saturate)
-            vv = v + rng.normal(scale=8.0, size=3)
-        a, b = flown.step(t, pp, vv, ref), ref_ctl.step(t, pp, vv, ref)
-        same_output(a, b, f"step {i}")
-        same_states(flown.states, ref_ctl.states, f"step {i}")
-        seen["sat"] += a.saturated
-        seen["outside"] += not a.inside
-        seen["learnt"] += bool(np.any(a.weights != 0.0))
-        u = a.accel_sp_ned_mps2 + np.array([1.5, -1.0, 2.0])  # a disturbance the USDE must find
-        dt = [0.0, -0.004, 0.2, 0.02][int(rng.choice(4, p=[0.04, 0.02, 0.03, 0.91]))]
-        if dt == 0.02:
-            dt += float(rng.uniform(-0.008, 0.008))
-        else:
-            seen["hold"] += dt <= 0.0
-        if dt > 0.0:
-            v = v + dt * u
-            p = p + dt * v
-        t += dt
-    if cfg.limits_enabled:
-        assert seen["sat"] > 0, seen
-    for name in ("hold", "nonfinite", "reset", "outside", "learnt"):
-        assert seen[name] > 0, f"{name} never reached ({seen})"
-
-
 def test_flown_first_step_resets_like_reset_and_odd_inputs_are_converted() -> None:
-    """A fresh controller resets itself on its first step (kernel._reset_axes = axis_reset); integer,
+    """A fresh controller resets itself on its first step (kernel reset_axes = chain.axis_reset); integer,
     read-only and strided inputs are converted (never a new compile), a wrong length is an error."""
     cfg = PositionControllerConfig()
     ref = RefSample(np.array([0.5, -0.2, -2.0]), np.array([0.1, 0.2, 0.0]), np.array([0.0, 0.3, 0.0]))
@@ -409,11 +323,9 @@ def test_flown_first_step_resets_like_reset_and_odd_inputs_are_converted() -> No
     a, b = ChainPositionController(cfg), ChainPositionController(cfg)
     b.reset(3.0, p, v, ref)
     same_output(a.step(3.0, p, v, ref), b.step(3.0, p, v, ref), "first step")
-    c = ReferenceChainController(cfg)
-    c.reset(3.0, p, v, ref)
-    c.step(3.0, p, v, ref)
     same_states(a.states, b.states, "first step")
-    same_states(a.states, c.states, "first step, reference")
+    st = a.states[0]
+    assert (st.xa, st.xb, st.xaf, st.xbf) == (1.0, 0.0, 1.0, 0.0)  # axis_reset at the first sample
     ro = p.copy()
     ro.flags.writeable = False
     strided = np.repeat(v, 2)[::2]
@@ -426,69 +338,14 @@ def test_flown_first_step_resets_like_reset_and_odd_inputs_are_converted() -> No
         a.step(3.04, p[:2], v, ref)
 
 
-@pytest.mark.parametrize("decouple", [True, False])
-def test_flown_limit_accel_and_lambda_min_match_reference(decouple: bool) -> None:
+def test_lambda_min_of_the_kernel_is_the_smallest_eigenvalue() -> None:
+    """lambda_min(N) of the step's output (kernel common.sym3_lambda_min, closed form) against numpy's
+    eigvalsh and critic.sym3_lambda_min, on random symmetric N (also the diagonal branch)."""
     rng = np.random.default_rng(7)
-    lim = AccelLimits(math.radians(35.0), 0.45, 0.1, 0.9, 0.3, 9.81, decouple)
-    par = np.array(limits_values(lim))
-    n_sat = 0
     for _ in range(3000):
-        acc = rng.normal(scale=[6.0, 6.0, 10.0])
-        want = limit_accel(*acc.tolist(), lim)
-        got = kernel.limit_accel_flown(*acc.tolist(), par)
-        assert got[3] == want[3]
-        for x, y in zip(got[:3], want[:3], strict=True):
-            assert abs(x - y) <= TOL * (1.0 + abs(y)), (acc, got, want)
-        n_sat += want[3]
         m = rng.normal(size=(3, 3))
-        n = m @ m.T if rng.random() < 0.8 else np.diag(rng.random(3))  # also the diagonal branch
+        n = m @ m.T if rng.random() < 0.8 else np.diag(rng.random(3))
         n6 = np.array([n[0, 0], n[0, 1], n[0, 2], n[1, 1], n[1, 2], n[2, 2]])
-        lam = kernel.sym3_lambda_min_flown(n6)
+        lam = kernel_common.sym3_lambda_min(n6, 0)
         close(lam, sym3_lambda_min(tuple(n6.tolist())), "lambda_min", 0)  # type: ignore[arg-type]
         assert abs(lam - np.linalg.eigvalsh(n)[0]) <= 1e-9 * (1.0 + np.abs(n).max())
-    assert 300 < n_sat < 2900
-
-
-# --- pid: the kernel (PidPositionController) against ReferencePidController (baselines.pid_step) ----------
-
-
-@pytest.mark.parametrize("overrides", [{}, {"limits_enabled": False}, {"acc_decouple": False}])
-def test_flown_pid_step_matches_reference_controller(overrides: dict[str, Any]) -> None:
-    """Side by side on a point mass with velocity kicks (velocity and acceleration limits, anti-windup),
-    repeated samples, non-finite inputs and resets. The reference's numpy exp and dot may round the last
-    bit differently, hence the tolerance rather than equality."""
-    cfg = PositionControllerConfig(variant="pid", **overrides)
-    flown, ref_ctl = PidPositionController(cfg), ReferencePidController(cfg)
-    rng = np.random.default_rng(3)
-    traj = Circle([0, 0, -2], 2.0, 6.0, laps=10, ramp_s=1.0)
-    p, v, t = np.array([2.0, 0.0, -2.0]), np.zeros(3), 0.0
-    seen = {"sat": 0, "hold": 0, "nonfinite": 0, "reset": 0, "outside": 0}
-    for i in range(800):
-        r = rng.random()
-        if r < 0.02 and i > 0:
-            flown.reset(t, p, v, traj.sample(t))
-            ref_ctl.reset(t, p, v, traj.sample(t))
-            seen["reset"] += 1
-        ref = traj.sample(t)
-        pp, vv = p, v
-        if 0.02 <= r < 0.05:
-            pp = p.copy()
-            pp[int(rng.integers(3))] = math.nan
-            seen["nonfinite"] += 1
-        elif 0.05 <= r < 0.1:
-            vv = v + rng.normal(scale=8.0, size=3)
-        a, b = flown.step(t, pp, vv, ref), ref_ctl.step(t, pp, vv, ref)
-        same_output(a, b, f"step {i}")
-        for name, x, y in zip(PidState._fields, flown.state, ref_ctl.state, strict=True):
-            np.testing.assert_allclose(x, y, rtol=TOL, atol=TOL, err_msg=f"step {i}: pid state {name}")
-        seen["sat"] += a.saturated
-        seen["outside"] += not a.inside
-        dt = 0.0 if rng.random() < 0.05 else 0.02
-        seen["hold"] += dt == 0.0
-        v = v + dt * (a.accel_sp_ned_mps2 + np.array([1.0, -1.0, 2.0]))
-        p = p + dt * v
-        t += dt
-    if cfg.limits_enabled:
-        assert seen["sat"] > 0, seen
-    for name in ("hold", "nonfinite", "reset", "outside"):
-        assert seen[name] > 0, f"{name} never reached ({seen})"

@@ -1,0 +1,380 @@
+"""One axis of the corrected chain controller (ppc / wppc), in place on the layout's arrays (numba, pure).
+
+``axis_pre`` is steps 1-4 of docs/controller.md up to u = u_d + u* (before limiting); ``axis_post`` is the
+critic update with the applied input. The chain step (chain_step.py) runs them for the three quadrotor axes;
+Example 1 (offboard/paper.py) runs one axis through chain.ChainAxis.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from offboard.control.kernel._jit import jit
+from offboard.control.kernel.common import barrier, pmax, pmin
+from offboard.control.kernel.layout import (
+    P_B,
+    P_C_A,
+    P_C_B,
+    P_CLIP,
+    P_DT_NOM,
+    P_EA_A,
+    P_EA_LLOW,
+    P_EA_LUP,
+    P_EA_TH0,
+    P_EA_THINF,
+    P_EB_A,
+    P_EB_LLOW,
+    P_EB_LUP,
+    P_EB_TH0,
+    P_EB_THINF,
+    P_ELL,
+    P_FFMAX,
+    P_FUN_A,
+    P_FUN_INF,
+    P_FUN_PAD,
+    P_GDT_MAX,
+    P_GMAX_A,
+    P_GMAX_B,
+    P_K_A,
+    P_K_B,
+    P_K_USDE,
+    P_KNOWN,
+    P_LEARN_DT_MAX,
+    P_Q_A,
+    P_Q_S,
+    P_QC,
+    P_R,
+    P_RHO,
+    P_TAU_ACT,
+    P_TAU_CMD,
+    P_UPS,
+    P_W_HI,
+    P_W_LO,
+    Q_ADP,
+    Q_AM,
+    Q_CLIPS,
+    Q_CMD,
+    Q_CMDF,
+    Q_DE_A,
+    Q_DH_B,
+    Q_E_A,
+    Q_E_B,
+    Q_E_S,
+    Q_FUN0,
+    Q_LO_A,
+    Q_LO_B,
+    Q_U_D,
+    Q_U_STAR,
+    Q_UF,
+    Q_UP_A,
+    Q_UP_B,
+    Q_XAF,
+    Q_XB_REF_DOT,
+    Q_XBF,
+    X_ADP,
+    X_AM,
+    X_CLIPS,
+    X_CMD,
+    X_CMDF,
+    X_FUN0,
+    X_GU,
+    X_N,
+    X_S,
+    X_UF,
+    X_W,
+    X_XA,
+    X_XAF,
+    X_XB,
+    X_XBF,
+)
+
+
+@jit
+def axis_pre(
+    par: Any,
+    po: int,
+    st: Any,
+    so: int,
+    pre: Any,
+    qo: int,
+    t_env: float,
+    dt: float,
+    xa: float,
+    xb: float,
+    xad: float,
+    xad_dot: float,
+    xbd: float,
+    xbd_dot: float,
+    g_b: float,
+) -> None:
+    """Steps 1-4 of docs/controller.md up to u = u_d + u* (before limiting): writes pre[qo : qo + NPRE]."""
+    te = t_env if t_env > 0.0 else 0.0
+    th0, thinf = par[po + P_EA_TH0], par[po + P_EA_THINF]
+    th_a = (th0 - thinf) * math.exp(-par[po + P_EA_A] * te) + thinf  # eq. (4)-(5)
+    th0, thinf = par[po + P_EB_TH0], par[po + P_EB_THINF]
+    th_b = (th0 - thinf) * math.exp(-par[po + P_EB_A] * te) + thinf
+    tl_a, tu_a = par[po + P_EA_LLOW] * th_a, par[po + P_EA_LUP] * th_a  # eq. (3)
+    tl_b, tu_b = par[po + P_EB_LLOW] * th_b, par[po + P_EB_LUP] * th_b
+    e_a = xa - xad
+    e_b = xb - xbd
+    clip_frac = par[po + P_CLIP]
+    clips = st[so + X_CLIPS]
+    k = par[po + P_K_USDE]
+    h = dt if dt > 0.0 else par[po + P_DT_NOM]
+    st_xa, st_xb, st_xaf, st_xbf = st[so + X_XA], st[so + X_XB], st[so + X_XAF], st[so + X_XBF]
+    st_uf, st_cmd, st_cmdf, st_adp = st[so + X_UF], st[so + X_CMD], st[so + X_CMDF], st[so + X_ADP]
+    # 1. USDE, eq. (7)-(9), exact discretisation, with the actuator model (A1)-(A3)
+    am = st[so + X_AM]
+    phi = 1.0
+    if dt > 0.0:
+        phi = math.exp(-dt / k)
+        xbf = xb - k * (1.0 - phi) * (xb - st_xb) / dt + phi * (st_xbf - st_xb)  # eq. (7), first-order hold
+        gu = st[so + X_GU]
+        uf = st_uf + (1.0 - phi) * (gu - st_uf)  # eq. (8), zero-order hold
+        tau = par[po + P_TAU_ACT]
+        if tau > 0.0:
+            c = am - gu  # applied g u = gu + c exp(-s/tau) over the step, eq. (A1)
+            pa = math.exp(-dt / tau)
+            if abs(tau - k) > 1e-6 * k:  # eq. (A3)
+                uf += c * tau * (pa - phi) / (tau - k)
+            else:  # the limit tau -> k
+                uf += c * dt / k * phi
+            am = gu + c * pa  # eq. (A2)
+        else:
+            am = gu
+        dh_b = (xb - xbf) / k - uf  # eq. (9)
+    else:
+        xbf, uf = st_xbf, st_uf
+        dh_b = (st_xb - xbf) / k - uf
+    b_cpl = par[po + P_B]
+    if par[po + P_KNOWN] != 0.0:
+        xaf = st_xaf
+        fa_hat = 0.0
+    else:
+        if dt > 0.0:
+            xaf = xa - k * (1.0 - phi) * (xa - st_xa) / dt + phi * (st_xaf - st_xa)
+            dh_a = (xa - xaf) / k
+        else:
+            xaf = st_xaf
+            dh_a = (st_xa - xaf) / k
+        fa_hat = dh_a - b_cpl * xb
+    de_a = fa_hat + b_cpl * xb - xad_dot
+    # 2. level 1: virtual velocity (backstepping, docs/method.md §2.2), barrier, exact-rate sampling
+    gdt_max = par[po + P_GDT_MAX]
+    gcap = par[po + P_GMAX_A] * h
+    if gcap < gdt_max:
+        gdt_max = gcap
+    r_a = -par[po + P_K_A] * e_a
+    c_a = par[po + P_C_A]
+    if c_a > 0.0:
+        d = clip_frac * (tu_a + tl_a)
+        if e_a > tu_a - d or e_a < d - tl_a:  # outside: the barrier is infinite; fastest allowed decay
+            clips += 1.0
+            r_a = -gdt_max / h * e_a
+        else:
+            grad = e_a / (tu_a * (tu_a - e_a)) + e_a / (tl_a * (tl_a + e_a))
+            r_a -= c_a * grad / (1.0 / (tu_a * tu_a) + 1.0 / (tl_a * tl_a))
+    if e_a != 0.0:  # exact rate: decay e_a by exp(-G h) over the held sample, capped
+        gdt = -r_a / e_a * h
+        if gdt >= 1e-6:
+            r_a = -(1.0 - math.exp(-(gdt if gdt < gdt_max else gdt_max))) / h * e_a
+    cmd = (xad_dot - fa_hat + r_a) / b_cpl - xbd
+    pinned = 0  # +1 / -1: cmd held at the upper / lower edge of the e_b envelope
+    rho = par[po + P_RHO]
+    if rho >= 0.0:
+        w = rho * (tu_b + tl_b)
+        lo, hi = w - tl_b, tu_b - w
+        if cmd < lo:
+            cmd, pinned = lo, -1
+        elif cmd > hi:
+            cmd, pinned = hi, 1
+    # command filter (exact, first-order hold): dcmd -> cmd'
+    tau_cmd = par[po + P_TAU_CMD]
+    if st_cmdf != st_cmdf:  # nan: first step after reset
+        cmdf, dcmd = cmd, 0.0
+    elif dt > 0.0:
+        fphi = math.exp(-dt / tau_cmd)
+        cmdf = cmd - tau_cmd * (1.0 - fphi) * (cmd - st_cmd) / dt + fphi * (st_cmdf - st_cmd)
+        dcmd = (cmd - cmdf) / tau_cmd
+    else:
+        cmd, cmdf = st_cmd, st_cmdf
+        dcmd = (cmd - cmdf) / tau_cmd
+    xb_ref_dot = xbd_dot + dcmd
+    # 3. level 2, eq. (20), barrier on the e_b envelope re-centred on cmd, funnel
+    e_s = e_b - cmd
+    gdt_max = par[po + P_GDT_MAX]
+    gcap = par[po + P_GMAX_B] * h
+    if gcap < gdt_max:
+        gdt_max = gcap
+    r_b = -par[po + P_K_B] * e_s
+    fun0 = st[so + X_FUN0]
+    c_b = par[po + P_C_B]
+    if c_b > 0.0:
+        tl2, tu2 = cmd + tl_b, tu_b - cmd
+        fun_a = par[po + P_FUN_A]
+        if fun_a > 0.0:
+            fun_inf = par[po + P_FUN_INF]
+            if fun0 != fun0:
+                fun0 = pmax(abs(e_s) + par[po + P_FUN_PAD], fun_inf)
+            rho_s = (fun0 - fun_inf) * math.exp(-fun_a * te) + fun_inf
+            if pinned > 0 and rho_s < tl2:  # e_b must not lag below a command pinned at the top
+                tl2 = rho_s
+            elif pinned < 0 and rho_s < tu2:
+                tu2 = rho_s
+        d = clip_frac * (tu2 + tl2)
+        if e_s > tu2 - d or e_s < d - tl2:
+            clips += 1.0
+            r_b = -gdt_max / h * e_s
+        else:
+            grad = e_s / (tu2 * (tu2 - e_s)) + e_s / (tl2 * (tl2 + e_s))
+            r_b -= c_b * grad / (1.0 / (tu2 * tu2) + 1.0 / (tl2 * tl2))
+    if e_s != 0.0:
+        gdt = -r_b / e_s * h
+        if gdt >= 1e-6:
+            r_b = -(1.0 - math.exp(-(gdt if gdt < gdt_max else gdt_max))) / h * e_s
+    # feed-forward through the actuator model, eq. (A5): the reference acceleration led by tau
+    lead = 0.0
+    tau_act = par[po + P_TAU_ACT]
+    if tau_act > 0.0 and dt > 0.0 and st_adp == st_adp:
+        lead = tau_act * (xbd_dot - st_adp) / dt
+        ffmax = par[po + P_FFMAX]
+        if lead > ffmax:
+            lead = ffmax
+        elif lead < -ffmax:
+            lead = -ffmax
+    u_d = (xb_ref_dot + lead - dh_b + r_b) / g_b  # eq. (20) with G = g_b^-1, and (A5)
+    # 4. optimal term, eq. (35)
+    u_star = -0.5 * g_b / par[po + P_R] * (st[so + X_W + 1] * e_a + 2.0 * st[so + X_W + 2] * e_s)
+    pre[qo + Q_E_A] = e_a
+    pre[qo + Q_E_B] = e_b
+    pre[qo + Q_E_S] = e_s
+    pre[qo + Q_DE_A] = de_a
+    pre[qo + Q_XB_REF_DOT] = xb_ref_dot
+    pre[qo + Q_DH_B] = dh_b
+    pre[qo + Q_U_D] = u_d
+    pre[qo + Q_U_STAR] = u_star
+    pre[qo + Q_LO_A] = -tl_a
+    pre[qo + Q_UP_A] = tu_a
+    pre[qo + Q_LO_B] = -tl_b
+    pre[qo + Q_UP_B] = tu_b
+    pre[qo + Q_XAF] = xaf
+    pre[qo + Q_XBF] = xbf
+    pre[qo + Q_UF] = uf
+    pre[qo + Q_CMD] = cmd
+    pre[qo + Q_CMDF] = cmdf
+    pre[qo + Q_CLIPS] = clips
+    pre[qo + Q_FUN0] = fun0
+    pre[qo + Q_AM] = am
+    pre[qo + Q_ADP] = xbd_dot if dt > 0.0 else st_adp
+
+
+@jit
+def weight_step(
+    st: Any,
+    so: int,
+    p0: float,
+    p1: float,
+    p2: float,
+    psi: float,
+    dt_s: float,
+    ell: float,
+    ups: float,
+    par: Any,
+    po: int,
+) -> None:
+    """critic.axis_weight_step, in place on st: the normalised, bounded weight law (36)-(42)."""
+    if not dt_s > 0.0:
+        return
+    inv_m2 = 1.0 / (1.0 + p0 * p0 + p1 * p1 + p2 * p2)  # normalisation 1/m^2 on Phi Phi' and Phi psi
+    decay = math.exp(-ell * dt_s)
+    gain = (1.0 - decay) / ell * inv_m2
+    q0, q1, q2 = gain * p0, gain * p1, gain * p2
+    n = so + X_N
+    n00 = decay * st[n] + q0 * p0  # eq. (37), exact over the step
+    n01 = decay * st[n + 1] + q0 * p1
+    n02 = decay * st[n + 2] + q0 * p2
+    n11 = decay * st[n + 3] + q1 * p1
+    n12 = decay * st[n + 4] + q1 * p2
+    n22 = decay * st[n + 5] + q2 * p2
+    s = so + X_S
+    s0 = decay * st[s] + q0 * psi
+    s1 = decay * st[s + 1] + q1 * psi
+    s2 = decay * st[s + 2] + q2 * psi
+    w = so + X_W
+    w0, w1, w2 = st[w], st[w + 1], st[w + 2]
+    h = ups * pmin(dt_s, ell / ups)  # keep h Ups lambda_max(N) < 1
+    P0 = n00 * w0 + n01 * w1 + n02 * w2 + s0  # eq. (38)
+    P1 = n01 * w0 + n11 * w1 + n12 * w2 + s1
+    P2 = n02 * w0 + n12 * w1 + n22 * w2 + s2
+    lo, hi = po + P_W_LO, po + P_W_HI
+    st[w] = pmin(pmax(w0 - h * P0, par[lo]), par[hi])  # eq. (42) + projection onto the box
+    st[w + 1] = pmin(pmax(w1 - h * P1, par[lo + 1]), par[hi + 1])
+    st[w + 2] = pmin(pmax(w2 - h * P2, par[lo + 2]), par[hi + 2])
+    st[n], st[n + 1], st[n + 2], st[n + 3], st[n + 4], st[n + 5] = n00, n01, n02, n11, n12, n22
+    st[s], st[s + 1], st[s + 2] = s0, s1, s2
+
+
+@jit
+def axis_post(
+    par: Any,
+    po: int,
+    st: Any,
+    so: int,
+    pre: Any,
+    qo: int,
+    dt: float,
+    xa: float,
+    xb: float,
+    u_applied: float,
+    g_b: float,
+    learn: bool,
+) -> float:
+    """The critic update with the applied input, in place on st; returns psi."""
+    gu = g_b * u_applied
+    e_a, e_s, u_star = pre[qo + Q_E_A], pre[qo + Q_E_S], pre[qo + Q_U_STAR]
+    psi = par[po + P_Q_A] * e_a * e_a + par[po + P_Q_S] * e_s * e_s + par[po + P_R] * u_star * u_star
+    clips = pre[qo + Q_CLIPS]
+    qc = par[po + P_QC]
+    if qc > 0.0:  # two-sided barrier b >= 0 in place of r_c (24) (docs/method.md §3)
+        clip_frac = par[po + P_CLIP]
+        b, c = barrier(e_a, -pre[qo + Q_LO_A], pre[qo + Q_UP_A], clip_frac)
+        clips += c
+        bb, c = barrier(pre[qo + Q_E_B], -pre[qo + Q_LO_B], pre[qo + Q_UP_B], clip_frac)
+        clips += c
+        b += bb
+        psi += qc * b  # eq. (22)-(23) with the barrier cost
+    full = dt > 0.0 or st[so + X_CMDF] != st[so + X_CMDF]  # else hold: keep the sample the filters describe
+    if learn and 0.0 < dt <= par[po + P_LEARN_DT_MAX]:
+        tau = par[po + P_TAU_ACT]  # the modelled applied g u, averaged over the coming step, eq. (A4)
+        ga = gu + (pre[qo + Q_AM] - gu) * tau / dt * -math.expm1(-dt / tau) if tau > 0.0 else gu
+        de_s = pre[qo + Q_DH_B] + ga - pre[qo + Q_XB_REF_DOT]  # estimated e_s'
+        de_a = pre[qo + Q_DE_A]
+        # Phi = dsigma e', sigma = [e_a^2, e_a e_s, e_s^2], eq. (36)
+        weight_step(
+            st,
+            so,
+            2.0 * e_a * de_a,
+            de_a * e_s + e_a * de_s,
+            2.0 * e_s * de_s,
+            psi,
+            dt,
+            par[po + P_ELL],
+            par[po + P_UPS],
+            par,
+            po,
+        )
+    if full:
+        st[so + X_XA] = xa
+        st[so + X_XB] = xb
+        st[so + X_XAF] = pre[qo + Q_XAF]
+        st[so + X_XBF] = pre[qo + Q_XBF]
+        st[so + X_UF] = pre[qo + Q_UF]
+        st[so + X_AM] = pre[qo + Q_AM]
+        st[so + X_ADP] = pre[qo + Q_ADP]
+    st[so + X_GU] = gu
+    st[so + X_CMD] = pre[qo + Q_CMD]
+    st[so + X_CMDF] = pre[qo + Q_CMDF]
+    st[so + X_CLIPS] = clips
+    st[so + X_FUN0] = pre[qo + Q_FUN0]
+    return psi

@@ -1,0 +1,103 @@
+"""The kernels' shared pieces: min/max as Python has them, the barrier cost, PX4's acceleration limits and
+the smallest eigenvalue of the critic's N (numba, pure; plain Python under NUMBA_DISABLE_JIT=1)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from offboard.control.kernel._jit import jit
+from offboard.control.kernel.layout import (
+    L_DECOUPLE,
+    L_G,
+    L_HOVER,
+    L_THR_MAX,
+    L_THR_MIN,
+    L_TILT,
+    L_XY_MARG,
+)
+
+_TWO_PI_3 = 2.0 * math.pi / 3.0
+
+
+@jit
+def pmin(a: float, b: float) -> float:
+    """Python's min(a, b), to the same operand on ties and nan."""
+    return b if b < a else a
+
+
+@jit
+def pmax(a: float, b: float) -> float:
+    """Python's max(a, b)."""
+    return b if b > a else a
+
+
+@jit
+def barrier(e: float, tl: float, tu: float, clip_frac: float) -> tuple[float, float]:
+    """envelope.barrier: b(e) >= 0 with e clipped inside; returns (value, clips)."""
+    d = clip_frac * (tu + tl)
+    c = 0.0
+    if e > tu - d:
+        e, c = tu - d, 1.0
+    elif e < d - tl:
+        e, c = d - tl, 1.0
+    return -math.log1p(-e / tu) - math.log1p(e / tl) - e * (1.0 / tu - 1.0 / tl), c
+
+
+@jit
+def limit_accel(ax: float, ay: float, az: float, par: Any) -> tuple[float, float, float, bool]:
+    """The setpoint PX4 would not alter: tilt limit, minimum and maximum collective thrust with the
+    horizontal margin, as in PositionControl::_accelerationControl / _velocityControl. NED, gravity excluded;
+    par: the controller-level block (L_*). Returns (ax, ay, az, saturated)."""
+    g, th = par[L_G], par[L_HOVER]
+    decouple = par[L_DECOUPLE] != 0.0
+    ax0, ay0, az0 = ax, ay, az
+    zs = g if decouple else g - az
+    if zs <= 1e-6:  # asked for more than free fall: the thrust cannot point down
+        zs = 1e-6
+    axy = math.hypot(ax, ay)
+    xy_max = math.tan(par[L_TILT]) * zs
+    if axy > xy_max:  # limitTilt
+        sc = xy_max / axy
+        ax, ay, axy = ax * sc, ay * sc, xy_max
+    norm = math.sqrt(axy * axy + zs * zs)
+    bzx, bzy, bzz = -ax / norm, -ay / norm, zs / norm
+    collective = pmin((az * th / g - th) / bzz, -par[L_THR_MIN])
+    tx, ty, tz = bzx * collective, bzy * collective, bzz * collective
+    # prioritise vertical thrust while keeping a horizontal margin (MPC_THR_XY_MARG)
+    thr_max = par[L_THR_MAX]
+    txy = math.hypot(tx, ty)
+    alloc = pmin(txy, par[L_XY_MARG])
+    tz = pmax(tz, -math.sqrt(pmax(thr_max * thr_max - alloc * alloc, 0.0)))
+    txy_max = math.sqrt(pmax(thr_max * thr_max - tz * tz, 0.0))
+    if txy > txy_max:
+        sc = txy_max / txy
+        tx, ty = tx * sc, ty * sc
+    if decouple:
+        ax, ay = -g * tx / tz, -g * ty / tz
+    else:
+        ax, ay = tx * g / th, ty * g / th
+    az = g * (tz / th + 1.0)
+    sat = abs(ax - ax0) + abs(ay - ay0) + abs(az - az0) > 1e-9 * (1.0 + abs(ax0) + abs(ay0) + abs(az0))
+    if not sat:
+        return ax0, ay0, az0, False
+    return ax, ay, az, True
+
+
+@jit
+def sym3_lambda_min(st: Any, n: int) -> float:
+    """critic.sym3_lambda_min: smallest eigenvalue of the symmetric 3x3 N at st[n:n+6] (closed form)."""
+    a, b, c, d, e, f = st[n], st[n + 1], st[n + 2], st[n + 3], st[n + 4], st[n + 5]
+    p1 = b * b + c * c + e * e
+    q = (a + d + f) / 3.0
+    if p1 <= 1e-300:
+        return pmin(pmin(a, d), f)
+    aq, dq, fq = a - q, d - q, f - q
+    p2 = aq * aq + dq * dq + fq * fq + 2.0 * p1
+    if p2 <= 0.0:
+        return q
+    p = math.sqrt(p2 / 6.0)
+    det = aq * (dq * fq - e * e) - b * (b * fq - e * c) + c * (b * e - dq * c)
+    r = det / (2.0 * p * p * p)
+    r = -1.0 if r < -1.0 else (1.0 if r > 1.0 else r)
+    return q + 2.0 * p * math.cos(math.acos(r) / 3.0 + _TWO_PI_3)
