@@ -65,7 +65,7 @@ class PositionControllerConfig:
     # First-order model of the vehicle's response from the acceleration setpoint to the applied acceleration
     # (x, y, z), s; 0 disables it (the USDE then takes the command as applied, as the paper does). Identified
     # on sim_bridge: 0.15 s horizontal, 0.01 s vertical; the defaults deliberately model more lag
-    # (docs/controller.md, "Actuator model"), which buys delay margin.
+    # (docs/controller.md, "The actuator model"), which buys delay margin.
     actuator_tau_s: tuple[float, float, float] = (0.25, 0.25, 0.1)
     cmd_filter_s: float = 0.05  # command-filter time constant for the virtual-velocity derivative, s
     barrier_gain_p: float = 0.25  # c_a, 1/s (slope of the barrier feedback at e = 0)
@@ -114,9 +114,8 @@ class PositionControllerConfig:
     acc_decouple: bool = True  # MPC_ACC_DECOUPLE
 
     def __post_init__(self) -> None:
-        if not (
-            isinstance(self.variant, str) and self.variant
-        ):  # the name: controller.make_position_controller
+        # which names exist is the registry's to say (controller.VARIANTS, make_position_controller)
+        if not (isinstance(self.variant, str) and self.variant):
             raise ConfigError(f"controller variant must be a variant's name, got {self.variant!r}")
         object.__setattr__(self, "envelopes", _env_tuple(self.envelopes, "envelopes"))
         object.__setattr__(self, "k_p", _f3(self.k_p, "k_p"))

@@ -1,5 +1,5 @@
 """Identification of the vehicle's acceleration response on sim_bridge, the data behind the controller's
-``actuator_tau_s`` (offboard/control/controller.py docstring, "Actuator model").
+``actuator_tau_s`` (docs/controller.md, "The actuator model").
 
 In-process flight: take off and hover under the default controller, then, 2 s into the hover, replace
 the setpoint by open-loop acceleration steps (+A for 1 s, -A for 1 s, 0) on one axis and record the

@@ -89,7 +89,8 @@ def reset_axes(st: Any, t: float, p: Any, v: Any) -> None:
 def chain_step(
     t: float, p: Any, v: Any, pd: Any, vd: Any, ad: Any, par: Any, st: Any, out: Any
 ) -> tuple[int, float, float, int, float, bool]:
-    """One ppc / wppc step of the quadrotor (ChainPositionController.step); see the module docstring."""
+    """One ppc / wppc step of the quadrotor (ChainPositionController.step): kernel(t_s, p, v, p_d, v_d,
+    a_d, par, st, out) -> (STEP_* code, margin, lambda_min_N, clip_count, cost_rate, saturated)."""
     if p.size != 3 or v.size != 3 or pd.size != 3 or vd.size != 3 or ad.size != 3:
         return STEP_BAD_SHAPE, math.nan, math.nan, 0, math.nan, False
     total = t + (p[0] + p[1] + p[2]) + (v[0] + v[1] + v[2]) + (pd[0] + pd[1] + pd[2])
