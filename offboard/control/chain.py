@@ -28,8 +28,6 @@ from offboard.control.output import NonFiniteHold
 from offboard.errors import ConfigError
 from offboard.trajectory import RefSample
 
-__all__ = ["FF_LEAD_MAX", "AxisParams", "AxisPre", "AxisState", "ChainPositionController"]
-
 
 class AxisParams(NamedTuple):
     env_a: Envelope
@@ -111,13 +109,8 @@ class AxisPre(NamedTuple):
     adp: float
 
 
-# Sampled feedback (inlined in axis_pre as "exact rate"): Sampled form of the feedback e' = rate = -G e (G
-# = -rate/e >= 0, the secant gain of the linear plus barrier terms): the rate that makes e decay by exactly
-# exp(-G dt) over a held step. Equal to ``rate`` for G dt << 1, capped at a decay of exp(-gdt_max) per
-# sample, so high barrier gains near a bound cannot make the sampled loop overshoot or chatter.
-
-
 def axis_params_from(cfg: PositionControllerConfig, axis: int, ppc: bool) -> AxisParams:
+    """One quadrotor axis (0, 1, 2 = x, y, z) of ``cfg``: ppc, or wppc (``ppc`` False: no PPC term)."""
     wm = cfg.weight_max
     return AxisParams(
         env_a=cfg.envelopes[axis],
@@ -155,7 +148,7 @@ def axis_params_from(cfg: PositionControllerConfig, axis: int, ppc: bool) -> Axi
 
 
 def axis_params_values(p: AxisParams) -> list[float]:
-    """AxisParams as one axis block of the kernel's ``par`` (kernel.P_*)."""
+    """AxisParams as one axis block of the kernel's ``par`` (kernel/layout.py P_*)."""
     v = [0.0] * _l.NPA
     ea, eb = p.env_a, p.env_b
     v[_l.P_EA_LLOW : _l.P_EA_A + 1] = [ea.l_low, ea.l_up, ea.th0, ea.thinf, ea.a_per_s]
@@ -175,7 +168,7 @@ def axis_params_values(p: AxisParams) -> list[float]:
 
 
 def axis_state_values(s: AxisState) -> list[float]:
-    """AxisState as one axis block of the kernel's ``st`` (kernel.X_*, the AxisState fields in order)."""
+    """AxisState as one axis block of the kernel's ``st`` (layout X_*: the fields in order)."""
     return [float(x) for x in (s.xa, s.xb, s.xaf, s.xbf, s.uf, s.gu, s.cmd, s.cmdf, *s.n, *s.s, *s.w)] + [
         float(s.clips),
         float(s.fun0),
@@ -185,7 +178,7 @@ def axis_state_values(s: AxisState) -> list[float]:
 
 
 def axis_state_of(st: np.ndarray, so: int) -> AxisState:
-    """The AxisState stored at st[so : so + kernel.NST]."""
+    """The AxisState stored at st[so : so + layout.NST]."""
     v = st[so : so + _l.NST].tolist()
     n0, n1, n2, n3, n4, n5 = v[_l.X_N : _l.X_S]
     s0, s1, s2 = v[_l.X_S : _l.X_W]
@@ -210,7 +203,7 @@ def axis_state_of(st: np.ndarray, so: int) -> AxisState:
 
 
 def axis_pre_of(pre: np.ndarray, qo: int = 0) -> AxisPre:
-    """The AxisPre stored at pre[qo : qo + kernel.NPRE]."""
+    """The AxisPre stored at pre[qo : qo + layout.NPRE]."""
     v = pre[qo : qo + _l.NPRE].tolist()
     v[_l.Q_CLIPS] = int(v[_l.Q_CLIPS])
     return AxisPre(*v)
