@@ -3,7 +3,8 @@
     python benchmarks/controller_step.py [--steps N]
 
 Quadrotor case: each Contract 2 controller flies its own point mass at 50 Hz with a constant disturbance,
-following a circle (so the critic learns and nothing is trivially zero). Only the step call is timed.
+following a circle (so the critic learns and nothing is trivially zero). Only the step call is timed; each
+variant's run is paired with a PD run just before it, and its x PD is the median of those paired ratios.
 Target from issue 2: the ppc step at most 3x the minimal PD step. ppc, wppc and pid fly the compiled
 kernels (offboard/control/kernel/, the one copy of each step); paper is numpy. The kernels are compiled,
 or loaded from numba's cache, once per process before anything is timed; the time that takes is printed.
@@ -22,7 +23,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 _t_import = time.perf_counter()
-from offboard.control import PositionControllerConfig, kernel, make_position_controller  # noqa: E402
+from offboard.control import VARIANTS, PositionControllerConfig, kernel, make_position_controller  # noqa: E402
 from offboard.trajectory import Circle, RefSample  # noqa: E402
 
 IMPORT_S = time.perf_counter() - _t_import  # includes importing numba
@@ -56,10 +57,18 @@ def _fly(step, steps: int) -> list[int]:
     return samples
 
 
-def _time_variant(variant: str, steps: int, repeats: int) -> tuple[float, float]:
-    """(best median us per step, fraction of saturated steps)."""
-    best, sat = [], 0.0
+def _time_pd(steps: int) -> float:
+    """Median us per step of one run of the minimal PD step."""
+    return statistics.median(_fly(lambda t, p, v, ref: pd_step(p, v, ref), steps)) / 1000.0
+
+
+def _time_variant(variant: str, steps: int, repeats: int) -> tuple[float, float, float, float]:
+    """(best median us per step, median over the repeats of the ratio to a PD run made just before it,
+    best PD median, fraction of saturated steps). Pairing each run with its own PD run keeps the ratio
+    steady on a shared machine whose load changes between runs."""
+    best, ratios, pds, sat = [], [], [], 0.0
     for _ in range(repeats):
+        pd_us = _time_pd(steps)
         cfg = PositionControllerConfig(variant=variant)
         ctl = make_position_controller(cfg)
         ctl.reset(0.0, np.array([2.0, 0.0, -2.0]), np.zeros(3), TRAJ.sample(0.0))
@@ -70,17 +79,12 @@ def _time_variant(variant: str, steps: int, repeats: int) -> tuple[float, float]
             n_sat[0] += out.saturated
             return out.accel_sp_ned_mps2
 
-        samples = _fly(step, steps)
-        best.append(statistics.median(samples) / 1000.0)
+        us = statistics.median(_fly(step, steps)) / 1000.0
+        best.append(us)
+        pds.append(pd_us)
+        ratios.append(us / pd_us)
         sat = n_sat[0] / steps
-    return min(best), sat
-
-
-def _time_pd(steps: int, repeats: int) -> float:
-    return min(
-        statistics.median(_fly(lambda t, p, v, ref: pd_step(p, v, ref), steps)) / 1000.0
-        for _ in range(repeats)
-    )
+    return min(best), statistics.median(ratios), min(pds), sat
 
 
 def main() -> int:
@@ -94,22 +98,19 @@ def main() -> int:
         kern = get()  # what the first controller of the variant does; timed here, outside any step
         how = "from numba's cache" if sum(kern.stats.cache_hits.values()) else "compiled, no cache yet"
         ready.append(f"{name} {time.perf_counter() - t:.2f} s ({how})")
-    rows = []
-    pd_us = _time_pd(args.steps, args.repeats)
-    for variant in ("ppc", "wppc", "paper", "pid"):
-        rows.append((variant, *_time_variant(variant, args.steps, args.repeats)))
-    pd_us = min(pd_us, _time_pd(args.steps, args.repeats))  # again after the variants (same conditions)
+    rows = [(variant, *_time_variant(variant, args.steps, args.repeats)) for variant in VARIANTS]
+    pd_us = min(r[3] for r in rows)
     print(f"controller step, quadrotor case, {args.steps} steps, median of each run, best of {args.repeats}")
-    print(f"{'variant':<18}{'us/step':>10}{'x PD':>8}{'saturated':>11}")
+    print(f"{'variant':<18}{'us/step':>10}{'x PD':>8}{'saturated':>11}   (x PD: median of paired runs)")
     print(f"{'PD (min)':<18}{pd_us:>10.2f}{1.0:>8.2f}{'-':>11}")
-    for variant, us, sat in rows:
-        print(f"{variant:<18}{us:>10.2f}{us / pd_us:>8.2f}{sat:>10.0%}")
+    for variant, us, ratio, _, sat in rows:
+        print(f"{variant:<18}{us:>10.2f}{ratio:>8.2f}{sat:>10.0%}")
     print(
         f"kernels: import of offboard.control (numba included) {IMPORT_S:.2f} s; ready once per process, "
         f"{', '.join(ready)}"
     )
-    ppc = rows[0][1]
-    print(f"target ppc <= 3x PD: {'met' if ppc <= 3 * pd_us else 'NOT met'} ({ppc / pd_us:.2f}x)")
+    ppc = next(ratio for variant, _, ratio, _, _ in rows if variant == "ppc")
+    print(f"target ppc <= 3x PD: {'met' if ppc <= 3 else 'NOT met'} ({ppc:.2f}x)")
     return 0
 
 
