@@ -1,8 +1,10 @@
-"""Envelopes (3)-(5), the paper's log term (24)-(25) with its clip, and the two-sided barrier."""
+"""Envelopes (3)-(5), the paper's log term (24)-(25) with its clip, and the two-sided barrier
+(envelope.barrier and the flown one, kernel/common.py ``barrier``)."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -19,7 +21,18 @@ from offboard.control.envelope import (
     paper_log_term,
     paper_r_c,
 )
+from offboard.control.kernel import common as kernel_common
 from offboard.errors import ConfigError
+
+
+def _flown_barrier(e: float, th_l: float, th_u: float) -> tuple[float, int]:
+    """The barrier cost the compiled step adds to psi (kernel/common.py), in envelope.barrier's form."""
+    v, c = kernel_common.barrier(float(e), th_l, th_u, CLIP_FRAC)
+    return float(v), int(c)
+
+
+Barrier = Callable[[float, float, float], tuple[float, int]]
+BARRIERS = [pytest.param(barrier, id="envelope"), pytest.param(_flown_barrier, id="flown")]
 
 
 def test_envelope_values_eq_4_5() -> None:
@@ -49,23 +62,27 @@ def test_margin_sign() -> None:
     assert margin(np.array([0.0, -2.5]), lo, up) < 0
 
 
+@pytest.mark.parametrize("b", BARRIERS)
 @pytest.mark.parametrize(("th_l", "th_u"), [(1.0, 1.0), (0.4, 2.5), (3.0, 0.2)])
-def test_barrier_is_nonnegative_zero_at_origin_and_infinite_at_bounds(th_l: float, th_u: float) -> None:
-    assert barrier(0.0, th_l, th_u) == (0.0, 0)
+def test_barrier_is_nonnegative_zero_at_origin_and_infinite_at_bounds(
+    b: Barrier, th_l: float, th_u: float
+) -> None:
+    assert b(0.0, th_l, th_u) == (0.0, 0)
     assert barrier_grad(0.0, th_l, th_u)[0] == 0.0
     es = np.linspace(-th_l * 0.999, th_u * 0.999, 501)
-    vals = np.array([barrier(float(e), th_l, th_u)[0] for e in es])
+    vals = np.array([b(float(e), th_l, th_u)[0] for e in es])
     assert np.all(vals >= -1e-15)
-    assert barrier(th_u * 0.99, th_l, th_u)[0] > 2.0 and barrier(-th_l * 0.99, th_l, th_u)[0] > 2.0
+    assert b(th_u * 0.99, th_l, th_u)[0] > 2.0 and b(-th_l * 0.99, th_l, th_u)[0] > 2.0
     vv, _ = barrier_vec(es, np.full_like(es, th_l), np.full_like(es, th_u))
     np.testing.assert_allclose(vv, vals, rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.parametrize(("th_l", "th_u"), [(1.0, 1.0), (0.4, 2.5)])
-def test_barrier_gradient_matches_finite_differences(th_l: float, th_u: float) -> None:
+@pytest.mark.parametrize("b", BARRIERS)
+def test_barrier_gradient_matches_finite_differences(b: Barrier, th_l: float, th_u: float) -> None:
     h = 1e-6
     for e in np.linspace(-0.95 * th_l, 0.95 * th_u, 41):
-        fd = (barrier(e + h, th_l, th_u)[0] - barrier(e - h, th_l, th_u)[0]) / (2 * h)
+        fd = (b(e + h, th_l, th_u)[0] - b(e - h, th_l, th_u)[0]) / (2 * h)
         g, _ = barrier_grad(float(e), th_l, th_u)
         assert g == pytest.approx(fd, rel=1e-5, abs=1e-7)
     # normalised feedback has slope 1 at the origin
@@ -73,10 +90,12 @@ def test_barrier_gradient_matches_finite_differences(th_l: float, th_u: float) -
     assert beta / 1e-6 == pytest.approx(1.0, rel=1e-4)
 
 
-def test_barrier_clips_outside_and_counts() -> None:
-    v, c = barrier(5.0, 1.0, 1.0)
+@pytest.mark.parametrize("b", BARRIERS)
+def test_barrier_clips_outside_and_counts(b: Barrier) -> None:
+    v, c = b(5.0, 1.0, 1.0)
     assert c == 1 and math.isfinite(v)
-    assert v == pytest.approx(barrier(1.0 - CLIP_FRAC * 2.0, 1.0, 1.0)[0])
+    assert v == pytest.approx(b(1.0 - CLIP_FRAC * 2.0, 1.0, 1.0)[0])
+    assert b(-5.0, 1.0, 1.0)[1] == 1
     _, c2 = barrier_vec(np.array([-3.0, 0.0, 3.0]), np.ones(3), np.ones(3))
     assert c2 == 2
 
