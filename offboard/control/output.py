@@ -36,6 +36,11 @@ class StepOutput:
     clip_count: int  # cumulative ln-argument clips
     cost_rate: float  # integrand of the variant's own cost at this step
     valid: bool = True  # False: non-finite input; the setpoint is the held last one (or zero = hover)
+    # Optional position and velocity setpoints for PX4's own position controller (a variant that flies PX4's
+    # controller sends the reference this way); None: the acceleration alone is the setpoint. No variant
+    # here sets them; the compiled variants leave them None (output_of does not fill them).
+    pos_sp_ned_m: np.ndarray | None = None  # (3,)
+    vel_sp_ned_mps: np.ndarray | None = None  # (3,)
 
 
 class PositionController(Protocol):
