@@ -283,7 +283,7 @@ def weight_step(
     par: Any,
     po: int,
 ) -> None:
-    """critic.axis_weight_step, in place on st: the normalised, bounded weight law (36)-(42)."""
+    """The normalised, bounded weight law (36)-(42) (critic.py, docs/method.md §2.5), in place on st."""
     if not dt_s > 0.0:
         return
     inv_m2 = 1.0 / (1.0 + p0 * p0 + p1 * p1 + p2 * p2)  # normalisation 1/m^2 on Phi Phi' and Phi psi

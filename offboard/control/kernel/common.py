@@ -34,7 +34,7 @@ def pmax(a: float, b: float) -> float:
 
 @jit
 def barrier(e: float, tl: float, tu: float, clip_frac: float) -> tuple[float, float]:
-    """envelope.barrier: b(e) >= 0 with e clipped inside; returns (value, clips)."""
+    """The two-sided barrier b(e) >= 0 (envelope.py, docs/method.md §3), e clipped inside: (value, clips)."""
     d = clip_frac * (tu + tl)
     c = 0.0
     if e > tu - d:
@@ -86,7 +86,7 @@ def limit_accel(ax: float, ay: float, az: float, par: Any) -> tuple[float, float
 
 @jit
 def sym3_lambda_min(st: Any, n: int) -> float:
-    """critic.sym3_lambda_min: smallest eigenvalue of the symmetric 3x3 N at st[n:n+6] (closed form)."""
+    """lambda_min(N), eq. (44): smallest eigenvalue of the symmetric 3x3 N at st[n:n+6] (closed form)."""
     a, b, c, d, e, f = st[n], st[n + 1], st[n + 2], st[n + 3], st[n + 4], st[n + 5]
     p1 = b * b + c * c + e * e
     q = (a + d + f) / 3.0
