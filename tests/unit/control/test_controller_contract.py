@@ -132,3 +132,16 @@ def test_defaults_tolerate_attitude_loop_lag(variant: str) -> None:
     assert not any(o.saturated for o in outs)
     assert min(o.margin for o in outs) > 0.0
     assert max(float(np.linalg.norm(o.e_p_m)) for o in outs[200:]) < 0.3
+
+
+def test_the_registry_builds_each_variant_it_names() -> None:
+    """controller.VARIANTS is the one registry (name -> factory) that plans and the factory read."""
+    from offboard import config
+
+    assert list(VARIANTS) == ["ppc", "paper", "wppc", "pid"]
+    assert config.VARIANTS is VARIANTS  # the plan loader validates against the same registry
+    for name, factory in VARIANTS.items():
+        ctl = make_position_controller(PositionControllerConfig(variant=name))
+        assert type(ctl) is factory and ctl.variant == name
+    with pytest.raises(TypeError):
+        VARIANTS["lqr"] = VARIANTS["ppc"]  # type: ignore[index]  # read-only: register in controller.py
