@@ -278,7 +278,7 @@ def run_ours(relay: RelayProcess, rate_hz: float, seconds: float, with_controlle
     ctrl = None
     if with_controller:
         from offboard.config import load_plan
-        from offboard.flight.runner import make_controller
+        from offboard.flight.setup import make_controller
         from offboard.trajectory import Hover
 
         plan = load_plan(Path(__file__).resolve().parents[1] / "flights" / "hover.toml")
@@ -427,7 +427,7 @@ def _run_mavsdk(
     ctrl = None
     if with_controller:  # the same controller step as "offboard link + ppc", on MAVSDK's callback thread
         from offboard.config import load_plan
-        from offboard.flight.runner import make_controller
+        from offboard.flight.setup import make_controller
         from offboard.trajectory import Hover
 
         plan = load_plan(Path(__file__).resolve().parents[1] / "flights" / "hover.toml")

@@ -32,7 +32,9 @@ from offboard.config import (
     PX4_Z_VEL_MAX_UP_MPS,
     FlightPlan,
 )
+from offboard.control import PositionControllerConfig
 from offboard.flight.reference import peak_speeds_and_accel, references_at, track_duration_s
+from offboard.flight.setup import controller_config
 
 
 @dataclass(frozen=True)
@@ -42,12 +44,8 @@ class CheckReport:
     info: dict[str, Any]
 
 
-def _gains(plan: FlightPlan) -> tuple[np.ndarray, np.ndarray, str]:
-    """(K_p, K_v) per axis in 1/s as the controller will use them (plan values over its defaults). Building
-    the controller's config also validates [controller.gains] and the limits against the controller."""
-    from offboard.flight.runner import controller_config
-
-    cfg = controller_config(plan)
+def _gains(plan: FlightPlan, cfg: PositionControllerConfig) -> tuple[np.ndarray, np.ndarray, str]:
+    """(K_p, K_v) per axis in 1/s as the controller will use them (plan values over its defaults)."""
     given = plan.controller.k_p_per_s is not None, plan.controller.k_v_per_s is not None
     source = "controller defaults"
     if any(given):
@@ -55,10 +53,14 @@ def _gains(plan: FlightPlan) -> tuple[np.ndarray, np.ndarray, str]:
     return np.array(cfg.k_p, dtype=float), np.array(cfg.k_v, dtype=float), source
 
 
-def check_plan(plan: FlightPlan) -> CheckReport:
+def check_plan(plan: FlightPlan, cfg: PositionControllerConfig | None = None) -> CheckReport:
+    """``cfg``: the plan's controller config when the caller built it already; otherwise it is built here,
+    which also validates [controller.gains] and the limits against the controller (ConfigError)."""
     warnings: list[str] = []
     src = plan.source or plan.name
-    kp, kv, gsrc = _gains(plan)
+    if cfg is None:
+        cfg = controller_config(plan)
+    kp, kv, gsrc = _gains(plan, cfg)
     bw = np.minimum(kp, kv)
     rate = plan.controller.rate_hz
     for i, ch in enumerate(CHANNELS):

@@ -31,17 +31,26 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from offboard import __version__
-from offboard.config import CHANNELS, FlightPlan
-from offboard.errors import ConfigError, NoVehicle, OffboardError
+from offboard.clock import VehicleClock
+from offboard.config import FlightPlan
+from offboard.control import (
+    PositionController,
+    PositionControllerConfig,
+    StepOutput,
+    make_position_controller,
+)
+from offboard.errors import NoVehicle, OffboardError
 from offboard.flight.machine import Cmd, CommandReport, FlightMachine, MachineConfig, Observation, Phase
 from offboard.flight.reference import FlightReferences, references_at, track_duration_s
+from offboard.flight.setup import controller_config
+from offboard.trajectory import RefSample
 from offboard.transport.link import (
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
@@ -65,6 +74,9 @@ SWITCH_INTERVAL_S = 2e-4  # the interpreter's thread switch interval while flyin
 RECORDER_WINDOW = 0.5  # of a telemetry period after each position: the recorder writes in it (pace())
 
 ProgressFn = Callable[[str, float, float, float], None]  # (phase, t_s, |e_p| m, margin)
+StepHook = Callable[[float, Phase, RefSample, StepOutput], None]
+"""(t_s, phase, reference, controller output) after every control step; the output's arrays may be views
+the next step overwrites (copy what you keep)."""
 SEVERITY_LEVEL = {
     0: "fatal",
     1: "fatal",
@@ -102,72 +114,31 @@ class FlightResult:
         }
 
 
-# --- controller from the plan ---------------------------------------------------------------------------
+class Recorder(Protocol):
+    """What the runner needs of the flight log (``offboard.recording.Recorder``, an MCAP file)."""
 
+    dropped: int  # messages lost to a full queue
+    error: str | None  # why the log is incomplete, if it is
 
-def controller_config(plan: FlightPlan) -> Any:
-    """Map the plan's [controller], [envelope.*] and [limits] onto the core's PositionControllerConfig.
-
-    Channels a plan leaves out keep the controller's defaults; [controller.gains] keys are the config's
-    own field names (an unknown one is a ConfigError naming it)."""
-    from offboard.control.controller import PositionControllerConfig
-    from offboard.control.envelope import Envelope
-
-    base = PositionControllerConfig()
-    names = {f.name for f in fields(base)}
-    c = plan.controller
-    src = plan.source or plan.name
-    kw: dict[str, Any] = {"variant": c.variant}
-    if c.k_p_per_s is not None:
-        kw["k_p"] = tuple(c.k_p_per_s)
-    if c.k_v_per_s is not None:
-        kw["k_v"] = tuple(c.k_v_per_s)
-    if c.usde_k_s is not None:
-        kw["usde_k_s"] = c.usde_k_s
-    reserved = {
-        "variant",
-        "envelopes",
-        "k_p",
-        "k_v",
-        "usde_k_s",
-        "tilt_max_rad",
-        "hover_thrust",
-        "thr_min",
-        "thr_max",
-        "acc_decouple",
-        "extra",
-    }
-    for gk, gv in dict(c.gains).items():
-        if gk not in names or gk in reserved:
-            allowed = ", ".join(sorted(names - reserved))
-            raise ConfigError(f"{src}: [controller.gains] {gk}: unknown gain (allowed: {allowed})")
-        kw[gk] = gv
-    envs = list(base.envelopes)
-    for i, ch in enumerate(CHANNELS):
-        e = plan.envelope.channels.get(ch)
-        if e is not None:
-            envs[i] = Envelope(e.l_low, e.l_up, e.th0, e.thinf, e.a_per_s)
-    kw["envelopes"] = tuple(envs)
-    lim = plan.limits
-    kw.update(
-        tilt_max_rad=math.radians(lim.tilt_max_deg),
-        hover_thrust=lim.hover_thrust,
-        thr_min=lim.thr_min,
-        thr_max=lim.thr_max,
-        acc_decouple=lim.acc_decouple,
-    )
-    try:
-        return replace(base, **kw)
-    except OffboardError as exc:
-        raise ConfigError(f"{src}: [controller]: {exc}") from None
-    except (ValueError, TypeError) as exc:
-        raise ConfigError(f"{src}: [controller.gains]: {exc}") from None
-
-
-def make_controller(plan: FlightPlan) -> Any:
-    from offboard.control.controller import make_position_controller
-
-    return make_position_controller(controller_config(plan))
+    def write(self, topic: str, log_time_ns: int, msg: dict[str, Any]) -> None: ...
+    def event(self, log_time_ns: int, level: str, text: str, *, t_s: float | None = None) -> None: ...
+    def mavlink(
+        self,
+        direction: str,
+        log_time_ns: int,
+        raw: bytes,
+        msgid: int,
+        sysid: int,
+        compid: int,
+        seq: int,
+        *,
+        name: str = "",
+    ) -> None: ...
+    def pose(
+        self, log_time_ns: int, p_ned_m: list[float], q_ned_frd: list[float], *, t_s: float | None = None
+    ) -> None: ...
+    def pace(self, until_s: float, busy: Callable[[], bool] | None = None) -> None: ...
+    def finish(self, summary: dict[str, Any] | None = None) -> Path: ...
 
 
 # --- the runner -----------------------------------------------------------------------------------------
@@ -182,8 +153,8 @@ class _Loop:
     """The control loop's state between passes (one pass at a time, under ``FlightRunner._step_lock``)."""
 
     machine: FlightMachine
-    controller: Any
-    vclock: Any
+    controller: PositionController
+    vclock: VehicleClock
     t_wall0: float
     rate_hz: float
     last_seq: int = 0
@@ -194,7 +165,7 @@ class _Loop:
     refs: FlightReferences | None = None
     t_s: float | None = None
     last_t: float | None = None
-    out: Any = None
+    out: StepOutput | None = None
     inside: bool = True
     p: np.ndarray = field(default_factory=lambda: np.zeros(3))
     v: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -217,8 +188,14 @@ class FlightRunner:
         progress: ProgressFn | None = None,
         connection: str = "",
         record_raw: bool = True,
+        controller_cfg: PositionControllerConfig | None = None,
+        on_step: StepHook | None = None,
     ) -> None:
+        """``controller_cfg``: the plan's controller config when the caller built it already (``offboard
+        fly`` does, before anything starts); otherwise the runner builds it. ``on_step``: see StepHook."""
         self.plan = plan
+        self.controller_cfg = controller_cfg
+        self.on_step = on_step
         self.link = link
         self.log_path = log_path
         self.speed = max(1e-3, float(speed))
@@ -229,9 +206,8 @@ class FlightRunner:
         self._invalid_run = 0  # consecutive control steps with non-finite controller input
         self._autopilot_version = ""
         self._scheduling = ""  # the control thread's scheduling, as the link reports it
-        self._rec: Any = None
+        self._rec: Recorder | None = None
         self._machine: FlightMachine | None = None
-        self.steps: list[dict[str, Any]] = []  # per control step (tests read these)
         self._lock = threading.Lock()
         self._step_lock = threading.Lock()  # one loop pass at a time (reader thread or this one)
         self._loop: _Loop | None = None
@@ -269,7 +245,8 @@ class FlightRunner:
             return
         from importlib.metadata import PackageNotFoundError, version
 
-        from offboard.recording import Recorder, host_info
+        from offboard.recording import Recorder as McapRecorder
+        from offboard.recording import host_info
 
         def ver(name: str) -> str:
             try:
@@ -289,8 +266,7 @@ class FlightRunner:
             "run": run,
             "config": self.plan.flatten(),
         }
-        self._rec = Recorder(self.log_path, meta, self.plan.source)
-        rec = self._rec
+        rec = self._rec = McapRecorder(self.log_path, meta, self.plan.source)
         if self.record_raw:
 
             def raw(
@@ -383,7 +359,7 @@ class FlightRunner:
             summary["autopilot_version"] = self._autopilot_version
             if self._scheduling:
                 summary["control_thread"] = self._scheduling
-            summary["dropped"] = getattr(self._rec, "dropped", 0)
+            summary["dropped"] = self._rec.dropped
             path = str(self._rec.finish(summary))
             if self._rec.error:  # the log is incomplete: say so with the result, not only in the logging
                 result.extra["log_error"] = self._rec.error
@@ -415,9 +391,8 @@ class FlightRunner:
             url=self.connection,
         )
         machine = self._machine = FlightMachine(mcfg)
-        controller = make_controller(plan)
-        from offboard.clock import VehicleClock
-
+        cfg = self.controller_cfg if self.controller_cfg is not None else controller_config(plan)
+        controller = make_position_controller(cfg)
         vclock = VehicleClock()
         link = self.link
         self._phase_event(Phase.CONNECT, "connecting", None)
@@ -448,8 +423,14 @@ class FlightRunner:
         if not res.accepted:
             self._event("warning", f"SET_MESSAGE_INTERVAL LOCAL_POSITION_NED {rate:g} Hz: {res.reason}")
 
-        loop = self._loop = _Loop(machine=machine, controller=controller, vclock=vclock, t_wall0=t_wall0,
-                                  rate_hz=rate, input_pending=getattr(link, "input_pending", None))
+        loop = self._loop = _Loop(
+            machine=machine,
+            controller=controller,
+            vclock=vclock,
+            t_wall0=t_wall0,
+            rate_hz=rate,
+            input_pending=getattr(link, "input_pending", None),
+        )
         period_wall_s = 1.0 / rate / self.speed
         # A link with a reader thread steps the loop on that thread (recv -> decode -> step -> send, no
         # hand-off); this thread then only supervises: silence (re-send, stale telemetry), progress, and
@@ -517,7 +498,7 @@ class FlightRunner:
         link, machine, controller = self.link, loop.machine, loop.controller
         now = time.monotonic()
         t_s = loop.t_s
-        recorded: tuple[Any, Any] | None = None
+        recorded: tuple[RefSample, StepOutput] | None = None
         if new:
             loop.last_seq = tel.position_seq
             t_s = loop.t_s = loop.vclock.update_ms(tel.time_boot_ms)
@@ -589,7 +570,7 @@ class FlightRunner:
                 accel = np.asarray(out.accel_sp_ned_mps2, dtype=float)
                 loop.inside = bool(out.inside)
                 recorded = (ref, out)
-                self._note_validity(bool(getattr(out, "valid", True)), t_s, p, v, accel)
+                self._note_validity(bool(out.valid), t_s, p, v, accel)
             else:
                 accel = np.zeros(3)
                 loop.inside = True
@@ -602,15 +583,7 @@ class FlightRunner:
             # Recording only after the setpoint is out: the loop latency never includes the log.
             if recorded is not None:
                 self._record_control(t_s, recorded[0], recorded[1], d.phase)
-            self._write(
-                "/setpoint",
-                {
-                    "t_s": t_s,
-                    "type_mask": TYPE_MASK_ACCEL_ONLY,
-                    "frame": MAV_FRAME_LOCAL_NED,
-                    "acceleration_ned_mps2": _v(accel),
-                },
-            )
+            self._record_setpoint(t_s, accel)
             last_t = loop.last_t
             dt = (t_s - last_t) if last_t is not None else 0.0
             missed = last_t is not None and dt > 1.5 / loop.rate_hz
@@ -623,15 +596,7 @@ class FlightRunner:
             )
         elif d.stream and not new and t_s is not None:
             link.send_accel_ned(loop.last_accel, tel.time_boot_ms)  # telemetry stalled: re-send
-            self._write(
-                "/setpoint",
-                {
-                    "t_s": t_s,
-                    "type_mask": TYPE_MASK_ACCEL_ONLY,
-                    "frame": MAV_FRAME_LOCAL_NED,
-                    "acceleration_ned_mps2": _v(loop.last_accel),
-                },
-            )
+            self._record_setpoint(t_s, loop.last_accel)
         self._record_status(loop, tel, t_s)  # (after the setpoint: a new heartbeat is not urgent)
         if new and t_s is not None:
             self._record_telemetry(tel, t_s)
@@ -641,6 +606,18 @@ class FlightRunner:
             self._rec.pace(
                 tel.position_mono_s + RECORDER_WINDOW / (loop.rate_hz * self.speed), loop.input_pending
             )
+
+    def _record_setpoint(self, t_s: float, accel: np.ndarray) -> None:
+        """``/setpoint``: what ``send_accel_ned`` just sent (acceleration only, LOCAL_NED)."""
+        self._write(
+            "/setpoint",
+            {
+                "t_s": t_s,
+                "type_mask": TYPE_MASK_ACCEL_ONLY,
+                "frame": MAV_FRAME_LOCAL_NED,
+                "acceleration_ned_mps2": _v(accel),
+            },
+        )
 
     def _record_status(self, loop: _Loop, tel: Telemetry, t_s: float | None) -> None:
         """``/vehicle/status`` once per new heartbeat."""
@@ -659,7 +636,9 @@ class FlightRunner:
             },
         )
 
-    def _note_validity(self, valid: bool, t_s: float, p: Any, v: Any, accel: np.ndarray) -> None:
+    def _note_validity(
+        self, valid: bool, t_s: float, p: np.ndarray, v: np.ndarray, accel: np.ndarray
+    ) -> None:
         """An event when the controller's input turns non-finite (it then holds its last setpoint, or
         hover) and one when it is finite again; not one per step."""
         st = self._stats
@@ -686,7 +665,7 @@ class FlightRunner:
             return MAV_CMD_COMPONENT_ARM_DISARM, [1.0]
         return MAV_CMD_DO_SET_MODE, set_mode_params(*MODE_OFFBOARD, armed)
 
-    def _reference(self, refs: FlightReferences, which: str, t_s: float, machine: FlightMachine) -> Any:
+    def _reference(self, refs: FlightReferences, which: str, t_s: float, machine: FlightMachine) -> RefSample:
         st = machine.state
         if which in ("takeoff", "settle"):
             return refs.takeoff.sample(t_s - st.takeoff_t_s)
@@ -697,7 +676,7 @@ class FlightRunner:
         level = "error" if phase is Phase.ABORTED else "info"
         self._event(level, f"phase {phase.value}" + (f": {reason}" if reason else ""), t_s)
 
-    def _record_telemetry(self, tel: Any, t_s: float) -> None:
+    def _record_telemetry(self, tel: Telemetry, t_s: float) -> None:
         if self._rec is None:
             return
         p, q = _v(tel.position_ned_m), _v(tel.q_ned_frd)
@@ -713,23 +692,15 @@ class FlightRunner:
         self._write("/vehicle/attitude", {"t_s": t_s, "q_ned_frd": q})
         self._rec.pose(time.time_ns(), p, q, t_s=t_s)
 
-    def _record_control(self, t_s: float, ref: Any, out: Any, phase: Phase) -> None:
+    def _record_control(self, t_s: float, ref: RefSample, out: StepOutput, phase: Phase) -> None:
         st = self._stats
-        valid = bool(getattr(out, "valid", True))  # a held output (non-finite input) has no error to count
+        valid = bool(out.valid)  # a held output (non-finite input) has no error to count
         if valid and not out.inside:
             st["viol"] += 1
         if valid and phase is Phase.TRACK:
             st["err"].append(np.asarray(out.e_p_m, dtype=float).copy())
-        self.steps.append(
-            {
-                "t_s": t_s,
-                "phase": phase.value,
-                "e_p_m": np.asarray(out.e_p_m).copy(),
-                "inside": bool(out.inside),
-                "margin": float(out.margin),
-                "valid": valid,
-            }
-        )
+        if self.on_step is not None:
+            self.on_step(t_s, phase, ref, out)
         if self._rec is None:
             return
         w = self._write

@@ -13,8 +13,11 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 from offboard.config import FlightPlan
+from offboard.control import PositionControllerConfig
 from offboard.errors import NoVehicle, OffboardError
 from offboard.flight.runner import FlightResult, FlightRunner, interrupts_to
+from offboard.flight.setup import controller_config
+from offboard.transport.link import VehicleLink
 
 if TYPE_CHECKING:
     from offboard.transport.mavlink import MavlinkLink
@@ -57,12 +60,12 @@ def _log_path(plan: FlightPlan, log: str | None, no_log: bool) -> Path | None:
     return Path(default_log_path(plan.name))
 
 
-def warn_plan(plan: FlightPlan, command: str) -> None:
+def warn_plan(plan: FlightPlan, cfg: PositionControllerConfig, command: str) -> None:
     """The warnings of ``offboard check PLAN``, on stderr before flying (the plan is valid; they say where
     it asks for more than the loop or the vehicle can give)."""
     from offboard.flight.check import check_plan
 
-    for w in check_plan(plan).warnings:
+    for w in check_plan(plan, cfg).warnings:
         print(f"offboard {command}: warning: {w}", file=sys.stderr)
 
 
@@ -102,8 +105,9 @@ def print_result(result: FlightResult, json_out: bool, command: str) -> int:
 
 def run_flight(
     plan: FlightPlan,
-    link: Any,
+    link: VehicleLink,
     *,
+    controller_cfg: PositionControllerConfig,
     log_path: Path | None,
     speed: float,
     connection: str,
@@ -112,7 +116,13 @@ def run_flight(
 ) -> int:
     progress = _Progress(sys.stderr) if sys.stderr.isatty() and not json_out else None
     runner = FlightRunner(
-        plan, link, log_path=log_path, speed=speed, progress=progress, connection=connection
+        plan,
+        link,
+        log_path=log_path,
+        speed=speed,
+        progress=progress,
+        connection=connection,
+        controller_cfg=controller_cfg,
     )
     try:
         runner.open_log()  # a log that cannot be written is the user's error, before anything flies
@@ -135,17 +145,17 @@ CONTROL_PRIORITY = 10
 
 def _bound_link(
     plan: FlightPlan, url: str, *, speed: float, command: str, realtime: bool
-) -> MavlinkLink:
+) -> tuple[MavlinkLink, PositionControllerConfig]:
     """What fly and demo check before anything starts (the controller config, --speed, the plan's
     warnings on stderr), then their MAVLink link, bound: a bad URL, an address that cannot be bound or a
-    device that cannot be opened raises here, as the user's error."""
-    from offboard.flight.runner import controller_config
+    device that cannot be opened raises here, as the user's error. Returns the link and the controller
+    config the flight then uses (built once, here)."""
     from offboard.transport.mavlink import MavlinkLink
 
-    controller_config(plan)  # a bad gain is a ConfigError before anything starts
+    cfg = controller_config(plan)  # a bad gain is a ConfigError before anything starts
     if not 0.1 <= speed <= 100.0:
         raise OffboardError(f"--speed {speed:g}: must be in [0.1, 100]")
-    warn_plan(plan, command)
+    warn_plan(plan, cfg, command)
     link = MavlinkLink(
         url,
         command_timeout_s=plan.failsafe.command_timeout_s,
@@ -153,7 +163,7 @@ def _bound_link(
         control_priority=CONTROL_PRIORITY if realtime else 0,
     )
     link.bind()
-    return link
+    return link, cfg
 
 
 def fly_session(
@@ -167,10 +177,11 @@ def fly_session(
     command: str,
     realtime: bool = True,
 ) -> int:
-    link = _bound_link(plan, url, speed=speed, command=command, realtime=realtime)
+    link, cfg = _bound_link(plan, url, speed=speed, command=command, realtime=realtime)
     return run_flight(
         plan,
         link,
+        controller_cfg=cfg,
         log_path=_log_path(plan, log, no_log),
         speed=speed,
         connection=url,
@@ -313,7 +324,7 @@ def demo_session(
     json_out: bool,
     realtime: bool = True,
 ) -> int:
-    link = _bound_link(plan, "udpin://127.0.0.1:0", speed=speed, command="demo", realtime=realtime)
+    link, cfg = _bound_link(plan, "udpin://127.0.0.1:0", speed=speed, command="demo", realtime=realtime)
     port = link.local_port
     child = SimChild(sim_command(port, speed, disturbance, seed))
     url = f"udpin://127.0.0.1:{port}"
@@ -326,6 +337,7 @@ def demo_session(
         code = run_flight(
             plan,
             link,
+            controller_cfg=cfg,
             log_path=_log_path(plan, log, no_log),
             speed=speed,
             connection=f"{url} (sim_bridge child, speed {speed:g}, disturbance {disturbance})",

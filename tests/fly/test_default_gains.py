@@ -16,7 +16,8 @@ import pytest
 
 from offboard.config import FlightPlan, load_plan
 from offboard.flight.machine import Phase
-from offboard.flight.runner import FlightRunner, controller_config
+from offboard.flight.runner import FlightRunner
+from offboard.flight.setup import controller_config
 from offboard.recording.reader import read_log
 from offboard.transport.inprocess import InProcessLink
 from sim_bridge.simulation import SimConfig, Simulation
@@ -78,7 +79,10 @@ def test_non_finite_telemetry_holds_the_setpoint_and_is_logged(tmp_path: Path) -
     sim = Simulation(SimConfig(seed=1))
     link = InProcessLink(sim, position_rate_hz=50.0)
     log = tmp_path / "nan.mcap"
-    runner = FlightRunner(plan, link, log_path=log, record_raw=False)
+    valid: list[bool] = []  # per control step, from the runner's step hook
+    runner = FlightRunner(
+        plan, link, log_path=log, record_raw=False, on_step=lambda t, ph, ref, out: valid.append(out.valid)
+    )
     orig_wait, orig_send = link.wait_position, link.send_accel_ned
     sent: list[np.ndarray] = []
     poisoned = [0]
@@ -103,7 +107,7 @@ def test_non_finite_telemetry_holds_the_setpoint_and_is_logged(tmp_path: Path) -
     assert res.outcome == "completed", res.reason
     assert all(np.all(np.isfinite(a)) for a in sent)
     assert res.extra["invalid_steps"] == 5
-    assert [s["valid"] for s in runner.steps].count(False) == 5
+    assert valid.count(False) == 5 and len(valid) > 100
     assert res.envelope_violations == 0 and all(math.isfinite(x) for x in res.rms_position_m)
     texts = [m["message"] for m in read_log(log).messages("/events")]
     assert sum("non-finite controller input" in t for t in texts) == 1, texts

@@ -109,14 +109,17 @@ def test_references_are_relative_to_the_start_position_and_log_has_every_topic(t
     ]
 
 
-def test_one_setpoint_per_position_step_while_streaming() -> None:
+def test_one_setpoint_per_position_step_while_streaming(tmp_path: Path) -> None:
     plan = _short(load_plan(FLIGHTS / "hover.toml"), 2.0)
     sim = Simulation(SimConfig(seed=2))
     link = InProcessLink(sim, position_rate_hz=50.0)
-    runner = FlightRunner(plan, link, record_raw=False)
+    log = tmp_path / "hover.mcap"
+    runner = FlightRunner(plan, link, log_path=log, record_raw=False)
     res = runner.run()
     assert res.outcome == "completed", res.reason
-    controlled = len(runner.steps)
+    fl = read_log(log)
+    controlled = fl.count("/control/error")  # one per controlled step
+    assert controlled > 0 and fl.count("/setpoint") == link.setpoints_sent
     # prestream (1 s) + offboard + arm steps stream zeros; every controlled step sent exactly one setpoint
     assert controlled <= link.setpoints_sent <= controlled + 50 * 1.5 + 10
 
