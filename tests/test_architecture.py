@@ -11,7 +11,6 @@ ROOT = Path(__file__).resolve().parents[1]
 PURE = [
     "offboard/control",
     "offboard/trajectory.py",
-    "offboard/frames.py",
     "offboard/flight/machine.py",
     "offboard/review/metrics.py",
     "sim_bridge/plant.py",

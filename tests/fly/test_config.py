@@ -4,19 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from offboard.config import load_plan
 from offboard.errors import ConfigError
-from offboard.frames import (
-    R_ned_frd_from_quat,
-    euler_from_quat,
-    quat_from_euler,
-    quat_from_R,
-    quat_mul,
-    tilt_rad,
-)
 
 FLIGHTS = Path(__file__).resolve().parents[2] / "flights"
 MIN = '[trajectory]\nkind = "hover"\n[plan]\nduration_s = 5.0\n'
@@ -118,20 +109,6 @@ def test_gains_pass_through_and_scalar_gain_broadcasts(tmp_path: Path) -> None:
     assert plan.controller.gains == {"ups": 2.0, "q": (1.0, 2.0, 3.0)}
 
 
-def test_quaternion_helpers_round_trip_and_conventions() -> None:
-    q = quat_from_euler(0.1, -0.2, 1.0)
-    r, p, y = euler_from_quat(q)
-    assert np.allclose([r, p, y], [0.1, -0.2, 1.0])
-    R = R_ned_frd_from_quat(q)
-    assert np.allclose(R @ R.T, np.eye(3))
-    assert np.allclose(quat_from_R(R), q)
-    # yaw 90 deg: body forward (FRD x) points east (NED y)
-    q90 = quat_from_euler(0.0, 0.0, np.pi / 2)
-    assert np.allclose(R_ned_frd_from_quat(q90) @ [1, 0, 0], [0, 1, 0], atol=1e-12)
-    assert np.isclose(tilt_rad(quat_from_euler(0.3, 0.0, 2.0)), 0.3)
-    assert np.allclose(quat_mul(q90, q90), quat_from_euler(0.0, 0.0, np.pi))
-
-
 def test_check_warns_for_envelopes_faster_than_the_loop_and_limits_beyond_px4(tmp_path: Path) -> None:
     from offboard.flight.check import check_plan
 
@@ -139,8 +116,10 @@ def test_check_warns_for_envelopes_faster_than_the_loop_and_limits_beyond_px4(tm
     ok = check_plan(load_plan(FLIGHTS / "hover.toml"))
     assert ok.warnings == []
     # the paper's own decay rate on vx (a = 3 1/s) against the default gains min(K_p, K_v) = 1 1/s
-    fast = text.replace("[envelope.vx]\nl_low = 1.0\nl_up = 1.0\nth0 = 2.0\nthinf = 0.6\na_per_s = 0.5",
-                        "[envelope.vx]\nl_low = 1.0\nl_up = 1.0\nth0 = 2.0\nthinf = 0.6\na_per_s = 3.0")
+    fast = text.replace(
+        "[envelope.vx]\nl_low = 1.0\nl_up = 1.0\nth0 = 2.0\nthinf = 0.6\na_per_s = 0.5",
+        "[envelope.vx]\nl_low = 1.0\nl_up = 1.0\nth0 = 2.0\nthinf = 0.6\na_per_s = 3.0",
+    )
     fast = fast.replace("tilt_max_deg = 35.0", "tilt_max_deg = 60.0")
     fast = fast.replace("stale_telemetry_s = 0.5", "stale_telemetry_s = 1.0")
     assert fast != text
@@ -159,8 +138,10 @@ def test_check_warns_for_envelopes_faster_than_the_loop_and_limits_beyond_px4(tm
 def test_unknown_controller_gain_is_a_config_error(tmp_path: Path) -> None:
     from offboard.flight.check import check_plan
 
-    text = (FLIGHTS / "hover.toml").read_text().replace(
-        "rate_hz = 50\n", "rate_hz = 50\n[controller.gains]\nbarrier_gain_w = 0.2\n"
+    text = (
+        (FLIGHTS / "hover.toml")
+        .read_text()
+        .replace("rate_hz = 50\n", "rate_hz = 50\n[controller.gains]\nbarrier_gain_w = 0.2\n")
     )
     assert "barrier_gain_w" in text
     path = _write(tmp_path, text)
