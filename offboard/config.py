@@ -9,7 +9,8 @@ A plan file has these tables (every key optional unless marked; units in the key
                   land ("auto": AUTO.LAND via MAV_CMD_NAV_LAND, then wait for disarm).
 ``[trajectory]``  kind (required): "hover" | "waypoints" | "circle" | "figure8" | "paper_example2";
                   positions are NED metres relative to the point reached after takeoff
-                  (the vehicle's start position ``takeoff_height_m`` up). Per kind:
+                  (the vehicle's start position ``takeoff_height_m`` up). Per kind (each kind, its keys,
+                  their defaults and checks are registered in offboard.trajectory's PLAN_KINDS):
                   hover: position_ned_m;  waypoints: points_ned_m (list of [x,y,z]), speed_mps or segment_s;
                   circle: center_ned_m, radius_m, period_s, laps, ramp_s (min-jerk speed-up and
                   slow-down time, default 3 s); figure8: center_ned_m, size_x_m, size_y_m, period_s, laps,
@@ -44,9 +45,9 @@ from pathlib import Path
 from typing import Any
 
 from offboard.errors import ConfigError
+from offboard.trajectory import PLAN_KEYS, PLAN_KINDS
 
 CHANNELS = ("px", "py", "pz", "vx", "vy", "vz")
-TRAJECTORY_KINDS = ("hover", "waypoints", "circle", "figure8", "paper_example2")
 VARIANTS = ("ppc", "paper", "wppc", "pid")
 MAX_RATE_HZ = 250.0
 
@@ -120,100 +121,29 @@ class PlanSection:
 
 @dataclass(frozen=True)
 class TrajectorySection:
+    """``kind`` and ``values``: every registered trajectory key (offboard.trajectory's PLAN_KEYS), the
+    plan's value or the key's default, each checked by its key and all by the kind."""
+
     kind: str
-    position_ned_m: Vec3 = (0.0, 0.0, 0.0)
-    points_ned_m: tuple[Vec3, ...] = ()
-    speed_mps: float | None = None
-    segment_s: float | None = None
-    center_ned_m: Vec3 = (0.0, 0.0, 0.0)
-    radius_m: float = 2.0
-    size_x_m: float = 4.0
-    size_y_m: float = 2.0
-    period_s: float = 20.0
-    laps: int = 1
-    ramp_s: float = 3.0
-    scale: float = 1.0
-    time_scale: float = 1.0
+    values: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         _req(
-            self.kind in TRAJECTORY_KINDS,
+            self.kind in PLAN_KINDS,
             "kind",
-            f"must be one of {', '.join(TRAJECTORY_KINDS)}; got {self.kind!r}",
+            f"must be one of {', '.join(PLAN_KINDS)}; got {self.kind!r}",
         )
-        for key in ("position_ned_m", "center_ned_m"):
-            v = getattr(self, key)
-            _req(
-                all(_finite(c) and abs(c) <= 1000.0 for c in v),
-                key,
-                "components must be finite, |x| <= 1000 m",
-            )
-        if self.kind == "waypoints":
-            _req(len(self.points_ned_m) >= 1, "points_ned_m", "needs at least one [x, y, z] point")
-            for p in self.points_ned_m:
-                _req(
-                    all(_finite(c) and abs(c) <= 1000.0 for c in p),
-                    "points_ned_m",
-                    "components must be finite, |x| <= 1000 m",
-                )
-            _req(
-                (self.speed_mps is None) != (self.segment_s is None),
-                "speed_mps",
-                "give exactly one of speed_mps or segment_s",
-            )
-            if self.speed_mps is not None:
-                _req(
-                    _finite(self.speed_mps) and 0.05 <= self.speed_mps <= 20.0,
-                    "speed_mps",
-                    f"must be in [0.05, 20] m/s, got {self.speed_mps}",
-                )
-            if self.segment_s is not None:
-                _req(
-                    _finite(self.segment_s) and 0.5 <= self.segment_s <= 600.0,
-                    "segment_s",
-                    f"must be in [0.5, 600] s, got {self.segment_s}",
-                )
-        _req(
-            _finite(self.radius_m) and 0.1 <= self.radius_m <= 500.0,
-            "radius_m",
-            f"must be in [0.1, 500] m, got {self.radius_m}",
-        )
-        _req(
-            _finite(self.size_x_m) and 0.1 <= self.size_x_m <= 500.0,
-            "size_x_m",
-            f"must be in [0.1, 500] m, got {self.size_x_m}",
-        )
-        _req(
-            _finite(self.size_y_m) and 0.1 <= self.size_y_m <= 500.0,
-            "size_y_m",
-            f"must be in [0.1, 500] m, got {self.size_y_m}",
-        )
-        _req(
-            _finite(self.period_s) and 1.0 <= self.period_s <= 3600.0,
-            "period_s",
-            f"must be in [1, 3600] s, got {self.period_s}",
-        )
-        _req(1 <= self.laps <= 1000, "laps", f"must be in [1, 1000], got {self.laps}")
-        _req(
-            _finite(self.ramp_s) and 0.0 <= self.ramp_s <= 600.0,
-            "ramp_s",
-            f"must be in [0, 600] s, got {self.ramp_s}",
-        )
-        _req(
-            self.kind not in ("circle", "figure8") or self.ramp_s <= self.laps * self.period_s,
-            "ramp_s",
-            f"must not exceed laps * period_s ({self.laps * self.period_s:g} s), got {self.ramp_s}",
-        )
-        _req(
-            _finite(self.scale) and 0.01 <= self.scale <= 10.0,
-            "scale",
-            f"must be in [0.01, 10], got {self.scale}",
-        )
-        _req(
-            _finite(self.time_scale) and 0.1 <= self.time_scale <= 100.0,
-            "time_scale",
-            f"must be in [0.1, 100], got {self.time_scale}",
-        )
+        for key in self.values:
+            _req(key in PLAN_KEYS, key, f"unknown key (allowed: {', '.join(sorted(PLAN_KEYS))})")
+        values = {name: self.values.get(name, k.default) for name, k in PLAN_KEYS.items()}
+        object.__setattr__(self, "values", values)
+        for name, k in PLAN_KEYS.items():
+            msg = k.check(values[name])
+            if msg is not None:
+                raise FieldError(name, msg)
+        bad = PLAN_KINDS[self.kind].check(values)
+        if bad is not None:
+            raise FieldError(*bad)
 
 
 @dataclass(frozen=True)
@@ -368,8 +298,9 @@ class FlightPlan:
     source: Path | None = None
 
     def __post_init__(self) -> None:
-        if self.trajectory.kind == "hover" and self.plan.duration_s is None:
-            raise FieldError("duration_s", "is required for a hover plan")
+        kind = self.trajectory.kind
+        if PLAN_KINDS[kind].needs_duration and self.plan.duration_s is None:
+            raise FieldError("duration_s", f"is required for a {kind} plan")
 
     @property
     def name(self) -> str:
@@ -382,7 +313,10 @@ class FlightPlan:
             sec = getattr(self, sec_name)
             for f in fields(sec):
                 v = getattr(sec, f.name)
-                if f.name == "gains":
+                if f.name == "values":  # [trajectory]: one entry per key
+                    for tk, tv in v.items():
+                        out[f"trajectory.{tk}"] = str(tv)
+                elif f.name == "gains":
                     for gk, gv in dict(v).items():
                         out[f"controller.gains.{gk}"] = str(gv)
                 else:
@@ -441,8 +375,8 @@ class _Loader:
         a, b, c = (self.number(table, key, x) for x in v)
         return (a, b, c)
 
-    def section(self, table: str, data: object, cls: type, spec: Mapping[str, str]) -> Any:
-        """Build ``cls`` from a TOML table; ``spec`` maps each allowed key to its kind."""
+    def table(self, table: str, data: object, spec: Mapping[str, str]) -> dict[str, Any]:
+        """A TOML table's values, converted; ``spec`` maps each allowed key to its kind."""
         if not isinstance(data, dict):
             raise self.fail(table, None, f"expected a table, got {_type_name(data)}")
         kwargs: dict[str, Any] = {}
@@ -451,6 +385,13 @@ class _Loader:
             if kind is None:
                 raise self.fail(table, key, f"unknown key (allowed: {', '.join(sorted(spec))})")
             kwargs[key] = self.convert(table, key, kind, v)
+        return kwargs
+
+    def section(self, table: str, data: object, cls: type, spec: Mapping[str, str]) -> Any:
+        """Build ``cls`` from a TOML table; ``spec`` maps each allowed key to its kind."""
+        return self.build(table, cls, self.table(table, data, spec))
+
+    def build(self, table: str, cls: type, kwargs: dict[str, Any]) -> Any:
         for f in fields(cls):
             if f.name not in kwargs and f.default is MISSING and f.default_factory is MISSING:
                 raise self.fail(table, f.name, "missing required key")
@@ -497,22 +438,6 @@ _SPEC_PLAN = {
     "duration_s": "float",
     "settle_s": "float",
     "land": "str",
-}
-_SPEC_TRAJ = {
-    "kind": "str",
-    "position_ned_m": "vec3",
-    "points_ned_m": "points",
-    "speed_mps": "float",
-    "segment_s": "float",
-    "center_ned_m": "vec3",
-    "radius_m": "float",
-    "size_x_m": "float",
-    "size_y_m": "float",
-    "period_s": "float",
-    "laps": "int",
-    "ramp_s": "float",
-    "scale": "float",
-    "time_scale": "float",
 }
 _SPEC_CTRL = {
     "variant": "str",
@@ -574,7 +499,10 @@ def plan_from_dict(data: Mapping[str, Any], path: Path) -> FlightPlan:
     plan = ld.section("plan", plan_tbl, PlanSection, _SPEC_PLAN)
     if "trajectory" not in data:
         raise ld.fail("trajectory", None, 'missing table (it needs at least kind = "hover" | ...)')
-    traj = ld.section("trajectory", data["trajectory"], TrajectorySection, _SPEC_TRAJ)
+    spec_traj = {"kind": "str", **{name: k.toml for name, k in PLAN_KEYS.items()}}
+    traj_kw = ld.table("trajectory", data["trajectory"], spec_traj)
+    kind = {"kind": traj_kw.pop("kind")} if "kind" in traj_kw else {}
+    traj = ld.build("trajectory", TrajectorySection, {**kind, "values": traj_kw})
     ctrl = ld.section("controller", data.get("controller", {}), ControllerSection, _SPEC_CTRL)
     env_tbl = data.get("envelope", {})
     if not isinstance(env_tbl, dict):

@@ -6,16 +6,22 @@ Positions are relative to an origin; the flight runner wraps a plan's trajectory
 vehicle's start position, so no reference ever uses absolute zeros.
 
 Frames: NED, metres, seconds. ``PaperExample2`` is the paper's p_d of eq. (58) in the paper's own axes.
+
+Plan kinds (the end of this file): every ``[trajectory] kind`` of a flight plan is one
+``register(PlanKind(...))`` here: its keys (TOML type, default, check), a cross-key check, and how it
+builds its trajectory from the keys' values. The plan loader (offboard.config) and the flight references
+(offboard.flight.reference) read ``PLAN_KINDS`` and ``PLAN_KEYS``; a new trajectory is a class and a
+registration in this file.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Mapping
 from collections.abc import Sequence as SequenceT
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -52,6 +58,11 @@ def _positive(value: float, what: str) -> float:
     if not (math.isfinite(v) and v > 0.0):
         raise ConfigError(f"{what} must be a positive finite number, got {value!r}")
     return v
+
+
+def _given(duration_s: float | None) -> float:
+    assert duration_s is not None, "a kind with needs_duration=True gets the plan's duration_s"
+    return duration_s
 
 
 def _rest(p: np.ndarray) -> RefSample:
@@ -304,6 +315,23 @@ def paper_example2_reference(t_s: float) -> tuple[np.ndarray, np.ndarray, np.nda
     return p, v, a
 
 
+@dataclass(frozen=True)
+class ScaledPaperExample2:
+    """eq. (58) p_d with z flipped to height (NED z = -p_d,3), ``scale`` in space, ``time_scale`` > 1
+    slower: how a plan flies the paper's Example 2 reference."""
+
+    scale: float = 1.0
+    time_scale: float = 1.0
+    duration_s: float = 20.0
+
+    def sample(self, t_s: float) -> RefSample:
+        ts = self.time_scale
+        base = PaperExample2(duration_s=self.duration_s / ts)
+        s = base.sample(t_s / ts)
+        flip = np.array([1.0, 1.0, -1.0]) * self.scale
+        return RefSample(flip * s.p_ned_m, flip * s.v_ned_mps / ts, flip * s.a_ned_mps2 / (ts * ts))
+
+
 # --- composition ----------------------------------------------------------------------------------------
 
 
@@ -351,3 +379,167 @@ class Sequence:
         while i > 0 and t_s < self._starts[i]:
             i -= 1
         return self.parts[i].sample(t_s - self._starts[i])
+
+
+# --- plan kinds: [trajectory] kind -> its keys, their checks, its trajectory ------------------------------
+
+Check = Callable[[Any], "str | None"]
+"""A key's check: the value (as the plan loader gives it) -> None if valid, else what is wrong with it."""
+
+
+@dataclass(frozen=True)
+class PlanKey:
+    """One ``[trajectory]`` key. ``toml``: the plan loader's value type ("float", "int", "vec3" or
+    "points": an array of [x, y, z]); ``default``: its value when a plan leaves it out."""
+
+    name: str
+    toml: str
+    default: Any
+    check: Check
+
+
+@dataclass(frozen=True)
+class PlanKind:
+    """One ``[trajectory] kind``: its keys, ``build(values, duration_s)`` (the values of every registered
+    key, defaults filled in, and the plan's [plan] duration_s or None) -> its trajectory relative to the
+    top of the climb, and ``check(values)`` -> None or (key, message) for what single keys cannot say."""
+
+    name: str
+    keys: tuple[PlanKey, ...]
+    build: Callable[[Mapping[str, Any], float | None], Trajectory]
+    check: Callable[[Mapping[str, Any]], tuple[str, str] | None] = lambda values: None
+    needs_duration: bool = False  # [plan] duration_s is required (the trajectory is open-ended)
+
+
+PLAN_KINDS: dict[str, PlanKind] = {}
+PLAN_KEYS: dict[str, PlanKey] = {}  # every registered kind's keys; a key shared by kinds is one PlanKey
+
+
+def register(kind: PlanKind) -> PlanKind:
+    """Add a kind. Its keys join PLAN_KEYS in the kind's own order: a new key goes before the kind's next
+    key that is already known (so the keys shared by circle and figure8 stay together), else at the end."""
+    if kind.name in PLAN_KINDS:
+        raise ValueError(f"trajectory kind {kind.name!r} is registered twice")
+    names = list(PLAN_KEYS)
+    for i, key in enumerate(kind.keys):
+        known = PLAN_KEYS.get(key.name)
+        if known is not None:
+            if known is not key:
+                raise ValueError(
+                    f"trajectory key {key.name!r} is registered twice with different definitions"
+                )
+            continue
+        later = [k.name for k in kind.keys[i + 1 :] if k.name in PLAN_KEYS]
+        names.insert(names.index(later[0]) if later else len(names), key.name)
+        PLAN_KEYS[key.name] = key
+    ordered = {name: PLAN_KEYS[name] for name in names}
+    PLAN_KEYS.clear()
+    PLAN_KEYS.update(ordered)
+    PLAN_KINDS[kind.name] = kind
+    return kind
+
+
+def _within(lo: float, hi: float, unit: str = "") -> Check:
+    """Finite and in [lo, hi] (None passes: a key that is optional)."""
+
+    def check(v: Any) -> str | None:
+        if v is None or (math.isfinite(v) and lo <= v <= hi):
+            return None
+        return f"must be in [{lo:g}, {hi:g}]{unit}, got {v}"
+
+    return check
+
+
+def _near(v: Any) -> str | None:
+    if all(math.isfinite(c) and abs(c) <= 1000.0 for c in v):
+        return None
+    return "components must be finite, |x| <= 1000 m"
+
+
+def _points_near(v: Any) -> str | None:
+    return next((msg for p in v if (msg := _near(p)) is not None), None)
+
+
+def _ramp_within_laps(values: Mapping[str, Any]) -> tuple[str, str] | None:
+    laps, period, ramp = values["laps"], values["period_s"], values["ramp_s"]
+    if ramp <= laps * period:
+        return None
+    return "ramp_s", f"must not exceed laps * period_s ({laps * period:g} s), got {ramp}"
+
+
+def _waypoints_check(values: Mapping[str, Any]) -> tuple[str, str] | None:
+    if len(values["points_ned_m"]) < 1:
+        return "points_ned_m", "needs at least one [x, y, z] point"
+    if (values["speed_mps"] is None) == (values["segment_s"] is None):
+        return "speed_mps", "give exactly one of speed_mps or segment_s"
+    return None
+
+
+CENTER = PlanKey("center_ned_m", "vec3", (0.0, 0.0, 0.0), _near)
+PERIOD = PlanKey("period_s", "float", 20.0, _within(1.0, 3600.0, " s"))
+LAPS = PlanKey("laps", "int", 1, _within(1, 1000))
+RAMP = PlanKey("ramp_s", "float", 3.0, _within(0.0, 600.0, " s"))  # min-jerk speed-up and slow-down
+
+register(
+    PlanKind(
+        "hover",
+        (PlanKey("position_ned_m", "vec3", (0.0, 0.0, 0.0), _near),),
+        lambda v, duration_s: Hover(np.array(v["position_ned_m"]), duration_s=_given(duration_s)),
+        needs_duration=True,
+    )
+)
+register(
+    PlanKind(
+        "waypoints",
+        (
+            PlanKey("points_ned_m", "points", (), _points_near),
+            PlanKey("speed_mps", "float", None, _within(0.05, 20.0, " m/s")),
+            PlanKey("segment_s", "float", None, _within(0.5, 600.0, " s")),
+        ),
+        lambda v, duration_s: MinJerkWaypoints(
+            [list(p) for p in v["points_ned_m"]], speed_mps=v["speed_mps"], segment_s=v["segment_s"]
+        ),
+        check=_waypoints_check,
+    )
+)
+register(
+    PlanKind(
+        "circle",
+        (CENTER, PlanKey("radius_m", "float", 2.0, _within(0.1, 500.0, " m")), PERIOD, LAPS, RAMP),
+        lambda v, duration_s: Circle(
+            v["center_ned_m"], v["radius_m"], v["period_s"], laps=v["laps"], ramp_s=v["ramp_s"]
+        ),
+        check=_ramp_within_laps,
+    )
+)
+register(
+    PlanKind(
+        "figure8",
+        (
+            CENTER,
+            PlanKey("size_x_m", "float", 4.0, _within(0.1, 500.0, " m")),
+            PlanKey("size_y_m", "float", 2.0, _within(0.1, 500.0, " m")),
+            PERIOD,
+            LAPS,
+            RAMP,
+        ),
+        lambda v, duration_s: Figure8(
+            v["center_ned_m"], v["size_x_m"], v["size_y_m"], v["period_s"], laps=v["laps"], ramp_s=v["ramp_s"]
+        ),
+        check=_ramp_within_laps,
+    )
+)
+register(
+    PlanKind(
+        "paper_example2",
+        (
+            PlanKey("scale", "float", 1.0, _within(0.01, 10.0)),  # on eq. (58)'s p_d
+            PlanKey("time_scale", "float", 1.0, _within(0.1, 100.0)),  # > 1 slows the reference down
+        ),
+        lambda v, duration_s: ScaledPaperExample2(
+            scale=v["scale"],
+            time_scale=v["time_scale"],
+            duration_s=duration_s if duration_s is not None else 20.0,
+        ),
+    )
+)

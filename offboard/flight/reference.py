@@ -8,8 +8,7 @@ offsets them to the vehicle's position when the plan starts (never absolute zero
 - track: the plan's trajectory relative to the top of the climb, preceded by a min-jerk move to the
   trajectory's first point when it does not start there (e.g. a circle starts on its rim).
 
-The paper's Example 2 reference (eq. (58)) is in the paper's axes with z up; it is flown with its third
-axis as height (NED z = -p_d,3), scaled by ``scale`` in space and stretched by ``time_scale`` in time.
+Each kind's trajectory comes from its registration in offboard.trajectory (PLAN_KINDS).
 """
 
 from __future__ import annotations
@@ -26,42 +25,10 @@ LEAD_IN_SPEED_MPS = 1.0
 LEAD_IN_MIN_S = 2.0
 
 
-@dataclass(frozen=True)
-class ScaledPaperExample2:
-    """eq. (58) p_d with z flipped to height, ``scale`` in space, ``time_scale`` > 1 slower."""
-
-    scale: float = 1.0
-    time_scale: float = 1.0
-    duration_s: float = 20.0
-
-    def sample(self, t_s: float) -> tr.RefSample:
-        ts = self.time_scale
-        base = tr.PaperExample2(duration_s=self.duration_s / ts)
-        s = base.sample(t_s / ts)
-        flip = np.array([1.0, 1.0, -1.0]) * self.scale
-        return tr.RefSample(flip * s.p_ned_m, flip * s.v_ned_mps / ts, flip * s.a_ned_mps2 / (ts * ts))
-
-
 def plan_trajectory(plan: FlightPlan) -> tr.Trajectory:
     """The plan's trajectory, relative to the top of the climb, without lead-in."""
     t = plan.trajectory
-    dur = plan.plan.duration_s
-    if t.kind == "hover":
-        assert dur is not None
-        return tr.Hover(np.array(t.position_ned_m), duration_s=dur)
-    if t.kind == "waypoints":
-        return tr.MinJerkWaypoints(
-            [list(p) for p in t.points_ned_m], speed_mps=t.speed_mps, segment_s=t.segment_s
-        )
-    if t.kind == "circle":
-        return tr.Circle(t.center_ned_m, t.radius_m, t.period_s, laps=t.laps, ramp_s=t.ramp_s)
-    if t.kind == "figure8":
-        return tr.Figure8(t.center_ned_m, t.size_x_m, t.size_y_m, t.period_s, laps=t.laps, ramp_s=t.ramp_s)
-    if t.kind == "paper_example2":
-        return ScaledPaperExample2(
-            scale=t.scale, time_scale=t.time_scale, duration_s=(dur if dur is not None else 20.0)
-        )
-    raise AssertionError(t.kind)
+    return tr.PLAN_KINDS[t.kind].build(t.values, plan.plan.duration_s)
 
 
 def track_trajectory(plan: FlightPlan) -> tr.Trajectory:

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
 
+import offboard.trajectory as tr
 from offboard.config import load_plan
 from offboard.errors import ConfigError
+from offboard.flight.reference import plan_trajectory, track_duration_s
 
 FLIGHTS = Path(__file__).resolve().parents[2] / "flights"
 MIN = '[trajectory]\nkind = "hover"\n[plan]\nduration_s = 5.0\n'
@@ -92,6 +97,61 @@ def test_mistakes_name_file_table_and_key(tmp_path: Path, text: str, expect: str
     assert msg.startswith(str(path) + ": "), msg
     assert expect in msg, msg
     assert "\n" not in msg
+
+
+@pytest.fixture
+def line_kind() -> Iterator[str]:
+    """A trajectory kind registered for one test (and removed after): a min-jerk move to end_ned_m."""
+    kinds, keys = dict(tr.PLAN_KINDS), dict(tr.PLAN_KEYS)
+
+    def build(v: Mapping[str, Any], duration_s: float | None) -> tr.Trajectory:
+        return tr.min_jerk(np.zeros(3), np.array(v["end_ned_m"]), 3.0)
+
+    tr.register(
+        tr.PlanKind(
+            "line",
+            (
+                tr.CENTER,
+                tr.PlanKey(
+                    "end_ned_m", "vec3", (1.0, 0.0, 0.0), lambda v: None if v[2] <= 0 else "must be up"
+                ),
+            ),
+            build,
+            check=lambda v: (
+                None if v["end_ned_m"] != v["center_ned_m"] else ("end_ned_m", "must not be the centre")
+            ),
+        )
+    )
+    try:
+        yield "line"
+    finally:
+        tr.PLAN_KINDS.clear()
+        tr.PLAN_KINDS.update(kinds)
+        tr.PLAN_KEYS.clear()
+        tr.PLAN_KEYS.update(keys)
+
+
+def test_a_registered_kind_is_a_plan_kind_with_its_keys_and_checks(tmp_path: Path, line_kind: str) -> None:
+    """A new trajectory is one registration: the loader takes its kind and keys, checks them, and the flight
+    references fly what it builds."""
+    plan = load_plan(_write(tmp_path, f'[trajectory]\nkind = "{line_kind}"\nend_ned_m = [0, 2, -1]\n'))
+    assert plan.trajectory.values["end_ned_m"] == (0.0, 2.0, -1.0)
+    assert plan.flatten()["trajectory.end_ned_m"] == "(0.0, 2.0, -1.0)"
+    assert np.allclose(plan_trajectory(plan).sample(5.0).p_ned_m, [0.0, 2.0, -1.0])
+    assert track_duration_s(plan) == 3.0
+    for body, expect in (
+        ("end_ned_m = [0, 0, 1]", "[trajectory] end_ned_m: must be up"),
+        ("end_ned_m = [0, 0, 0]\ncenter_ned_m = [0, 0, 0]", "[trajectory] end_ned_m: must not be the centre"),
+        ("end_ned_m = [0, 0]", "[trajectory] end_ned_m: expected an array of 3 numbers"),
+        ("end = 1", "[trajectory] end: unknown key (allowed: "),
+    ):
+        with pytest.raises(ConfigError) as info:
+            load_plan(_write(tmp_path, f'[trajectory]\nkind = "{line_kind}"\n{body}\n'))
+        assert expect in str(info.value), str(info.value)
+    with pytest.raises(
+        ConfigError, match=r"kind: must be one of hover, waypoints, circle, figure8, paper_example2, line;"
+    ):
+        load_plan(_write(tmp_path, '[trajectory]\nkind = "spiral"\n'))
 
 
 def test_missing_file_is_a_config_error(tmp_path: Path) -> None:
