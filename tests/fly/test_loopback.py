@@ -29,7 +29,7 @@ from offboard.config import FlightPlan, load_plan
 from offboard.flight.runner import FlightResult, FlightRunner
 from offboard.flight.session import SimChild, sim_command
 from offboard.recording.reader import read_log
-from offboard.transport.mavlink import MavlinkLink
+from offboard.transport.mavlink import CATCH_UP, MavlinkLink
 
 ROOT = Path(__file__).resolve().parents[2]
 FLIGHTS = ROOT / "flights"
@@ -332,9 +332,12 @@ def test_runner_steps_on_the_reader_thread_and_re_sends_from_its_own(vehicle: Ve
     first = {}
     for boot, name in sent:
         first.setdefault(boot, name)
-    # each position's own setpoint went out from the reader thread (the first one, answered before the
-    # runner's thread started its loop, may be stepped there)
-    assert list(first.values())[1:] == ["offboard-rx"] * (len(first) - 1)
+    # each position's own setpoint went out from the reader thread, except those received before the
+    # runner's loop started: the runner's thread answers them (each in turn up to CATCH_UP behind, else
+    # the newest), however many the start-up's commands let arrive
+    names = list(first.values())
+    lead = names.index("offboard-rx")
+    assert lead <= CATCH_UP and names[lead:] == ["offboard-rx"] * (len(names) - lead), names[:10]
     resent = [name for i, (boot, name) in enumerate(sent) if any(b == boot for b, _ in sent[:i])]
     assert resent and set(resent) == {threading.main_thread().name}  # the silence: re-sent by the runner
 
