@@ -266,7 +266,8 @@ class FlightRunner:
             "run": run,
             "config": self.plan.flatten(),
         }
-        rec = self._rec = McapRecorder(self.log_path, meta, self.plan.source)
+        rec: Recorder = McapRecorder(self.log_path, meta, self.plan.source)
+        self._rec = rec
         if self.record_raw:
 
             def raw(

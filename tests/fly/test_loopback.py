@@ -38,8 +38,12 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(120)]
 
 
 def _short(plan: FlightPlan, duration_s: float | None = None, **failsafe: Any) -> FlightPlan:
-    p = dataclasses.replace(plan.plan, takeoff_duration_s=3.0, settle_s=0.5,
-                            duration_s=duration_s if duration_s is not None else plan.plan.duration_s)
+    p = dataclasses.replace(
+        plan.plan,
+        takeoff_duration_s=3.0,
+        settle_s=0.5,
+        duration_s=duration_s if duration_s is not None else plan.plan.duration_s,
+    )
     fs = dataclasses.replace(plan.failsafe, **failsafe)
     return dataclasses.replace(plan, plan=p, failsafe=fs)
 
@@ -61,8 +65,9 @@ class Vehicle:
         first, so the vehicle latches us as its partner (PX4 replies only to the first peer)."""
         self.link.open(10.0)
         time.sleep(0.3)  # our first HEARTBEAT (sent on the vehicle's first) has gone out
-        return mavutil.mavlink_connection(f"udpout:127.0.0.1:{self.api_port}", source_system=250,
-                                          source_component=190)
+        return mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{self.api_port}", source_system=250, source_component=190
+        )
 
     def close(self) -> None:
         self.child.stop()
@@ -76,8 +81,9 @@ def vehicle() -> Any:
     v.close()
 
 
-def _run(plan: FlightPlan, v: Vehicle, log: Path | None = None, hook: Any = None) -> tuple[FlightRunner,
-                                                                                         FlightResult]:
+def _run(
+    plan: FlightPlan, v: Vehicle, log: Path | None = None, hook: Any = None
+) -> tuple[FlightRunner, FlightResult]:
     runner = FlightRunner(plan, v.link, log_path=log, speed=v.speed, connection=v.link.url)
     if hook is not None:
         hook(runner)
@@ -89,8 +95,9 @@ FLOWN = [("hover", 3.0), ("figure8", None), ("paper_example2", 20.0)]
 
 
 @pytest.mark.parametrize(("name", "duration_s"), FLOWN)
-def test_loopback_flight_lands_disarmed_with_zero_violations(vehicle: Vehicle, tmp_path: Path, name: str,
-                                                             duration_s: float | None) -> None:
+def test_loopback_flight_lands_disarmed_with_zero_violations(
+    vehicle: Vehicle, tmp_path: Path, name: str, duration_s: float | None
+) -> None:
     plan = _short(load_plan(FLIGHTS / f"{name}.toml"), duration_s)
     log = tmp_path / f"{name}.mcap"
     _, res = _run(plan, vehicle, log)
@@ -180,14 +187,21 @@ def _free_udp_port() -> int:
 
 def _offboard(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run([sys.executable, "-m", "offboard", *args], capture_output=True, text=True,
-                          timeout=timeout, env=env, cwd=ROOT)
+    return subprocess.run(
+        [sys.executable, "-m", "offboard", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+        cwd=ROOT,
+    )
 
 
 def test_no_vehicle_is_a_one_line_error_naming_the_url(tmp_path: Path) -> None:
     plan = tmp_path / "p.toml"
-    plan.write_text((FLIGHTS / "hover.toml").read_text().replace(
-        "[failsafe]\n", "[failsafe]\nconnect_timeout_s = 1.0\n"))
+    plan.write_text(
+        (FLIGHTS / "hover.toml").read_text().replace("[failsafe]\n", "[failsafe]\nconnect_timeout_s = 1.0\n")
+    )
     url = f"udpin://127.0.0.1:{_free_udp_port()}"
     r = _offboard("fly", str(plan), "--connect", url, "--no-log", "--json")
     assert r.returncode != 0
@@ -202,7 +216,7 @@ def test_bad_url_and_bad_plan_are_one_line_errors(tmp_path: Path) -> None:
     r = _offboard("fly", str(FLIGHTS / "hover.toml"), "--connect", "udpin://nowhere")
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "udpin://nowhere" in r.stderr
     bad = tmp_path / "bad.toml"
-    bad.write_text("[trajectory]\nkind = \"hover\"\n[plan]\nduration_s = 1\n[controller]\nrate_hz = 999\n")
+    bad.write_text('[trajectory]\nkind = "hover"\n[plan]\nduration_s = 1\n[controller]\nrate_hz = 999\n')
     r = _offboard("check", str(bad))
     assert r.returncode == 2 and r.stderr.count("\n") == 1
     assert f"{bad}: [controller] rate_hz: must be in [1, 250] Hz" in r.stderr
@@ -211,9 +225,27 @@ def test_bad_url_and_bad_plan_are_one_line_errors(tmp_path: Path) -> None:
 def test_demo_json_and_ctrl_c_lands_then_exits_non_zero(tmp_path: Path) -> None:
     log = tmp_path / "demo.mcap"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "offboard", "demo", str(FLIGHTS / "hover.toml"), "--speed",
-                             str(SPEED), "--disturbance", "none", "--log", str(log), "--json"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "offboard",
+            "demo",
+            str(FLIGHTS / "hover.toml"),
+            "--speed",
+            str(SPEED),
+            "--disturbance",
+            "none",
+            "--log",
+            str(log),
+            "--json",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
     try:
         deadline = time.monotonic() + 60.0
         phases: list[str] = []
@@ -251,8 +283,9 @@ def test_demo_json_and_ctrl_c_lands_then_exits_non_zero(tmp_path: Path) -> None:
 def test_unwritable_log_and_unbindable_address_are_user_errors_before_flying(tmp_path: Path) -> None:
     # Nothing listens: if either check came after connecting, this would wait for a vehicle and abort (1).
     plan = tmp_path / "p.toml"
-    plan.write_text((FLIGHTS / "hover.toml").read_text().replace(
-        "[failsafe]\n", "[failsafe]\nconnect_timeout_s = 5.0\n"))
+    plan.write_text(
+        (FLIGHTS / "hover.toml").read_text().replace("[failsafe]\n", "[failsafe]\nconnect_timeout_s = 5.0\n")
+    )
     existing = tmp_path / "old.mcap"
     existing.write_bytes(b"a previous flight")
     url = f"udpin://127.0.0.1:{_free_udp_port()}"
@@ -268,9 +301,12 @@ def test_unwritable_log_and_unbindable_address_are_user_errors_before_flying(tmp
 
 def test_fly_prints_the_plan_check_warnings_before_flying(tmp_path: Path) -> None:
     plan = tmp_path / "p.toml"
-    plan.write_text((FLIGHTS / "hover.toml").read_text()
-                    .replace("tilt_max_deg = 35.0", "tilt_max_deg = 50.0")
-                    .replace("[failsafe]\n", "[failsafe]\nconnect_timeout_s = 1.0\n"))
+    plan.write_text(
+        (FLIGHTS / "hover.toml")
+        .read_text()
+        .replace("tilt_max_deg = 35.0", "tilt_max_deg = 50.0")
+        .replace("[failsafe]\n", "[failsafe]\nconnect_timeout_s = 1.0\n")
+    )
     url = f"udpin://127.0.0.1:{_free_udp_port()}"
     r = _offboard("fly", str(plan), "--connect", url, "--no-log")
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
