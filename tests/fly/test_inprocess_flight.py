@@ -12,6 +12,7 @@ import pytest
 
 from offboard.config import FlightPlan, load_plan
 from offboard.flight.runner import FlightRunner
+from offboard.flight.setup import controller_config
 from offboard.recording.reader import read_log
 from offboard.transport.inprocess import InProcessLink
 from offboard.transport.link import MAV_LANDED_STATE_ON_GROUND
@@ -122,6 +123,18 @@ def test_one_setpoint_per_position_step_while_streaming(tmp_path: Path) -> None:
     assert controlled > 0 and fl.count("/setpoint") == link.setpoints_sent
     # prestream (1 s) + offboard + arm steps stream zeros; every controlled step sent exactly one setpoint
     assert controlled <= link.setpoints_sent <= controlled + 50 * 1.5 + 10
+
+
+def test_the_runner_flies_the_controller_config_it_is_given(tmp_path: Path) -> None:
+    """fly and demo build the plan's controller config once, before anything starts, and hand it over."""
+    plan = _short(load_plan(FLIGHTS / "hover.toml"), 2.0)
+    cfg = dataclasses.replace(controller_config(plan), variant="pid")  # the plan's own is ppc
+    link = InProcessLink(Simulation(SimConfig(seed=1)), position_rate_hz=50.0)
+    log = tmp_path / "pid.mcap"
+    res = FlightRunner(plan, link, log_path=log, record_raw=False, controller_cfg=cfg).run()
+    assert res.outcome == "completed", res.reason
+    critic = read_log(log).messages("/control/critic")
+    assert critic and all(m["weights"] == [] for m in critic)  # pid has no critic weights; ppc has
 
 
 def test_refused_arming_aborts_with_the_vehicles_reason() -> None:
