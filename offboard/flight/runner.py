@@ -63,6 +63,7 @@ from offboard.transport.link import (
     MSG_LOCAL_POSITION_NED,
     TYPE_MASK_ACCEL_ONLY,
     PendingCommand,
+    PositionHandler,
     Telemetry,
     VehicleLink,
     set_mode_params,
@@ -436,7 +437,9 @@ class FlightRunner:
         # A link with a reader thread steps the loop on that thread (recv -> decode -> step -> send, no
         # hand-off); this thread then only supervises: silence (re-send, stale telemetry), progress, and
         # the abort's synchronous command. A link without one (in-process) is stepped from here.
-        set_handler = getattr(link, "set_position_handler", None)
+        set_handler: Callable[[PositionHandler | None], None] | None = getattr(
+            link, "set_position_handler", None
+        )
         if set_handler is not None:
             set_handler(self._on_position)
         last_progress = 0.0

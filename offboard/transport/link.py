@@ -156,6 +156,9 @@ RawHook = Callable[[str, bytes, int, int, int, int, str], None]
 TextHook = Callable[[int, str], None]
 """(severity, text) for every STATUSTEXT from the vehicle."""
 
+PositionHandler = Callable[[Telemetry], None]
+"""``handler(telemetry)`` for every new position, on a link's reader thread (``set_position_handler``)."""
+
 
 class PendingCommand(Protocol):
     def done(self) -> bool: ...
