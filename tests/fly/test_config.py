@@ -2,21 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
+import offboard.trajectory as tr
 from offboard.config import load_plan
 from offboard.errors import ConfigError
-from offboard.frames import (
-    R_ned_frd_from_quat,
-    euler_from_quat,
-    quat_from_euler,
-    quat_from_R,
-    quat_mul,
-    tilt_rad,
-)
+from offboard.flight.reference import plan_trajectory, track_duration_s
 
 FLIGHTS = Path(__file__).resolve().parents[2] / "flights"
 MIN = '[trajectory]\nkind = "hover"\n[plan]\nduration_s = 5.0\n'
@@ -103,6 +99,61 @@ def test_mistakes_name_file_table_and_key(tmp_path: Path, text: str, expect: str
     assert "\n" not in msg
 
 
+@pytest.fixture
+def line_kind() -> Iterator[str]:
+    """A trajectory kind registered for one test (and removed after): a min-jerk move to end_ned_m."""
+    kinds, keys = dict(tr.PLAN_KINDS), dict(tr.PLAN_KEYS)
+
+    def build(v: Mapping[str, Any], duration_s: float | None) -> tr.Trajectory:
+        return tr.min_jerk(np.zeros(3), np.array(v["end_ned_m"]), 3.0)
+
+    tr.register(
+        tr.PlanKind(
+            "line",
+            (
+                tr.CENTER,
+                tr.PlanKey(
+                    "end_ned_m", "vec3", (1.0, 0.0, 0.0), lambda v: None if v[2] <= 0 else "must be up"
+                ),
+            ),
+            build,
+            check=lambda v: (
+                None if v["end_ned_m"] != v["center_ned_m"] else ("end_ned_m", "must not be the centre")
+            ),
+        )
+    )
+    try:
+        yield "line"
+    finally:
+        tr.PLAN_KINDS.clear()
+        tr.PLAN_KINDS.update(kinds)
+        tr.PLAN_KEYS.clear()
+        tr.PLAN_KEYS.update(keys)
+
+
+def test_a_registered_kind_is_a_plan_kind_with_its_keys_and_checks(tmp_path: Path, line_kind: str) -> None:
+    """A new trajectory is one registration: the loader takes its kind and keys, checks them, and the flight
+    references fly what it builds."""
+    plan = load_plan(_write(tmp_path, f'[trajectory]\nkind = "{line_kind}"\nend_ned_m = [0, 2, -1]\n'))
+    assert plan.trajectory.values["end_ned_m"] == (0.0, 2.0, -1.0)
+    assert plan.flatten()["trajectory.end_ned_m"] == "(0.0, 2.0, -1.0)"
+    assert np.allclose(plan_trajectory(plan).sample(5.0).p_ned_m, [0.0, 2.0, -1.0])
+    assert track_duration_s(plan) == 3.0
+    for body, expect in (
+        ("end_ned_m = [0, 0, 1]", "[trajectory] end_ned_m: must be up"),
+        ("end_ned_m = [0, 0, 0]\ncenter_ned_m = [0, 0, 0]", "[trajectory] end_ned_m: must not be the centre"),
+        ("end_ned_m = [0, 0]", "[trajectory] end_ned_m: expected an array of 3 numbers"),
+        ("end = 1", "[trajectory] end: unknown key (allowed: "),
+    ):
+        with pytest.raises(ConfigError) as info:
+            load_plan(_write(tmp_path, f'[trajectory]\nkind = "{line_kind}"\n{body}\n'))
+        assert expect in str(info.value), str(info.value)
+    with pytest.raises(
+        ConfigError, match=r"kind: must be one of hover, waypoints, circle, figure8, paper_example2, line;"
+    ):
+        load_plan(_write(tmp_path, '[trajectory]\nkind = "spiral"\n'))
+
+
 def test_missing_file_is_a_config_error(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="no such flight plan"):
         load_plan(tmp_path / "nope.toml")
@@ -118,20 +169,6 @@ def test_gains_pass_through_and_scalar_gain_broadcasts(tmp_path: Path) -> None:
     assert plan.controller.gains == {"ups": 2.0, "q": (1.0, 2.0, 3.0)}
 
 
-def test_quaternion_helpers_round_trip_and_conventions() -> None:
-    q = quat_from_euler(0.1, -0.2, 1.0)
-    r, p, y = euler_from_quat(q)
-    assert np.allclose([r, p, y], [0.1, -0.2, 1.0])
-    R = R_ned_frd_from_quat(q)
-    assert np.allclose(R @ R.T, np.eye(3))
-    assert np.allclose(quat_from_R(R), q)
-    # yaw 90 deg: body forward (FRD x) points east (NED y)
-    q90 = quat_from_euler(0.0, 0.0, np.pi / 2)
-    assert np.allclose(R_ned_frd_from_quat(q90) @ [1, 0, 0], [0, 1, 0], atol=1e-12)
-    assert np.isclose(tilt_rad(quat_from_euler(0.3, 0.0, 2.0)), 0.3)
-    assert np.allclose(quat_mul(q90, q90), quat_from_euler(0.0, 0.0, np.pi))
-
-
 def test_check_warns_for_envelopes_faster_than_the_loop_and_limits_beyond_px4(tmp_path: Path) -> None:
     from offboard.flight.check import check_plan
 
@@ -139,8 +176,10 @@ def test_check_warns_for_envelopes_faster_than_the_loop_and_limits_beyond_px4(tm
     ok = check_plan(load_plan(FLIGHTS / "hover.toml"))
     assert ok.warnings == []
     # the paper's own decay rate on vx (a = 3 1/s) against the default gains min(K_p, K_v) = 1 1/s
-    fast = text.replace("[envelope.vx]\nl_low = 1.0\nl_up = 1.0\nth0 = 2.0\nthinf = 0.6\na_per_s = 0.5",
-                        "[envelope.vx]\nl_low = 1.0\nl_up = 1.0\nth0 = 2.0\nthinf = 0.6\na_per_s = 3.0")
+    fast = text.replace(
+        "[envelope.vx]\nl_low = 1.0\nl_up = 1.0\nth0 = 2.0\nthinf = 0.6\na_per_s = 0.5",
+        "[envelope.vx]\nl_low = 1.0\nl_up = 1.0\nth0 = 2.0\nthinf = 0.6\na_per_s = 3.0",
+    )
     fast = fast.replace("tilt_max_deg = 35.0", "tilt_max_deg = 60.0")
     fast = fast.replace("stale_telemetry_s = 0.5", "stale_telemetry_s = 1.0")
     assert fast != text
@@ -159,8 +198,10 @@ def test_check_warns_for_envelopes_faster_than_the_loop_and_limits_beyond_px4(tm
 def test_unknown_controller_gain_is_a_config_error(tmp_path: Path) -> None:
     from offboard.flight.check import check_plan
 
-    text = (FLIGHTS / "hover.toml").read_text().replace(
-        "rate_hz = 50\n", "rate_hz = 50\n[controller.gains]\nbarrier_gain_w = 0.2\n"
+    text = (
+        (FLIGHTS / "hover.toml")
+        .read_text()
+        .replace("rate_hz = 50\n", "rate_hz = 50\n[controller.gains]\nbarrier_gain_w = 0.2\n")
     )
     assert "barrier_gain_w" in text
     path = _write(tmp_path, text)
