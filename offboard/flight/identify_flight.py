@@ -24,9 +24,10 @@ import numpy as np
 
 from offboard import __version__
 from offboard.config import FlightPlan, load_plan
+from offboard.control import PositionControllerConfig, make_position_controller
 from offboard.errors import OffboardError
 from offboard.flight.machine import Phase
-from offboard.flight.runner import FlightResult, FlightRunner, interrupts_to, make_controller
+from offboard.flight.runner import FlightResult, FlightRunner, interrupts_to
 from offboard.identify import Identification, IdentifyData, IdentifyError, Manoeuvre, identify
 from offboard.vehicle import VehicleProfile, profile_toml
 
@@ -97,8 +98,8 @@ def fly_identification(
     plan = identification_plan(plan, man)
     runner: FlightRunner
 
-    def factory(p: FlightPlan) -> ExcitingController:
-        return ExcitingController(make_controller(p), man, lambda: runner.phase)
+    def factory(cfg: PositionControllerConfig) -> ExcitingController:
+        return ExcitingController(make_position_controller(cfg), man, lambda: runner.phase)
 
     runner = FlightRunner(
         plan,

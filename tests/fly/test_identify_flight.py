@@ -21,7 +21,8 @@ from offboard.flight.identify_flight import (
     identification_data,
     identification_plan,
 )
-from offboard.flight.runner import FlightRunner, controller_config
+from offboard.flight.runner import FlightRunner
+from offboard.flight.setup import controller_config
 from offboard.identify import IdentifyError, Manoeuvre, identify
 from offboard.transport.inprocess import InProcessLink
 from offboard.vehicle import VehicleProfile, load_profile, profile_toml
