@@ -7,7 +7,8 @@ This module sits above the variants and imports them; none of them imports it.
 
 Variants: ``ppc`` (default) the corrected controller under prescribed-performance envelopes, ``wppc`` the
 same without the PPC term (chain.py, docs/controller.md); ``paper`` the method as printed (literal.py);
-``pid`` PX4's own cascade with PX4's default gains (pid.py).
+``pid`` PX4's own cascade with PX4's default gains (pid.py); ``px4`` PX4's own position controller on
+the vehicle, flying the reference sent as its position setpoint (px4.py).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from offboard.control.config import PositionControllerConfig
 from offboard.control.literal import PaperPositionController
 from offboard.control.output import PositionController, StepOutput
 from offboard.control.pid import PidPositionController
+from offboard.control.px4 import Px4PositionController
 from offboard.errors import ConfigError
 
 __all__ = [
@@ -38,6 +40,7 @@ VARIANTS: Mapping[str, Factory] = MappingProxyType(
         "paper": PaperPositionController,
         "wppc": ChainPositionController,
         "pid": PidPositionController,
+        "px4": Px4PositionController,
     }
 )
 

@@ -62,6 +62,7 @@ from offboard.transport.link import (
     MODE_OFFBOARD,
     MSG_LOCAL_POSITION_NED,
     TYPE_MASK_ACCEL_ONLY,
+    TYPE_MASK_POS_VEL_ACCEL,
     PendingCommand,
     PositionHandler,
     Telemetry,
@@ -163,6 +164,8 @@ class _Loop:
     pending: PendingCommand | None = None
     pending_cmd: Cmd | None = None
     last_accel: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    # the last position/velocity setpoint for PX4's own controller (the px4 variant), None: acceleration only
+    last_pos_vel: tuple[np.ndarray, np.ndarray] | None = None
     refs: FlightReferences | None = None
     t_s: float | None = None
     last_t: float | None = None
@@ -572,22 +575,28 @@ class FlightRunner:
                 ref = self._reference(loop.refs, d.reference, t_s, machine)
                 out = loop.out = controller.step(t_s, p, v, ref)
                 accel = np.asarray(out.accel_sp_ned_mps2, dtype=float)
+                pos_vel = (
+                    None
+                    if out.pos_sp_ned_m is None or out.vel_sp_ned_mps is None
+                    else (out.pos_sp_ned_m, out.vel_sp_ned_mps)
+                )
                 loop.inside = bool(out.inside)
                 recorded = (ref, out)
                 self._note_validity(bool(out.valid), t_s, p, v, accel)
             else:
                 accel = np.zeros(3)
+                pos_vel = None
                 loop.inside = True
             if not all(map(math.isfinite, accel.tolist())):  # (numpy's isfinite: ~15 us more in the loop)
                 self._event("error", f"controller produced a non-finite setpoint {accel}; sending hover", t_s)
                 accel = np.zeros(3)
-            link.send_accel_ned(accel, tel.time_boot_ms)
+            self._send_setpoint(link, accel, pos_vel, tel.time_boot_ms)
             t_out = time.monotonic()
-            loop.last_accel = accel
+            loop.last_accel, loop.last_pos_vel = accel, pos_vel
             # Recording only after the setpoint is out: the loop latency never includes the log.
             if recorded is not None:
                 self._record_control(t_s, recorded[0], recorded[1], d.phase)
-            self._record_setpoint(t_s, accel)
+            self._record_setpoint(t_s, accel, pos_vel)
             last_t = loop.last_t
             dt = (t_s - last_t) if last_t is not None else 0.0
             missed = last_t is not None and dt > 1.5 / loop.rate_hz
@@ -599,8 +608,9 @@ class FlightRunner:
                 {"t_s": t_s, "dt_s": dt, "compute_s": t_out - t_in, "missed": missed},
             )
         elif d.stream and not new and t_s is not None:
-            link.send_accel_ned(loop.last_accel, tel.time_boot_ms)  # telemetry stalled: re-send
-            self._record_setpoint(t_s, loop.last_accel)
+            # telemetry stalled: re-send
+            self._send_setpoint(link, loop.last_accel, loop.last_pos_vel, tel.time_boot_ms)
+            self._record_setpoint(t_s, loop.last_accel, loop.last_pos_vel)
         self._record_status(loop, tel, t_s)  # (after the setpoint: a new heartbeat is not urgent)
         if new and t_s is not None:
             self._record_telemetry(tel, t_s)
@@ -611,17 +621,35 @@ class FlightRunner:
                 tel.position_mono_s + RECORDER_WINDOW / (loop.rate_hz * self.speed), loop.input_pending
             )
 
-    def _record_setpoint(self, t_s: float, accel: np.ndarray) -> None:
-        """``/setpoint``: what ``send_accel_ned`` just sent (acceleration only, LOCAL_NED)."""
-        self._write(
-            "/setpoint",
-            {
-                "t_s": t_s,
-                "type_mask": TYPE_MASK_ACCEL_ONLY,
-                "frame": MAV_FRAME_LOCAL_NED,
-                "acceleration_ned_mps2": _v(accel),
-            },
-        )
+    @staticmethod
+    def _send_setpoint(
+        link: VehicleLink,
+        accel: np.ndarray,
+        pos_vel: tuple[np.ndarray, np.ndarray] | None,
+        time_boot_ms: int,
+    ) -> None:
+        """Acceleration only (our controllers), or position + velocity + acceleration feed-forward (PX4's
+        own position controller flies it: the px4 variant)."""
+        if pos_vel is None:
+            link.send_accel_ned(accel, time_boot_ms)
+        else:
+            link.send_position_target_ned(pos_vel[0], pos_vel[1], accel, time_boot_ms)
+
+    def _record_setpoint(
+        self, t_s: float, accel: np.ndarray, pos_vel: tuple[np.ndarray, np.ndarray] | None
+    ) -> None:
+        """``/setpoint``: what ``_send_setpoint`` just sent (LOCAL_NED; position and velocity only when the
+        setpoint carried them)."""
+        rec: dict[str, object] = {
+            "t_s": t_s,
+            "type_mask": TYPE_MASK_ACCEL_ONLY if pos_vel is None else TYPE_MASK_POS_VEL_ACCEL,
+            "frame": MAV_FRAME_LOCAL_NED,
+            "acceleration_ned_mps2": _v(accel),
+        }
+        if pos_vel is not None:
+            rec["position_ned_m"] = _v(pos_vel[0])
+            rec["velocity_ned_mps"] = _v(pos_vel[1])
+        self._write("/setpoint", rec)
 
     def _record_status(self, loop: _Loop, tel: Telemetry, t_s: float | None) -> None:
         """``/vehicle/status`` once per new heartbeat."""

@@ -48,14 +48,17 @@ class TopicSpec:
         return json.dumps(self.schema, separators=(",", ":")).encode()
 
 
-def _own(name: str, description: str, fields: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def _own(
+    name: str, description: str, fields: dict[str, dict[str, Any]], optional: tuple[str, ...] = ()
+) -> dict[str, Any]:
+    """An own JSON Schema: every field required except those named in ``optional``."""
     props = {"t_s": _described(NUMBER, "flight time on the vehicle clock, s"), **fields}
     return {
         "title": name,
         "description": description,
         "type": "object",
         "properties": props,
-        "required": list(props),
+        "required": [k for k in props if k not in optional],
     }
 
 
@@ -214,7 +217,14 @@ SPECS: tuple[TopicSpec, ...] = (
         _own(
             "offboard.Setpoint",
             "SET_POSITION_TARGET_LOCAL_NED exactly as sent",
-            {"type_mask": INTEGER, "frame": INTEGER, "acceleration_ned_mps2": vec(3, "gravity excluded")},
+            {
+                "type_mask": INTEGER,
+                "frame": INTEGER,
+                "acceleration_ned_mps2": vec(3, "gravity excluded"),
+                "position_ned_m": vec(3, "only when sent (type_mask 3072: PX4's position controller)"),
+                "velocity_ned_mps": vec(3, "only when sent (type_mask 3072)"),
+            },
+            optional=("position_ned_m", "velocity_ned_mps"),
         ),
     ),
     TopicSpec(

@@ -24,6 +24,7 @@ from offboard.transport.link import (
     MAV_FRAME_LOCAL_NED,
     MSG_LOCAL_POSITION_NED,
     TYPE_MASK_ACCEL_ONLY,
+    TYPE_MASK_POS_VEL_ACCEL,
     CommandResult,
     DoneCommand,
     MavResult,
@@ -113,12 +114,31 @@ class InProcessLink:
     # --- sending -----------------------------------------------------------------------------------------
 
     def send_accel_ned(self, accel_ned_mps2: np.ndarray, time_boot_ms: int) -> None:
+        self._send_target(TYPE_MASK_ACCEL_ONLY, NAN3, NAN3, accel_ned_mps2)
+
+    def send_position_target_ned(
+        self, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, accel_ned_mps2: np.ndarray, time_boot_ms: int
+    ) -> None:
+        self._send_target(
+            TYPE_MASK_POS_VEL_ACCEL,
+            (float(pos_ned_m[0]), float(pos_ned_m[1]), float(pos_ned_m[2])),
+            (float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2])),
+            accel_ned_mps2,
+        )
+
+    def _send_target(
+        self,
+        type_mask: int,
+        pos: tuple[float, float, float],
+        vel: tuple[float, float, float],
+        accel_ned_mps2: np.ndarray,
+    ) -> None:
         a = accel_ned_mps2
         self.sim.set_position_target_local_ned(
             MAV_FRAME_LOCAL_NED,
-            TYPE_MASK_ACCEL_ONLY,
-            NAN3,
-            NAN3,
+            type_mask,
+            pos,
+            vel,
             (float(a[0]), float(a[1]), float(a[2])),
             math.nan,
             math.nan,

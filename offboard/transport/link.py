@@ -21,7 +21,8 @@ MAV_CMD_NAV_LAND = 21
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
 MAV_FRAME_LOCAL_NED = 1
-TYPE_MASK_ACCEL_ONLY = 3135  # ignore position, velocity, yaw, yaw rate (px4-offboard.md §5)
+TYPE_MASK_ACCEL_ONLY = 3135  # ignore position, velocity, yaw, yaw rate (docs/px4.md §5)
+TYPE_MASK_POS_VEL_ACCEL = 3072  # ignore yaw and yaw rate only: PX4's position controller flies it (§5)
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_AUTOPILOT_PX4 = 12
@@ -198,7 +199,17 @@ class VehicleLink(Protocol):
         time (the caller compares ``position_seq``)."""
         ...
 
-    def send_accel_ned(self, accel_ned_mps2: np.ndarray, time_boot_ms: int) -> None: ...
+    def send_accel_ned(self, accel_ned_mps2: np.ndarray, time_boot_ms: int) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED, acceleration only (TYPE_MASK_ACCEL_ONLY), gravity excluded."""
+        ...
+
+    def send_position_target_ned(
+        self, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, accel_ned_mps2: np.ndarray, time_boot_ms: int
+    ) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED with position, velocity and acceleration feed-forward
+        (TYPE_MASK_POS_VEL_ACCEL): PX4's own position controller tracks it."""
+        ...
+
     def command(self, command: int, params: Sequence[float]) -> CommandResult: ...
     def command_async(self, command: int, params: Sequence[float]) -> PendingCommand: ...
     def close(self) -> None: ...

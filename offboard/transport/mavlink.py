@@ -40,6 +40,7 @@ from offboard.transport.link import (
     MAV_CMD_SET_MESSAGE_INTERVAL,
     MAV_FRAME_LOCAL_NED,
     TYPE_MASK_ACCEL_ONLY,
+    TYPE_MASK_POS_VEL_ACCEL,
     CommandResult,
     MavResult,
     RawHook,
@@ -452,6 +453,27 @@ class MavlinkLink:
             self._hb_wake.clear()
 
     def send_accel_ned(self, accel_ned_mps2: np.ndarray, time_boot_ms: int) -> None:
+        self._send_target(TYPE_MASK_ACCEL_ONLY, NAN3, NAN3, accel_ned_mps2, time_boot_ms)
+
+    def send_position_target_ned(
+        self, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray, accel_ned_mps2: np.ndarray, time_boot_ms: int
+    ) -> None:
+        self._send_target(
+            TYPE_MASK_POS_VEL_ACCEL,
+            (float(pos_ned_m[0]), float(pos_ned_m[1]), float(pos_ned_m[2])),
+            (float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2])),
+            accel_ned_mps2,
+            time_boot_ms,
+        )
+
+    def _send_target(
+        self,
+        type_mask: int,
+        pos: tuple[float, float, float],
+        vel: tuple[float, float, float],
+        accel_ned_mps2: np.ndarray,
+        time_boot_ms: int,
+    ) -> None:
         a = accel_ned_mps2
         sysid, compid = self._target
         msg = self._conn.mav.set_position_target_local_ned_encode(
@@ -459,9 +481,9 @@ class MavlinkLink:
             sysid,
             compid,
             MAV_FRAME_LOCAL_NED,
-            TYPE_MASK_ACCEL_ONLY,
-            *NAN3,
-            *NAN3,
+            type_mask,
+            *pos,
+            *vel,
             float(a[0]),
             float(a[1]),
             float(a[2]),

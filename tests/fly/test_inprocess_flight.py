@@ -168,3 +168,30 @@ def test_interrupt_in_flight_lands_and_disarms() -> None:
     assert res.outcome == "aborted" and res.reason == "interrupted: landed and disarmed"
     assert not sim.armed and sim.landed_state == MAV_LANDED_STATE_ON_GROUND
     assert sim.time_s < 30.0  # it did not fly the rest of the plan
+
+
+def test_px4_variant_sends_the_reference_to_px4s_position_controller(tmp_path: Path) -> None:
+    """The ``px4`` variant: while tracking, every setpoint is the reference as position + velocity +
+    acceleration (type_mask 3072), and the vehicle's own position controller (sim_bridge's stand-in of
+    PX4's) keeps the error small; before OFFBOARD and on the ground the stream stays acceleration-only."""
+    plan = load_plan(FLIGHTS / "figure8.toml")
+    plan = _short(dataclasses.replace(plan, controller=dataclasses.replace(plan.controller, variant="px4")))
+    sim = Simulation(SimConfig(seed=2))
+    log = tmp_path / "px4.mcap"
+    _runner, res = _fly(plan, sim, log)
+    assert res.outcome == "completed", res.reason
+    assert max(res.max_position_m) < 0.5
+    data = read_log(log)
+    sps = data.messages("/setpoint")
+    masks = {m["type_mask"] for m in sps}
+    assert masks == {3135, 3072}
+    refs = {round(m["t_s"], 6): m for m in data.messages("/reference")}
+    tracked = [m for m in sps if m["type_mask"] == 3072 and round(m["t_s"], 6) in refs]
+    assert len(tracked) > 100
+    for m in tracked[::25]:
+        r = refs[round(m["t_s"], 6)]
+        assert m["position_ned_m"] == pytest.approx(r["position_ned_m"], abs=1e-9)
+        assert m["velocity_ned_mps"] == pytest.approx(r["velocity_ned_mps"], abs=1e-9)
+        assert m["acceleration_ned_mps2"] == pytest.approx(r["acceleration_ned_mps2"], abs=1e-9)
+    # the critic and estimator are PX4's business here: nothing learnt, nothing estimated
+    assert all(not m["weights"] for m in data.messages("/control/critic"))
