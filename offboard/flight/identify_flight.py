@@ -80,6 +80,11 @@ def identification_plan(plan: FlightPlan, manoeuvre: Manoeuvre) -> FlightPlan:
         raise OffboardError(
             f"{plan.source or plan.name}: identification needs a hover plan, not {plan.trajectory.kind!r}"
         )
+    if plan.controller.variant == "px4":  # position setpoints: PX4's own loop would fight the steps
+        raise OffboardError(
+            f"{plan.source or plan.name}: identification needs a controller that sends acceleration "
+            "setpoints only, not variant 'px4'"
+        )
     return dataclasses.replace(plan, plan=dataclasses.replace(plan.plan, duration_s=manoeuvre.duration_s))
 
 

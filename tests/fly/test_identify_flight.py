@@ -91,6 +91,17 @@ def test_a_short_flight_is_not_fitted(tmp_path: Path) -> None:
         identification_data(log)
 
 
+def test_identification_needs_a_hover_plan_and_acceleration_setpoints(tmp_path: Path) -> None:
+    from offboard.errors import OffboardError
+
+    with pytest.raises(OffboardError, match="needs a hover plan, not 'figure8'"):
+        identification_plan(load_plan(FLIGHTS / "figure8.toml"), Manoeuvre())
+    p = tmp_path / "p.toml"
+    p.write_text(IDENTIFY_PLAN.read_text().replace('variant = "ppc"', 'variant = "px4"'))
+    with pytest.raises(OffboardError, match="acceleration setpoints only, not variant 'px4'"):
+        identification_plan(load_plan(p), Manoeuvre())
+
+
 def test_attitude_target_frame_decoding() -> None:
     import os
 
