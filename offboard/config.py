@@ -37,6 +37,8 @@ An unknown, mistyped or out-of-range key is a ConfigError naming the file, the t
 from __future__ import annotations
 
 import math
+import os
+import stat
 import tomllib
 from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, field, fields
@@ -398,6 +400,17 @@ class FlightPlan:
 # --- loading ----------------------------------------------------------------------------------------------
 
 
+def _oneline(text: str, limit: int = 200) -> str:
+    """``text`` on one line (control characters escaped) and at most ``limit`` characters."""
+    out = text if text.isprintable() else text.encode("unicode_escape").decode("ascii")
+    return out if len(out) <= limit else out[: limit - 3] + "..."
+
+
+def _show(v: object, limit: int = 80) -> str:
+    """A value as a message shows it: its repr, on one line, cut short."""
+    return _oneline(repr(v), limit)
+
+
 def _type_name(v: object) -> str:
     return {bool: "boolean", int: "integer", float: "float", str: "string", list: "array", dict: "table"}.get(
         type(v), type(v).__name__
@@ -409,27 +422,30 @@ class _Loader:
         self.path = path
 
     def fail(self, table: str, key: str | None, message: str) -> ConfigError:
-        where = f"[{table}]" + (f" {key}" if key else "")
-        return ConfigError(f"{self.path}: {where}: {message}")
+        where = f"[{_oneline(table, 60)}]" + (f" {_oneline(key, 60)}" if key else "")
+        return ConfigError(f"{self.path}: {where}: {_oneline(message, 300)}")
 
     def number(self, table: str, key: str, v: object) -> float:
         if isinstance(v, bool) or not isinstance(v, int | float):
-            raise self.fail(table, key, f"expected a number, got {_type_name(v)} {v!r}")
-        return float(v)
+            raise self.fail(table, key, f"expected a number, got {_type_name(v)} {_show(v)}")
+        try:
+            return float(v)
+        except OverflowError:  # an integer beyond the float range
+            raise self.fail(table, key, "integer out of the float range") from None
 
     def integer(self, table: str, key: str, v: object) -> int:
         if isinstance(v, bool) or not isinstance(v, int):
-            raise self.fail(table, key, f"expected an integer, got {_type_name(v)} {v!r}")
+            raise self.fail(table, key, f"expected an integer, got {_type_name(v)} {_show(v)}")
         return v
 
     def string(self, table: str, key: str, v: object) -> str:
         if not isinstance(v, str):
-            raise self.fail(table, key, f"expected a string, got {_type_name(v)} {v!r}")
+            raise self.fail(table, key, f"expected a string, got {_type_name(v)} {_show(v)}")
         return v
 
     def boolean(self, table: str, key: str, v: object) -> bool:
         if not isinstance(v, bool):
-            raise self.fail(table, key, f"expected true or false, got {_type_name(v)} {v!r}")
+            raise self.fail(table, key, f"expected true or false, got {_type_name(v)} {_show(v)}")
         return v
 
     def vec3(self, table: str, key: str, v: object, scalar_ok: bool = False) -> Vec3:
@@ -437,7 +453,7 @@ class _Loader:
             x = self.number(table, key, v)
             return (x, x, x)
         if not isinstance(v, list) or len(v) != 3:
-            raise self.fail(table, key, f"expected an array of 3 numbers, got {v!r}")
+            raise self.fail(table, key, f"expected an array of 3 numbers, got {_show(v)}")
         a, b, c = (self.number(table, key, x) for x in v)
         return (a, b, c)
 
@@ -474,7 +490,7 @@ class _Loader:
             return self.vec3(table, key, v, scalar_ok=True)
         if kind == "points":
             if not isinstance(v, list):
-                raise self.fail(table, key, f"expected an array of [x, y, z] points, got {v!r}")
+                raise self.fail(table, key, f"expected an array of [x, y, z] points, got {_show(v)}")
             return tuple(self.vec3(table, key, p) for p in v)
         if kind == "gains":
             if not isinstance(v, dict):
@@ -545,22 +561,69 @@ _SPEC_FAILSAFE = {
 _TOP = ("plan", "trajectory", "controller", "envelope", "limits", "failsafe")
 
 
+MAX_PLAN_BYTES = 1 << 20  # a plan is a few kB; anything this large is not one (and is not read whole)
+
+
+def _read_plan_bytes(p: Path) -> bytes:
+    """The file's bytes; a FIFO, directory or device is refused before any blocking read (O_NONBLOCK open,
+    then fstat on the open descriptor, so the check and the read are of the same file)."""
+    try:
+        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOCTTY", 0))
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such flight plan") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{p}: not a regular file (a directory)") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            what = (
+                "a directory"
+                if stat.S_ISDIR(st.st_mode)
+                else "a FIFO"
+                if stat.S_ISFIFO(st.st_mode)
+                else (
+                    "a device"
+                    if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
+                    else "a socket or other"
+                )
+            )
+            raise ConfigError(f"{p}: not a regular file ({what})")
+        if st.st_size > MAX_PLAN_BYTES:
+            raise ConfigError(
+                f"{p}: too large for a flight plan ({st.st_size} bytes, limit {MAX_PLAN_BYTES})"
+            )
+        os.set_blocking(fd, True)
+        with os.fdopen(fd, "rb", closefd=True) as f:
+            fd = -1
+            raw = f.read(MAX_PLAN_BYTES + 1)
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    finally:
+        if fd >= 0:
+            os.close(fd)
+    if len(raw) > MAX_PLAN_BYTES:
+        raise ConfigError(f"{p}: too large for a flight plan (over {MAX_PLAN_BYTES} bytes)")
+    return raw
+
+
 def load_plan(path: str | Path) -> FlightPlan:
     """Read and validate a flight plan; every problem is a one-line ConfigError naming file, table, key."""
     p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: no such flight plan") from None
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read: {exc.strerror}") from None
+    raw = _read_plan_bytes(p)
     try:
         data = tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:
         raise ConfigError(f"{p}: not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: invalid TOML: {exc}") from None
-    return plan_from_dict(data, p)
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise ConfigError(f"{p}: invalid TOML: arrays or tables nested too deeply") from None
+    except ValueError as exc:  # TOMLDecodeError, and int() refusing a number of over 4300 digits
+        raise ConfigError(f"{p}: invalid TOML: {_oneline(str(exc))}") from None
+    try:
+        return plan_from_dict(data, p)
+    except RecursionError:  # a deeply nested value reaching a repr() in a message
+        raise ConfigError(f"{p}: a value is nested too deeply") from None
 
 
 def plan_from_dict(data: Mapping[str, Any], path: Path) -> FlightPlan:
