@@ -13,6 +13,15 @@ A file cut short (crash, SIGKILL, power loss, copy interrupted) has no summary: 
 (zstandard's ``decompressobj``) and those bytes are read with mcap's ``StreamReader`` too, stopping at the
 incomplete last record (its end-of-data error).
 
+Integrity: a file whose bytes are wrong is "damaged" (not "finished"), with the reason: a chunk whose
+CRC (of its records) fails or whose data does not decompress, a data section or summary CRC that does not
+match (the data section CRC is in the DataEnd record and is checked by mcap's ``StreamReader``; the summary
+CRC in the footer covers the summary section and the footer's fields), a message index or statistics
+record that disagrees with the chunks, or a stream that breaks before the footer of a file that does end
+with the closing magic (the writer finished; what follows the break is unreadable). A damaged file is read
+as far as it can be: every chunk that can still be parsed is kept. A file with no record at all (only the
+magic, or a broken header) is an error: there is nothing to review.
+
 Speed: mcap's Python parsing costs several microseconds per record, so reading a long log takes seconds
 to tens of seconds (``benchmarks/review_speed.py``); ``progress`` lets a caller show how far it got.
 """
@@ -36,6 +45,7 @@ from mcap.records import (
     Channel,
     Chunk,
     ChunkIndex,
+    DataEnd,
     Footer,
     Header,
     McapRecord,
@@ -44,13 +54,17 @@ from mcap.records import (
     Metadata,
     Schema,
 )
-from mcap.stream_reader import StreamReader, get_chunk_data_stream
+from mcap.stream_reader import CRCValidationError, StreamReader, get_chunk_data_stream
 
 from offboard.errors import LogError
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 FINISHED = "finished"
 TRUNCATED = "truncated"
+DAMAGED = "damaged"
+FOOTER_FIELDS_BYTES = 1 + 8 + 8 + 8  # the footer's opcode, length, summary_start, summary_offset_start
+FOOTER_BYTES = FOOTER_FIELDS_BYTES + 4  # ... and its summary_crc
+MAX_LOG_TIME_NS = (1 << 63) - 1  # log times are uint64 on the wire; beyond int64 (year 2262) is damage
 
 
 @dataclass
@@ -77,8 +91,8 @@ class TopicData:
 @dataclass
 class FlightLog:
     path: Path
-    status: str  # "finished" or "truncated"
-    error: str | None  # what broke the stream, for a truncated file
+    status: str  # "finished", "truncated" (cut short) or "damaged" (bytes wrong)
+    error: str | None  # what broke the stream (truncated) or what is wrong (damaged); None when finished
     metadata: dict[str, dict[str, str]]
     attachments: list[LogAttachment]
     topics: dict[str, TopicData]
@@ -89,6 +103,11 @@ class FlightLog:
     @property
     def finished(self) -> bool:
         return self.status == FINISHED
+
+    @property
+    def integrity(self) -> str:
+        """``finished``, ``truncated: <what broke>`` or ``damaged: <what is wrong>``."""
+        return self.status if self.status == FINISHED else f"{self.status}: {self.error}"
 
     def messages(self, topic: str) -> list[dict[str, Any]]:
         data = self.topics.get(topic)
@@ -117,7 +136,7 @@ def check_log_path(path: str | Path) -> Path:
     if not p.exists():
         raise LogError(f"{p}: no such file")
     if not p.is_file():
-        raise LogError(f"{p}: not a file")
+        raise LogError(f"{p}: not a regular file")
     try:
         with open(p, "rb") as f:
             head = f.read(len(MCAP_MAGIC))
@@ -137,15 +156,30 @@ Progress = Callable[[int, int], None]  # (bytes of the file read so far, file si
 
 @dataclass
 class StreamState:
-    """Where a streamed read ended: a footer (finished) or an error (truncated)."""
+    """Where a streamed read ended: a footer (finished) or an error (truncated or damaged)."""
 
     footer: bool = False
     error: str | None = None
     partial_chunk_messages: int = 0
     records: int = 0
+    damaged: bool = False  # bytes are wrong (CRC, unreadable chunk, a break in a file the writer finished)
+
+    @property
+    def status(self) -> str:
+        if self.damaged:
+            return DAMAGED
+        return FINISHED if self.footer and self.error is None else TRUNCATED
+
+    def damage(self, reason: str) -> None:
+        self.damaged = True
+        self.error = self.error if self.error is not None else reason
 
 
-class ChunkCRCError(McapError):
+class IntegrityError(McapError):
+    """The file's bytes are wrong: a CRC mismatch, or an index that disagrees with the data."""
+
+
+class ChunkCRCError(IntegrityError):
     pass
 
 
@@ -240,8 +274,9 @@ def stream_records(
     ``state`` says afterwards whether the footer was reached or what the break was.
     """
     size = stream.seek(0, io.SEEK_END)
+    closed = ends_with_magic(stream, size)  # the writer finished: any break before the footer is damage
     stream.seek(0)
-    reader = _RecordStream(stream, emit_chunks=True, record_size_limit=1 << 31)
+    reader = _RecordStream(stream, emit_chunks=True, record_size_limit=1 << 31, validate_crcs=True)
     records = reader.records
     yielded: McapRecord | None = None
     while True:
@@ -250,12 +285,21 @@ def stream_records(
             record = next(records)
         except StopIteration:
             break
+        except CRCValidationError as exc:  # the DataEnd record's data section CRC
+            state.damage(_describe(exc))
+            break
         except Exception as exc:  # EndOfFile, struct.error on a short read, bad opcode lengths, ...
             state.error = _describe(exc)
             if size == start:
                 state.error = (
                     "the file ends after a complete record, without a footer (writer did not finish)"
                 )
+            if state.footer and size - start >= len(MCAP_MAGIC):  # a closing magic, but a wrong one
+                state.damaged = True
+                state.error = f"after the footer: {state.error}"
+            elif closed:
+                state.damaged = True
+                state.error = f"unreadable record at byte {start} ({state.error})"
             cut = reader.last
             if isinstance(cut, Chunk) and cut is not yielded:  # the chunk the file ends inside
                 inner = _partial_chunk(cut)
@@ -272,11 +316,16 @@ def stream_records(
             except Exception as exc:  # a damaged chunk inside the file: keep what it holds, go on
                 inner = _partial_chunk(record)
                 state.partial_chunk_messages += _count_messages(inner)
-                state.error = state.error or f"damaged chunk ({_describe(exc)})"
+                state.damage(f"damaged chunk at byte {start} ({_describe(exc)})")
             yield from inner
             continue
         if isinstance(record, Footer):
             state.footer = True
+            here = stream.tell()
+            problem = summary_crc_problem(stream, record, start)
+            stream.seek(here)
+            if problem:
+                state.damage(problem)
         yield record
     if progress is not None:
         progress(size, size)
@@ -284,6 +333,30 @@ def stream_records(
         return
     if state.error is None:
         state.error = "the file ends before the footer"
+
+
+def ends_with_magic(f: IO[bytes], size: int) -> bool:
+    if size < 2 * len(MCAP_MAGIC) + FOOTER_BYTES:
+        return False
+    f.seek(size - len(MCAP_MAGIC))
+    return f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
+
+
+def summary_crc_problem(f: IO[bytes], footer: Footer, footer_start: int) -> str | None:
+    """What is wrong with the footer's summary CRC, or None. It covers the summary section and the
+    footer's opcode, length and two offsets (the MCAP spec; mcap's writer computes it so, its readers do
+    not check it). A CRC of 0 means the writer kept none."""
+    if footer.summary_crc == 0:
+        return None
+    start = footer.summary_start or footer_start
+    if not 0 < start <= footer_start:
+        return f"footer: summary offset {footer.summary_start} outside the file"
+    f.seek(start)
+    data = f.read(footer_start + FOOTER_FIELDS_BYTES - start)
+    crc = zlib.crc32(data)
+    if crc != footer.summary_crc:
+        return f"summary CRC mismatch (footer says {footer.summary_crc:#010x}, the bytes give {crc:#010x})"
+    return None
 
 
 def _describe(exc: BaseException) -> str:
@@ -306,6 +379,7 @@ class _Collector:
         self.raw: dict[int, list[bytes]] = {}
         self.metadata: dict[str, dict[str, str]] = {}
         self.attachments: list[LogAttachment] = []
+        self.invalid = 0  # messages dropped for an impossible log time
 
     def channel(self, channel: Channel) -> None:
         self.channels[channel.id] = channel
@@ -322,6 +396,9 @@ class _Collector:
         return times
 
     def message(self, message: Message) -> None:
+        if not 0 <= message.log_time <= MAX_LOG_TIME_NS:
+            self.invalid += 1
+            return
         times = self._times_of(message.channel_id)
         if times is None:
             return
@@ -330,15 +407,29 @@ class _Collector:
         if raw is not None:
             raw.append(message.data)
 
-    def indexed_chunk(self, f: IO[bytes], index: ChunkIndex) -> None:
+    def indexed_chunk(self, f: IO[bytes], index: ChunkIndex, verify_crc: bool = False) -> None:
         """One chunk of a finished file: log times from its MessageIndex records; messages (read by
-        mcap at their indexed offsets) only for the channels to decode."""
+        mcap at their indexed offsets) only for the channels to decode. ``verify_crc``: decompress and
+        CRC-check the chunk even when nothing in it is decoded (a file without a data section CRC)."""
         indexes: list[MessageIndex] = []
         for cid, offset in sorted(index.message_index_offsets.items(), key=lambda item: item[1]):
             f.seek(offset)
             record = next(StreamReader(f, skip_magic=True).records)
             if not isinstance(record, MessageIndex) or record.channel_id != cid:
-                raise McapError(f"no message index for channel {cid} at offset {offset}")
+                raise IntegrityError(f"no message index for channel {cid} at byte {offset}")
+            if record.records:
+                t = [r[0] for r in record.records]
+                off = [r[1] for r in record.records]
+                if (
+                    min(t) < index.message_start_time
+                    or max(t) > index.message_end_time
+                    or min(off) < 0
+                    or max(off) >= index.uncompressed_size
+                    or index.message_end_time > MAX_LOG_TIME_NS
+                ):
+                    raise IntegrityError(
+                        f"message index of channel {cid} at byte {offset} points outside its chunk"
+                    )
             indexes.append(record)
         if not indexes:  # a writer that wrote no message index: read the whole chunk
             chunk = self._chunk(f, index)
@@ -355,6 +446,8 @@ class _Collector:
             times.extend([t for t, _offset in mi.records])
         decoded = [mi for mi in indexes if mi.channel_id in self.raw]
         if not decoded:
+            if verify_crc:
+                decompress_chunk(self._chunk(f, index))
             return  # nothing to decode: the chunk itself is not even read
         buf = io.BytesIO(decompress_chunk(self._chunk(f, index)))  # CRC-checked; offsets checked below
         records = StreamReader(buf, skip_magic=True, emit_chunks=True).records
@@ -368,7 +461,7 @@ class _Collector:
                     or message.channel_id != mi.channel_id
                     or message.log_time != log_time
                 ):
-                    raise McapError(f"message index of channel {mi.channel_id} disagrees with its chunk")
+                    raise IntegrityError(f"message index of channel {mi.channel_id} disagrees with its chunk")
                 raw.append(message.data)
 
     @staticmethod
@@ -383,17 +476,17 @@ class _Collector:
     def _decode_all(raw: list[bytes]) -> list[dict[str, Any]]:
         try:
             out = json.loads(b"[" + b",".join(raw) + b"]")
-            if len(out) == len(raw):
+            if len(out) == len(raw) and all(isinstance(v, dict) for v in out):
                 return list(out)
-        except ValueError:
+        except (ValueError, RecursionError):
             pass
         values = []
         for item in raw:
             try:
                 values.append(json.loads(item))
-            except ValueError:
+            except (ValueError, RecursionError):
                 values.append({"_undecodable": True})
-        return values
+        return [v if isinstance(v, dict) else {"_undecodable": True} for v in values]
 
     def build(self, path: Path, status: str, error: str | None, library: str) -> FlightLog:
         topics: dict[str, TopicData] = {}
@@ -459,9 +552,16 @@ def read_log(
         with open(p, "rb") as f:
             try:
                 return _read_indexed(p, f, decide, attachments, progress)
-            except Exception:
+            except (OSError, LogError):
+                raise
+            except Exception as exc:
+                # no summary, or a damaged one: read what the data section holds, record by record
+                problem = _describe(exc) if isinstance(exc, IntegrityError | CRCValidationError) else None
                 f.seek(0)
-                return _read_streaming(p, f, decide, attachments, progress)
+                log = _read_streaming(p, f, decide, attachments, progress)
+                if problem is not None and log.status == FINISHED:  # the data is whole, its index is not
+                    log.status, log.error = DAMAGED, problem
+                return log
     except OSError as exc:
         raise LogError(f"{p}: cannot read: {exc.strerror or exc}") from None
 
@@ -469,30 +569,44 @@ def read_log(
 def _read_indexed(
     p: Path, f: IO[bytes], decide: Callable[[str], bool], attachments: bool, progress: Progress | None
 ) -> FlightLog:
+    size = f.seek(0, io.SEEK_END)
+    if size < 2 * len(MCAP_MAGIC) + FOOTER_BYTES:
+        raise McapError("too short for a footer")
+    footer_start = size - len(MCAP_MAGIC) - FOOTER_BYTES
+    f.seek(footer_start)
+    footer = next(StreamReader(f, skip_magic=True).records)
+    if not isinstance(footer, Footer):
+        raise McapError("no footer")
+    if not ends_with_magic(f, size):
+        raise IntegrityError("the closing MCAP magic after the footer is wrong")
+    problem = summary_crc_problem(f, footer, footer_start)
+    if problem:
+        raise IntegrityError(problem)
+    f.seek(0)
     reader = SeekingReader(f, validate_crcs=True)
     summary = reader.get_summary()
     if summary is None or not summary.chunk_indexes or summary.statistics is None:
         raise McapError("no summary")
-    size = f.seek(0, io.SEEK_END)
     library = reader.get_header().library
+    data_crc = _check_data_section_crc(f)
     col = _Collector(decide)
     col.schemas.update(summary.schemas)
     for channel in summary.channels.values():
         col.channel(channel)
     for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-        col.indexed_chunk(f, index)
+        col.indexed_chunk(f, index, verify_crc=not data_crc)
         if progress is not None:
             progress(index.chunk_start_offset + index.chunk_length + index.message_index_length, size)
     counts = summary.statistics.channel_message_counts  # per-topic counts, when the writer kept them
     for cid in (set(counts) | set(col.times)) if counts else ():
         if counts.get(cid, 0) != len(col.times.get(cid, ())):
-            raise McapError(
+            raise IntegrityError(
                 f"statistics say {counts.get(cid, 0)} messages on channel {cid}, the index has "
                 f"{len(col.times.get(cid, ()))}"
             )
     got = sum(len(v) for v in col.times.values())
     if got != summary.statistics.message_count:
-        raise McapError(f"summary says {summary.statistics.message_count} messages, chunks hold {got}")
+        raise IntegrityError(f"summary says {summary.statistics.message_count} messages, chunks hold {got}")
     for record in reader.iter_metadata():
         col.metadata[record.name] = dict(record.metadata)
     if attachments:
@@ -505,6 +619,18 @@ def _read_indexed(
     log = col.build(p, FINISHED, None, library)
     log.indexed = True
     return log
+
+
+def _check_data_section_crc(f: IO[bytes]) -> bool:
+    """Check the DataEnd record's data section CRC with mcap's ``StreamReader`` (it raises
+    ``CRCValidationError`` on a mismatch); False when the writer stored none (0) or there is no DataEnd."""
+    f.seek(0)
+    for record in StreamReader(f, emit_chunks=True, validate_crcs=True, record_size_limit=1 << 31).records:
+        if isinstance(record, DataEnd):
+            return record.data_section_crc != 0
+        if isinstance(record, Footer):
+            break
+    return False
 
 
 def _read_streaming(
@@ -535,15 +661,25 @@ def _read_streaming(
                 )
         elif isinstance(record, Header):
             library = record.library
-    if state.footer and state.error is None:
-        return col.build(p, FINISHED, None, library)
-    return col.build(p, TRUNCATED, state.error, library)
+    if state.records == 0:
+        size = f.seek(0, io.SEEK_END)
+        raise LogError(
+            f"{p}: no data (the file holds only the MCAP magic)"
+            if size == len(MCAP_MAGIC)
+            else f"{p}: no data (no readable MCAP record: {state.error})"
+        )
+    if col.invalid:
+        state.damage(f"{col.invalid} messages with an impossible log time")
+    status = state.status
+    return col.build(p, status, None if status == FINISHED else state.error, library)
 
 
 __all__ = [
+    "DAMAGED",
     "FINISHED",
     "TRUNCATED",
     "FlightLog",
+    "IntegrityError",
     "LogAttachment",
     "Progress",
     "StreamState",

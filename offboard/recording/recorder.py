@@ -219,6 +219,7 @@ class Recorder:
                 self._file,
                 chunk_size=chunk_size,
                 compression=CompressionType.ZSTD,
+                enable_data_crcs=True,  # the DataEnd CRC: review tells a damaged log from a finished one
             )
             self._writer.start(profile=PROFILE, library=LIBRARY)
             for spec in TOPICS.values():

@@ -51,7 +51,9 @@ def salvage(
     n_msg = n_meta = n_att = 0
     try:
         with open(src, "rb") as f_in, open(out, "wb") as f_out:
-            writer = Writer(f_out, chunk_size=CHUNK_SIZE_BYTES, compression=CompressionType.ZSTD)
+            writer = Writer(
+                f_out, chunk_size=CHUNK_SIZE_BYTES, compression=CompressionType.ZSTD, enable_data_crcs=True
+            )
             writer.start(profile="", library="offboard-recover")
             for record in stream_records(f_in, state, progress):
                 if isinstance(record, Message):

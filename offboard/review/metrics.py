@@ -263,16 +263,27 @@ def mavlink_loss(sysid: Any, compid: Any, msgid: Any, seq: Any) -> dict[str, Any
     before; ``seq == newest`` is a duplicate. Losses cannot be attributed to a message id exactly (the
     lost packets are gone), so each sender's losses are shared among its message ids in proportion to how
     many of each arrived ("lost_estimate").
+
+    Damaged input is bounded, not trusted: rows whose sysid, compid or seq is not an integer in 0..255 or
+    whose msgid is not one in 0..2^24-1 (a NaN, a garbled number) are left out and counted as "invalid";
+    a sequence number that steps far from the newest and that the next packet contradicts is an outlier
+    (left out), and a packet far behind the newest is a jump of the sequence, not a late arrival (see
+    ``_sequence_loss``). So ``lost`` grows by at most 127 per sequence break, ``loss_fraction`` stays in
+    [0, 1], and one damaged number costs nothing.
     """
-    sys_a = np.asarray(sysid, dtype=np.int64)
-    comp_a = np.asarray(compid, dtype=np.int64)
-    mid_a = np.asarray(msgid, dtype=np.int64)
-    seq_a = np.asarray(seq, dtype=np.int64)
+    cols = [np.asarray(x, dtype=float).ravel() for x in (sysid, compid, msgid, seq)]
+    n = min(c.size for c in cols)
+    cols = [c[:n] for c in cols]
+    ok = np.ones(n, dtype=bool)
+    for c, hi in zip(cols, (255, 255, (1 << 24) - 1, 255), strict=True):
+        ok &= np.isfinite(c) & (c >= 0) & (c <= hi) & (c == np.floor(c))
+    sys_a, comp_a, mid_a, seq_a = (c[ok].astype(np.int64) for c in cols)
+    invalid = int(n - np.count_nonzero(ok))
     senders: dict[str, dict[str, Any]] = {}
     by_msgid: dict[int, dict[str, float]] = {}
     for s, c in sorted(set(zip(sys_a.tolist(), comp_a.tolist(), strict=True))):
         sel = (sys_a == s) & (comp_a == c)
-        lost, reordered, duplicates = _sequence_loss(seq_a[sel].tolist())
+        lost, reordered, duplicates, outliers, jumps = _sequence_loss(seq_a[sel].tolist())
         received = int(np.sum(sel))
         senders[f"{s}/{c}"] = {
             "received": received,
@@ -282,6 +293,10 @@ def mavlink_loss(sysid: Any, compid: Any, msgid: Any, seq: Any) -> dict[str, Any
         }
         if duplicates:
             senders[f"{s}/{c}"]["duplicates"] = duplicates
+        if outliers:
+            senders[f"{s}/{c}"]["outliers"] = outliers
+        if jumps:
+            senders[f"{s}/{c}"]["sequence_jumps"] = jumps
         ids, counts = np.unique(mid_a[sel], return_counts=True)
         for mid, cnt in zip(ids.tolist(), counts.tolist(), strict=True):
             entry = by_msgid.setdefault(int(mid), {"received": 0, "lost_estimate": 0.0})
@@ -298,27 +313,45 @@ def mavlink_loss(sysid: Any, compid: Any, msgid: Any, seq: Any) -> dict[str, Any
         "loss_fraction": lost_total / (lost_total + received_total) if received_total + lost_total else NAN,
         "senders": senders,
         "by_msgid": {str(k): v for k, v in sorted(by_msgid.items())},
+        "invalid": invalid,
     }
 
 
-def _sequence_loss(seqs: list[int]) -> tuple[int, int, int]:
-    """(lost, reordered, duplicates) for one sender's sequence numbers in arrival order."""
-    lost = reordered = duplicates = 0
+REORDER_WINDOW = 16  # packets: how far a sequence number can plausibly step (late packets, short losses)
+
+
+def _sequence_loss(seqs: list[int]) -> tuple[int, int, int, int, int]:
+    """(lost, reordered, duplicates, outliers, jumps) for one sender's sequence numbers in arrival order.
+
+    A step of more than ``REORDER_WINDOW`` (ahead or behind) that the next packet contradicts, by
+    continuing from before it (``7, 200, 8``: 200 is a damaged number), or that no packet follows, is an
+    outlier: left out. A step
+    ahead that the next packet confirms is a real gap (lost packets); a step far behind that it confirms
+    is a jump of the sequence (a sender restart, a damaged stretch): counting resumes from there."""
+    lost = reordered = duplicates = outliers = jumps = 0
     newest: int | None = None
-    for q in seqs:
+    for i, q in enumerate(seqs):
         if newest is None:
             newest = q
             continue
-        d = (q - newest - 1) % 256
+        d = (q - newest - 1) % 256  # packets skipped ahead; 255 = duplicate, 254 = one behind, ...
+        if d > REORDER_WINDOW and 255 - d > REORDER_WINDOW:
+            d_next = (seqs[i + 1] - newest - 1) % 256 if i + 1 < len(seqs) else None
+            if d_next is None or d_next <= REORDER_WINDOW or 255 - d_next <= REORDER_WINDOW:
+                outliers += 1
+                continue
         if d == 255:
             duplicates += 1
         elif d < 128:
             lost += d
             newest = q
-        else:
+        elif 255 - d <= REORDER_WINDOW:  # a late packet filling a gap counted before
             reordered += 1
             lost = max(0, lost - 1)
-    return lost, reordered, duplicates
+        else:
+            jumps += 1
+            newest = q
+    return lost, reordered, duplicates, outliers, jumps
 
 
 def finite_or_none(value: Any) -> Any:
