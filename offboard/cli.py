@@ -146,7 +146,9 @@ def _cmd_export(args: argparse.Namespace) -> int:
     from offboard.review.progress import TerminalProgress
 
     with TerminalProgress(args.log) as progress:
-        paths = export_csv(args.log, args.csv, args.topics, progress=progress)
+        paths = export_csv(
+            args.log, args.csv, args.topics, progress=progress, warn=lambda w: print(w, file=sys.stderr)
+        )
     for path in paths:
         print(path)
     return 0
@@ -172,7 +174,7 @@ def _cmd_recover(args: argparse.Namespace) -> int:
 
     with TerminalProgress(args.log) as progress:
         r = salvage(args.log, progress=progress)
-    state = "was finished" if r.was_finished else f"was truncated: {r.error}"
+    state = "was finished" if r.was_finished else f"was {r.status}: {r.error}"
     print(
         f"{r.output}: {r.messages} messages on {r.channels} channels, {r.metadata} metadata records, "
         f"{r.attachments} attachments recovered ({r.source} {state})"

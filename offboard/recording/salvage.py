@@ -24,12 +24,13 @@ class SalvageResult:
     source: Path
     output: Path
     was_finished: bool
-    error: str | None  # what ended the readable part of the source
+    error: str | None  # what ended the readable part of the source, or what is wrong with it
     messages: int
     partial_chunk_messages: int
     metadata: int
     attachments: int
     channels: int
+    status: str = "finished"  # of the source: "finished", "truncated" or "damaged" (see reader)
 
 
 def recovered_path(path: Path) -> Path:
@@ -87,12 +88,15 @@ def salvage(
                     n_att += 1
             for old_id, channel in list(pending_channels.items()):
                 channel_ids[old_id] = _register_channel(writer, channel, schema_ids)
+            if state.records == 0:
+                raise LogError(f"{src}: no data (no readable MCAP record: {state.error})")
             writer.add_metadata(
                 "recovery",
                 {
                     "source": str(src),
                     "recovered_utc": datetime.now(UTC).isoformat(timespec="seconds"),
-                    "source_finished": "true" if state.footer and state.error is None else "false",
+                    "source_finished": "true" if state.status == "finished" else "false",
+                    "source_status": state.status,
                     "break": state.error or "",
                     "messages": str(n_msg),
                     "partial_chunk_messages": str(state.partial_chunk_messages),
@@ -101,11 +105,15 @@ def salvage(
             writer.finish()
     except OSError as exc:
         raise LogError(f"{out}: cannot write the recovered log: {exc.strerror or exc}") from None
+    except LogError:
+        out.unlink(missing_ok=True)  # nothing was recovered: leave no empty copy behind
+        raise
     return SalvageResult(
         source=src,
         output=out,
-        was_finished=state.footer and state.error is None,
+        was_finished=state.status == "finished",
         error=state.error,
+        status=state.status,
         messages=n_msg,
         partial_chunk_messages=state.partial_chunk_messages,
         metadata=n_meta,

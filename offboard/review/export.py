@@ -9,7 +9,7 @@ written to ``vehicle_local_position.csv``.
 from __future__ import annotations
 
 import csv
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -62,12 +62,16 @@ def export_csv(
     directory: str | Path,
     topics: Iterable[str] | None = None,
     progress: Progress | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> list[Path]:
-    """Write the CSVs; returns their paths. Only the selected topics are decoded."""
+    """Write the CSVs; returns their paths. Only the selected topics are decoded. ``warn`` is told, in
+    one line, when the log is truncated or damaged (what is exported is what could be read)."""
     wanted = list(topics) if topics else None
     probe_topics = None if wanted is None else [t if t.startswith("/") else "/" + t for t in wanted]
     log = read_log(path, topics=probe_topics, attachments=False, progress=progress)
     chosen = select_topics(log, wanted)
+    if warn is not None and not log.finished:
+        warn(f"warning: {log.path}: {log.integrity}; exporting what could be read")
     out_dir = Path(directory)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)

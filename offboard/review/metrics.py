@@ -159,7 +159,7 @@ def critic_stats(
         "weight_norm_max": float(np.max(finite_norms)) if finite_norms.size else NAN,
         "lambda_min_N_min": float(np.min(lam_f)) if lam_f.size else NAN,
         "lambda_min_N_final": float(lam_f[-1]) if lam_f.size else NAN,
-        "clip_count": int(np.nanmax(clips)) if clips.size and np.isfinite(clips).any() else 0,
+        "clip_count": int(np.max(clips[np.isfinite(clips)])) if np.isfinite(clips).any() else 0,
         "saturated_fraction": float(np.mean(sat)) if sat.size else NAN,
     }
 
@@ -212,7 +212,7 @@ def loop_stats(dt_s: Any, compute_s: Any, missed: Any) -> dict[str, Any]:
     return {
         "dt_ms": _ms_stats(dt),
         "compute_ms": _ms_stats(comp),
-        "misses": int(np.nansum(miss)) if miss.size else 0,
+        "misses": int(np.sum(miss[np.isfinite(miss)])) if miss.size else 0,
         "steps": int(dt.size),
     }
 
@@ -324,12 +324,13 @@ def _sequence_loss(seqs: list[int]) -> tuple[int, int, int, int, int]:
     """(lost, reordered, duplicates, outliers, jumps) for one sender's sequence numbers in arrival order.
 
     A step of more than ``REORDER_WINDOW`` (ahead or behind) that the next packet contradicts, by
-    continuing from before it (``7, 200, 8``: 200 is a damaged number), or that no packet follows, is an
-    outlier: left out. A step
+    continuing from before it (``7, 200, 9``: 200 is 8 with a damaged number), or that no packet follows,
+    is an outlier: its number is left out, the packet still fills the gap it leaves. A step
     ahead that the next packet confirms is a real gap (lost packets); a step far behind that it confirms
     is a jump of the sequence (a sender restart, a damaged stretch): counting resumes from there."""
     lost = reordered = duplicates = outliers = jumps = 0
     newest: int | None = None
+    pending = 0  # outliers just left out: packets that arrived, so they fill the gap they leave
     for i, q in enumerate(seqs):
         if newest is None:
             newest = q
@@ -339,11 +340,12 @@ def _sequence_loss(seqs: list[int]) -> tuple[int, int, int, int, int]:
             d_next = (seqs[i + 1] - newest - 1) % 256 if i + 1 < len(seqs) else None
             if d_next is None or d_next <= REORDER_WINDOW or 255 - d_next <= REORDER_WINDOW:
                 outliers += 1
+                pending += 1
                 continue
         if d == 255:
             duplicates += 1
         elif d < 128:
-            lost += d
+            lost += d - min(d, pending)
             newest = q
         elif 255 - d <= REORDER_WINDOW:  # a late packet filling a gap counted before
             reordered += 1
@@ -351,6 +353,7 @@ def _sequence_loss(seqs: list[int]) -> tuple[int, int, int, int, int]:
         else:
             jumps += 1
             newest = q
+        pending = 0
     return lost, reordered, duplicates, outliers, jumps
 
 

@@ -20,6 +20,7 @@ table { border-collapse: collapse; margin: 0.5em 0; font-size: 0.9em; }
 th, td { border: 1px solid #ddd; padding: 3px 8px; } th { background: #f4f4f4; }
 td.n { text-align: right; font-variant-numeric: tabular-nums; }
 .status-finished { color: #2a7a2a; font-weight: bold; } .status-truncated { color: #b22; font-weight: bold; }
+.status-damaged { color: #b22; font-weight: bold; }
 .level-warning { color: #a60; } .level-error, .level-fatal { color: #b22; font-weight: bold; }
 img { max-width: 100%; border: 1px solid #eee; margin: 0.4em 0; }
 """

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -74,6 +75,31 @@ def flags(msgs: list[dict[str, Any]], key: str) -> np.ndarray:
 
 
 def review(log: FlightLog) -> dict[str, Any]:
+    """The review's figures. A damaged log's values can be anything JSON holds: numbers that do not fit
+    become NaN (then None), and numpy's warnings about them (overflow, all-NaN slices, invalid casts) are
+    not the user's business: the log's ``integrity`` says what is wrong with it."""
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _review(log)
+
+
+def _weights(msgs: list[dict[str, Any]]) -> list[list[float]]:
+    out: list[list[float]] = []
+    for m in msgs:
+        w = m.get("weights")
+        if isinstance(w, list) and all(isinstance(v, int | float) and not isinstance(v, bool) for v in w):
+            out.append([float(v) for v in w])
+        else:
+            out.append([])
+    return out
+
+
+def _level(m: dict[str, Any]) -> str:
+    v = m.get("level", 0)
+    return LEVEL_NAMES.get(v, "unknown") if isinstance(v, int) else "unknown"
+
+
+def _review(log: FlightLog) -> dict[str, Any]:
     err = log.messages("/control/error")
     env = log.messages("/control/envelope")
     usde = log.messages("/control/usde")
@@ -89,7 +115,7 @@ def review(log: FlightLog) -> dict[str, Any]:
     vel = M.axis_stats(vec(err, "velocity_mps", 3))
     envelope = M.envelope_stats(times(env), flags(env, "inside"), num(env, "margin"))
     crit = M.critic_stats(
-        [m.get("weights") or [] for m in critic],
+        _weights(critic),
         num(critic, "lambda_min_N"),
         num(critic, "clip_count"),
         flags(critic, "saturated"),
@@ -111,6 +137,7 @@ def review(log: FlightLog) -> dict[str, Any]:
     result: dict[str, Any] = {
         "path": str(log.path),
         "status": log.status,
+        "integrity": log.integrity,
         "truncation": log.error,
         "duration_s": (span[1] - span[0]) * 1e-9 if span else 0.0,
         "flight_time_s": float(flight_t.max() - flight_t.min()) if flight_t.size else 0.0,
@@ -143,7 +170,7 @@ def review(log: FlightLog) -> dict[str, Any]:
         "events": [
             {
                 "t_s": m.get("t_s"),
-                "level": LEVEL_NAMES.get(int(m.get("level", 0) or 0), "unknown"),
+                "level": _level(m),
                 "text": m.get("message", ""),
             }
             for m in events
@@ -292,7 +319,9 @@ def render_text(r: dict[str, Any]) -> str:
     parts: list[str] = []
     run = r.get("run") or {}
     head = f"{r['path']}: {r['status'].upper()}"
-    if r["status"] != "finished":
+    if r["status"] == "damaged":
+        head += f" ({r.get('truncation')}; what follows is what could still be read)"
+    elif r["status"] != "finished":
         head += f" ({r.get('truncation')}; `offboard recover` writes a finished copy)"
     parts.append(head)
     parts.append(
