@@ -409,15 +409,17 @@ class _Collector:
 
     def indexed_chunk(self, f: IO[bytes], index: ChunkIndex, verify_crc: bool = False) -> None:
         """One chunk of a finished file: log times from its MessageIndex records; messages (read by
-        mcap at their indexed offsets) only for the channels to decode. ``verify_crc``: decompress and
-        CRC-check the chunk even when nothing in it is decoded (a file without a data section CRC)."""
+        mcap at their indexed offsets) only for the channels to decode. ``verify_crc`` (a file without a
+        data section CRC, which would cover the message indexes and compressed chunks): check that the
+        message indexes stay inside the chunk, and decompress and CRC-check the chunk even when nothing
+        in it is decoded."""
         indexes: list[MessageIndex] = []
         for cid, offset in sorted(index.message_index_offsets.items(), key=lambda item: item[1]):
             f.seek(offset)
             record = next(StreamReader(f, skip_magic=True).records)
             if not isinstance(record, MessageIndex) or record.channel_id != cid:
                 raise IntegrityError(f"no message index for channel {cid} at byte {offset}")
-            if record.records:
+            if verify_crc and record.records:
                 t = [r[0] for r in record.records]
                 off = [r[1] for r in record.records]
                 if (
@@ -588,7 +590,7 @@ def _read_indexed(
     if summary is None or not summary.chunk_indexes or summary.statistics is None:
         raise McapError("no summary")
     library = reader.get_header().library
-    data_crc = _check_data_section_crc(f)
+    data_crc = _check_data_section_crc(f, footer)
     col = _Collector(decide)
     col.schemas.update(summary.schemas)
     for channel in summary.channels.values():
@@ -621,16 +623,47 @@ def _read_indexed(
     return log
 
 
-def _check_data_section_crc(f: IO[bytes]) -> bool:
-    """Check the DataEnd record's data section CRC with mcap's ``StreamReader`` (it raises
-    ``CRCValidationError`` on a mismatch); False when the writer stored none (0) or there is no DataEnd."""
+DATA_END_BYTES = 1 + 8 + 4  # opcode, length, data_section_crc
+
+
+def _check_data_section_crc(f: IO[bytes], footer: Footer) -> bool:
+    """Check the DataEnd record's data section CRC (a CRC32 of every byte before the DataEnd record,
+    magic included); raises ``IntegrityError`` on a mismatch, returns False when the writer stored none.
+
+    The DataEnd record sits just before the summary; parsed there by mcap, the bytes before it are
+    CRC'd in blocks with zlib, as mcap's ``StreamReader(validate_crcs=True)`` does record by record
+    (which is what checks a DataEnd found anywhere else, at the cost of parsing every record)."""
+    end = footer.summary_start - DATA_END_BYTES
+    record: McapRecord | None = None
+    if end >= len(MCAP_MAGIC):
+        f.seek(end)
+        record = next(StreamReader(f, skip_magic=True).records)
+    if not isinstance(record, DataEnd):
+        f.seek(0)
+        try:
+            for record in StreamReader(f, emit_chunks=True, validate_crcs=True).records:
+                if isinstance(record, DataEnd):
+                    return record.data_section_crc != 0
+                if isinstance(record, Footer):
+                    break
+        except CRCValidationError as exc:
+            raise IntegrityError(_describe(exc)) from None
+        return False
+    if record.data_section_crc == 0:
+        return False
     f.seek(0)
-    for record in StreamReader(f, emit_chunks=True, validate_crcs=True, record_size_limit=1 << 31).records:
-        if isinstance(record, DataEnd):
-            return record.data_section_crc != 0
-        if isinstance(record, Footer):
+    crc, left = 0, end
+    while left > 0:
+        block = f.read(min(left, 1 << 20))
+        if not block:
             break
-    return False
+        crc, left = zlib.crc32(block, crc), left - len(block)
+    if crc != record.data_section_crc:
+        raise IntegrityError(
+            f"data section CRC mismatch (DataEnd says {record.data_section_crc:#010x}, "
+            f"the bytes give {crc:#010x})"
+        )
+    return True
 
 
 def _read_streaming(
