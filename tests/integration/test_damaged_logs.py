@@ -176,6 +176,31 @@ def test_a_bit_flip_outside_chunks_is_damage(tmp_path: Path, log_bytes: bytes, k
     assert_damaged(path)
 
 
+def test_a_log_without_a_data_section_crc_still_shows_chunk_damage(tmp_path: Path) -> None:
+    """Logs written before the recorder kept a data section CRC (or by other writers): chunk CRCs are
+    checked for every chunk, decoded or not, and a message index pointing outside its chunk is damage."""
+    schemas, channels, messages = parsed()
+    path = tmp_path / "old.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=CHUNK, compression=CompressionType.ZSTD, enable_data_crcs=False)
+        w.start()
+        schema_ids = {s.id: w.register_schema(s.name, s.encoding, s.data) for s in schemas}
+        ids = {
+            c.id: w.register_channel(c.topic, c.message_encoding, schema_ids[c.schema_id]) for c in channels
+        }
+        for m in messages:
+            w.add_message(ids[m.channel_id], m.log_time, m.data, m.publish_time)
+        w.finish()
+    data = path.read_bytes()
+    assert review_json(path)["integrity"] == "finished" and read_log(path).indexed
+    a, b = _records(data, Chunk)[2]
+    path.write_bytes(flip(data, (a + b) // 2, 5))
+    assert "chunk" in assert_damaged(path)["integrity"]
+    a, b = _records(data, MessageIndex)[5]
+    path.write_bytes(flip(data, b - 1, 6))  # the top byte of the last entry's offset: far outside the chunk
+    assert "message index" in assert_damaged(path)["integrity"]
+
+
 def test_export_of_a_damaged_log_warns_in_one_line_and_exports(tmp_path: Path, log_bytes: bytes) -> None:
     path = tmp_path / "dmg.mcap"
     path.write_bytes(flip(log_bytes, len(log_bytes) - 12))
