@@ -11,6 +11,7 @@ import os
 import subprocess
 import sys
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -99,7 +100,7 @@ def test_odd_values_are_one_line_errors(tmp_path: Path, text: str) -> None:
     with pytest.raises(ConfigError) as info:
         load_plan(path)
     msg = str(info.value)
-    assert msg.startswith(str(path)) and "\n" not in msg and len(msg) < 400, msg
+    assert msg.startswith(str(path)) and len(msg.splitlines()) == 1 and len(msg) < 400, msg
 
 
 # --- property-based: mutated shipped plans ----------------------------------------------------------------
@@ -138,6 +139,8 @@ def _value(v: Any) -> str:
         return "[" + ", ".join(_value(x) for x in v) + "]"
     if isinstance(v, dict):
         return "{" + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + "}"
+    if isinstance(v, Nested):
+        return "[" * v.depth + _value(v.value) + "]" * v.depth
     raise TypeError(type(v))
 
 
@@ -165,10 +168,13 @@ values = st.recursive(
 )
 
 
-def _nest(v: Any, depth: int) -> Any:
-    for _ in range(depth):
-        v = [v]
-    return v
+@dataclass(frozen=True)
+class Nested:
+    """``value`` inside ``depth`` arrays, rendered as TOML text (a Python list that deep would be too
+    deep for hypothesis to print when it reports an example)."""
+
+    value: Any
+    depth: int
 
 
 @st.composite
@@ -201,12 +207,13 @@ def mutated_plans(draw: st.DrawFn) -> dict[str, Any]:
             tbl[key] = draw(values)
         elif op == "number":
             tbl[key] = draw(
-                st.sampled_from([1e308, -1e308, float("nan"), float("inf"), 0, -1, 2**63, 10**30])
+                st.sampled_from([1e308, -1e308, float("nan"), float("inf"), 0, -1, 2**63, 10**30, -(10**400)])
             )
         elif op == "nest":
-            tbl[key] = _nest(tbl[key], draw(st.integers(1, 60)))
+            tbl[key] = Nested(tbl[key], draw(st.integers(1, 60) | st.sampled_from([990, 3000])))
         else:
-            tbl[draw(st.text(min_size=1, max_size=8))] = draw(st.text(max_size=20))
+            odd = st.sampled_from(["a\nb", "line\u2028sep", "ключ", "nul\x00", "\U0001f681", "tab\tkey"])
+            tbl[draw(odd | st.text(min_size=1, max_size=8))] = draw(odd | st.text(max_size=20))
     return data
 
 
@@ -221,7 +228,7 @@ def test_mutated_plans_load_or_fail_with_one_line(
         plan = load_plan(path)
     except ConfigError as exc:
         msg = str(exc)
-        assert msg.startswith(str(path)) and "\n" not in msg and "\r" not in msg and len(msg) < 600, msg
+        assert msg.startswith(str(path)) and len(msg.splitlines()) == 1 and len(msg) < 600, msg
     else:
         assert isinstance(plan, FlightPlan)
 
@@ -236,4 +243,4 @@ def test_arbitrary_bytes_load_or_fail_with_one_line(
     try:
         load_plan(path)
     except ConfigError as exc:
-        assert str(exc).startswith(str(path)) and "\n" not in str(exc)
+        assert str(exc).startswith(str(path)) and len(str(exc).splitlines()) == 1
