@@ -61,8 +61,8 @@ def config_diff(a: FlightLog, b: FlightLog) -> dict[str, dict[str, str | None]]:
 def compare(a: FlightLog, ra: dict[str, Any], b: FlightLog, rb: dict[str, Any]) -> dict[str, Any]:
     sa, sb = _scalars(ra), _scalars(rb)
     return {
-        "a": {"path": ra["path"], "status": ra["status"]},
-        "b": {"path": rb["path"], "status": rb["status"]},
+        "a": {"path": ra["path"], "status": ra["status"], "integrity": ra.get("integrity", ra["status"])},
+        "b": {"path": rb["path"], "status": rb["status"], "integrity": rb.get("integrity", rb["status"])},
         "metrics": {k: {"a": sa[k], "b": sb[k], "delta": _delta(sa[k], sb[k])} for k in sa},
         "config_diff": config_diff(a, b),
         "events": {"a": ra["events"], "b": rb["events"]},
@@ -70,7 +70,11 @@ def compare(a: FlightLog, ra: dict[str, Any], b: FlightLog, rb: dict[str, Any]) 
 
 
 def render_text(c: dict[str, Any]) -> str:
-    parts = [f"A: {c['a']['path']} ({c['a']['status']})", f"B: {c['b']['path']} ({c['b']['status']})", ""]
+    parts = [
+        f"A: {c['a']['path']} ({c['a']['integrity']})",
+        f"B: {c['b']['path']} ({c['b']['integrity']})",
+        "",
+    ]
     parts.append(
         table(
             ["metric", "A", "B", "B - A"], [[k, v["a"], v["b"], v["delta"]] for k, v in c["metrics"].items()]

@@ -209,6 +209,15 @@ def test_export_of_a_damaged_log_warns_in_one_line_and_exports(tmp_path: Path, l
     assert len(err.strip().splitlines()) == 1 and "damaged" in err and str(path) in err
 
 
+def test_compare_names_the_damage(tmp_path: Path, log_bytes: bytes) -> None:
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    a.write_bytes(log_bytes)
+    b.write_bytes(flip(log_bytes, len(log_bytes) - 12))
+    code, out, _ = cli("compare", str(a), str(b))
+    lines = out.splitlines()
+    assert code == 0 and lines[0].endswith("(finished)") and "(damaged: summary CRC mismatch" in lines[1]
+
+
 def test_garbage_mavlink_numbers_review_bounded_and_without_numpy_warnings(tmp_path: Path) -> None:
     """Sequence numbers as a damaged log can hold them: missing (null), out of range, one wild value."""
     path = tmp_path / "seq.mcap"
