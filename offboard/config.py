@@ -562,6 +562,13 @@ _TOP = ("plan", "trajectory", "controller", "envelope", "limits", "failsafe")
 
 
 MAX_PLAN_BYTES = 1 << 20  # a plan is a few kB; anything this large is not one (and is not read whole)
+_FILE_KINDS = {
+    stat.S_IFDIR: "a directory",
+    stat.S_IFIFO: "a FIFO",
+    stat.S_IFCHR: "a device",
+    stat.S_IFBLK: "a device",
+    stat.S_IFSOCK: "a socket",
+}
 
 
 def _read_plan_bytes(p: Path) -> bytes:
@@ -578,17 +585,7 @@ def _read_plan_bytes(p: Path) -> bytes:
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
-            what = (
-                "a directory"
-                if stat.S_ISDIR(st.st_mode)
-                else "a FIFO"
-                if stat.S_ISFIFO(st.st_mode)
-                else (
-                    "a device"
-                    if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
-                    else "a socket or other"
-                )
-            )
+            what = _FILE_KINDS.get(stat.S_IFMT(st.st_mode), "not a file")
             raise ConfigError(f"{p}: not a regular file ({what})")
         if st.st_size > MAX_PLAN_BYTES:
             raise ConfigError(
