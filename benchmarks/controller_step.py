@@ -5,7 +5,7 @@
 Quadrotor case: each Contract 2 controller flies its own point mass at 50 Hz with a constant disturbance,
 following a circle (so the critic learns and nothing is trivially zero). Only the step call is timed; each
 variant's run is paired with a PD run just before it, and its x PD is the median of those paired ratios.
-Target from issue 2: the ppc step at most 3x the minimal PD step. ppc, wppc and pid fly the compiled
+Target (docs/benchmarks.md): the ppc step at most 3x the minimal PD step. ppc, wppc and pid fly the compiled
 kernels (offboard/control/kernel/, the one copy of each step); paper is numpy. The kernels are compiled,
 or loaded from numba's cache, once per process before anything is timed; the time that takes is printed.
 """

@@ -6,7 +6,8 @@ usage: python benchmarks/log_write.py [--seconds S] [--rate HZ] [--messages N] [
    the caller's cost per call and end-to-end messages/s (queue + JSON + chunking + zstd + file).
 2. Control loop: a loop paced at RATE Hz doing a controller-sized amount of numpy work per step (envelope
    terms, a 12-weight critic update with lambda_min of a 12x12 matrix, limits), run in alternating blocks
-   without and with logging every Contract-4 topic (13 messages + pose/tf + 3 raw MAVLink frames per step).
+   without and with logging every Contract 4 topic (docs/architecture.md; 13 messages + pose/tf + 3 raw
+   MAVLink frames per step).
    Prints step compute time and loop dt (p50/p99/max) for both and their ratios. Target: logging adds
    under 5 % to loop time.
 """

@@ -22,7 +22,7 @@ Loops:
 - MAVSDK: mavsdk 4.x (cmavsdk): Telemetry.subscribe_position_velocity_ned callback ->
   Offboard.set_acceleration_ned;
 - MAVSDK + ppc: the same with the same controller step in the callback (its output computed, the echo
-  sent, for the matching above): the loop the issue asks for, written with MAVSDK;
+  sent, for the matching above): the loop we compare against, written with MAVSDK;
 - MAVSDK + ppc, FIFO: the same with every thread MAVSDK starts at SCHED_FIFO 10, as our control thread.
 Ratios pair like with like: link with MAVSDK, link + ppc and the normal-priority runner with MAVSDK + ppc,
 the runner with MAVSDK + ppc at the same real-time priority. Each row says what scheduling it got.

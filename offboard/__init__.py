@@ -1,7 +1,7 @@
 """offboard: an offboard position controller for PX4 multicopters.
 
 USDE + critic-only ADP under prescribed-performance envelopes (Gao & Liu, Electronics 2023), flown over
-MAVLink in OFFBOARD mode, with every flight recorded to MCAP. See DESIGN in the README.
+MAVLink in OFFBOARD mode, with every flight recorded to MCAP. See docs/architecture.md.
 """
 
 __version__ = "0.1.0"

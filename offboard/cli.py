@@ -40,7 +40,7 @@ def _build_parser() -> argparse.ArgumentParser:
 _COMMANDS: list[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]], None]] = []
 
 
-# --- flight logs: review / compare / export / recover (issue 5) -----------------------------------------
+# --- flight logs: review / compare / export / recover (README "CLI reference") ------------------------------
 
 
 def _add_review(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -185,7 +185,7 @@ def _cmd_recover(args: argparse.Namespace) -> int:
 _COMMANDS.append(_add_recover)
 
 
-# --- paper reproduction (issue 2) ---------------------------------------------------------------------
+# --- paper reproduction (docs/method.md) --------------------------------------------------------------------
 
 
 def _add_paper(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -243,7 +243,7 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 _COMMANDS.append(_add_paper)
 
 
-# --- check / fly / demo (issue 4) -------------------------------------------------------------------------
+# --- check / fly / demo (README) ----------------------------------------------------------------------------
 
 
 def _add_check(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -376,7 +376,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 _COMMANDS += [_add_check, _add_fly, _add_demo]
 
 
-# --- know the vehicle: identify (issue 10) -----------------------------------------------------------------
+# --- know the vehicle: identify (docs/architecture.md) ------------------------------------------------------
 
 
 def _add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

@@ -57,7 +57,7 @@ from offboard.trajectory import PLAN_KEYS, PLAN_KINDS
 CHANNELS = ("px", "py", "pz", "vx", "vy", "vz")
 MAX_RATE_HZ = 250.0
 
-# PX4 1.14-1.16 parameter defaults and ranges (px4-offboard.md §5, §6).
+# PX4 1.14-1.16 parameter defaults and ranges (docs/px4.md §5, §6).
 PX4_TILTMAX_AIR_DEG = 45.0
 PX4_TILTMAX_RANGE_DEG = (20.0, 89.0)
 PX4_THR_HOVER_RANGE = (0.1, 0.8)

@@ -2,7 +2,8 @@
 
 "The sampling period was 5 ms, and solver ode4": the plant is integrated with fixed-step RK4 at h = 5 ms for
 20 s; the controller is sampled every 5 ms and its output held over the step (zero-order hold). This is
-the same discrete controller code that flies: Example 2 goes through Contract 2 (make_position_controller),
+the same discrete controller code that flies: Example 2 goes through Contract 2 (docs/architecture.md;
+make_position_controller),
 Example 1's ppc / wppc through one axis of the same compiled chain step (chain.axis_pre / axis_post).
 
 Printed parameters are used as printed (docs/method.md §1). Values the paper omits, chosen here:

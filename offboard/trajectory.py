@@ -1,4 +1,4 @@
-"""Pure reference trajectories with analytic first and second derivatives (Contract 1).
+"""Pure reference trajectories with analytic first and second derivatives (Contract 1, docs/architecture.md).
 
 Every trajectory is sampled with ``t_s`` measured from its own start. Outside ``[0, duration_s]`` a sample is
 clamped: the position of the nearer end, with zero velocity and acceleration (the vehicle holds there).

@@ -1,4 +1,4 @@
-"""The dependency direction of DESIGN.md, enforced on the source tree (imports read with ast)."""
+"""The dependency direction of docs/architecture.md, enforced on the source tree (imports read with ast)."""
 
 from __future__ import annotations
 

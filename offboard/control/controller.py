@@ -1,4 +1,5 @@
-"""The registry of controller variants (name -> factory) and the factory of Contract 2 (pure).
+"""The registry of controller variants (name -> factory) and the factory of Contract 2
+(docs/architecture.md) (pure).
 
 A plan's ``[controller] variant`` names one entry of ``VARIANTS``; offboard/config.py validates the name
 against it, ``make_position_controller`` builds it. Adding a variant is one file (a class taking a

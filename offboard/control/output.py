@@ -1,5 +1,5 @@
-"""Contract 2: what one control step returns (StepOutput), the protocol every variant keeps, and the
-non-finite input guard all variants share (pure).
+"""Contract 2 (docs/architecture.md): what one control step returns (StepOutput), the protocol every
+variant keeps, and the non-finite input guard all variants share (pure).
 
 Non-finite input: a NaN or inf in p, v or the reference never reaches the filters, the critic or the
 setpoint: ``step`` returns the last finite setpoint (zero = hover before the first one, and after

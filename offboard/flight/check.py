@@ -1,14 +1,14 @@
 """``offboard check PLAN``: validate a plan without flying, and warn where it asks for the impossible.
 
 Warnings (never errors; the plan is valid):
-- envelope feasibility (paper-notes part 2, item 7): a channel whose envelope decays at ``a`` faster than the
+- envelope feasibility (docs/method.md §2.7): a channel whose envelope decays at ``a`` faster than the
   slowest closed-loop error mode the gains give. With the backstepping design the axis error obeys
   ``e_p' = -K_p e_p + z``, ``z' = -K_v z`` (z = v - v_ref), so any error decays no faster than
   ``exp(-min(K_p, K_v) t)``; an envelope with ``a > min(K_p, K_v)`` is violated by any initial error (or
   disturbance transient) that is not already inside its final width. Also ``a`` against the control rate:
   the envelope should not shrink by more than ~10 % per control period.
 - the reference against what the vehicle can do: peak acceleration against ``g tan(tilt_max)``.
-- limits beyond PX4's (px4-offboard.md §5/§6): tilt above MPC_TILTMAX_AIR's default, hover thrust outside
+- limits beyond PX4's (docs/px4.md §5/§6): tilt above MPC_TILTMAX_AIR's default, hover thrust outside
   MPC_THR_HOVER's range, speeds above MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_UP / _DN (PX4's own fallback modes use
   those), a stale-telemetry timeout not shorter than COM_OF_LOSS_T (PX4 would fail over first).
 """

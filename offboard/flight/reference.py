@@ -1,4 +1,4 @@
-"""The references a plan flies, built from offboard.trajectory (Contract 1).
+"""The references a plan flies, built from offboard.trajectory (Contract 1, docs/architecture.md).
 
 All positions are relative until the runner knows where the vehicle is: ``FlightReferences.at(start)``
 offsets them to the vehicle's position when the plan starts (never absolute zeros).

@@ -160,7 +160,8 @@ def _stamp(log_time_ns: int) -> dict[str, int]:
 
 
 class Recorder:
-    """Contract 4. ``log_time_ns`` is the wall-clock receive/send time (``time.time_ns()``), which is
+    """Contract 4 (docs/architecture.md). ``log_time_ns`` is the wall-clock receive/send time
+    (``time.time_ns()``), which is
     Foxglove's timeline; ``t_s`` in every message is flight time on the vehicle clock. ``write`` callers
     put ``t_s`` in ``msg``; for ``event``/``mavlink``/``pose`` (and a ``msg`` without it) the recorder
     derives it from the latest (log_time_ns, t_s) pair it has seen, or passes ``t_s=`` explicitly.

@@ -1,4 +1,4 @@
-"""The log's topics and their JSON Schemas (the file format contract; Contract 4 in the team notes).
+"""The log's topics and their JSON Schemas (the file format: Contract 4 in docs/architecture.md).
 
 Every message is one JSON object. Our own topics carry ``t_s`` (flight time in seconds on the vehicle
 clock) besides the fields below. The three Foxglove topics use Foxglove's published JSON Schemas

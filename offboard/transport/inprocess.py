@@ -1,5 +1,5 @@
 """The in-process vehicle link: the same interface as the MAVLink link, directly on a
-``sim_bridge.simulation.Simulation`` (Contract 3), with no sockets and no threads.
+``sim_bridge.simulation.Simulation`` (Contract 3, docs/architecture.md), with no sockets and no threads.
 
 Simulated time advances only when the flight asks for the next LOCAL_POSITION_NED (``wait_position``
 steps the simulation by one telemetry period), so a flight runs as fast as the CPU allows and is

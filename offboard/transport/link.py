@@ -67,7 +67,7 @@ class CommandResult:
         return f"{self.result.name}" + (f" ({said})" if said else "")
 
 
-# PX4 custom_mode = (sub << 24) | (main << 16)   (px4-offboard.md §2)
+# PX4 custom_mode = (sub << 24) | (main << 16)   (docs/px4.md §2)
 PX4_MODES: dict[tuple[int, int], str] = {
     (1, 0): "MANUAL",
     (2, 0): "ALTCTL",

@@ -9,7 +9,7 @@ Every frame in and out can be passed to a raw hook (the recorder); an incoming p
 the position handler has run.
 
 Identity: we send HEARTBEAT type MAV_TYPE_GCS (6), autopilot MAV_AUTOPILOT_INVALID (8) from sysid 246,
-compid 191 (onboard computer). Type GCS is what PX4 counts as a ground-station link (px4-offboard.md §6:
+compid 191 (onboard computer). Type GCS is what PX4 counts as a ground-station link (docs/px4.md §6:
 MAV_TYPE_ONBOARD_CONTROLLER counts only from the vehicle's own sysid), as MAVSDK does.
 """
 

@@ -1,4 +1,5 @@
-"""A synthetic flight written through the real Recorder: every Contract-4 topic at flight-like rates.
+"""A synthetic flight written through the real Recorder: every Contract 4 topic (docs/architecture.md) at
+flight-like rates.
 
 Used by the recording/review tests, the SIGKILL child (``record_child.py``) and the benchmark. The
 vehicle flies a 2 m circle at 5 m altitude; the tracking error is a known sinusoid so review numbers

@@ -1,7 +1,7 @@
 """A recording process killed with SIGKILL loses at most the last second; recover salvages the rest.
 
 Two children, both real processes with the real Recorder:
-- ``synthetic``: records in real time at flight-like rates (250 Hz on every Contract-4 topic, raw MAVLink
+- ``synthetic``: records in real time at flight-like rates (250 Hz on every Contract 4 topic, raw MAVLink
   in and out) and appends each step's log time to a side file, so the test knows exactly what was handed
   to the recorder before the kill;
 - ``demo``: ``offboard demo --log PATH`` flying the figure-8 against sim_bridge (50 Hz), killed in flight.

@@ -1,4 +1,5 @@
-"""The paper's two examples in closed loop (RK4 at 5 ms, 20 s): the must-hold results of issue 2."""
+"""The paper's two examples in closed loop (RK4 at 5 ms, 20 s): the must-hold results
+(docs/method.md §2; docs/benchmarks.md)."""
 
 from __future__ import annotations
 
@@ -48,7 +49,7 @@ def test_ex2_ppc_costs_no_more_than_wppc(ex2: dict) -> None:
 
 
 def test_paper_literal_leaves_the_envelope_in_both_examples(ex1: dict, ex2: dict) -> None:
-    # paper-notes 2.2-2.3: no position feedback and a PPC term that rewards the lower bound
+    # docs/method.md §2.2-§2.3: no position feedback and a PPC term that rewards the lower bound
     assert ex1["paper"]["violations"] > ex1["wppc"]["violations"]
     assert ex2["paper"]["violations"] > ex2["wppc"]["violations"]
     assert ex1["paper"]["ln_clips"] > 0 and ex2["paper"]["ln_clips"] > 0

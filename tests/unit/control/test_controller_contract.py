@@ -1,4 +1,5 @@
-"""Contract 2: every variant flies a point-mass at irregular dt, survives dt <= 0, and obeys PX4's limits."""
+"""Contract 2 (docs/architecture.md): every variant flies a point-mass at irregular dt, survives dt <= 0,
+and obeys PX4's limits."""
 
 from __future__ import annotations
 
