@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 from sim_bridge import __version__
 from sim_bridge.params import AIRFRAMES, SPEC_BY_NAME, HomeConfig
-from sim_bridge.wind import DISTURBANCE_NAMES, parse_disturbance
+from sim_bridge.wind import DISTURBANCES, parse_disturbance
 
 # sim_bridge.simulation and .server are imported in main() after the options are parsed: they load the
 # compiled kernels (numba: ~1 s from its cache, several seconds to compile into a cold one), which --help
@@ -78,8 +78,9 @@ def _param(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
     name = name.strip().upper()
     if name not in SPEC_BY_NAME:
-        raise argparse.ArgumentTypeError(f"unknown PX4 parameter {name!r} (this stand-in uses: "
-                                         f"{', '.join(sorted(SPEC_BY_NAME))})")
+        raise argparse.ArgumentTypeError(
+            f"unknown PX4 parameter {name!r} (this stand-in uses: {', '.join(sorted(SPEC_BY_NAME))})"
+        )
     try:
         return name, float(value)
     except ValueError:
@@ -102,53 +103,142 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--version", action="version", version=f"sim-bridge {__version__}")
     net = p.add_argument_group("ports and addresses (0 = pick a free port; the chosen one is printed)")
-    net.add_argument("--bind", default="0.0.0.0", metavar="HOST",
-                     help="local address to bind (default 0.0.0.0)")
-    net.add_argument("--remote-host", default="127.0.0.1", metavar="HOST",
-                     help="where to send before a peer is latched (default 127.0.0.1)")
-    net.add_argument("--api-port", type=_port, default=14580, metavar="PORT",
-                     help="API/offboard link local port (PX4: 14580)")
-    net.add_argument("--api-remote-port", type=_port, default=14540, metavar="PORT",
-                     help="API link initial destination port (PX4: 14540; MAVSDK/pymavlink listen here)")
-    net.add_argument("--gcs-port", type=_port, default=18570, metavar="PORT",
-                     help="GCS link local port (PX4: 18570)")
-    net.add_argument("--gcs-remote-port", type=_port, default=14550, metavar="PORT",
-                     help="GCS link initial destination port (PX4: 14550; QGroundControl listens here)")
+    net.add_argument(
+        "--bind", default="0.0.0.0", metavar="HOST", help="local address to bind (default 0.0.0.0)"
+    )
+    net.add_argument(
+        "--remote-host",
+        default="127.0.0.1",
+        metavar="HOST",
+        help="where to send before a peer is latched (default 127.0.0.1)",
+    )
+    net.add_argument(
+        "--api-port",
+        type=_port,
+        default=14580,
+        metavar="PORT",
+        help="API/offboard link local port (PX4: 14580)",
+    )
+    net.add_argument(
+        "--api-remote-port",
+        type=_port,
+        default=14540,
+        metavar="PORT",
+        help="API link initial destination port (PX4: 14540; MAVSDK/pymavlink listen here)",
+    )
+    net.add_argument(
+        "--gcs-port", type=_port, default=18570, metavar="PORT", help="GCS link local port (PX4: 18570)"
+    )
+    net.add_argument(
+        "--gcs-remote-port",
+        type=_port,
+        default=14550,
+        metavar="PORT",
+        help="GCS link initial destination port (PX4: 14550; QGroundControl listens here)",
+    )
     net.add_argument("--no-gcs", action="store_true", help="do not open the GCS link")
-    net.add_argument("--exit-with-parent", action="store_true",
-                     help="stop when the process that started this one exits (for vehicles started by "
-                          "`offboard demo` and tests, so a killed parent never leaves a vehicle running)")
-    net.add_argument("--sysid", type=int, default=1, choices=range(1, 251), metavar="ID",
-                     help="MAVLink system id (PX4 MAV_SYS_ID, default 1)")
+    net.add_argument(
+        "--exit-with-parent",
+        action="store_true",
+        help="stop when the process that started this one exits (for vehicles started by "
+        "`offboard demo` and tests, so a killed parent never leaves a vehicle running)",
+    )
+    net.add_argument(
+        "--sysid",
+        type=int,
+        default=1,
+        choices=range(1, 251),
+        metavar="ID",
+        help="MAVLink system id (PX4 MAV_SYS_ID, default 1)",
+    )
     sim = p.add_argument_group("simulation")
-    sim.add_argument("--speed", type=_positive, default=1.0, metavar="X",
-                     help="simulated seconds per wall-clock second (default 1); like PX4_SIM_SPEED_FACTOR "
-                     "it also scales COM_OF_LOSS_T")
-    sim.add_argument("--airframe", choices=sorted(AIRFRAMES), default="quad_x_2kg",
-                     help="airframe (default quad_x_2kg: 2 kg, x500 geometry, hover thrust 0.5)")
-    sim.add_argument("--physics-hz", type=_positive, default=1000.0, metavar="HZ",
-                     help="physics rate, >= 500 (default 1000)")
-    sim.add_argument("--home", type=_home, default=None, metavar="LAT,LON,ALT",
-                     help="home position in degrees and metres AMSL "
-                     "(default PX4 SITL's 47.397742,8.545594,488)")
-    sim.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
-                     help="set a PX4 parameter at boot (repeatable), e.g. COM_OBL_RC_ACT=4")
+    sim.add_argument(
+        "--speed",
+        type=_positive,
+        default=1.0,
+        metavar="X",
+        help="simulated seconds per wall-clock second (default 1); like PX4_SIM_SPEED_FACTOR "
+        "it also scales COM_OF_LOSS_T",
+    )
+    sim.add_argument(
+        "--airframe",
+        choices=sorted(AIRFRAMES),
+        default="quad_x_2kg",
+        help="airframe (default quad_x_2kg: 2 kg, x500 geometry, hover thrust 0.5)",
+    )
+    sim.add_argument(
+        "--physics-hz",
+        type=_positive,
+        default=1000.0,
+        metavar="HZ",
+        help="physics rate, >= 500 (default 1000)",
+    )
+    sim.add_argument(
+        "--home",
+        type=_home,
+        default=None,
+        metavar="LAT,LON,ALT",
+        help="home position in degrees and metres AMSL (default PX4 SITL's 47.397742,8.545594,488)",
+    )
+    sim.add_argument(
+        "--param",
+        type=_param,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="set a PX4 parameter at boot (repeatable), e.g. COM_OBL_RC_ACT=4",
+    )
     env = p.add_argument_group("disturbances and sensors")
-    env.add_argument("--disturbance", type=_disturbance, default=(), metavar="KIND",
-                     help=f"one of {', '.join(DISTURBANCE_NAMES)}, or a combination like wind+gusts "
-                     "(paper = the acceleration disturbance d_v(t) of the paper's Example 2)")
-    env.add_argument("--wind", type=_vec3, default=(0.0, 0.0, 0.0), metavar="N,E,D",
-                     help="constant wind in m/s, NED (implies --disturbance wind)")
-    env.add_argument("--gust-sigma", type=_nonneg, default=1.0, metavar="MPS",
-                     help="horizontal gust standard deviation in m/s (with gusts; default 1.0)")
-    env.add_argument("--paper-scale", type=float, default=1.0, metavar="K",
-                     help="multiplier on the paper's d_v(t) (with paper; default 1)")
-    env.add_argument("--position-noise", type=_nonneg, default=0.01, metavar="M",
-                     help="estimator position noise, 1 sigma in m (default 0.01)")
-    env.add_argument("--velocity-noise", type=_nonneg, default=0.02, metavar="MPS",
-                     help="estimator velocity noise, 1 sigma in m/s (default 0.02)")
-    env.add_argument("--estimator-delay", type=_nonneg, default=0.01, metavar="S",
-                     help="estimator output delay in s (default 0.01)")
+    env.add_argument(
+        "--disturbance",
+        type=_disturbance,
+        default=(),
+        metavar="KIND",
+        help="none (the default), or one or a '+'-combination (like wind+gusts) of: "
+        + "; ".join(f"{name} = {kind.help}" for name, kind in DISTURBANCES.items()),
+    )
+    env.add_argument(
+        "--wind",
+        type=_vec3,
+        default=(0.0, 0.0, 0.0),
+        metavar="N,E,D",
+        help="constant wind in m/s, NED (implies --disturbance wind)",
+    )
+    env.add_argument(
+        "--gust-sigma",
+        type=_nonneg,
+        default=1.0,
+        metavar="MPS",
+        help="horizontal gust standard deviation in m/s (with gusts; default 1.0)",
+    )
+    env.add_argument(
+        "--paper-scale",
+        type=float,
+        default=1.0,
+        metavar="K",
+        help="multiplier on the paper's d_v(t) (with paper; default 1)",
+    )
+    env.add_argument(
+        "--position-noise",
+        type=_nonneg,
+        default=0.01,
+        metavar="M",
+        help="estimator position noise, 1 sigma in m (default 0.01)",
+    )
+    env.add_argument(
+        "--velocity-noise",
+        type=_nonneg,
+        default=0.02,
+        metavar="MPS",
+        help="estimator velocity noise, 1 sigma in m/s (default 0.02)",
+    )
+    env.add_argument(
+        "--estimator-delay",
+        type=_nonneg,
+        default=0.01,
+        metavar="S",
+        help="estimator output delay in s (default 0.01)",
+    )
     env.add_argument("--no-noise", action="store_true", help="no estimator noise and no delay")
     env.add_argument("--seed", type=int, default=0, help="random seed for noise and gusts (default 0)")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging on stderr")
@@ -159,8 +249,9 @@ def _watch_parent_during_startup(parent_pid: int, started: threading.Event) -> N
     """--exit-with-parent while start-up (a cold kernel compile) runs: exit at once if the parent dies."""
     while not started.wait(0.5):
         if os.getppid() != parent_pid:
-            logging.getLogger("sim_bridge").warning("parent process %d exited during start-up: stopping",
-                                                    parent_pid)
+            logging.getLogger("sim_bridge").warning(
+                "parent process %d exited during start-up: stopping", parent_pid
+            )
             os._exit(0)
 
 
@@ -174,39 +265,64 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
     parent_pid = os.getppid()
     started = threading.Event()
     if args.exit_with_parent:
-        threading.Thread(target=_watch_parent_during_startup, args=(parent_pid, started), daemon=True,
-                         name="sim-bridge-parent-watch").start()
+        threading.Thread(
+            target=_watch_parent_during_startup,
+            args=(parent_pid, started),
+            daemon=True,
+            name="sim-bridge-parent-watch",
+        ).start()
     from sim_bridge.server import ServerConfig, SimServer
     from sim_bridge.simulation import SimConfig, Simulation
 
     disturbance = tuple(args.disturbance)
     if any(abs(c) > 0.0 for c in args.wind) and "wind" not in disturbance:
         disturbance = (*disturbance, "wind")
-    home = HomeConfig() if args.home is None else HomeConfig(lat_deg=args.home[0], lon_deg=args.home[1],
-                                                             alt_amsl_m=args.home[2])
+    home = (
+        HomeConfig()
+        if args.home is None
+        else HomeConfig(lat_deg=args.home[0], lon_deg=args.home[1], alt_amsl_m=args.home[2])
+    )
     try:
         cfg = SimConfig(
-            airframe=args.airframe, disturbance=disturbance, wind_ned_mps=args.wind,
-            gust_sigma_mps=args.gust_sigma, paper_scale=args.paper_scale,
+            airframe=args.airframe,
+            disturbance=disturbance,
+            wind_ned_mps=args.wind,
+            gust_sigma_mps=args.gust_sigma,
+            paper_scale=args.paper_scale,
             position_noise_m=0.0 if args.no_noise else args.position_noise,
             velocity_noise_mps=0.0 if args.no_noise else args.velocity_noise,
             estimator_delay_s=0.0 if args.no_noise else args.estimator_delay,
-            seed=args.seed, physics_hz=args.physics_hz, home=home,
+            seed=args.seed,
+            physics_hz=args.physics_hz,
+            home=home,
             params={**dict(args.param), "MAV_SYS_ID": args.sysid},
-            speed_factor=args.speed)
+            speed_factor=args.speed,
+        )
         sim = Simulation(cfg)
     except ValueError as exc:
         print(f"sim-bridge: {exc}", file=sys.stderr)
         return 2
-    server = SimServer(sim, ServerConfig(
-        bind_host=args.bind, remote_host=args.remote_host, api_port=args.api_port,
-        api_remote_port=args.api_remote_port, gcs_port=None if args.no_gcs else args.gcs_port,
-        gcs_remote_port=args.gcs_remote_port, speed=args.speed, sysid=args.sysid))
+    server = SimServer(
+        sim,
+        ServerConfig(
+            bind_host=args.bind,
+            remote_host=args.remote_host,
+            api_port=args.api_port,
+            api_remote_port=args.api_remote_port,
+            gcs_port=None if args.no_gcs else args.gcs_port,
+            gcs_remote_port=args.gcs_remote_port,
+            speed=args.speed,
+            sysid=args.sysid,
+        ),
+    )
     stop = threading.Event()
 
     def _on_signal(signum: int, frame: object) -> None:
@@ -220,13 +336,19 @@ def _main(argv: Sequence[str] | None) -> int:
         print(str(exc), file=sys.stderr)
         return 2
     info = server.describe()
-    print(f"sim-bridge {__version__}: {sim.airframe.name}, "
-          f"speed x{args.speed:g}, disturbance {'+'.join(disturbance) or 'none'}, seed {args.seed}")
-    print(f"  API link: listening on {info['api_listen']}, sending to {info['api_remote']} "
-          f"(MAVSDK: udpin://0.0.0.0:{args.api_remote_port})")
+    print(
+        f"sim-bridge {__version__}: {sim.airframe.name}, "
+        f"speed x{args.speed:g}, disturbance {'+'.join(disturbance) or 'none'}, seed {args.seed}"
+    )
+    print(
+        f"  API link: listening on {info['api_listen']}, sending to {info['api_remote']} "
+        f"(MAVSDK: udpin://0.0.0.0:{args.api_remote_port})"
+    )
     if "gcs_port" in info:
-        print(f"  GCS link: listening on {info['gcs_listen']}, sending to {info['gcs_remote']} "
-              f"(QGroundControl: UDP {args.gcs_remote_port})")
+        print(
+            f"  GCS link: listening on {info['gcs_listen']}, sending to {info['gcs_remote']} "
+            f"(QGroundControl: UDP {args.gcs_remote_port})"
+        )
     print("SIM_BRIDGE_READY " + json.dumps(info, sort_keys=True), flush=True)
     started.set()
     try:

@@ -30,7 +30,10 @@ from typing import cast
 import numpy as np
 
 from sim_bridge import kernels as K
+from sim_bridge.frames import rotate_frd_to_ned, yaw_of
 from sim_bridge.params import Airframe
+
+__all__ = ["Plant", "PlantState", "rotate_frd_to_ned", "yaw_of"]  # the frame helpers, re-exported
 
 
 @dataclass
@@ -75,8 +78,9 @@ class Plant:
     wind_n, wind_e, wind_d = _Slot(K.X_WIND), _Slot(K.X_WIND + 1), _Slot(K.X_WIND + 2)  # air over ground
     dist_n, dist_e, dist_d = _Slot(K.X_DIST), _Slot(K.X_DIST + 1), _Slot(K.X_DIST + 2)  # extra force/mass
 
-    def __init__(self, airframe: Airframe, p_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
-                 yaw_rad: float = 0.0) -> None:
+    def __init__(
+        self, airframe: Airframe, p_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0), yaw_rad: float = 0.0
+    ) -> None:
         self.airframe = airframe
         af = airframe
         self._m = af.mass_kg
@@ -87,9 +91,9 @@ class Plant:
         pp[K.PP_CQ] = af.moment_constant_m
         pp[K.PP_M] = af.mass_kg
         pp[K.PP_DX], pp[K.PP_DY] = af.rotor_dx_m, af.rotor_dy_m
-        pp[K.PP_C1:K.PP_C1 + 3] = af.drag_linear_n_per_mps
-        pp[K.PP_C2:K.PP_C2 + 3] = af.drag_quadratic_n_per_mps2
-        pp[K.PP_I:K.PP_I + 3] = (af.ixx_kgm2, af.iyy_kgm2, af.izz_kgm2)
+        pp[K.PP_C1 : K.PP_C1 + 3] = af.drag_linear_n_per_mps
+        pp[K.PP_C2 : K.PP_C2 + 3] = af.drag_quadratic_n_per_mps2
+        pp[K.PP_I : K.PP_I + 3] = (af.ixx_kgm2, af.iyy_kgm2, af.izz_kgm2)
         pp[K.PP_CROT] = af.rot_damping_nm_per_radps
         pp[K.PP_GZ] = af.ground_z_ned_m
         pp[K.PP_TAU_UP], pp[K.PP_TAU_DN] = af.motor_tau_up_s, af.motor_tau_down_s
@@ -109,15 +113,16 @@ class Plant:
     @property
     def rotor(self) -> list[float]:
         """Rotor speeds [rad/s]."""
-        return self.x[K.X_ROT:K.X_ROT + 4].tolist()
+        return self.x[K.X_ROT : K.X_ROT + 4].tolist()
 
     # -- inputs -----------------------------------------------------------------------------------
     def set_motor_commands(self, u1: float, u2: float, u3: float, u4: float) -> None:
         """Normalised rotor thrust commands 0..1 (clamped; NaN counts as 0)."""
         K.set_motor_commands(self.x, self.pp, u1, u2, u3, u4)
 
-    def set_wind(self, wind_ned_mps: tuple[float, float, float], dist_ned_mps2: tuple[float, float, float]
-                 ) -> None:
+    def set_wind(
+        self, wind_ned_mps: tuple[float, float, float], dist_ned_mps2: tuple[float, float, float]
+    ) -> None:
         self.wind_n, self.wind_e, self.wind_d = wind_ned_mps
         self.dist_n, self.dist_e, self.dist_d = dist_ned_mps2
 
@@ -147,11 +152,15 @@ class Plant:
         r = self.rotor
         return (kf * r[0] ** 2, kf * r[1] ** 2, kf * r[2] ** 2, kf * r[3] ** 2)
 
-    def set_state(self, *, p_ned_m: tuple[float, float, float] | None = None,
-                  v_ned_mps: tuple[float, float, float] | None = None,
-                  q_ned_frd: tuple[float, float, float, float] | None = None,
-                  w_frd_radps: tuple[float, float, float] | None = None,
-                  rotor_speed_radps: tuple[float, float, float, float] | None = None) -> None:
+    def set_state(
+        self,
+        *,
+        p_ned_m: tuple[float, float, float] | None = None,
+        v_ned_mps: tuple[float, float, float] | None = None,
+        q_ned_frd: tuple[float, float, float, float] | None = None,
+        w_frd_radps: tuple[float, float, float] | None = None,
+        rotor_speed_radps: tuple[float, float, float, float] | None = None,
+    ) -> None:
         """Place the body (tests and scenario set-up)."""
         if p_ned_m is not None:
             self.px, self.py, self.pz = (float(c) for c in p_ned_m)
@@ -166,31 +175,15 @@ class Plant:
             self.wx, self.wy, self.wz = (float(c) for c in w_frd_radps)
         if rotor_speed_radps is not None:
             r = [float(c) for c in rotor_speed_radps]
-            self.x[K.X_ROT:K.X_ROT + 4] = r
-            self.x[K.X_CMD:K.X_CMD + 4] = r
+            self.x[K.X_ROT : K.X_ROT + 4] = r
+            self.x[K.X_CMD : K.X_CMD + 4] = r
 
     def kinetic_energy_j(self) -> float:
         m = self._m
         return 0.5 * m * (self.vx**2 + self.vy**2 + self.vz**2) + 0.5 * (
-            self._ixx * self.wx**2 + self._iyy * self.wy**2 + self._izz * self.wz**2)
+            self._ixx * self.wx**2 + self._iyy * self.wy**2 + self._izz * self.wz**2
+        )
 
     def angular_momentum_ned(self) -> tuple[float, float, float]:
         hx, hy, hz = self._ixx * self.wx, self._iyy * self.wy, self._izz * self.wz
         return rotate_frd_to_ned((self.qw, self.qx, self.qy, self.qz), (hx, hy, hz))
-
-
-def rotate_frd_to_ned(q: tuple[float, float, float, float], v: tuple[float, float, float]
-                      ) -> tuple[float, float, float]:
-    """R(q) v for a unit quaternion q = [w, x, y, z]."""
-    w, x, y, z = q
-    vx, vy, vz = v
-    # t = 2 q_vec x v ; v' = v + w t + q_vec x t
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz), vz + w * tz + (x * ty - y * tx))
-
-
-def yaw_of(q: tuple[float, float, float, float]) -> float:
-    w, x, y, z = q
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))

@@ -5,6 +5,10 @@ plant's body drag) and an extra specific force (NED, m/s^2; added straight to th
 the paper's ``d_v`` enters eq. (56)). Models combine by summing both. Every random model takes a seed and
 is reproducible.
 
+Adding a disturbance: one :class:`Disturbance` subclass and one :func:`register` call naming it, with its
+one-line help and a factory from the shared :class:`DisturbanceOptions` (what the CLI and SimConfig set).
+``parse_disturbance``, ``make_disturbance`` and ``sim-bridge --help`` read the registry.
+
 Gusts: a first-order Gauss-Markov process per axis (the Dryden spectrum's low-order approximation),
 time constant ``L / V`` with the MIL-F-8785C low-altitude turbulence lengths at a few metres height, updated
 at ``update_hz`` and held between updates. Discretised exactly: ``x_k+1 = a x_k + sigma sqrt(1 - a^2) n_k``,
@@ -15,12 +19,12 @@ from __future__ import annotations
 
 import math
 import random
+from collections.abc import Callable
 from dataclasses import dataclass
 
-Vec3 = tuple[float, float, float]
-ZERO3: Vec3 = (0.0, 0.0, 0.0)
+from sim_bridge.frames import Vec3
 
-DISTURBANCE_NAMES = ("none", "wind", "gusts", "paper")
+ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
 
 class Disturbance:
@@ -39,20 +43,65 @@ class ConstantWind(Disturbance):
         return self.wind_ned_mps, ZERO3
 
 
+@dataclass(frozen=True)
+class DisturbanceOptions:
+    """What the factories may read: the CLI's and SimConfig's disturbance settings."""
+
+    wind_ned_mps: Vec3 = (0.0, 0.0, 0.0)
+    seed: int = 0
+    gust_sigma_mps: float = 1.0
+    paper_scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class DisturbanceKind:
+    help: str
+    factory: Callable[[DisturbanceOptions], Disturbance]
+
+
+# name -> kind, in registration order (the order of the CLI help)
+DISTURBANCES: dict[str, DisturbanceKind] = {}
+
+
+def register(name: str, help: str, factory: Callable[[DisturbanceOptions], Disturbance]) -> None:
+    """Make a disturbance selectable by name (``--disturbance NAME``, SimConfig.disturbance)."""
+    if name == "none" or name in DISTURBANCES or not name.isidentifier():
+        raise ValueError(f"disturbance name {name!r} is taken or not an identifier")
+    DISTURBANCES[name] = DisturbanceKind(help, factory)
+
+
+register(
+    "wind",
+    "constant wind (--wind N,E,D in m/s)",
+    lambda o: ConstantWind((float(o.wind_ned_mps[0]), float(o.wind_ned_mps[1]), float(o.wind_ned_mps[2]))),
+)
+
+
 class Gusts(Disturbance):
     """Filtered-noise turbulence (Dryden-type, first order) on the air velocity."""
 
-    def __init__(self, seed: int = 0, sigma_horizontal_mps: float = 1.0, sigma_vertical_mps: float = 0.5,
-                 tau_horizontal_s: float = 2.0, tau_vertical_s: float = 1.0, update_hz: float = 100.0
-                 ) -> None:
+    def __init__(
+        self,
+        seed: int = 0,
+        sigma_horizontal_mps: float = 1.0,
+        sigma_vertical_mps: float = 0.5,
+        tau_horizontal_s: float = 2.0,
+        tau_vertical_s: float = 1.0,
+        update_hz: float = 100.0,
+    ) -> None:
         # Defaults: light turbulence (MIL-F-8785C "light": sigma_w ~ 0.1 * W20 with W20 = 15 kn -> ~0.8
         # m/s); tau = L/V with L ~ 10-20 m at low altitude and V ~ 5-10 m/s relative airspeed.
-        for name, value in (("sigma_horizontal_mps", sigma_horizontal_mps),
-                            ("sigma_vertical_mps", sigma_vertical_mps)):
+        for name, value in (
+            ("sigma_horizontal_mps", sigma_horizontal_mps),
+            ("sigma_vertical_mps", sigma_vertical_mps),
+        ):
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"gusts: {name} must be finite and >= 0, got {value!r}")
-        for name, value in (("tau_horizontal_s", tau_horizontal_s), ("tau_vertical_s", tau_vertical_s),
-                            ("update_hz", update_hz)):
+        for name, value in (
+            ("tau_horizontal_s", tau_horizontal_s),
+            ("tau_vertical_s", tau_vertical_s),
+            ("update_hz", update_hz),
+        ):
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"gusts: {name} must be finite and > 0, got {value!r}")
         self._rng = random.Random(seed)
@@ -80,8 +129,18 @@ class Gusts(Disturbance):
         return self._value, ZERO3
 
 
+register(
+    "gusts",
+    "Dryden-type turbulence on the air velocity (--gust-sigma, seeded by --seed)",
+    lambda o: Gusts(
+        seed=o.seed, sigma_horizontal_mps=o.gust_sigma_mps, sigma_vertical_mps=0.5 * o.gust_sigma_mps
+    ),
+)
+
+
 class PaperDisturbance(Disturbance):
-    """d_v(t) of paper-notes Example 2 (eq. (56)-(58)), an acceleration in m/s^2 on each NED axis.
+    """d_v(t) of the paper's Example 2 (eq. (56)-(58), docs/method.md), an acceleration in m/s^2 on each
+    NED axis.
 
     d_v = [sin 4t + cos 2t - sin t, cos 4t + sin 2t - cos t, sin 3t cos 2t - cos t]; t in seconds from
     ``t0_s`` (the disturbance's own start; before it, zero). ``scale`` multiplies it (1 = the paper's).
@@ -100,9 +159,18 @@ class PaperDisturbance(Disturbance):
         k = self.scale
         s = math.sin
         c = math.cos
-        return ZERO3, (k * (s(4 * t) + c(2 * t) - s(t)),
-                       k * (c(4 * t) + s(2 * t) - c(t)),
-                       k * (s(3 * t) * c(2 * t) - c(t)))
+        return ZERO3, (
+            k * (s(4 * t) + c(2 * t) - s(t)),
+            k * (c(4 * t) + s(2 * t) - c(t)),
+            k * (s(3 * t) * c(2 * t) - c(t)),
+        )
+
+
+register(
+    "paper",
+    "the acceleration disturbance d_v(t) of the paper's Example 2 (--paper-scale)",
+    lambda o: PaperDisturbance(scale=o.paper_scale),
+)
 
 
 class Combined(Disturbance):
@@ -122,8 +190,12 @@ class Combined(Disturbance):
         return (wn, we, wd), (an, ae, ad)
 
 
+def disturbance_names() -> tuple[str, ...]:
+    return ("none", *DISTURBANCES)
+
+
 def parse_disturbance(spec: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
-    """'none', 'wind', 'gusts', 'paper' or a '+'/','-joined combination -> normalised names."""
+    """'none', a registered name or a '+'/','-joined combination -> normalised names."""
     if isinstance(spec, str):
         items = [s.strip() for s in spec.replace("+", ",").split(",")]
     else:
@@ -132,27 +204,31 @@ def parse_disturbance(spec: str | list[str] | tuple[str, ...]) -> tuple[str, ...
     for item in items:
         if not item:
             continue
-        if item not in DISTURBANCE_NAMES:
-            raise ValueError(f"unknown disturbance {item!r} (choose from {', '.join(DISTURBANCE_NAMES)}, "
-                             f"combined with '+')")
+        if item != "none" and item not in DISTURBANCES:
+            raise ValueError(
+                f"unknown disturbance {item!r} (choose from {', '.join(disturbance_names())}, "
+                f"combined with '+')"
+            )
         if item != "none" and item not in names:
             names.append(item)
     return tuple(names)
 
 
-def make_disturbance(names: tuple[str, ...], *, wind_ned_mps: Vec3 = (0.0, 0.0, 0.0), seed: int = 0,
-                     gust_sigma_mps: float = 1.0, paper_scale: float = 1.0) -> Disturbance:
-    parts: list[Disturbance] = []
-    for name in names:
-        if name == "wind":
-            parts.append(ConstantWind(tuple(float(c) for c in wind_ned_mps)))  # type: ignore[arg-type]
-        elif name == "gusts":
-            parts.append(Gusts(seed=seed, sigma_horizontal_mps=gust_sigma_mps,
-                               sigma_vertical_mps=0.5 * gust_sigma_mps))
-        elif name == "paper":
-            parts.append(PaperDisturbance(scale=paper_scale))
+def make_disturbance(
+    names: tuple[str, ...],
+    *,
+    wind_ned_mps: Vec3 = (0.0, 0.0, 0.0),
+    seed: int = 0,
+    gust_sigma_mps: float = 1.0,
+    paper_scale: float = 1.0,
+) -> Disturbance:
+    options = DisturbanceOptions(wind_ned_mps, seed, gust_sigma_mps, paper_scale)
+    parts = [DISTURBANCES[name].factory(options) for name in names if name in DISTURBANCES]
     if not parts:
         return Disturbance()
     if len(parts) == 1:
         return parts[0]
     return Combined(parts)
+
+
+DISTURBANCE_NAMES = disturbance_names()  # the built-in ones (disturbance_names() also sees later ones)

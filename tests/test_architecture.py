@@ -15,7 +15,8 @@ PURE = [
     "offboard/flight/machine.py",
     "offboard/review/metrics.py",
     "sim_bridge/plant.py",
-    "sim_bridge/autopilot.py",
+    "sim_bridge/autopilot",
+    "sim_bridge/frames.py",
     "sim_bridge/wind.py",
     "sim_bridge/kernels.py",
 ]

@@ -1,0 +1,171 @@
+"""A MAVLink/UDP link's configuration, default stream rates and state (PX4 ``px4-rc.mavlink``): ports,
+stream schedule, the latched partner, the sender's sequence numbers; and the server's configuration."""
+
+from __future__ import annotations
+
+import logging
+import math
+import socket
+import threading
+from dataclasses import dataclass, field
+from typing import Any
+
+from sim_bridge import autopilot as ap
+
+log = logging.getLogger("sim_bridge.server")
+
+# default stream rates of PX4 1.16's links (mavlink_main.cpp configure_streams_to_default, docs/px4.md)
+ONBOARD_RATES_HZ: dict[int, float] = {
+    0: 1.0,  # HEARTBEAT
+    1: 5.0,  # SYS_STATUS
+    2: 1.0,  # SYSTEM_TIME
+    24: 10.0,  # GPS_RAW_INT (PX4: every GPS update; SITL GPS runs at 10 Hz)
+    49: 1.0,  # GPS_GLOBAL_ORIGIN
+    30: 100.0,  # ATTITUDE
+    31: 50.0,  # ATTITUDE_QUATERNION
+    32: 30.0,  # LOCAL_POSITION_NED
+    33: 50.0,  # GLOBAL_POSITION_INT
+    74: 10.0,  # VFR_HUD
+    83: 10.0,  # ATTITUDE_TARGET
+    85: 10.0,  # POSITION_TARGET_LOCAL_NED
+    105: 50.0,  # HIGHRES_IMU
+    111: 10.0,  # TIMESYNC
+    141: 10.0,  # ALTITUDE
+    147: 0.5,  # BATTERY_STATUS
+    230: 1.0,  # ESTIMATOR_STATUS
+    241: 0.5,  # VIBRATION
+    242: 0.5,  # HOME_POSITION
+    245: 5.0,  # EXTENDED_SYS_STATE
+    331: 30.0,  # ODOMETRY
+    436: 0.5,  # CURRENT_MODE
+}
+# every message id the streams can carry (SET_MESSAGE_INTERVAL accepts these)
+STREAMABLE = frozenset(
+    {0, 1, 2, 24, 30, 31, 32, 33, 49, 74, 83, 85, 105, 111, 141, 147, 230, 241, 242, 245, 264, 331, 436}
+)
+GCS_RATES_HZ: dict[int, float] = {
+    0: 1.0,
+    1: 1.0,
+    24: 5.0,
+    30: 50.0,
+    31: 50.0,
+    32: 50.0,
+    33: 50.0,
+    74: 4.0,
+    83: 50.0,
+    85: 50.0,
+    141: 1.0,
+    147: 0.5,
+    230: 0.5,
+    242: 0.5,
+    245: 1.0,
+    436: 0.5,
+}
+
+
+@dataclass
+class LinkConfig:
+    name: str
+    bind_host: str
+    bind_port: int
+    remote_host: str
+    remote_port: int
+    rates_hz: dict[int, float]
+
+
+@dataclass
+class ServerConfig:
+    bind_host: str = "0.0.0.0"
+    remote_host: str = "127.0.0.1"
+    api_port: int = 14580
+    api_remote_port: int = 14540
+    gcs_port: int | None = 18570  # None: no GCS link
+    gcs_remote_port: int = 14550
+    speed: float = 1.0
+    sysid: int = 1
+    compid: int = 1
+    tick_s: float = 0.002  # wall-clock period of the simulation thread
+
+    def links(self) -> list[LinkConfig]:
+        out = [
+            LinkConfig(
+                "api",
+                self.bind_host,
+                self.api_port,
+                self.remote_host,
+                self.api_remote_port,
+                dict(ONBOARD_RATES_HZ),
+            )
+        ]
+        if self.gcs_port is not None:
+            out.append(
+                LinkConfig(
+                    "gcs",
+                    self.bind_host,
+                    self.gcs_port,
+                    self.remote_host,
+                    self.gcs_remote_port,
+                    dict(GCS_RATES_HZ),
+                )
+            )
+        return out
+
+
+@dataclass
+class Link:
+    cfg: LinkConfig
+    sock: socket.socket
+    tx: Any  # pymavlink MAVLink (sender state: sequence numbers)
+    remote: tuple[str, int]
+    latched: bool = False
+    intervals_s: dict[int, float] = field(default_factory=dict)  # msgid -> sim-time interval
+    next_due_s: dict[int, float] = field(default_factory=dict)
+    last_hb_wall: float = 0.0
+    last_lpn_ms: int = -1
+    last_odom_ms: int = -1
+    tx_lock: threading.Lock = field(default_factory=threading.Lock)
+    rx_count: int = 0
+    tx_count: int = 0
+    bad_count: int = 0
+
+    @property
+    def port(self) -> int:
+        return int(self.sock.getsockname()[1])
+
+    def send(self, msg: Any) -> None:
+        """Pack with this link's sequence number and send to the partner (never raises)."""
+        with self.tx_lock:
+            try:
+                buf = msg.pack(self.tx)
+                # pack() stamps the link's sequence number; MAVLink.send() would advance it: we do.
+                self.tx.seq = (self.tx.seq + 1) % 256
+            except Exception as exc:  # a value pymavlink cannot pack: a bug, never a crash
+                log.warning("cannot pack %s: %s", msg.get_type(), exc)
+                return
+            try:
+                self.sock.sendto(buf, self.remote)
+                self.tx_count += 1
+            except OSError as exc:
+                log.debug("%s link: send to %s failed: %s", self.cfg.name, self.remote, exc)
+
+    def set_interval(self, msgid_f: float, interval_us: float, now_s: float) -> int:
+        """SET_MESSAGE_INTERVAL on this link: -1 off, 0 this link's default, else the interval in us."""
+        if not (math.isfinite(msgid_f) and math.isfinite(interval_us)):
+            return ap.FAILED
+        mid = int(msgid_f)
+        if mid not in STREAMABLE:
+            return ap.FAILED
+        if interval_us < -0.5:
+            self.intervals_s.pop(mid, None)
+            self.next_due_s.pop(mid, None)
+            return ap.ACCEPTED
+        if interval_us < 0.5:  # 0: back to the default rate of this link
+            hz = self.cfg.rates_hz.get(mid)
+            if hz is None:
+                self.intervals_s.pop(mid, None)
+            else:
+                self.intervals_s[mid] = 1.0 / hz
+            return ap.ACCEPTED
+        self.intervals_s[mid] = max(interval_us * 1e-6, 1e-4)
+        self.next_due_s[mid] = now_s
+        return ap.ACCEPTED
