@@ -138,6 +138,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     net.add_argument("--no-gcs", action="store_true", help="do not open the GCS link")
     net.add_argument(
+        "--truth-port",
+        type=_port,
+        default=None,
+        metavar="PORT",
+        help="open the ground-truth link, off by default: HIL_STATE_QUATERNION (true attitude, rates, "
+        "position, velocity, acceleration) at 25 Hz plus a 1 Hz HEARTBEAT sent to --remote-host:PORT, "
+        "like PX4 SIH's display link (PX4 binds 19450+i and sends to 19410+i: --truth-port 19410 "
+        "--truth-bind-port 19450 for instance 0)",
+    )
+    net.add_argument(
+        "--truth-bind-port",
+        type=_port,
+        default=0,
+        metavar="PORT",
+        help="local port of the ground-truth link (default 0 = any free port)",
+    )
+    net.add_argument(
         "--exit-with-parent",
         action="store_true",
         help="stop when the process that started this one exits (for vehicles started by "
@@ -164,7 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--airframe",
         choices=sorted(AIRFRAMES),
         default="quad_x_2kg",
-        help="airframe (default quad_x_2kg: 2 kg, x500 geometry, hover thrust 0.5)",
+        help="airframe (default quad_x_2kg: 2 kg, x500 geometry, hover thrust 0.5; sihsim_quadx: "
+        "PX4 SIH's 1 kg quadrotor with its strong linear drag)",
     )
     sim.add_argument(
         "--physics-hz",
@@ -239,7 +257,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="estimator output delay in s (default 0.01)",
     )
-    env.add_argument("--no-noise", action="store_true", help="no estimator noise and no delay")
+    env.add_argument(
+        "--no-noise",
+        action="store_true",
+        help="no estimator noise, no delay, no boot offset or wander (by default the estimate has PX4 "
+        "SIH's: z offset at boot -0.4..+0.5 m, slow wander of position and velocity, seeded by --seed)",
+    )
     env.add_argument("--seed", type=int, default=0, help="random seed for noise and gusts (default 0)")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging on stderr")
     return p
@@ -279,6 +302,7 @@ def _main(argv: Sequence[str] | None) -> int:
             daemon=True,
             name="sim-bridge-parent-watch",
         ).start()
+    from sim_bridge.estimator import PX4_SIH_ESTIMATE_ERROR, EstimateErrorConfig
     from sim_bridge.server import ServerConfig, SimServer
     from sim_bridge.simulation import SimConfig, Simulation
 
@@ -300,6 +324,7 @@ def _main(argv: Sequence[str] | None) -> int:
             position_noise_m=0.0 if args.no_noise else args.position_noise,
             velocity_noise_mps=0.0 if args.no_noise else args.velocity_noise,
             estimator_delay_s=0.0 if args.no_noise else args.estimator_delay,
+            estimate_error=EstimateErrorConfig() if args.no_noise else PX4_SIH_ESTIMATE_ERROR,
             seed=args.seed,
             physics_hz=args.physics_hz,
             home=home,
@@ -319,6 +344,8 @@ def _main(argv: Sequence[str] | None) -> int:
             api_remote_port=args.api_remote_port,
             gcs_port=None if args.no_gcs else args.gcs_port,
             gcs_remote_port=args.gcs_remote_port,
+            truth_port=args.truth_port,
+            truth_bind_port=args.truth_bind_port,
             speed=args.speed,
             sysid=args.sysid,
         ),
@@ -349,6 +376,8 @@ def _main(argv: Sequence[str] | None) -> int:
             f"  GCS link: listening on {info['gcs_listen']}, sending to {info['gcs_remote']} "
             f"(QGroundControl: UDP {args.gcs_remote_port})"
         )
+    if "truth_port" in info:
+        print(f"  truth link: listening on {info['truth_listen']}, sending to {info['truth_remote']}")
     print("SIM_BRIDGE_READY " + json.dumps(info, sort_keys=True), flush=True)
     started.set()
     try:

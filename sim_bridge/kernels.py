@@ -234,8 +234,11 @@ def _rotor_command(wmax: float, u: float) -> float:
     return (wmax if u >= 1.0 else wmax * math.sqrt(u)) if u > 0.0 else 0.0
 
 
-@numba.njit(numba.void(_F1, _F1, numba.float64, numba.float64, numba.float64, numba.float64), cache=True,
-            error_model="numpy")
+@numba.njit(
+    numba.void(_F1, _F1, numba.float64, numba.float64, numba.float64, numba.float64),
+    cache=True,
+    error_model="numpy",
+)
 def set_motor_commands(x: np.ndarray, pp: np.ndarray, u1: float, u2: float, u3: float, u4: float) -> None:
     wmax = pp[PP_WMAX]
     x[X_CMD] = _rotor_command(wmax, u1)
@@ -391,8 +394,16 @@ def rate_update(c: np.ndarray, dt: float) -> None:
 
 # ---------------------------------------------------------------- the loops between position ticks
 @_jit
-def _tick_estimator(x: np.ndarray, si: np.ndarray, sf: np.ndarray, row: np.ndarray, pend: np.ndarray,
-                    noise: np.ndarray, est: np.ndarray, i: int) -> None:
+def _tick_estimator(
+    x: np.ndarray,
+    si: np.ndarray,
+    sf: np.ndarray,
+    row: np.ndarray,
+    pend: np.ndarray,
+    noise: np.ndarray,
+    est: np.ndarray,
+    i: int,
+) -> None:
     """The estimator stand-in at step i: snapshot the truth for the delay line, and/or publish an estimate
     (the truth ``estimator_delay_s`` ago plus white noise)."""
     cap = si[SI_CAP]
@@ -435,8 +446,18 @@ def _tick_inner(x: np.ndarray, pp: np.ndarray, c: np.ndarray, sf: np.ndarray, ro
 
 
 @_jit
-def _tick(x: np.ndarray, pp: np.ndarray, c: np.ndarray, si: np.ndarray, sf: np.ndarray, sched: np.ndarray,
-          pend: np.ndarray, noise: np.ndarray, est: np.ndarray, i: int) -> bool:
+def _tick(
+    x: np.ndarray,
+    pp: np.ndarray,
+    c: np.ndarray,
+    si: np.ndarray,
+    sf: np.ndarray,
+    sched: np.ndarray,
+    pend: np.ndarray,
+    noise: np.ndarray,
+    est: np.ndarray,
+    i: int,
+) -> bool:
     """The batch boundary at step i: the estimator, then the attitude and rate loops, unless it is a
     position-loop tick (si[SI_STOPPED] = 1, True: the caller stops there for the position loop)."""
     row = sched[(i % si[SI_CYCLE]) // si[SI_BATCH]]
@@ -448,11 +469,25 @@ def _tick(x: np.ndarray, pp: np.ndarray, c: np.ndarray, si: np.ndarray, sf: np.n
     return False
 
 
-@numba.njit(numba.int64(_F1, _F1, _F1, _I1, _F1, _U2, _F2, _F1, _F1, _F2, numba.int64, numba.int64),
-            cache=True, error_model="numpy")
-def advance(x: np.ndarray, pp: np.ndarray, c: np.ndarray, si: np.ndarray, sf: np.ndarray,
-            sched: np.ndarray, pend: np.ndarray, noise: np.ndarray, est: np.ndarray, dist: np.ndarray,
-            n: int, phase: int) -> int:
+@numba.njit(
+    numba.int64(_F1, _F1, _F1, _I1, _F1, _U2, _F2, _F1, _F1, _F2, numba.int64, numba.int64),
+    cache=True,
+    error_model="numpy",
+)
+def advance(
+    x: np.ndarray,
+    pp: np.ndarray,
+    c: np.ndarray,
+    si: np.ndarray,
+    sf: np.ndarray,
+    sched: np.ndarray,
+    pend: np.ndarray,
+    noise: np.ndarray,
+    est: np.ndarray,
+    dist: np.ndarray,
+    n: int,
+    phase: int,
+) -> int:
     """Advance up to n physics steps from step si[SI_I], running the estimator, attitude and rate loops at
     their ticks, and stop early at a position-loop tick (si[SI_STOPPED] = 1) with its estimator part done:
     the caller runs the position loop and calls again with phase 1, which finishes that tick. Phase 2 runs

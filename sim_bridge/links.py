@@ -71,6 +71,12 @@ class LinkConfig:
     remote_host: str
     remote_port: int
     rates_hz: dict[int, float]
+    statustexts: bool = True  # STATUSTEXTs go out on this link
+
+
+# PX4 SIH's display link ("custom" mode, only with PX4_SIMULATOR=sihsim): binds 19450+i, sends to
+# 127.0.0.1:19410+i; HIL_STATE_QUATERNION (115) is the ground truth at 25 Hz, plus the 1 Hz HEARTBEAT
+TRUTH_RATES_HZ: dict[int, float] = {0: 1.0, 115: 25.0}
 
 
 @dataclass
@@ -81,6 +87,8 @@ class ServerConfig:
     api_remote_port: int = 14540
     gcs_port: int | None = 18570  # None: no GCS link
     gcs_remote_port: int = 14550
+    truth_port: int | None = None  # ground-truth (display) link destination port; None: no such link
+    truth_bind_port: int = 0  # its local port (PX4 SIH: 19450+i; 0 = any free one)
     speed: float = 1.0
     sysid: int = 1
     compid: int = 1
@@ -106,6 +114,18 @@ class ServerConfig:
                     self.remote_host,
                     self.gcs_remote_port,
                     dict(GCS_RATES_HZ),
+                )
+            )
+        if self.truth_port is not None:
+            out.append(
+                LinkConfig(
+                    "truth",
+                    self.bind_host,
+                    self.truth_bind_port,
+                    self.remote_host,
+                    self.truth_port,
+                    dict(TRUTH_RATES_HZ),
+                    statustexts=False,
                 )
             )
         return out

@@ -61,8 +61,18 @@ class Airframe:
     ground_z_ned_m: float = 0.0  # height of the ground plane in local NED (z down) [m]
 
     def __post_init__(self) -> None:
-        for name in ("mass_kg", "ixx_kgm2", "iyy_kgm2", "izz_kgm2", "rotor_dx_m", "rotor_dy_m",
-                     "motor_constant_n_s2", "rotor_speed_max_radps", "motor_tau_up_s", "motor_tau_down_s"):
+        for name in (
+            "mass_kg",
+            "ixx_kgm2",
+            "iyy_kgm2",
+            "izz_kgm2",
+            "rotor_dx_m",
+            "rotor_dy_m",
+            "motor_constant_n_s2",
+            "rotor_speed_max_radps",
+            "motor_tau_up_s",
+            "motor_tau_down_s",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"airframe {self.name}: {name} must be finite and > 0, got {value!r}")
@@ -82,6 +92,27 @@ AIRFRAMES: dict[str, Airframe] = {
     "quad_x_2kg": Airframe(),
     # The stock x500 (same 2 kg, x500's own 1000 rad/s rotors: hover thrust 0.574, not 0.5).
     "x500": Airframe(name="x500", rotor_speed_max_radps=1000.0),
+    # PX4 SIH's quadrotor (sihsim_quadx, the SIH_* defaults of PX4 1.16, simulation/simulator_sih): 1 kg,
+    # SIH_IXX/IYY/IZZ, arms SIH_L_ROLL = SIH_L_PITCH = 0.2 m, SIH_T_MAX 5 N per rotor (here 1000 rad/s with
+    # k_f = 5e-6), SIH_Q_MAX 0.1 N*m (moment constant 0.1 / 5), SIH_T_TAU 0.05 s both ways, linear drag
+    # SIH_KDV 1 N/(m/s) on every axis and no quadratic drag, rotational damping SIH_KDW 0.025 N*m/(rad/s).
+    "sihsim_quadx": Airframe(
+        name="sihsim_quadx",
+        mass_kg=1.0,
+        ixx_kgm2=0.025,
+        iyy_kgm2=0.025,
+        izz_kgm2=0.03,
+        rotor_dx_m=0.2,
+        rotor_dy_m=0.2,
+        motor_constant_n_s2=5e-6,
+        moment_constant_m=0.02,
+        rotor_speed_max_radps=1000.0,
+        motor_tau_up_s=0.05,
+        motor_tau_down_s=0.05,
+        drag_linear_n_per_mps=(1.0, 1.0, 1.0),
+        drag_quadratic_n_per_mps2=(0.0, 0.0, 0.0),
+        rot_damping_nm_per_radps=0.025,
+    ),
 }
 
 
@@ -108,22 +139,36 @@ class ParamSpec:
 PARAM_SPECS: tuple[ParamSpec, ...] = (
     # commander / failsafe
     ParamSpec("COM_OF_LOSS_T", 1.0, "s", 0.0, 60.0, False, "offboard signal loss timeout"),
-    ParamSpec("COM_OBL_RC_ACT", 0, "", 0, 7, True,
-              "offboard loss action: 0 Position, 1 Altitude, 2 Stabilized, 3 Return, 4 Land, 5 Hold, "
-              "6 Terminate, 7 Disarm"),
+    ParamSpec(
+        "COM_OBL_RC_ACT",
+        0,
+        "",
+        0,
+        7,
+        True,
+        "offboard loss action: 0 Position, 1 Altitude, 2 Stabilized, 3 Return, 4 Land, 5 Hold, "
+        "6 Terminate, 7 Disarm",
+    ),
     ParamSpec("COM_DISARM_LAND", 2.0, "s", -1.0, 20.0, False, "auto-disarm after landing (<=0 off)"),
     ParamSpec("COM_DISARM_PRFLT", 10.0, "s", -1.0, 20.0, False, "auto-disarm if no takeoff (<=0 off)"),
     ParamSpec("COM_SPOOLUP_TIME", 1.0, "s", 0.0, 30.0, False, "motor spool-up time after arming"),
     ParamSpec("MIS_TAKEOFF_ALT", 2.5, "m", 0.0, 80.0, False, "default takeoff altitude above home"),
-    ParamSpec("RTL_RETURN_ALT", 60.0, "m", 0.0, 150.0, False, "RTL return altitude above home"),
+    ParamSpec("RTL_RETURN_ALT", 30.0, "m", 0.0, 150.0, False, "RTL return altitude above home"),
     ParamSpec("NAV_MC_ALT_RAD", 0.8, "m", 0.05, 5.0, False, "altitude acceptance radius (takeoff done)"),
     ParamSpec("NAV_ACC_RAD", 2.0, "m", 0.05, 200.0, False, "horizontal acceptance radius"),
     # multicopter position control
     ParamSpec("MPC_THR_HOVER", 0.5, "norm", 0.1, 0.8, False, "hover thrust"),
     ParamSpec("MPC_THR_MIN", 0.12, "norm", 0.05, 1.0, False, "minimum collective thrust in flight"),
     ParamSpec("MPC_THR_MAX", 1.0, "norm", 0.0, 1.0, False, "maximum collective thrust"),
-    ParamSpec("MPC_THR_XY_MARG", 0.3, "norm", 0.0, 0.5, False,
-              "horizontal thrust margin kept when vertical thrust saturates (PX4 default)"),
+    ParamSpec(
+        "MPC_THR_XY_MARG",
+        0.3,
+        "norm",
+        0.0,
+        0.5,
+        False,
+        "horizontal thrust margin kept when vertical thrust saturates (PX4 default)",
+    ),
     ParamSpec("MPC_TILTMAX_AIR", 45.0, "deg", 20.0, 89.0, False, "maximum tilt in air"),
     ParamSpec("MPC_TILTMAX_LND", 12.0, "deg", 10.0, 89.0, False, "maximum tilt when landing"),
     ParamSpec("MPC_ACC_DECOUPLE", 1, "", 0, 1, True, "decouple vertical acceleration from tilt"),
@@ -145,6 +190,9 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_TKO_RAMP_T", 3.0, "s", 0.0, 5.0, False, "takeoff ramp time"),
     ParamSpec("MPC_LAND_SPEED", 0.7, "m/s", 0.6, 2.0, False, "landing descent speed"),
     ParamSpec("MPC_LAND_ALT1", 10.0, "m", 0.0, 122.0, False, "altitude below which landing slows"),
+    ParamSpec("MPC_LAND_ALT2", 5.0, "m", 0.0, 122.0, False, "altitude of full MPC_LAND_SPEED"),
+    ParamSpec("MPC_LAND_ALT3", 1.0, "m", 0.0, 122.0, False, "altitude below which landing crawls"),
+    ParamSpec("MPC_LAND_CRWL", 0.3, "m/s", 0.1, 10.0, False, "landing crawl speed (below MPC_LAND_ALT3)"),
     # multicopter attitude / rate control
     ParamSpec("MC_ROLL_P", 6.5, "1/s", 0.0, 12.0, False, "roll angle P gain"),
     ParamSpec("MC_PITCH_P", 6.5, "1/s", 0.0, 12.0, False, "pitch angle P gain"),
@@ -166,7 +214,7 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("MC_YR_INT_LIM", 0.3, "", 0.0, 1.0, False, "yaw rate integrator limit"),
     # land detector
     ParamSpec("LNDMC_TRIG_TIME", 1.0, "s", 0.1, 10.0, False, "land detector trigger time"),
-    ParamSpec("LNDMC_Z_VEL_MAX", 0.5, "m/s", 0.0, 10.0, False, "land detector max vertical velocity"),
+    ParamSpec("LNDMC_Z_VEL_MAX", 0.25, "m/s", 0.0, 10.0, False, "land detector max vertical velocity"),
     ParamSpec("LNDMC_XY_VEL_MAX", 1.5, "m/s", 0.0, 10.0, False, "land detector max horizontal velocity"),
     # identity (read-only here: set at start-up, e.g. --sysid)
     ParamSpec("MAV_SYS_ID", 1, "", 1, 250, True, "MAVLink system id", True),
@@ -244,4 +292,3 @@ class HomeConfig:
 
 def with_overrides(airframe: Airframe, **changes: float) -> Airframe:
     return replace(airframe, **changes)  # type: ignore[arg-type]
-

@@ -237,6 +237,8 @@ class SimServer:
             self._text_id = (getattr(self, "_text_id", 0) % 65535) + 1
             text_id = self._text_id if len(chunks) > 1 else 0
             for link in self.links.values():
+                if not link.cfg.statustexts:
+                    continue
                 for k, chunk in enumerate(chunks):
                     self.send(link, link.tx.statustext_encode(severity, chunk, text_id, k))
 

@@ -7,10 +7,13 @@ Loop structure per physics step (``physics_hz``, default 1 kHz), zero-order hold
 
 * every ``1/sensor_rate_hz`` (250 Hz): a new estimate (true position/velocity ``estimator_delay_s`` ago
   + white noise);
-* every ``1/position_hz`` (100 Hz): commander, land detector and position controller on the latest
+* every ``1/position_hz`` (125 Hz): commander, land detector and position controller on the latest
   estimate;
 * every ``1/attitude_hz`` (250 Hz): attitude controller;
-* every ``1/rate_hz`` (500 Hz): rate controller + mixer -> motor commands;
+* every ``1/rate_hz`` (250 Hz): rate controller + mixer -> motor commands;
+
+(the rates of PX4 1.16 SIH's vehicle_local_position/vehicle_attitude_setpoint, vehicle_attitude and
+vehicle_rates_setpoint/actuator_motors, measured with ``uorb top``);
 * the plant integrates one step with the current motor commands and disturbance.
 
 The plant, estimator, attitude and rate loops and the mixer run compiled (``kernels.advance``, numba) from
@@ -29,6 +32,7 @@ import numpy as np
 from sim_bridge import autopilot as ap
 from sim_bridge import kernels as K
 from sim_bridge.autopilot import Autopilot, Estimate
+from sim_bridge.estimator import PX4_SIH_ESTIMATE_ERROR, EstimateError, EstimateErrorConfig
 from sim_bridge.params import (
     SPEED_SCALED_PARAMS,
     Airframe,
@@ -57,12 +61,14 @@ class SimConfig:
     position_noise_m: float = 0.01  # estimator output noise (1 sigma, white per sample)
     velocity_noise_mps: float = 0.02
     estimator_delay_s: float = 0.01  # estimator output lag
+    # boot offset and slow wander of the estimate, as PX4 SIH's EKF2 shows them (estimator.py)
+    estimate_error: EstimateErrorConfig = PX4_SIH_ESTIMATE_ERROR
     sensor_rate_hz: float = 250.0  # estimator output rate (LOCAL_POSITION_NED can stream up to this)
-    position_hz: float = 100.0  # commander + position control rate (mc_pos_control)
+    position_hz: float = 125.0  # commander + position control rate (mc_pos_control)
     seed: int = 0
     physics_hz: float = 1000.0
     attitude_hz: float = 250.0
-    rate_hz: float = 500.0
+    rate_hz: float = 250.0
     params: dict[str, float] = field(default_factory=dict)  # PX4 parameter overrides
     home: HomeConfig = field(default_factory=HomeConfig)
     speed_factor: float = 1.0  # scales COM_OF_LOSS_T like PX4_SIM_SPEED_FACTOR
@@ -87,8 +93,12 @@ class SimConfig:
     @staticmethod
     def ideal(**changes: object) -> SimConfig:
         """No noise, no delay: for tests that compare against exact values."""
-        base: dict[str, object] = {"position_noise_m": 0.0, "velocity_noise_mps": 0.0,
-                                   "estimator_delay_s": 0.0}
+        base: dict[str, object] = {
+            "position_noise_m": 0.0,
+            "velocity_noise_mps": 0.0,
+            "estimator_delay_s": 0.0,
+            "estimate_error": EstimateErrorConfig(),
+        }
         base.update(changes)
         return SimConfig(**base)  # type: ignore[arg-type]
 
@@ -127,8 +137,12 @@ class Simulation:
         self.home = cfg.home
         self.plant = Plant(self.airframe, cfg.home.start_ned_m, cfg.home.start_yaw_rad)
         self.disturbance: Disturbance = make_disturbance(
-            parse_disturbance(cfg.disturbance), wind_ned_mps=cfg.wind_ned_mps, seed=cfg.seed,
-            gust_sigma_mps=cfg.gust_sigma_mps, paper_scale=cfg.paper_scale)
+            parse_disturbance(cfg.disturbance),
+            wind_ned_mps=cfg.wind_ned_mps,
+            seed=cfg.seed,
+            gust_sigma_mps=cfg.gust_sigma_mps,
+            paper_scale=cfg.paper_scale,
+        )
         self._has_disturbance = type(self.disturbance) is not Disturbance
         self.autopilot = Autopilot(self.params, self.airframe, cfg.home)
         self._rng = np.random.default_rng(cfg.seed * 7919 + 1)  # estimator noise, drawn in blocks
@@ -146,15 +160,31 @@ class Simulation:
         self._vel_noise = cfg.velocity_noise_mps
         # control events happen only at multiples of this many physics steps; the plant integrates the
         # steps in between in one call with inputs held (zero-order hold, as the real loops do)
-        self._batch = math.gcd(self._n_est, self._n_pos, self._n_att, self._n_rate,
-                               self._delay_steps % self._n_est if self._delay_steps else 0) or 1
+        self._batch = (
+            math.gcd(
+                self._n_est,
+                self._n_pos,
+                self._n_att,
+                self._n_rate,
+                self._delay_steps % self._n_est if self._delay_steps else 0,
+            )
+            or 1
+        )
         self._cycle = math.lcm(self._n_est, self._n_pos, self._n_att, self._n_rate, self._batch)
         d = self._delay_steps
-        self._schedule = np.array([
-            (bool(d) and (j + d) % self._n_est == 0, j % self._n_est == 0, j % self._n_pos == 0,
-             j % self._n_att == 0, j % self._n_rate == 0)
-            for j in range(0, self._cycle, self._batch)
-        ], dtype=np.uint8)
+        self._schedule = np.array(
+            [
+                (
+                    bool(d) and (j + d) % self._n_est == 0,
+                    j % self._n_est == 0,
+                    j % self._n_pos == 0,
+                    j % self._n_att == 0,
+                    j % self._n_rate == 0,
+                )
+                for j in range(0, self._cycle, self._batch)
+            ],
+            dtype=np.uint8,
+        )
         self._step_index = 0
         self._t_target_s = 0.0
         self.time_s = 0.0
@@ -178,7 +208,9 @@ class Simulation:
         self._sim = si.data
         self._distm = self._dist.data.cast("B").cast("d")
         p = self.plant
-        self._est = Estimate(0.0, p.px, p.py, p.pz, 0.0, 0.0, 0.0, True)
+        self._err = EstimateError(cfg.estimate_error, cfg.seed) if cfg.estimate_error.active else None
+        self._ground_z = self.airframe.ground_z_ned_m
+        self._est = self._estimate(0.0, p.px, p.py, p.pz, 0.0, 0.0, 0.0)
         self.autopilot.est = self._est
         self._statustexts: list[tuple[int, str]] = []
         self.wind_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -209,8 +241,16 @@ class Simulation:
         apl = self.autopilot
         si, sim = self._si, self._sim
         dt = self.dt_s
-        x, pp, c, sf, sched, pend, est, dist = (plant.x, plant.pp, apl._c, self._sf, self._schedule,
-                                                self._pend, self._est_arr, self._dist)
+        x, pp, c, sf, sched, pend, est, dist = (
+            plant.x,
+            plant.pp,
+            apl._c,
+            self._sf,
+            self._schedule,
+            self._pend,
+            self._est_arr,
+            self._dist,
+        )
         while True:
             i = self._step_index
             if self._has_disturbance and left > 0:
@@ -226,16 +266,31 @@ class Simulation:
             self.time_s = i * dt
             if sim[K.SI_EST_NEW]:
                 sim[K.SI_EST_NEW] = 0
-                t, ex, ey, ez, evx, evy, evz = est.tolist()
-                self._est = Estimate(t, ex, ey, ez, evx, evy, evz, True)
+                self._est = self._estimate(*est.tolist())
             if not sim[K.SI_STOPPED]:
                 return
             # a position tick: commander, land detector and position controller on the latest estimate
-            apl.position_step(self.time_s, self._dt_pos, self._est, (plant.qw, plant.qx, plant.qy, plant.qz),
-                              plant.on_ground)
+            apl.position_step(
+                self.time_s,
+                self._dt_pos,
+                self._est,
+                (plant.qw, plant.qx, plant.qy, plant.qz),
+                plant.on_ground,
+            )
             if apl.texts:
                 self._statustexts.extend(apl.drain_texts())
             phase = 1
+
+    def _estimate(self, t: float, x: float, y: float, z: float, vx: float, vy: float, vz: float) -> Estimate:
+        """The estimate the autopilot and the streams see: the compiled estimator's (delayed truth + white
+        noise) plus the boot offset and wander of estimator.py; the range finder reads the true height."""
+        agl = self._ground_z - self.plant.pz
+        err = self._err
+        if err is None:
+            return Estimate(t, x, y, z, vx, vy, vz, True, agl)
+        err.step(t, agl > 0.05)
+        (bx, by, bz), (bvx, bvy, bvz) = err.position_m, err.velocity_mps
+        return Estimate(t, x + bx, y + by, z + bz, vx + bvx, vy + bvy, vz + bvz, True, agl)
 
     def _sample_disturbance(self, i: int, left: int) -> None:
         """Fill one dist row per plant chunk from step i to the next position tick (or i + left); each
@@ -263,8 +318,15 @@ class Simulation:
             self._statustexts.extend(self.autopilot.drain_texts())
 
     # ------------------------------------------------------------------ inputs
-    def command_long(self, command: int, params7: tuple[float, ...] | list[float], src_sysid: int = 255,
-                     src_compid: int = 190, *, is_command_int: bool = False) -> CommandResult:
+    def command_long(
+        self,
+        command: int,
+        params7: tuple[float, ...] | list[float],
+        src_sysid: int = 255,
+        src_compid: int = 190,
+        *,
+        is_command_int: bool = False,
+    ) -> CommandResult:
         """COMMAND_LONG / COMMAND_INT after routing (the caller checked target system/component)."""
         p = tuple(float(v) for v in params7) + (math.nan,) * max(0, 7 - len(params7))
         apl = self.autopilot
@@ -272,8 +334,12 @@ class Simulation:
         self._collect_texts()
         if not is_command_int and abs(p[4] - INT32_MAX) < 1.0 and abs(p[5] - INT32_MAX) < 1.0:
             return CommandResult(ap.DENIED, [])
-        if command in (CMD_SET_MESSAGE_INTERVAL, CMD_REQUEST_MESSAGE, CMD_REQUEST_PROTOCOL_VERSION,
-                       CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+        if command in (
+            CMD_SET_MESSAGE_INTERVAL,
+            CMD_REQUEST_MESSAGE,
+            CMD_REQUEST_PROTOCOL_VERSION,
+            CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+        ):
             return CommandResult(ap.ACCEPTED, [])
         result = apl.command(int(command), p[:7])
         texts = apl.drain_texts()
@@ -283,26 +349,49 @@ class Simulation:
     def set_mode(self, base_mode: int, custom_mode: int) -> CommandResult:
         """SET_MODE (msg 11): converted to DO_SET_MODE(base, main, sub) as PX4 does."""
         main, sub = ap.mode_of_custom(int(custom_mode))
-        return self.command_long(ap.CMD_DO_SET_MODE, (float(base_mode), float(main), float(sub), 0.0, 0.0,
-                                                      0.0, 0.0))
+        return self.command_long(
+            ap.CMD_DO_SET_MODE, (float(base_mode), float(main), float(sub), 0.0, 0.0, 0.0, 0.0)
+        )
 
-    def set_position_target_local_ned(self, frame: int, type_mask: int, pos3: tuple[float, float, float],
-                                      vel3: tuple[float, float, float], acc3: tuple[float, float, float],
-                                      yaw: float, yaw_rate: float) -> None:
+    def set_position_target_local_ned(
+        self,
+        frame: int,
+        type_mask: int,
+        pos3: tuple[float, float, float],
+        vel3: tuple[float, float, float],
+        acc3: tuple[float, float, float],
+        yaw: float,
+        yaw_rate: float,
+    ) -> None:
         apl = self.autopilot
         apl.t_s = self.time_s
-        apl.set_position_target(int(frame), int(type_mask), tuple(float(v) for v in pos3),  # type: ignore
-                                tuple(float(v) for v in vel3), tuple(float(v) for v in acc3),  # type: ignore
-                                float(yaw), float(yaw_rate))
+        apl.set_position_target(
+            int(frame),
+            int(type_mask),
+            (float(pos3[0]), float(pos3[1]), float(pos3[2])),
+            (float(vel3[0]), float(vel3[1]), float(vel3[2])),
+            (float(acc3[0]), float(acc3[1]), float(acc3[2])),
+            float(yaw),
+            float(yaw_rate),
+        )
         self._collect_texts()
 
-    def set_attitude_target(self, type_mask: int, q_wxyz: tuple[float, float, float, float],
-                            body_rates_frd: tuple[float, float, float], thrust: float) -> None:
+    def set_attitude_target(
+        self,
+        type_mask: int,
+        q_wxyz: tuple[float, float, float, float],
+        body_rates_frd: tuple[float, float, float],
+        thrust: float,
+    ) -> None:
         """SET_ATTITUDE_TARGET (msg 82) semantics."""
         apl = self.autopilot
         apl.t_s = self.time_s
-        apl.set_attitude_target(int(type_mask), tuple(float(c) for c in q_wxyz),  # type: ignore[arg-type]
-                                tuple(float(c) for c in body_rates_frd), float(thrust))  # type: ignore[arg-type]
+        apl.set_attitude_target(
+            int(type_mask),
+            tuple(float(c) for c in q_wxyz),  # type: ignore[arg-type]
+            tuple(float(c) for c in body_rates_frd),  # type: ignore[arg-type]
+            float(thrust),
+        )
 
     def drain_statustexts(self) -> list[tuple[int, str]]:
         self._collect_texts()
@@ -342,12 +431,16 @@ class Simulation:
     def global_position(self) -> tuple[float, float, float, float]:
         """(lat_deg, lon_deg, alt_amsl_m, relative_alt_m) of the estimate (flat earth around home)."""
         e = self._est
+        return self.global_of(e.x, e.y, e.z)
+
+    def global_of(self, x: float, y: float, z: float) -> tuple[float, float, float, float]:
+        """(lat_deg, lon_deg, alt_amsl_m, relative_alt_m) of a local NED point (flat earth around home)."""
         h = self.home
         r_earth = 6371000.0
-        lat = h.lat_deg + math.degrees((e.x - h.start_ned_m[0]) / r_earth)
+        lat = h.lat_deg + math.degrees((x - h.start_ned_m[0]) / r_earth)
         r_lon = r_earth * math.cos(math.radians(h.lat_deg))
-        lon = h.lon_deg + math.degrees((e.y - h.start_ned_m[1]) / r_lon)
-        rel = -(e.z - h.start_ned_m[2])
+        lon = h.lon_deg + math.degrees((y - h.start_ned_m[1]) / r_lon)
+        rel = -(z - h.start_ned_m[2])
         return lat, lon, h.alt_amsl_m + rel, rel
 
     def position_target(self) -> ap.Setpoint:

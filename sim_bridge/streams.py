@@ -341,6 +341,38 @@ class StreamBuilder:
             [0] * 18,
         )
 
+    def _hil_state_quaternion(self, link: LinkState, param2: float, requested: bool) -> Any:
+        """The ground truth, as PX4 SIH's display link sends it: attitude NED<-FRD, body rates [rad/s],
+        lat/lon [1e-7 deg], alt AMSL [mm], NED velocity [cm/s], airspeeds [cm/s], NED kinematic
+        acceleration (gravity excluded) [mG]."""
+        sim = self.sim
+        tr = sim.truth
+        q, w = tr.q_ned_frd, tr.w_frd_radps
+        lat, lon, alt, _ = sim.global_of(*tr.p_ned_m)
+        vn, ve, vd = tr.v_ned_mps
+        wn, we, wd = sim.wind_ned_mps
+        air = _u16(math.sqrt((vn - wn) ** 2 + (ve - we) ** 2 + (vd - wd) ** 2) * 100)
+        mg = 1000.0 / 9.80665
+        an, ae, ad = tr.a_ned_mps2
+        return link.tx.hil_state_quaternion_encode(
+            int(sim.time_s * 1e6),
+            list(q),
+            w[0],
+            w[1],
+            w[2],
+            int(lat * 1e7),
+            int(lon * 1e7),
+            int(alt * 1000),
+            _i16(vn * 100),
+            _i16(ve * 100),
+            _i16(vd * 100),
+            air,
+            air,
+            _i16(an * mg),
+            _i16(ae * mg),
+            _i16(ad * mg),
+        )
+
     BUILDERS: ClassVar[dict[int, Callable[[StreamBuilder, LinkState, float, bool], Any]]] = {
         0: _heartbeat,
         1: _sys_status,
@@ -367,6 +399,7 @@ class StreamBuilder:
         436: _current_mode,
         435: _available_modes,
         148: _autopilot_version,
+        115: _hil_state_quaternion,
     }
 
 
@@ -374,3 +407,7 @@ def _i16(v: float) -> int:
     if not math.isfinite(v):
         return 0
     return max(-32768, min(32767, int(v)))
+
+
+def _u16(v: float) -> int:
+    return max(0, min(65535, int(v))) if math.isfinite(v) else 0

@@ -14,6 +14,7 @@ NAN = math.nan
 N3 = (NAN, NAN, NAN)
 ACCEPTED, TEMP_REJ, DENIED, UNSUPPORTED = 0, 1, 2, 3
 OFFBOARD, HOLD, POSCTL, LAND = 393216, 50593792, 196608, 100925440
+ARMING_DENIED = "Arming denied: Resolve system health failures first\t"
 
 
 def _acc(sim: Simulation, a: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
@@ -72,7 +73,9 @@ def test_offboard_switch_disarmed_is_accepted_but_arming_needs_the_signal() -> N
     base, custom, status = sim.heartbeat()
     assert custom == OFFBOARD and base == 1 and status == 0  # no stream: UNINIT
     r = sim.command_long(400, [1] + [NAN] * 6, 245, 190)
-    assert r.result == TEMP_REJ and r.texts == ["Arming denied: No offboard signal"]
+    # PX4 1.16 SIH (measured): one STATUSTEXT for every refusal; the reason goes out as an EVENT only
+    assert r.result == TEMP_REJ and r.texts == [ARMING_DENIED]
+    assert sim.autopilot.arming_refusal == "No offboard signal"
     assert not sim.armed
     _acc(sim)
     assert sim.heartbeat() == (17, OFFBOARD, 3)
@@ -106,7 +109,8 @@ def test_arming_refusals_and_arm_param_rules() -> None:
     sim = Simulation()
     assert _cmd(sim, 176, 1, 4, 6) == ACCEPTED  # Land
     r = sim.command_long(400, [1] + [NAN] * 6)
-    assert r.result == TEMP_REJ and r.texts == ["Arming denied: Mode not suitable for arming"]
+    assert r.result == TEMP_REJ and r.texts == [ARMING_DENIED]
+    assert sim.autopilot.arming_refusal == "Mode not suitable for arming"
     assert _cmd(sim, 176, 1, 4, 3) == ACCEPTED  # Hold
     assert _cmd(sim, 400, 2) == UNSUPPORTED
     assert _cmd(sim, 400, NAN) == UNSUPPORTED

@@ -76,7 +76,7 @@ def _fly(jit: bool) -> dict[str, list]:  # type: ignore[type-arg]
 def test_compiled_kernels_compute_what_the_python_code_computes() -> None:
     compiled, interpreted = _fly(jit=True), _fly(jit=False)
     assert compiled["texts"] == interpreted["texts"]
-    assert "Takeoff complete, holding" in compiled["texts"] and "Disarmed by auto disarm on land" in compiled[
+    assert "Takeoff complete, holding" in compiled["texts"] and "Disarmed by landing\t" in compiled[
         "texts"]
     a, b = np.array(compiled["rows"]), np.array(interpreted["rows"])
     assert a.shape == b.shape and a.shape[0] == 1500

@@ -72,8 +72,9 @@ class Client:
             out.extend(self.poll())
         return out
 
-    def command(self, command: int, *params: float, target: tuple[int, int] = (1, 1),
-                timeout_s: float = 2.0) -> Any:
+    def command(
+        self, command: int, *params: float, target: tuple[int, int] = (1, 1), timeout_s: float = 2.0
+    ) -> Any:
         p = list(params) + [NAN] * (7 - len(params))
         self.send(self.mav.command_long_encode(target[0], target[1], command, 0, *p))
         return self.recv_until(lambda m: m.get_type() == "COMMAND_ACK" and m.command == command, timeout_s)
@@ -86,8 +87,12 @@ class Client:
 def bridge() -> Iterator[tuple[SimServer, Client]]:
     client = Client()
     sim = Simulation(SimConfig.ideal())
-    server = SimServer(sim, ServerConfig(bind_host="127.0.0.1", api_port=0, api_remote_port=client.port,
-                                         gcs_port=None, speed=2.0))
+    server = SimServer(
+        sim,
+        ServerConfig(
+            bind_host="127.0.0.1", api_port=0, api_remote_port=client.port, gcs_port=None, speed=2.0
+        ),
+    )
     server.start()
     client.server = ("127.0.0.1", server.api_port)
     try:
@@ -106,7 +111,13 @@ def test_streams_start_at_once_with_px4_heartbeat(bridge: tuple[SimServer, Clien
     hb = client.recv_until(_is("HEARTBEAT"))  # we never sent anything: it streams to the remote port
     assert hb is not None
     assert (hb.type, hb.autopilot, hb.base_mode, hb.custom_mode, hb.system_status, hb.mavlink_version) == (
-        2, 12, 29, HOLD, 3, 3)
+        2,
+        12,
+        29,
+        HOLD,
+        3,
+        3,
+    )
     assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
     assert all(raw[0] == 0xFD for raw in client.raw)  # MAVLink 2 from the first packet
     assert server.api_port > 0 and server.ports == {"api": server.api_port}
@@ -128,9 +139,22 @@ def test_default_onboard_stream_rates(bridge: tuple[SimServer, Client]) -> None:
     by_type: dict[str, list[Any]] = {}
     for m in msgs:
         by_type.setdefault(m.get_type(), []).append(m)
-    for name in ("SYS_STATUS", "GPS_RAW_INT", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
-                 "GLOBAL_POSITION_INT", "EXTENDED_SYS_STATE", "HOME_POSITION", "ALTITUDE", "BATTERY_STATUS",
-                 "HIGHRES_IMU", "ODOMETRY", "VFR_HUD", "TIMESYNC"):
+    for name in (
+        "SYS_STATUS",
+        "GPS_RAW_INT",
+        "ATTITUDE",
+        "ATTITUDE_QUATERNION",
+        "LOCAL_POSITION_NED",
+        "GLOBAL_POSITION_INT",
+        "EXTENDED_SYS_STATE",
+        "HOME_POSITION",
+        "ALTITUDE",
+        "BATTERY_STATUS",
+        "HIGHRES_IMU",
+        "ODOMETRY",
+        "VFR_HUD",
+        "TIMESYNC",
+    ):
         assert name in by_type, f"{name} not streamed"
 
     def rate(name: str) -> float:
@@ -196,11 +220,18 @@ def test_command_routing_and_acks(bridge: tuple[SimServer, Client]) -> None:
     assert hb is not None and hb.base_mode == 1 and hb.system_status == 0
     ack = client.command(400, 1, target=(1, 0))
     assert ack.result == 1
-    text = client.recv_until(_is("STATUSTEXT"))
-    assert text is not None and text.text == "Arming denied: No offboard signal"
+    # PX4 1.16 SIH's exact words, in two chunks of one text id (50 characters each; the tab marks a text
+    # that also went out as an EVENT)
+    first = client.recv_until(_is("STATUSTEXT"))
+    second = client.recv_until(_is("STATUSTEXT"))
+    assert first is not None and second is not None
+    words = "Arming denied: Resolve system health failures firs"
+    assert (first.severity, first.text, first.chunk_seq) == (2, words, 0)
+    assert (second.text, second.chunk_seq) == ("t\t", 1) and second.id == first.id != 0
     # with a stream, it arms
-    client.send(client.mav.set_position_target_local_ned_encode(0, 1, 1, 1, 3135, 0, 0, 0, 0, 0, 0, 0, 0, 0,
-                                                                0, 0))
+    client.send(
+        client.mav.set_position_target_local_ned_encode(0, 1, 1, 1, 3135, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    )
     assert client.command(400, 1).result == 0
     hb = client.recv_until(lambda m: m.get_type() == "HEARTBEAT" and m.base_mode & 128)
     assert hb is not None and hb.base_mode == 145 and hb.system_status == 4
@@ -276,8 +307,11 @@ def test_bad_input_never_hurts(bridge: tuple[SimServer, Client]) -> None:
     unknown[7:10] = (60000).to_bytes(3, "little")  # msgid nobody knows
     for junk in (os.urandom(300), b"\xfd", good[:12], bytes(bad_crc), bytes(unknown), b"", b"\xfe\x09" * 40):
         client.send_raw(junk)
-    client.send(client.mav.set_position_target_local_ned_encode(
-        0, 1, 1, 1, 0, math.inf, NAN, -math.inf, NAN, math.inf, NAN, math.inf, 1e38, NAN, math.inf, NAN))
+    client.send(
+        client.mav.set_position_target_local_ned_encode(
+            0, 1, 1, 1, 0, math.inf, NAN, -math.inf, NAN, math.inf, NAN, math.inf, 1e38, NAN, math.inf, NAN
+        )
+    )
     time.sleep(0.2)
     assert not server.sim.armed  # the bad-CRC copy of the arm command did nothing
     ack = client.command(176, 1, 4, 3)  # the vehicle still answers
@@ -289,8 +323,17 @@ def test_bad_input_never_hurts(bridge: tuple[SimServer, Client]) -> None:
 def test_latches_the_first_peer() -> None:
     first, second = Client(), Client()
     sim = Simulation(SimConfig.ideal())
-    server = SimServer(sim, ServerConfig(bind_host="127.0.0.1", api_port=0, api_remote_port=first.port,
-                                         gcs_port=0, gcs_remote_port=first.port, speed=1.0))
+    server = SimServer(
+        sim,
+        ServerConfig(
+            bind_host="127.0.0.1",
+            api_port=0,
+            api_remote_port=first.port,
+            gcs_port=0,
+            gcs_remote_port=first.port,
+            speed=1.0,
+        ),
+    )
     with server:
         first.server = second.server = ("127.0.0.1", server.api_port)
         assert first.recv_until(_is("HEARTBEAT")) is not None
@@ -310,8 +353,12 @@ def test_latches_the_first_peer() -> None:
 def test_speed_factor_runs_sim_time_faster_with_wall_clock_heartbeats() -> None:
     client = Client()
     sim = Simulation(SimConfig.ideal())
-    with SimServer(sim, ServerConfig(bind_host="127.0.0.1", api_port=0, api_remote_port=client.port,
-                                     gcs_port=None, speed=5.0)) as server:
+    with SimServer(
+        sim,
+        ServerConfig(
+            bind_host="127.0.0.1", api_port=0, api_remote_port=client.port, gcs_port=None, speed=5.0
+        ),
+    ) as server:
         client.server = ("127.0.0.1", server.api_port)
         t0 = time.monotonic()
         hbs = [m for m in client.collect(1.0) if m.get_type() == "HEARTBEAT"]
@@ -325,10 +372,33 @@ def test_cli_prints_where_it_listens_and_exits_cleanly_on_sigint() -> None:
     client = Client()
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen(
-        [sys.executable, "-m", "sim_bridge", "--bind", "127.0.0.1", "--api-port", "0", "--gcs-port", "0",
-         "--api-remote-port", str(client.port), "--gcs-remote-port", str(client.port), "--speed", "2",
-         "--seed", "3", "--disturbance", "gusts"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+        [
+            sys.executable,
+            "-m",
+            "sim_bridge",
+            "--bind",
+            "127.0.0.1",
+            "--api-port",
+            "0",
+            "--gcs-port",
+            "0",
+            "--api-remote-port",
+            str(client.port),
+            "--gcs-remote-port",
+            str(client.port),
+            "--speed",
+            "2",
+            "--seed",
+            "3",
+            "--disturbance",
+            "gusts",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
     try:
         assert proc.stdout is not None
         lines = []
@@ -357,26 +427,65 @@ def test_cli_prints_where_it_listens_and_exits_cleanly_on_sigint() -> None:
 
 def test_cli_help_and_bad_options() -> None:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    out = subprocess.run([sys.executable, "-m", "sim_bridge", "--help"], capture_output=True, text=True,
-                         env=env, cwd=ROOT, timeout=30)
+    out = subprocess.run(
+        [sys.executable, "-m", "sim_bridge", "--help"],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+        timeout=30,
+    )
     assert out.returncode == 0
-    for opt in ("--api-port", "--gcs-port", "--api-remote-port", "--gcs-remote-port", "--speed", "--airframe",
-                "--disturbance", "--wind", "--position-noise", "--velocity-noise", "--estimator-delay",
-                "--seed", "--no-noise", "--param", "--bind", "--remote-host"):
+    for opt in (
+        "--api-port",
+        "--gcs-port",
+        "--api-remote-port",
+        "--gcs-remote-port",
+        "--speed",
+        "--airframe",
+        "--disturbance",
+        "--wind",
+        "--position-noise",
+        "--velocity-noise",
+        "--estimator-delay",
+        "--seed",
+        "--no-noise",
+        "--param",
+        "--bind",
+        "--remote-host",
+    ):
         assert opt in out.stdout
-    bad = subprocess.run([sys.executable, "-m", "sim_bridge", "--disturbance", "storm"], capture_output=True,
-                         text=True, env=env, cwd=ROOT, timeout=30)
+    bad = subprocess.run(
+        [sys.executable, "-m", "sim_bridge", "--disturbance", "storm"],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+        timeout=30,
+    )
     assert bad.returncode == 2 and "unknown disturbance 'storm'" in bad.stderr
     assert "Traceback" not in bad.stderr
-    bad = subprocess.run([sys.executable, "-m", "sim_bridge", "--param", "NOPE=1"], capture_output=True,
-                         text=True, env=env, cwd=ROOT, timeout=30)
+    bad = subprocess.run(
+        [sys.executable, "-m", "sim_bridge", "--param", "NOPE=1"],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+        timeout=30,
+    )
     assert bad.returncode == 2 and "unknown PX4 parameter 'NOPE'" in bad.stderr
     # a port in use: one line, exit 2
     blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     blocker.bind(("127.0.0.1", 0))
     port = blocker.getsockname()[1]
-    bad = subprocess.run([sys.executable, "-m", "sim_bridge", "--bind", "127.0.0.1", "--api-port", str(port),
-                          "--no-gcs"], capture_output=True, text=True, env=env, cwd=ROOT, timeout=30)
+    bad = subprocess.run(
+        [sys.executable, "-m", "sim_bridge", "--bind", "127.0.0.1", "--api-port", str(port), "--no-gcs"],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+        timeout=30,
+    )
     blocker.close()
     assert bad.returncode == 2 and f"cannot bind api link to 127.0.0.1:{port}" in bad.stderr
     assert "Traceback" not in bad.stderr
@@ -390,8 +499,11 @@ def test_global_position_target_is_flown_in_the_local_frame(bridge: tuple[SimSer
     lon = int(h.lon_deg * 1e7)
 
     def send() -> None:
-        client.send(client.mav.set_position_target_global_int_encode(
-            0, 1, 1, 6, 2552, lat, lon, 3.0, 0, 0, 0, 0, 0, 0, 0.0, 0))
+        client.send(
+            client.mav.set_position_target_global_int_encode(
+                0, 1, 1, 6, 2552, lat, lon, 3.0, 0, 0, 0, 0, 0, 0, 0.0, 0
+            )
+        )
 
     send()
     assert client.command(176, 1, 6, 0).result == 0
@@ -410,8 +522,17 @@ def test_global_position_target_is_flown_in_the_local_frame(bridge: tuple[SimSer
 def test_gcs_link_uses_sitl_gcs_rates() -> None:
     api, gcs = Client(), Client()
     sim = Simulation(SimConfig.ideal())
-    with SimServer(sim, ServerConfig(bind_host="127.0.0.1", api_port=0, api_remote_port=api.port, gcs_port=0,
-                                     gcs_remote_port=gcs.port, speed=2.0)):
+    with SimServer(
+        sim,
+        ServerConfig(
+            bind_host="127.0.0.1",
+            api_port=0,
+            api_remote_port=api.port,
+            gcs_port=0,
+            gcs_remote_port=gcs.port,
+            speed=2.0,
+        ),
+    ):
         msgs = gcs.collect(1.2)
     by: dict[str, list[int]] = {}
     for m in msgs:
@@ -433,9 +554,24 @@ def test_cli_exits_cleanly_on_sigterm() -> None:
     client = Client()
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen(
-        [sys.executable, "-m", "sim_bridge", "--bind", "127.0.0.1", "--api-port", "0", "--no-gcs",
-         "--api-remote-port", str(client.port)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+        [
+            sys.executable,
+            "-m",
+            "sim_bridge",
+            "--bind",
+            "127.0.0.1",
+            "--api-port",
+            "0",
+            "--no-gcs",
+            "--api-remote-port",
+            str(client.port),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
     try:
         assert proc.stdout is not None
         for _ in range(10):
@@ -462,8 +598,10 @@ def test_pymavlink_mavutil_client_flies_it_like_px4_sitl() -> None:
     master = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
     sim = Simulation(SimConfig.ideal())
     try:
-        with SimServer(sim, ServerConfig(bind_host="127.0.0.1", api_port=0, api_remote_port=port,
-                                         gcs_port=None, speed=4.0)):
+        with SimServer(
+            sim,
+            ServerConfig(bind_host="127.0.0.1", api_port=0, api_remote_port=port, gcs_port=None, speed=4.0),
+        ):
             hb = master.wait_heartbeat(timeout=5)
             assert hb is not None and master.target_system == 1 and hb.get_srcComponent() == 1
             assert master.flightmode == "LOITER"
@@ -471,8 +609,8 @@ def test_pymavlink_mavutil_client_flies_it_like_px4_sitl() -> None:
 
             def setpoint() -> None:
                 master.mav.set_position_target_local_ned_send(
-                    0, 1, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED, 3576, 0, 0, -2.0, 0, 0, 0, 0, 0, 0, nan,
-                    nan)
+                    0, 1, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED, 3576, 0, 0, -2.0, 0, 0, 0, 0, 0, 0, nan, nan
+                )
 
             setpoint()
             master.set_mode_px4("OFFBOARD", None, None)

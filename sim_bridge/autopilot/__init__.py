@@ -29,8 +29,7 @@ setpoint reception); :class:`Autopilot` composes them and runs the position tick
 Simplified: the land detector takes the plant's ground contact as its "hit ground" cue (plus PX4's
 low-thrust/no-motion rule); the offboard-loss fallbacks Altitude and Stabilized run as Position; auto modes
 use a P position loop with PX4's speed limits instead of the jerk-limited trajectory generator; loop rates
-are position 100 Hz, attitude 250 Hz, rate 500 Hz (PX4 runs the rate loop at the gyro rate, 400 Hz by
-default).
+are position 125 Hz, attitude 250 Hz, rate 250 Hz (what PX4 1.16 SIH runs, ``uorb top``).
 
 Not emulated: manual control (POSCTL holds position as with centred sticks), missions, ALTCTL/STABILIZED/
 MANUAL/ACRO (mode requests for them are refused), the hover-thrust estimator (MPC_THR_HOVER starts at the

@@ -8,6 +8,7 @@ import math
 
 from sim_bridge.autopilot.defs import (
     ACCEPTED,
+    ARMING_DENIED_TEXT,
     CMD_COMPONENT_ARM_DISARM,
     CMD_DO_FLIGHTTERMINATION,
     CMD_DO_REPOSITION,
@@ -15,6 +16,7 @@ from sim_bridge.autopilot.defs import (
     CMD_NAV_LAND,
     CMD_NAV_RETURN_TO_LAUNCH,
     CMD_NAV_TAKEOFF,
+    EVENT,
     FLAG_ARMED,
     FLAG_AUTO,
     FLAG_CUSTOM,
@@ -26,6 +28,7 @@ from sim_bridge.autopilot.defs import (
     LANDING,
     MODE_BY_MAIN_SUB,
     MODES,
+    MODES_NEEDING_MANUAL_CONTROL,
     MODES_PREVENTING_ARMING,
     ON_GROUND,
     OTHER_PX4_MODES,
@@ -105,7 +108,7 @@ class Commander(Navigator):
             return self._cmd_takeoff(p[6])
         if command == CMD_NAV_LAND:
             self._set_user_mode("AUTO.LAND")
-            self._say(SEV_INFO, "Landing at current position")
+            self._say(SEV_INFO, "Landing at current position" + EVENT)
             return ACCEPTED
         if command == CMD_NAV_RETURN_TO_LAUNCH:
             return self._request_mode("AUTO.RTL")
@@ -160,6 +163,8 @@ class Commander(Navigator):
             return False, "Flight termination active"
         if mode in MODES_PREVENTING_ARMING:
             return False, "Mode not suitable for arming"
+        if mode in MODES_NEEDING_MANUAL_CONTROL:
+            return False, "No manual control input"  # sim_bridge has none (SITL without a joystick)
         ok, why = self._mode_can_run(mode)
         if not ok:
             return False, why
@@ -176,10 +181,10 @@ class Commander(Navigator):
                 return ACCEPTED
             ok, why = self._can_arm()
             if not ok:
-                # One line naming the failing check. (PX4 1.14+ sends it as a health report plus
-                # "Arming denied: Resolve system health failures first"; the one-line form is kept because
-                # the flight side quotes it.)
-                self._say(SEV_CRITICAL, f"Arming denied: {why}")
+                # PX4 1.16 names the failing check only in an EVENT (not emulated; kept here as
+                # arming_refusal) and sends this one STATUSTEXT for every refusal (measured on SIH)
+                self.arming_refusal = why
+                self._say(SEV_CRITICAL, ARMING_DENIED_TEXT)
                 return TEMPORARILY_REJECTED
             self._arm()
             return ACCEPTED
@@ -189,7 +194,7 @@ class Commander(Navigator):
             if not self.landed and not forced:
                 self._say(SEV_CRITICAL, "Disarming denied: not landed")
                 return TEMPORARILY_REJECTED
-            self._disarm("command")
+            self._disarm("external command")
             return ACCEPTED
         self._say(SEV_CRITICAL, "Unsupported ARM_DISARM param")
         return UNSUPPORTED
@@ -248,7 +253,7 @@ class Commander(Navigator):
         self.takeoff_state = "spoolup"
         self._landed_since_s = self.t_s
         self._reset_integrals()
-        self._say(SEV_INFO, "Armed by external command")
+        self._say(SEV_INFO, "Armed by external command" + EVENT)
 
     @property
     def arm_time_s(self) -> float:
@@ -261,7 +266,7 @@ class Commander(Navigator):
         self.takeoff_state = "disarmed"
         self.failsafe = False
         self._reset_integrals()
-        self._say(SEV_INFO, f"Disarmed by {why}")
+        self._say(SEV_INFO, f"Disarmed by {why}" + EVENT)
         self.user_mode = self._mode_after_disarm  # UserModeIntention::onDisarm
         self._update_nav()
 
@@ -274,7 +279,7 @@ class Commander(Navigator):
             nav = self._offboard_fallback()
         if failsafe and not self.failsafe:
             # failsafe/framework.cpp notifyUser: the STATUSTEXT part (the detail goes out as an EVENT)
-            self._say(SEV_CRITICAL, "Failsafe activated")
+            self._say(SEV_CRITICAL, "Failsafe activated" + EVENT)
         self.failsafe = failsafe
         if nav == "DISARM":
             self._disarm("failsafe")
@@ -302,8 +307,9 @@ class Commander(Navigator):
         }.get(act, "POSCTL")
 
     def _land_detector(self, ground_contact: bool) -> None:
-        """MC land detector stand-in: landed after LNDMC_TRIG_TIME of (resting on the ground, or low
-        thrust with no vertical/horizontal movement); in air as soon as that stops holding."""
+        """MC land detector stand-in: landed once (resting on the ground, or low thrust with no vertical/
+        horizontal movement) has held through PX4's three stages -- ground contact and maybe-landed
+        (LNDMC_TRIG_TIME / 3 each), then landed (LNDMC_TRIG_TIME); in air as soon as it stops holding."""
         p = self._pv
         e = self.est
         low_thrust = self.thrust_sp <= self.p_thr_min + (self.p_hover - self.p_thr_min) * 0.3
@@ -312,9 +318,12 @@ class Commander(Navigator):
         if cond:
             if self._landed_cond_since_s is None:
                 self._landed_cond_since_s = self.t_s
-            if not self.landed and self.t_s - self._landed_cond_since_s >= p["LNDMC_TRIG_TIME"]:
+            trigger_s = p["LNDMC_TRIG_TIME"] * (1.0 + 2.0 / 3.0)
+            if not self.landed and self.t_s - self._landed_cond_since_s >= trigger_s:
                 self.landed = True
                 self._landed_since_s = self.t_s
+                if self.armed:
+                    self._say(SEV_INFO, "Landing detected" + EVENT)
         else:
             self._landed_cond_since_s = None
             if self.landed:
@@ -322,6 +331,7 @@ class Commander(Navigator):
                 if self.armed:
                     self._took_off_since_arm = True
                     self.takeoff_time_s = self.t_s
+                    self._say(SEV_INFO, "Takeoff detected" + EVENT)
 
     def _auto_disarm(self) -> None:
         if not (self.armed and self.landed):
@@ -330,7 +340,7 @@ class Commander(Navigator):
         if self._took_off_since_arm:
             t_land = p["COM_DISARM_LAND"]
             if t_land > 0.0 and self.t_s - self._landed_since_s >= t_land:
-                self._disarm("auto disarm on land")
+                self._disarm("landing")
         else:
             t_pre = p["COM_DISARM_PRFLT"]
             if t_pre > 0.0 and self.t_s - self._arm_time_s >= p["COM_SPOOLUP_TIME"] + t_pre:

@@ -81,6 +81,7 @@ class Estimate:
     vy: float = 0.0
     vz: float = 0.0
     valid: bool = True
+    dist_bottom_m: float = NAN  # height above ground from the range finder (NaN: none)
 
 
 @dataclass(slots=True)
@@ -111,6 +112,12 @@ def nan_if_inf(v: float) -> float:
 FAILSAFE_SP = Setpoint(vel=[0.0, 0.0, 0.0])
 # modes that refuse arming (and are not restored after a disarm)
 MODES_PREVENTING_ARMING = ("AUTO.LAND", "AUTO.RTL")
+# modes that cannot arm without manual control input (the failsafe may still switch to them)
+MODES_NEEDING_MANUAL_CONTROL = ("POSCTL",)
+# PX4 1.16 appends a tab to the STATUSTEXTs it also sends as EVENTs (so a GCS can hide the duplicate)
+EVENT = "\t"
+# PX4 1.16's one STATUSTEXT for any arming refusal (the reason goes out as an EVENT)
+ARMING_DENIED_TEXT = "Arming denied: Resolve system health failures first" + EVENT
 
 
 def setpoint_valid(sp: Setpoint) -> bool:

@@ -1,7 +1,8 @@
 """PURE navigator stand-in (PX4 navigator): what the auto modes and Position fly -- Hold and Position
-hold where they were entered, Takeoff climbs to its target, Land descends at MPC_LAND_SPEED below
-MPC_LAND_ALT1, Return climbs, flies home and lands -- and, in OFFBOARD, the received setpoint. A P
-position loop with PX4's auto speed limits stands in for the jerk-limited trajectory generator."""
+hold where they were entered, Takeoff climbs to its target, Land descends as FlightTaskAuto does
+(MPC_LAND_ALT1/2/3, MPC_LAND_SPEED, MPC_LAND_CRWL), Return climbs, flies home and lands -- and, in
+OFFBOARD, the received setpoint. A P position loop with PX4's auto speed limits stands in for the
+jerk-limited trajectory generator."""
 
 from __future__ import annotations
 
@@ -61,9 +62,7 @@ class Navigator(AutopilotState):
                 self.takeoff_done = True  # the commander switches to COM_TAKEOFF_ACT (0 = Hold)
         elif nav == "AUTO.LAND":
             sp.pos = [self._hold[0], self._hold[1], NAN]
-            agl = self.home.start_ned_m[2] - e.z
-            vz = p["MPC_LAND_SPEED"] if agl < p["MPC_LAND_ALT1"] else p["MPC_Z_V_AUTO_DN"]
-            sp.vel = [NAN, NAN, vz]
+            sp.vel = [NAN, NAN, self._land_speed()]
             sp.yaw = self._hold_yaw
             vlim = auto_lim
         elif nav == "AUTO.RTL":
@@ -94,6 +93,28 @@ class Navigator(AutopilotState):
                 self._say(SEV_INFO, "RTL: land at home")
         if self._rtl_phase == "land":
             sp.pos = [hx, hy, NAN]
-            agl = hz - e.z
-            sp.vel = [NAN, NAN, p["MPC_LAND_SPEED"] if agl < p["MPC_LAND_ALT1"] else p["MPC_Z_V_AUTO_DN"]]
+            sp.vel = [NAN, NAN, self._land_speed()]
         return sp, auto_lim
+
+    def _land_speed(self) -> float:
+        """FlightTaskAuto::_getLandSpeed: MPC_Z_V_AUTO_DN above MPC_LAND_ALT1, down to MPC_LAND_SPEED at
+        MPC_LAND_ALT2 (linear in between), at most MPC_LAND_CRWL below MPC_LAND_ALT3 [m/s, down]."""
+        p = self._pv
+        agl = self._dist_to_ground()
+        lo, hi = p["MPC_LAND_ALT2"], p["MPC_LAND_ALT1"]
+        v_lo, v_hi = p["MPC_LAND_SPEED"], p["MPC_Z_V_AUTO_DN"]
+        if agl <= lo or hi <= lo:
+            speed = v_lo if agl <= hi else v_hi
+        elif agl >= hi:
+            speed = v_hi
+        else:
+            speed = v_lo + (v_hi - v_lo) * (agl - lo) / (hi - lo)
+        if agl < p["MPC_LAND_ALT3"]:
+            speed = min(speed, p["MPC_LAND_CRWL"])
+        return speed
+
+    def _dist_to_ground(self) -> float:
+        """Height above ground [m]: the range finder's (Estimate.dist_bottom_m, as SIH's distance sensor
+        gives it), else the estimate's height over the start point."""
+        d = self.est.dist_bottom_m
+        return d if d == d else self.home.start_ned_m[2] - self.est.z

@@ -34,6 +34,7 @@ class AutopilotState(ParameterCache):
         self.failsafe = False
         self.terminated = False
         self._arm_time_s = 0.0
+        self.arming_refusal = ""  # why the last arming was refused (PX4 sends it as an EVENT)
         self.takeoff_time_s = 0.0  # when the land detector last saw the take-off (0 = not since arming)
         self._took_off_since_arm = False
         self._landed_since_s = 0.0
