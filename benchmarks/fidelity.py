@@ -10,7 +10,7 @@ sim_bridge as ``python -m sim_bridge`` on free ports, with its ground-truth link
 3. position setpoints 2 m up, arm, climb; hover 3 s: estimate noise, mean estimated vz, truth vz;
 4. acceleration steps (type_mask 3135), x then z: a first-order-plus-dead-time fit (gain, lag, dead
    time, with a bias) of the acceleration response -- north: what the attitude commands (-g tan tilt,
-   from ATTITUDE at 100 Hz); down: fitted to the estimated vertical velocity, with drag;
+   from ATTITUDE at 100 Hz); down: fitted to the true vertical velocity (25 Hz), with drag;
 5. a 2 m position step in x: rise time (10-90 %) and overshoot;
 6. setpoint stream stopped: the failsafe's mode, system_status and timing;
 7. NAV_LAND: time to landed (EXTENDED_SYS_STATE) and to auto-disarm, and their texts.
@@ -63,6 +63,10 @@ RATE_TYPES = (
 )
 
 
+# streams the manoeuvres do not read: switched off after the rates are measured (SET_MESSAGE_INTERVAL -1)
+UNUSED_STREAMS = (24, 31, 33, 74, 83, 85, 105, 141, 147, 230, 241, 331)
+
+
 class Failed(Exception):
     """A manoeuvre could not be completed (the vehicle did not do what it was asked)."""
 
@@ -85,6 +89,7 @@ class Probe:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.2)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)  # no drops on a busy machine
         self.mav = mavlink.MAVLink(
             _Writer(self.sock, ("127.0.0.1", api_port)), srcSystem=245, srcComponent=190
         )
@@ -380,6 +385,8 @@ def fly(probe: Probe, res: Result) -> None:
         n_truth = sum(1 for t, _ in probe.truth if t0 <= t < t1)
     v["rates_hz"] = {ty: counts.get(ty, 0) / (t1 - t0) for ty in RATE_TYPES}
     v["rates_hz"]["HIL_STATE_QUATERNION (truth)"] = n_truth / (t1 - t0)
+    for msgid in UNUSED_STREAMS:  # less to send and to parse from here on (both vehicles alike)
+        probe.command(511, msgid, -1, timeout_s=0.5)
     _, z = _series(probe, t0, t1, "z")
     _, vz = _series(probe, t0, t1, "vz")
     v["ground_z_m"], v["ground_z_std_m"], v["ground_vz_std_mps"] = float(np.mean(z)), _std(z), _std(vz)
@@ -436,8 +443,9 @@ def fly(probe: Probe, res: Result) -> None:
             ts, a = _tilt_acc(probe, t_start, t_end)
             fit = fit_fopdt(ts, a, [(t_start, 0.0), *steps])
         else:
-            # the IMU of PX4 SIH is too noisy for a direct fit: fit the estimated vertical velocity
-            ts, vz = _series(probe, t_start, t_end, "vz")
+            # the IMU of PX4 SIH is too noisy for a direct fit, and EKF2's vz wanders: fit the true
+            # vertical velocity (the ground-truth link)
+            ts, _, vz = _truth_z(probe, t_start, t_end, 0.0)
             fit = fit_fopdt_velocity(ts, vz, [(t_start, 0.0), *steps])
         v[f"acc_{axis}"] = fit
         probe.set_sp(POS_MASK, hover)

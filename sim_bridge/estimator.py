@@ -115,9 +115,9 @@ class EstimateError:
 # were not measured: only the white noise of SimConfig acts there)
 PX4_SIH_ESTIMATE_ERROR = EstimateErrorConfig(
     z_offset_range_m=(-0.4, 0.5),
-    position_sigma_m=(0.0, 0.0, 0.12),
+    position_sigma_m=(0.0, 0.0, 0.17),
     position_tau_s=10.0,
-    air_velocity_sigma_mps=(0.0, 0.0, 0.04),
+    air_velocity_sigma_mps=(0.0, 0.0, 0.05),
     air_velocity_tau_s=0.5,
     air_vz_bias_mps=-0.2,
     air_tau_s=2.0,

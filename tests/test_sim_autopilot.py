@@ -141,7 +141,7 @@ def test_offboard_loss_falls_back_after_com_of_loss_t_and_resumes() -> None:
             t_switch = sim.time_s
             break
     assert t_switch is not None
-    assert 1.0 < t_switch - t_last <= 1.0 + 0.011  # COM_OF_LOSS_T, checked at the 100 Hz control rate
+    assert 1.0 < t_switch - t_last <= 1.0 + 0.011  # COM_OF_LOSS_T, checked at the 125 Hz control rate
     _base, custom, status = sim.heartbeat()
     assert custom == POSCTL and status == 5  # Position, CRITICAL
     assert any("Failsafe" in t for _, t in sim.drain_statustexts())

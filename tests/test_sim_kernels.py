@@ -67,8 +67,9 @@ def _fly(jit: bool) -> dict[str, list]:  # type: ignore[type-arg]
     env.pop("NUMBA_DISABLE_JIT", None)
     if not jit:
         env["NUMBA_DISABLE_JIT"] = "1"
-    out = subprocess.run([sys.executable, "-c", FLIGHT], capture_output=True, text=True, env=env, cwd=ROOT,
-                         timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", FLIGHT], capture_output=True, text=True, env=env, cwd=ROOT, timeout=120
+    )
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout)  # type: ignore[no-any-return]
 
@@ -76,8 +77,7 @@ def _fly(jit: bool) -> dict[str, list]:  # type: ignore[type-arg]
 def test_compiled_kernels_compute_what_the_python_code_computes() -> None:
     compiled, interpreted = _fly(jit=True), _fly(jit=False)
     assert compiled["texts"] == interpreted["texts"]
-    assert "Takeoff complete, holding" in compiled["texts"] and "Disarmed by landing\t" in compiled[
-        "texts"]
+    assert "Takeoff complete, holding" in compiled["texts"] and "Disarmed by landing\t" in compiled["texts"]
     a, b = np.array(compiled["rows"]), np.array(interpreted["rows"])
     assert a.shape == b.shape and a.shape[0] == 1500
     # the flight did fly: airborne above 2 m, then back on the ground, disarmed
