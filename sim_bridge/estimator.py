@@ -61,7 +61,8 @@ class EstimateErrorConfig:
 
 
 class EstimateError:
-    """The current error (position, velocity) of the estimate; :meth:`step` advances it to time t."""
+    """The current error of the estimate: :meth:`step` advances it to time t, then ``position_m`` and
+    ``velocity_mps`` hold it (NED, m and m/s)."""
 
     def __init__(self, config: EstimateErrorConfig, seed: int) -> None:
         self.config = config
@@ -70,12 +71,16 @@ class EstimateError:
         self.z_offset_m = lo + (hi - lo) * self._rng.random()
         self._sigma = (*config.position_sigma_m, *config.air_velocity_sigma_mps)
         self._tau = (config.position_tau_s,) * 3 + (config.air_velocity_tau_s,) * 3
-        self._b = [s * self._rng.gauss(0.0, 1.0) for s in self._sigma]
+        self._active = tuple(i for i, s in enumerate(self._sigma) if s > 0.0)
+        self._b = [s * self._rng.gauss(0.0, 1.0) if s > 0.0 else 0.0 for s in self._sigma]
         self._air = 0.0  # 0 on the ground .. 1 in the air
         self._t_s: float | None = None
         self._dt = -1.0
         self._ab: list[tuple[float, float]] = []
         self._air_a = 0.0
+        self.position_m: Vec3 = (0.0, 0.0, 0.0)
+        self.velocity_mps: Vec3 = (0.0, 0.0, 0.0)
+        self._publish()
 
     def step(self, t_s: float, in_air: bool) -> None:
         if self._t_s is None:
@@ -85,7 +90,7 @@ class EstimateError:
         if dt <= 0.0:
             return
         self._t_s = t_s
-        if dt != self._dt:  # the coefficients of the exact discretisation, cached per interval
+        if abs(dt - self._dt) > 1e-9:  # the coefficients of the exact discretisation, cached per interval
             self._dt = dt
             self._ab = []
             for s, tau in zip(self._sigma, self._tau, strict=True):
@@ -93,22 +98,19 @@ class EstimateError:
                 self._ab.append((a, s * math.sqrt(1.0 - a * a)))
             self._air_a = math.exp(-dt / self.config.air_tau_s)
         g = self._rng.gauss
-        b = self._b
-        for i, (a, k) in enumerate(self._ab):
-            if k:
-                b[i] = a * b[i] + k * g(0.0, 1.0)
-        self._air = (1.0 if in_air else 0.0) + (self._air - (1.0 if in_air else 0.0)) * self._air_a
+        b, ab = self._b, self._ab
+        for i in self._active:
+            a, k = ab[i]
+            b[i] = a * b[i] + k * g(0.0, 1.0)
+        target = 1.0 if in_air else 0.0
+        self._air = target + (self._air - target) * self._air_a
+        self._publish()
 
-    @property
-    def position_m(self) -> Vec3:
-        b = self._b
-        return b[0], b[1], b[2] + self.z_offset_m
-
-    @property
-    def velocity_mps(self) -> Vec3:
+    def _publish(self) -> None:
         b = self._b
         f = self._air
-        return f * b[3], f * b[4], f * (b[5] + self.config.air_vz_bias_mps)
+        self.position_m = (b[0], b[1], b[2] + self.z_offset_m)
+        self.velocity_mps = (f * b[3], f * b[4], f * (b[5] + self.config.air_vz_bias_mps))
 
 
 # PX4 v1.16 SIH (sihsim_quadx), EKF2 defaults, as benchmarks/fidelity.py measures it (horizontal errors
