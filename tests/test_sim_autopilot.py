@@ -55,7 +55,7 @@ def test_boot_state_is_hold_on_the_ground() -> None:
     assert sim.landed_state == 1 and not sim.armed and sim.time_s == 0.0
     sim.step(1.0)
     assert sim.time_s == pytest.approx(1.0) and sim.local_position().time_boot_ms == 1000
-    assert abs(sim.local_position().z) < 0.1
+    assert -0.45 < sim.local_position().z < 0.55  # PX4 SIH reads -0.4..+0.5 m on the ground between boots
 
 
 def test_step_takes_whole_physics_steps_and_carries_the_fraction() -> None:

@@ -111,7 +111,7 @@ def test_offboard_loss_over_udp_is_position_critical_with_px4s_text() -> None:
     assert seen["text"] == "Failsafe activated\t"
     # COM_OF_LOSS_T = 1 s, scaled by the speed factor like PX4_SIM_SPEED_FACTOR (4 s simulated)
     # (read when the client got to it: later, never earlier; the exact timing is tested headless)
-    assert 4.0 - 0.1 <= seen["t_text"] - t_last <= 4.0 + 2.0
+    assert 4.0 - 0.2 <= seen["t_text"] - t_last <= 4.0 + 2.0  # t_last was read a little after the last one
     hb = seen["hb"]
     assert (hb.custom_mode, hb.system_status, hb.base_mode) == (POSCTL, 5, 209)  # Position, CRITICAL, armed
 

@@ -22,6 +22,7 @@ from mavsdk.plugins.action import Action  # noqa: E402
 from mavsdk.plugins.offboard import AccelerationNed, Offboard, PositionNedYaw, VelocityNedYaw  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa: E402
 
+from sim_bridge.estimator import EstimateErrorConfig  # noqa: E402
 from sim_bridge.server import ServerConfig, SimServer  # noqa: E402
 from sim_bridge.simulation import SimConfig, Simulation  # noqa: E402
 
@@ -48,7 +49,9 @@ def _wait(pred: Callable[[], bool], timeout_s: float, what: str) -> None:
 @pytest.fixture
 def flight() -> Iterator[tuple[SimServer, Any]]:
     port = _free_udp_port()
-    sim = Simulation(SimConfig(seed=11, speed_factor=SPEED))
+    # the protocol is under test here: no boot offset or wander of the estimate (tests/test_sim_fidelity.py
+    # covers those), so estimate and truth agree to the white noise
+    sim = Simulation(SimConfig(seed=11, speed_factor=SPEED, estimate_error=EstimateErrorConfig()))
     server = SimServer(sim, ServerConfig(bind_host="127.0.0.1", api_port=0, api_remote_port=port,
                                          gcs_port=None, speed=SPEED))
     mavsdk_log = logging.getLogger("mavsdk")
