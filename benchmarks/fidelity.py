@@ -226,13 +226,15 @@ class Probe:
 
 
 # ---------------------------------------------------------------------------------------------- analysis
-def fit_fopdt(
-    t_s: np.ndarray, a: np.ndarray, steps: list[tuple[float, float]], v: np.ndarray | None = None
+def _fit_lag_dead(
+    t_s: np.ndarray,
+    y: np.ndarray,
+    steps: list[tuple[float, float]],
+    integrate: bool,
+    extra: dict[str, np.ndarray],
 ) -> dict[str, float]:
-    """Fit a(t) = K lag_tau(u(t - L)) + b [- d v(t)]: the measured acceleration response to the piecewise
-    constant setpoint u (``steps`` [(time, value)]) as a first-order lag tau with dead time L and gain
-    K, with a bias b (and a drag d when the velocity v is given). Grid search over (L, tau), linear
-    least squares for the rest."""
+    """Least squares y(t) = K r(t - L) + c + sum_i e_i x_i(t), r = the first-order lag tau of the piecewise
+    constant u (``steps`` [(time, value)]) -- or its integral when ``integrate`` -- over a (tau, L) grid."""
     dt = 0.001
     grid = np.arange(t_s[0] - 0.5, t_s[-1] + dt, dt)
     u = np.zeros_like(grid)
@@ -240,57 +242,31 @@ def fit_fopdt(
         u[grid >= t_step] = value
     best: dict[str, float] = {"rss": math.inf}
     for tau in np.geomspace(0.005, 0.5, 60):
-        y = lfilter([1.0 - math.exp(-dt / tau)], [1.0, -math.exp(-dt / tau)], u)  # exact ZOH first order
+        r = lfilter([1.0 - math.exp(-dt / tau)], [1.0, -math.exp(-dt / tau)], u)  # exact ZOH first order
+        if integrate:
+            r = np.cumsum(r) * dt
         for dead in np.arange(0.0, 0.3, 0.0025):
-            cols = [np.interp(t_s - dead, grid, y), np.ones_like(t_s)]
-            if v is not None:
-                cols.append(-v)
-            design = np.column_stack(cols)
-            coef, *_ = np.linalg.lstsq(design, a, rcond=None)
-            rss = float(np.sum((design @ coef - a) ** 2))
+            ri = np.interp(t_s - dead, grid, r)
+            design = np.column_stack((ri - ri[0] if integrate else ri, np.ones_like(t_s), *extra.values()))
+            coef, *_ = np.linalg.lstsq(design, y, rcond=None)
+            rss = float(np.sum((design @ coef - y) ** 2))
             if rss < best["rss"]:
-                best = {
-                    "rss": rss,
-                    "gain": float(coef[0]),
-                    "lag_s": float(tau),
-                    "dead_s": float(dead),
-                    "bias_mps2": float(coef[1]),
-                    "drag_per_s": float(coef[2]) if v is not None else NAN,
-                }
-    best["rms_mps2"] = math.sqrt(best["rss"] / len(a))
+                best = {"rss": rss, "gain": float(coef[0]), "lag_s": float(tau), "dead_s": float(dead)}
+                best.update((name, float(c)) for name, c in zip(extra, coef[2:], strict=True))
+    best["rms"] = math.sqrt(best["rss"] / len(y))
     return best
+
+
+def fit_fopdt(t_s: np.ndarray, a: np.ndarray, steps: list[tuple[float, float]]) -> dict[str, float]:
+    """The measured acceleration a(t) = K lag_tau(u(t - L)) + b: gain K, lag tau, dead time L, bias b."""
+    return _fit_lag_dead(t_s, a, steps, False, {})
 
 
 def fit_fopdt_velocity(t_s: np.ndarray, v: np.ndarray, steps: list[tuple[float, float]]) -> dict[str, float]:
-    """As :func:`fit_fopdt`, on the velocity instead (for noisy accelerations): v(t) = v0 + K int(lag_tau(
-    u(t - L))) + b t - d int(v)."""
-    dt = 0.001
-    grid = np.arange(t_s[0] - 0.5, t_s[-1] + dt, dt)
-    u = np.zeros_like(grid)
-    for t_step, value in steps:
-        u[grid >= t_step] = value
-    tt = t_s - t_s[0]
+    """As :func:`fit_fopdt`, on the velocity (for noisy accelerations), with drag d and a bias b:
+    v(t) = v0 + K int(lag_tau(u(t - L))) + b t - d int(v)."""
     v_int = np.concatenate(([0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t_s))))
-    best: dict[str, float] = {"rss": math.inf}
-    for tau in np.geomspace(0.005, 0.5, 60):
-        y = np.cumsum(lfilter([1.0 - math.exp(-dt / tau)], [1.0, -math.exp(-dt / tau)], u)) * dt
-        for dead in np.arange(0.0, 0.3, 0.0025):
-            yi = np.interp(t_s - dead, grid, y)
-            yi = yi - yi[0]
-            design = np.column_stack((yi, np.ones_like(tt), tt, -v_int))
-            coef, *_ = np.linalg.lstsq(design, v, rcond=None)
-            rss = float(np.sum((design @ coef - v) ** 2))
-            if rss < best["rss"]:
-                best = {
-                    "rss": rss,
-                    "gain": float(coef[0]),
-                    "lag_s": float(tau),
-                    "dead_s": float(dead),
-                    "bias_mps2": float(coef[2]),
-                    "drag_per_s": float(coef[3]),
-                }
-    best["rms_mps2"] = math.sqrt(best["rss"] / len(v))  # here m/s: the fit is on the velocity
-    return best
+    return _fit_lag_dead(t_s, v, steps, True, {"bias_mps2": t_s - t_s[0], "drag_per_s": -v_int})
 
 
 def _tilt_acc(probe: Probe, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
@@ -640,7 +616,7 @@ def print_table(px4: Result, sim: Result) -> None:
             ("lag_s", "lag s"),
             ("gain", "gain"),
             ("drag_per_s", "drag 1/s"),
-            ("rms_mps2", "fit rms m/s^2"),
+            ("rms", "fit rms (x: m/s^2, z: m/s)"),
         ):
             rows.append(
                 (
