@@ -1,5 +1,6 @@
 """Headless simulation: the plant, the disturbances, the estimator stand-in and the autopilot, stepped
-together in simulated time. No sockets, no threads, no wall clock (Contract 3).
+together in simulated time. No sockets, no threads, no wall clock (Contract 3,
+docs/architecture.md).
 
 The MAVLink server (``server.py``) wraps exactly this object and so does the controller's in-process link.
 

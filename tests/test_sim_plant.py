@@ -166,7 +166,7 @@ def test_disturbances() -> None:
         parse_disturbance("storm")
     wind, acc = ConstantWind((1.0, 2.0, 0.0)).sample(3.0)
     assert wind == (1.0, 2.0, 0.0) and acc == (0.0, 0.0, 0.0)
-    # the paper's d_v(t) (paper-notes Example 2)
+    # the paper's d_v(t) (docs/method.md §1.8, Example 2)
     t = 1.3
     _, d = PaperDisturbance().sample(t)
     assert d[0] == pytest.approx(math.sin(4 * t) + math.cos(2 * t) - math.sin(t))

@@ -100,7 +100,7 @@ class InProcessLink:
         th = self.text_hook
         for severity, text in sim.drain_statustexts():
             if th is not None:
-                th(int(severity), str(text))
+                th(int(severity), str(text).strip())  # PX4 ends event texts with a tab
 
     def snapshot(self) -> Telemetry:
         return self._tel
@@ -151,7 +151,7 @@ class InProcessLink:
             self._rate_hz = 1e6 / p[1]
         res = self.sim.command_long(command, p[:7], SRC[0], SRC[1])
         result = MavResult(res.result) if res.result in MavResult._value2member_map_ else MavResult.FAILED
-        texts = tuple(str(t) for t in res.texts)
+        texts = tuple(str(t).strip() for t in res.texts)  # as the MAVLink link strips them
         self._poll(new_position=False)
         return CommandResult(command, result, texts, 1)
 

@@ -140,13 +140,15 @@ def test_the_runner_flies_the_controller_config_it_is_given(tmp_path: Path) -> N
 def test_refused_arming_aborts_with_the_vehicles_reason() -> None:
     plan = _short(load_plan(FLIGHTS / "hover.toml"), 2.0)
     sim = Simulation(SimConfig(seed=1))
-    # Flight termination (MAV_CMD_DO_FLIGHTTERMINATION) before the flight: PX4 then refuses to arm.
+    # Flight termination (MAV_CMD_DO_FLIGHTTERMINATION) before the flight: PX4 then refuses to arm, with
+    # its one health text (ending in a tab, as PX4's event texts do; the link strips it).
     sim.command_long(185, [1.0] + [math.nan] * 6, 255, 190)
     _runner, res = _fly(plan, sim)
     assert res.outcome == "aborted"
-    assert res.reason == "arm refused: TEMPORARILY_REJECTED (Arming denied: Flight termination active)", (
+    assert (
         res.reason
-    )
+        == "arm refused: TEMPORARILY_REJECTED (Arming denied: Resolve system health failures first)"
+    ), res.reason
     assert not sim.armed
 
 
