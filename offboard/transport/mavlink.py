@@ -57,6 +57,7 @@ MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
 MAV_STATE_ACTIVE = 4
 NAN3 = (math.nan, math.nan, math.nan)
+STATUSTEXT_LEN = 50  # characters in one STATUSTEXT
 CATCH_UP = 3  # at most this many positions behind are each answered; further behind skips to the newest
 
 
@@ -109,6 +110,7 @@ class MavlinkLink:
         self._target: tuple[int, int] = (1, 1)
         self._pending: dict[int, _Pending] = {}
         self._texts: deque[tuple[float, int, str]] = deque(maxlen=64)
+        self._chunks: dict[int, list[str]] = {}  # STATUSTEXT id -> its chunks so far
         self._stop = threading.Event()
         self._hb_wake = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -377,7 +379,10 @@ class MavlinkLink:
                         p.event.set()
             elif mtype == "STATUSTEXT":
                 text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
-                text = text.rstrip("\x00").strip()
+                whole = self._whole_text(getattr(msg, "id", 0), text.rstrip("\x00"))
+                if whole is None:
+                    return None  # a chunk of a longer text: the rest follows
+                text = whole.strip()
                 self._texts.append((now, msg.severity, text))
                 th = self.text_hook
                 if th is not None:
@@ -386,6 +391,20 @@ class MavlinkLink:
                     except Exception:
                         log.exception("text hook failed")
         return None
+
+    def _whole_text(self, text_id: int, chunk: str) -> str | None:
+        """STATUSTEXT chunks (MAVLink 2 ``id`` != 0: PX4 splits texts longer than 50 characters, one
+        ``chunk_seq`` each) joined into the whole text, returned with its last chunk (one shorter than 50
+        characters); None while more are to come. ``id`` 0 is a text of its own."""
+        if not text_id:
+            return chunk
+        parts = self._chunks.setdefault(text_id, [])
+        parts.append(chunk)
+        if len(chunk) >= STATUSTEXT_LEN:
+            if len(self._chunks) > 8:  # a text whose last chunk was lost: never kept for ever
+                self._chunks.pop(next(iter(self._chunks)))
+            return None
+        return "".join(self._chunks.pop(text_id))
 
     # --- telemetry ---------------------------------------------------------------------------------------
 
