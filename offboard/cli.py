@@ -312,6 +312,13 @@ def _add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="the vehicle's simulation speed factor (PX4_SIM_SPEED_FACTOR, sim-bridge --speed): "
         "wall-clock waits are scaled to vehicle time (default 1, a real vehicle)",
     )
+    p.add_argument(
+        "--truth",
+        metavar="URL",
+        default=None,
+        help="also record the simulator's ground truth into the log: PX4 SITL (SIH) display link, "
+        "udpin://HOST:19410+N (e.g. udpin://127.0.0.1:19410 for instance 0)",
+    )
     _add_fly_common(p)
     p.set_defaults(handler=_cmd_fly)
 
@@ -330,6 +337,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         speed=args.speed,
         command="fly",
         realtime=not args.no_realtime,
+        truth=args.truth,
     )
 
 
@@ -345,24 +353,53 @@ def _add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--speed", type=float, default=1.0, help="simulation speed factor (default 1 = real time)")
     p.add_argument(
         "--disturbance",
-        default="paper",
+        default=None,
         help="sim_bridge disturbance: none, wind, gusts, paper, or a combination like paper+wind "
-        "(default paper)",
+        "(default paper; none with --px4)",
     )
     p.add_argument("--seed", type=int, default=1, help="simulation seed (default 1)")
+    p.add_argument(
+        "--px4",
+        metavar="DIR_OR_ARCHIVE",
+        default=None,
+        help="fly a real PX4 SITL (SIH) instead of sim_bridge: its directory or .tar.zst archive "
+        "(started and stopped by the command; the ground truth is recorded beside)",
+    )
+    p.add_argument(
+        "--px4-instance",
+        type=int,
+        metavar="N",
+        default=None,
+        help="PX4 SITL instance number 0..9 (default: the first free one)",
+    )
     _add_fly_common(p)
     p.set_defaults(handler=_cmd_demo)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     from offboard.config import load_plan
-    from offboard.flight.session import default_demo_plan, demo_session
+    from offboard.flight.session import default_demo_plan, demo_session, px4_demo_session
 
     plan = load_plan(args.plan if args.plan else default_demo_plan())
+    if args.px4 is not None:
+        if args.disturbance not in (None, "none"):
+            raise OffboardError(f"--disturbance {args.disturbance}: PX4 SITL (SIH) has none (drop it)")
+        return px4_demo_session(
+            plan,
+            args.px4,
+            instance=args.px4_instance,
+            speed=args.speed,
+            log=args.log,
+            no_log=args.no_log,
+            json_out=args.json,
+            realtime=not args.no_realtime,
+        )
+    if args.px4_instance is not None:
+        raise OffboardError("--px4-instance: only with --px4")
     return demo_session(
         plan,
         speed=args.speed,
-        disturbance=args.disturbance,
+        disturbance=args.disturbance or "paper",
         seed=args.seed,
         log=args.log,
         no_log=args.no_log,

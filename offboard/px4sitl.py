@@ -16,6 +16,10 @@ GCS                    18570+N         127.0.0.1:14550       ``gcs_port``
 SIH display            19450+N         127.0.0.1:19410+N     ``truth_url``: HIL_STATE_QUATERNION (truth)
 =====================  ==============  ====================  =============================================
 
+PX4 sends the API link of every instance above 9 to 14549 too, so instance 9 shares its offboard port
+with all of them: ``free_instance`` never picks 9, and ``start`` refuses it while any instance above 9
+runs (a client on 14549 would latch whichever vehicle spoke first).
+
 Only one PX4 per instance number runs on a machine: it holds ``/tmp/px4_lock-N`` (flock) and serves its
 shell on ``/tmp/px4-sock-N``. ``shell("commander", "status")`` runs ``bin/px4-commander --instance N
 status`` against it. PX4 runs in its own process group, which ``stop()`` ends (SIGTERM, then SIGKILL) in
@@ -227,8 +231,19 @@ def instance_ports(instance: int) -> tuple[int, ...]:
     )
 
 
-def free_instance(candidates: range | tuple[int, ...] = range(MAX_INSTANCE + 1)) -> int:
-    """The first instance number that no PX4 holds and whose UDP ports are all free."""
+def _sharing_14549() -> list[int]:
+    """Running instances above 9 (their API links send to 14549, instance 9's offboard port)."""
+    found = []
+    for path in Path("/tmp").glob("px4_lock-*"):
+        m = re.fullmatch(r"px4_lock-(\d+)", path.name)
+        if m and int(m.group(1)) > MAX_INSTANCE and instance_in_use(int(m.group(1))):
+            found.append(int(m.group(1)))
+    return sorted(found)
+
+
+def free_instance(candidates: range | tuple[int, ...] = range(MAX_INSTANCE)) -> int:
+    """The first instance number (0..8 by default: not 9, see the module's docstring) that no PX4 holds
+    and whose UDP ports are all free."""
     for i in candidates:
         if not instance_in_use(i) and all(_udp_free(p) for p in instance_ports(i)):
             return i
@@ -355,6 +370,13 @@ class Px4Sitl:
             raise Px4SitlError(
                 f"PX4 SITL instance {self.instance} is in use ({lock_path(self.instance)} is held by a "
                 "running PX4): choose another instance"
+            )
+        others = _sharing_14549() if self.instance == MAX_INSTANCE else []
+        if others:
+            raise Px4SitlError(
+                f"PX4 SITL instance {self.instance}: its offboard port {self.offboard_port} is also where "
+                f"running instance(s) {', '.join(map(str, others))} send (PX4 sends every instance above 9 "
+                "there): choose another instance"
             )
         self._clean_leftovers()
         try:

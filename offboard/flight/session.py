@@ -18,6 +18,7 @@ from offboard.flight.runner import FlightResult, FlightRunner, interrupts_to
 
 if TYPE_CHECKING:
     from offboard.transport.mavlink import MavlinkLink
+    from offboard.transport.truth import GroundTruth
 
 FLIGHTS_DIR = Path(__file__).resolve().parents[2] / "flights"
 
@@ -109,6 +110,7 @@ def run_flight(
     connection: str,
     json_out: bool,
     command: str,
+    truth: GroundTruth | None = None,
 ) -> int:
     progress = _Progress(sys.stderr) if sys.stderr.isatty() and not json_out else None
     runner = FlightRunner(
@@ -118,14 +120,35 @@ def run_flight(
         runner.open_log()  # a log that cannot be written is the user's error, before anything flies
     except OffboardError:
         link.close()
+        if truth is not None:
+            truth.stop()
         raise
+    if truth is not None:
+        # The ground truth goes into the flight's log from its own thread (the recorder's write is
+        # thread-safe); the runner keeps its recorder in ``_rec`` once the log is open.
+        truth.start(runner._rec)
     try:
         with interrupts_to(runner):
             result = runner.run()
     finally:
+        if truth is not None:
+            truth.stop()
         if progress is not None:
             progress.end()
     return print_result(result, json_out, command)
+
+
+def _bound_truth(url: str | None, no_log: bool) -> GroundTruth | None:
+    """``--truth URL``: the ground-truth socket, bound before anything flies (it records into the log)."""
+    if url is None:
+        return None
+    if no_log:
+        raise OffboardError(f"--truth {url}: the ground truth is recorded into the log; drop --no-log")
+    from offboard.transport.truth import GroundTruth
+
+    truth = GroundTruth(url)
+    truth.bind()
+    return truth
 
 
 # The link's reader thread runs the control step; fly and demo ask for SCHED_FIFO at this (low) real-time
@@ -134,7 +157,7 @@ CONTROL_PRIORITY = 10
 
 
 def _bound_link(
-    plan: FlightPlan, url: str, *, speed: float, command: str, realtime: bool
+    plan: FlightPlan, url: str, *, speed: float, command: str, realtime: bool, sysid: int | None = None
 ) -> MavlinkLink:
     """What fly and demo check before anything starts (the controller config, --speed, the plan's
     warnings on stderr), then their MAVLink link, bound: a bad URL, an address that cannot be bound or a
@@ -151,6 +174,7 @@ def _bound_link(
         command_timeout_s=plan.failsafe.command_timeout_s,
         command_retries=plan.failsafe.command_retries,
         control_priority=CONTROL_PRIORITY if realtime else 0,
+        vehicle_sysid=sysid,
     )
     link.bind()
     return link
@@ -166,8 +190,15 @@ def fly_session(
     speed: float,
     command: str,
     realtime: bool = True,
+    truth: str | None = None,
 ) -> int:
-    link = _bound_link(plan, url, speed=speed, command=command, realtime=realtime)
+    gt = _bound_truth(truth, no_log)
+    try:
+        link = _bound_link(plan, url, speed=speed, command=command, realtime=realtime)
+    except BaseException:
+        if gt is not None:
+            gt.stop()
+        raise
     return run_flight(
         plan,
         link,
@@ -176,6 +207,7 @@ def fly_session(
         connection=url,
         json_out=json_out,
         command=command,
+        truth=gt,
     )
 
 
@@ -342,3 +374,51 @@ def demo_session(
         raise OffboardError(why if why else str(exc)) from None
     finally:
         child.stop()
+
+
+# --- demo on PX4 SITL (SIH): a real PX4 as a child process ------------------------------------------------
+
+
+def px4_demo_session(
+    plan: FlightPlan,
+    px4: str,
+    *,
+    instance: int | None,
+    speed: float,
+    log: str | None,
+    no_log: bool,
+    json_out: bool,
+    realtime: bool = True,
+) -> int:
+    """``offboard demo --px4 DIR_OR_ARCHIVE``: boot PX4 SITL (SIH) on a free instance (or ``instance``),
+    fly the plan on its offboard link with the ground truth from its SIH display link recorded beside
+    (unless --no-log), and stop PX4 whatever happens."""
+    from offboard.px4sitl import Px4Sitl, find_sitl, free_instance
+
+    root = find_sitl(px4)
+    inst = free_instance() if instance is None else instance
+    with Px4Sitl(root, inst, speed_factor=speed) as sitl:
+        if sys.stderr.isatty() and not json_out:
+            print(f"PX4 SITL (SIH) instance {inst} ready after {sitl.boot_s:.1f} s", file=sys.stderr)
+        gt = _bound_truth(None if no_log else sitl.truth_url, no_log)
+        try:
+            link = _bound_link(
+                plan, sitl.offboard_url, speed=speed, command="demo", realtime=realtime, sysid=sitl.sysid
+            )
+        except BaseException:
+            if gt is not None:
+                gt.stop()
+            raise
+        code = run_flight(
+            plan,
+            link,
+            log_path=_log_path(plan, log, no_log),
+            speed=speed,
+            connection=f"{sitl.offboard_url} (PX4 SITL SIH instance {inst}, speed {speed:g}, {root})",
+            json_out=json_out,
+            command="demo",
+            truth=gt,
+        )
+        if code != 0 and not sitl.running():
+            print(f"offboard demo: PX4 exited: {sitl.log_tail()}", file=sys.stderr)
+        return code

@@ -196,6 +196,25 @@ SPECS: tuple[TopicSpec, ...] = (
         ),
     ),
     TopicSpec(
+        "/vehicle/ground_truth",
+        "offboard.GroundTruth",
+        _own(
+            "offboard.GroundTruth",
+            "the simulator's true state (PX4 SIH HIL_STATE_QUATERNION), stamped on arrival",
+            {
+                "position_ned_m": vec(
+                    3,
+                    "NED position, m, about EKF2's local origin (GPS_GLOBAL_ORIGIN); null until it is known",
+                ),
+                "velocity_ned_mps": vec(3, "NED velocity, m/s"),
+                "q_ned_frd": vec(4, "[w, x, y, z]"),
+                "lat_deg": NUMBER,
+                "lon_deg": NUMBER,
+                "alt_m": _described(NUMBER, "altitude AMSL, m"),
+            },
+        ),
+    ),
+    TopicSpec(
         "/reference",
         "offboard.Reference",
         _own(

@@ -72,6 +72,56 @@ def axis_stats(e: Any) -> dict[str, Any]:
     }
 
 
+def truth_errors(
+    t_s: Any, e_p_m: Any, p_ref_m: Any, t_truth_s: Any, p_truth_m: Any, max_gap_s: float = 0.25
+) -> dict[str, Any]:
+    """Tracking error against the ground truth, beside the one against the estimate.
+
+    At each control step (``t_s``, the controller's error ``e_p_m`` = estimate - reference and the
+    reference ``p_ref_m``) the true position is interpolated linearly from the truth samples
+    (``t_truth_s``, ``p_truth_m``; rows with a non-finite position are left out); steps outside the truth's
+    time span or between two truth samples more than ``max_gap_s`` apart are left out. Returns the
+    ``axis_stats`` of truth - reference ("position_error") and of estimate - truth ("estimate_error", the
+    estimator's error), with how many steps they cover."""
+    t = np.asarray(t_s, dtype=float).ravel()
+    e = as_matrix(e_p_m, 3)
+    ref = as_matrix(p_ref_m, 3)
+    tt = np.asarray(t_truth_s, dtype=float).ravel()
+    pt = as_matrix(p_truth_m, 3)
+    ok = np.isfinite(tt) & np.all(np.isfinite(pt), axis=1) if len(pt) == len(tt) else np.zeros(0, bool)
+    tt, pt = tt[ok], pt[ok]
+    order = np.argsort(tt, kind="stable")
+    tt, pt = tt[order], pt[order]
+    n = min(len(t), len(e), len(ref))
+    t, e, ref = t[:n], e[:n], ref[:n]
+    use = np.zeros(n, dtype=bool)
+    if len(tt) >= 2 and n:
+        j = np.searchsorted(tt, t, side="right")  # tt[j-1] <= t < tt[j]
+        inside = (j >= 1) & (j < len(tt)) | (t == tt[-1])
+        jj = np.clip(j, 1, len(tt) - 1)
+        gap = tt[jj] - tt[jj - 1]
+        use = inside & (gap <= max_gap_s) & np.isfinite(t) & np.all(np.isfinite(e), axis=1)
+        use &= np.all(np.isfinite(ref), axis=1)
+    p_true = np.column_stack([np.interp(t[use], tt, pt[:, k]) for k in range(3)]) if use.any() else None
+    if p_true is None:
+        empty = axis_stats(np.zeros((0, 3)))
+        return {
+            "position_error": empty,
+            "estimate_error": empty,
+            "steps": 0,
+            "coverage": 0.0,
+            "truth_samples": len(tt),
+        }
+    r = ref[use]
+    return {
+        "position_error": axis_stats(p_true - r),
+        "estimate_error": axis_stats(e[use] + r - p_true),
+        "steps": int(np.sum(use)),
+        "coverage": float(np.mean(use)),
+        "truth_samples": len(tt),
+    }
+
+
 def runs(mask: Any) -> list[tuple[int, int]]:
     """Maximal runs of True as half-open index ranges [start, end)."""
     m = np.asarray(mask, dtype=bool)
@@ -347,5 +397,6 @@ __all__ = [
     "mavlink_loss",
     "runs",
     "topic_stats",
+    "truth_errors",
     "vector_stats",
 ]

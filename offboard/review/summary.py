@@ -24,8 +24,10 @@ REVIEW_TOPICS = (
     "/flight/phase",
     "/events",
     "/mavlink/in",
+    "/vehicle/ground_truth",
+    "/reference",
 )
-PLOT_TOPICS = (*REVIEW_TOPICS, "/vehicle/local_position", "/reference")
+PLOT_TOPICS = (*REVIEW_TOPICS, "/vehicle/local_position")
 
 
 def load(path: str | Path, plots: bool = False, progress: Progress | None = None) -> FlightLog:
@@ -85,7 +87,10 @@ def review(log: FlightLog) -> dict[str, Any]:
     events = log.messages("/events")
     mav = log.messages("/mavlink/in")
 
+    truth_msgs = log.messages("/vehicle/ground_truth")
+
     pos = M.axis_stats(vec(err, "position_m", 3))
+    truth = _truth(err, log.messages("/reference"), truth_msgs) if truth_msgs else None
     vel = M.axis_stats(vec(err, "velocity_mps", 3))
     envelope = M.envelope_stats(times(env), flags(env, "inside"), num(env, "margin"))
     crit = M.critic_stats(
@@ -125,6 +130,8 @@ def review(log: FlightLog) -> dict[str, Any]:
         "max_velocity_mps": vel["max"],
         "position_error": pos,
         "velocity_error": vel,
+        "rms_position_truth_m": truth["position_error"]["rms"] if truth else None,
+        "truth": truth,
         "time_inside_envelope": envelope["time_inside_fraction"],
         "envelope_violations": envelope["violations"],
         "longest_violation_s": envelope["longest_violation_s"],
@@ -151,6 +158,21 @@ def review(log: FlightLog) -> dict[str, Any]:
         "summary": summary_meta,
     }
     return M.finite_or_none(result)
+
+
+def _truth(
+    err: list[dict[str, Any]], ref: list[dict[str, Any]], truth: list[dict[str, Any]]
+) -> dict[str, Any]:
+    """The tracking error against ``/vehicle/ground_truth`` at the control steps (``/control/error`` and
+    ``/reference`` are written once per step with the same ``t_s``)."""
+    t_err, t_ref = times(err), times(ref)
+    p_ref = vec(ref, "position_ned_m", 3)
+    if len(t_ref) != len(t_err) or not np.array_equal(t_ref, t_err):  # pair them by their t_s
+        at = {float(t): i for i, t in enumerate(t_ref)}
+        p_ref = np.array([p_ref[at[t]] if t in at else [np.nan] * 3 for t in t_err.tolist()]).reshape(-1, 3)
+    return M.truth_errors(
+        t_err, vec(err, "position_m", 3), p_ref, times(truth), vec(truth, "position_ned_m", 3)
+    )
 
 
 def to_json(result: dict[str, Any]) -> str:
@@ -197,17 +219,25 @@ _AXES = [f"{stat} {axis}" for stat in ("rms", "p95", "max") for axis in "xyz"] +
 def sections(r: dict[str, Any]) -> list[Section]:
     """The review's tables (events apart: each renderer shows them its own way)."""
     pe, ve = r["position_error"], r["velocity_error"]
-    out: list[Section] = [
-        (
-            "Tracking error (per axis x, y, z, and the norm)",
-            ["", *_AXES],
-            [
-                ["position [m]", *pe["rms"], *pe["p95"], *pe["max"], pe["rms_norm"], pe["max_norm"]],
-                ["velocity [m/s]", *ve["rms"], *ve["p95"], *ve["max"], ve["rms_norm"], ve["max_norm"]],
-            ],
-            "",
-        )
+    rows = [
+        ["position [m]", *pe["rms"], *pe["p95"], *pe["max"], pe["rms_norm"], pe["max_norm"]],
+        ["velocity [m/s]", *ve["rms"], *ve["p95"], *ve["max"], ve["rms_norm"], ve["max_norm"]],
     ]
+    note = ""
+    truth = r.get("truth")
+    if truth:
+        for name, key in (
+            ("position vs truth [m]", "position_error"),
+            ("estimate - truth [m]", "estimate_error"),
+        ):
+            s = truth[key]
+            rows.append([name, *s["rms"], *s["p95"], *s["max"], s["rms_norm"], s["max_norm"]])
+        note = (
+            "position/velocity: against the vehicle's estimate; vs truth: the simulator's true position "
+            f"(/vehicle/ground_truth) at {truth['steps']} control steps "
+            f"({fmt(100 * (truth['coverage'] or 0.0), 1)} %)"
+        )
+    out: list[Section] = [("Tracking error (per axis x, y, z, and the norm)", ["", *_AXES], rows, note)]
     env = r["envelope"]
     out.append(
         (

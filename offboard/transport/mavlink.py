@@ -94,8 +94,12 @@ class MavlinkLink:
         raw_hook: RawHook | None = None,
         text_hook: TextHook | None = None,
         control_priority: int = 0,
+        vehicle_sysid: int | None = None,
     ) -> None:
         self.spec: ConnectionSpec = parse_url(url)
+        # None: the first PX4 autopilot heard is the vehicle; a number: only that sysid (several vehicles
+        # can send to one port: PX4 SITL instances above 9 all send their API link to 14549)
+        self._want_sysid = vehicle_sysid
         self.url = url
         self.raw_hook = raw_hook
         self.text_hook = text_hook
@@ -324,7 +328,8 @@ class MavlinkLink:
         with self._cond:
             tel = self._tel
             if mtype == "HEARTBEAT":
-                if compid == 1 and msg.autopilot == MAV_AUTOPILOT_PX4 and sysid != 0:
+                ours = sysid != 0 and self._want_sysid in (None, sysid)
+                if compid == 1 and msg.autopilot == MAV_AUTOPILOT_PX4 and ours:
                     if tel.heartbeat_count == 0:
                         self._target = (sysid, compid)
                         self._hb_wake.set()  # answer at once: the vehicle latches its first peer

@@ -29,7 +29,7 @@ import pytest
 from offboard.config import FlightPlan, load_plan
 from offboard.flight.machine import Phase
 from offboard.flight.runner import FlightResult, FlightRunner
-from offboard.px4sitl import Px4Sitl
+from offboard.px4sitl import Px4Sitl, instance_in_use
 from offboard.recording.reader import read_log
 from offboard.transport.mavlink import MavlinkLink
 
@@ -54,7 +54,7 @@ class _Flight:
 
     def __init__(self, px4: Px4Sitl, plan: FlightPlan, log: Path | None) -> None:
         self.px4 = px4
-        self.link = MavlinkLink(px4.offboard_url)
+        self.link = MavlinkLink(px4.offboard_url, vehicle_sysid=px4.sysid)
         self.link.bind()
         self.runner = FlightRunner(plan, self.link, log_path=log, connection=px4.offboard_url)
         self.fired: list[float] = []
@@ -233,3 +233,40 @@ def test_px4_ctrl_c_lands_waits_for_disarm_and_finishes_the_log(px4_sitl: Any, t
     z = np.array([m["position_ned_m"][2] for m in fl.messages("/vehicle/local_position")])
     assert z.min() < -1.0  # it was airborne when interrupted
     assert "Disarmed" in px4.shell("commander", "status")
+
+
+def test_px4_demo_flies_real_px4_and_records_the_ground_truth(px4_sitl_root: Path, tmp_path: Path) -> None:
+    log = tmp_path / "demo.mcap"
+    demo = ["demo", str(FLIGHTS / "hover.toml"), "--px4", str(px4_sitl_root), "--px4-instance", "8"]
+    r = _offboard(*demo, "--log", str(log), "--json")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["outcome"] == "completed" and summary["log"] == str(log)
+    assert not instance_in_use(8)  # PX4 was stopped
+    fl = read_log(
+        log, topics=["/vehicle/ground_truth", "/vehicle/local_position", "/flight/phase", "/events"]
+    )
+    assert "PX4 SITL SIH instance 8" in fl.metadata["run"]["connection"]
+    truth = fl.messages("/vehicle/ground_truth")
+    assert len(truth) > 20 * 15  # 25 Hz for the whole flight
+    assert any("ground truth: local origin" in m["message"] for m in fl.messages("/events"))
+    # On the ground before arming, truth and estimate agree (same local origin): horizontally within a few
+    # cm, vertically within EKF2's height error.
+    t_arm = _phase_t(fl, "arm")
+    ground = [m for m in truth if m["t_s"] < t_arm and m["position_ned_m"][0] is not None]
+    tt = np.array([m["t_s"] for m in ground])
+    pt = np.array([m["position_ned_m"] for m in ground])
+    lp = [m for m in fl.messages("/vehicle/local_position") if tt[0] <= m["t_s"] < t_arm]
+    assert len(tt) > 10 and lp
+    est = np.array([m["position_ned_m"] for m in lp])
+    true_at = np.column_stack([np.interp([m["t_s"] for m in lp], tt, pt[:, k]) for k in range(3)])
+    off = np.median(np.abs(est - true_at), axis=0)
+    assert np.all(off < [0.15, 0.15, 0.3]), off  # (EKF2's height on the ground is off by up to ~0.15 m)
+    # offboard review reports the error against the truth beside the one against the estimate
+    rv = _offboard("review", str(log), "--json")
+    assert rv.returncode == 0, rv.stderr
+    res = json.loads(rv.stdout)
+    assert res["truth"]["steps"] > 0.9 * res["position_error"]["n"]
+    assert all(0.0 < x < 1.0 for x in res["rms_position_truth_m"]), res["truth"]
+    text = _offboard("review", str(log)).stdout
+    assert "position vs truth [m]" in text and "estimate - truth [m]" in text

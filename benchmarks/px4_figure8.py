@@ -1,0 +1,160 @@
+"""Baseline on real PX4: a plan (default flights/figure8.toml, no disturbance) flown by each controller
+variant on PX4 v1.16 SITL (SIH), tracking error against the estimate and against the ground truth.
+
+    python benchmarks/px4_figure8.py [--px4 DIR_OR_ARCHIVE] [--runs 2] [--variants ppc,wppc,pid]
+                                     [--plan flights/figure8.toml] [--instance N] [--logs DIR] [--json]
+
+Each run boots a fresh PX4 instance (factory parameters, same instance number every time), flies
+``offboard fly PLAN --truth`` as a subprocess with the plan's ``[controller] variant`` replaced, stops PX4
+and reads the log. Errors are over the track phase only (as ``offboard fly`` reports them): rms per axis
+of estimate - reference ("est") and of truth - reference ("truth", the true position from SIH's
+HIL_STATE_QUATERNION, see offboard/transport/truth.py); "est-truth" is the estimator's rms error; "viol"
+the control steps outside the envelope (all phases, as ``offboard fly`` counts them).
+PX4 is found from --px4, else $OFFBOARD_PX4_SITL, else ../shared/px4-sitl/px4-sitl-sih.tar.zst.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from offboard.errors import OffboardError  # noqa: E402
+from offboard.px4sitl import Px4Sitl, find_sitl, free_instance  # noqa: E402
+from offboard.recording.reader import read_log  # noqa: E402
+from offboard.review import metrics as M  # noqa: E402
+from offboard.review.summary import times, vec  # noqa: E402
+
+DEFAULT_ARCHIVE = ROOT.parent / "shared" / "px4-sitl" / "px4-sitl-sih.tar.zst"
+
+
+def plan_with_variant(plan: Path, variant: str, out_dir: Path) -> Path:
+    text = plan.read_text()
+    new, n = re.subn(r'(?m)^(variant\s*=\s*)"[^"]*"', rf'\g<1>"{variant}"', text, count=1)
+    if n != 1:
+        raise SystemExit(f"{plan}: no [controller] variant line to replace")
+    out = out_dir / f"{plan.stem}_{variant}.toml"
+    out.write_text(new)
+    return out
+
+
+def track_errors(log: Path) -> dict[str, Any]:
+    """rms per axis over the track phase: estimate - reference, truth - reference, estimate - truth."""
+    fl = read_log(log, topics=["/control/error", "/reference", "/vehicle/ground_truth", "/flight/phase"])
+    phases = fl.messages("/flight/phase")
+    t_track = next((m["t_s"] for m in phases if m["phase"] == "track"), None)
+    t_end = next((m["t_s"] for m in phases if t_track is not None and m["t_s"] > t_track), np.inf)
+    err, ref = fl.messages("/control/error"), fl.messages("/reference")
+    t = times(err)
+    sel = (t >= t_track) & (t < t_end) if t_track is not None else np.zeros(len(t), bool)
+    e, p_ref = vec(err, "position_m", 3)[sel], vec(ref, "position_ned_m", 3)[sel]
+    gt = fl.messages("/vehicle/ground_truth")
+    tr = M.truth_errors(t[sel], e, p_ref, times(gt), vec(gt, "position_ned_m", 3))
+    return {
+        "est": M.axis_stats(e)["rms"],
+        "truth": tr["position_error"]["rms"],
+        "est_truth": tr["estimate_error"]["rms"],
+        "truth_coverage": tr["coverage"],
+    }
+
+
+def fly_once(root: Path, instance: int, plan: Path, log: Path) -> dict[str, Any]:
+    with Px4Sitl(root, instance) as px4:
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        argv = [sys.executable, "-m", "offboard", "fly", str(plan), "--connect", px4.offboard_url]
+        argv += ["--truth", px4.truth_url, "--log", str(log), "--json"]
+        t0 = time.monotonic()
+        r = subprocess.run(argv, capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+        wall_s = time.monotonic() - t0
+    lines = r.stdout.strip().splitlines()
+    if not lines:
+        raise SystemExit(f"offboard fly printed nothing (exit {r.returncode}): {r.stderr.strip()}")
+    summary = json.loads(lines[-1])
+    out = {"summary": summary, "wall_s": wall_s, "boot_s": px4.boot_s}
+    if summary.get("log"):
+        out.update(track_errors(Path(summary["log"])))
+    return out
+
+
+def _f(x: Any) -> str:
+    return "   -  " if x is None or not np.isfinite(x) else f"{x:6.3f}"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--px4", default=os.environ.get("OFFBOARD_PX4_SITL") or str(DEFAULT_ARCHIVE))
+    ap.add_argument("--runs", type=int, default=2)
+    ap.add_argument("--variants", default="ppc,wppc,pid")
+    ap.add_argument("--plan", type=Path, default=ROOT / "flights" / "figure8.toml")
+    ap.add_argument("--instance", type=int, default=None, help="PX4 instance (default: the first free)")
+    ap.add_argument("--logs", type=Path, default=None, help="keep the logs here (default: a temp dir)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    args = ap.parse_args()
+    try:
+        return run(args)
+    except OffboardError as exc:
+        print(f"px4_figure8: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def run(args: argparse.Namespace) -> int:
+    root = find_sitl(args.px4)
+    instance = free_instance() if args.instance is None else args.instance
+    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    logs = args.logs or Path(tempfile.mkdtemp(prefix="px4_figure8-"))
+    logs.mkdir(parents=True, exist_ok=True)
+    rows: list[dict[str, Any]] = []
+    for variant in variants:
+        plan = plan_with_variant(args.plan, variant, logs)
+        for run in range(1, args.runs + 1):
+            res = fly_once(root, instance, plan, logs / f"{args.plan.stem}_{variant}_{run}.mcap")
+            rows.append({"variant": variant, "run": run, **res})
+            if not args.json:
+                s = res["summary"]
+                print(
+                    f"  {variant} run {run}: {s['outcome']} ({s['reason']}), {res['wall_s']:.0f} s",
+                    file=sys.stderr,
+                )
+    if args.json:
+        print(json.dumps({"plan": str(args.plan), "px4": str(root), "rows": rows}, default=float))
+        return 0
+    print(f"plan {args.plan} on PX4 SITL (SIH) {root}, instance {instance}, logs in {logs}")
+    print("rms position error over the track phase [m]; viol = control steps outside the envelope")
+    head = "variant  run  outcome    est x  est y  est z  truth x truth y truth z  est-truth x  y  z     viol"
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        s = r["summary"]
+        est, tru, et = r.get("est", [None] * 3), r.get("truth", [None] * 3), r.get("est_truth", [None] * 3)
+        print(
+            f"{r['variant']:<7}  {r['run']:>3}  {s['outcome']:<9}  {' '.join(_f(x) for x in est)} "
+            f"{' '.join(_f(x) for x in tru)}  {' '.join(_f(x) for x in et)}  {s['envelope_violations']:>5}"
+        )
+    for variant in variants:
+        mine = [r for r in rows if r["variant"] == variant and "est" in r]
+        if mine:
+            est = np.mean([r["est"] for r in mine], axis=0)
+            tru = np.mean([r["truth"] for r in mine], axis=0)
+            et = np.mean([r["est_truth"] for r in mine], axis=0)
+            viol = np.mean([r["summary"]["envelope_violations"] for r in mine])
+            print(
+                f"{variant:<7} mean  {'':<9}  {' '.join(_f(x) for x in est)} {' '.join(_f(x) for x in tru)}  "
+                f"{' '.join(_f(x) for x in et)}  {viol:5.0f}"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,46 @@
+"""The PX4 options' user errors: one line, exit 2, before anything starts (no PX4 needed)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+HOVER = str(ROOT / "flights" / "hover.toml")
+
+
+def _offboard(*args: str) -> subprocess.CompletedProcess[str]:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run(
+        [sys.executable, "-m", "offboard", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+        cwd=ROOT,
+    )
+
+
+def _one_line_error(r: subprocess.CompletedProcess[str], *words: str) -> None:
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
+    for w in words:
+        assert w in r.stderr, r.stderr
+
+
+def test_truth_url_errors(tmp_path: Path, free_udp_port: int) -> None:
+    url = f"udpin://127.0.0.1:{free_udp_port}"
+    _one_line_error(_offboard("fly", HOVER, "--truth", "udpout://127.0.0.1:19410"), "--truth", "udpin://")
+    _one_line_error(_offboard("fly", HOVER, "--truth", url, "--no-log"), "--truth", "drop --no-log")
+    _one_line_error(_offboard("fly", HOVER, "--truth", "udpin://192.0.2.1:19410"), "--truth", "cannot bind")
+
+
+def test_demo_px4_errors(tmp_path: Path) -> None:
+    missing = tmp_path / "nowhere"
+    _one_line_error(_offboard("demo", HOVER, "--px4", str(missing), "--no-log"), str(missing), "not found")
+    _one_line_error(
+        _offboard("demo", HOVER, "--px4", str(missing), "--disturbance", "paper"), "--disturbance paper"
+    )
+    _one_line_error(_offboard("demo", HOVER, "--px4-instance", "3"), "--px4-instance: only with --px4")
