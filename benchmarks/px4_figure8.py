@@ -35,7 +35,7 @@ from offboard.errors import OffboardError  # noqa: E402
 from offboard.px4sitl import Px4Sitl, find_sitl, free_instance  # noqa: E402
 from offboard.recording.reader import read_log  # noqa: E402
 from offboard.review import metrics as M  # noqa: E402
-from offboard.review.summary import times, vec  # noqa: E402
+from offboard.review.summary import times, truth_review, vec  # noqa: E402
 
 DEFAULT_ARCHIVE = ROOT.parent / "shared" / "px4-sitl" / "px4-sitl-sih.tar.zst"
 
@@ -54,19 +54,18 @@ def track_errors(log: Path) -> dict[str, Any]:
     """rms per axis over the track phase: estimate - reference, truth - reference, estimate - truth."""
     fl = read_log(log, topics=["/control/error", "/reference", "/vehicle/ground_truth", "/flight/phase"])
     phases = fl.messages("/flight/phase")
-    t_track = next((m["t_s"] for m in phases if m["phase"] == "track"), None)
-    t_end = next((m["t_s"] for m in phases if t_track is not None and m["t_s"] > t_track), np.inf)
-    err, ref = fl.messages("/control/error"), fl.messages("/reference")
+    t_track = next((m["t_s"] for m in phases if m["phase"] == "track"), np.inf)
+    t_end = next((m["t_s"] for m in phases if m["t_s"] > t_track), np.inf)
+    err = fl.messages("/control/error")
     t = times(err)
-    sel = (t >= t_track) & (t < t_end) if t_track is not None else np.zeros(len(t), bool)
-    e, p_ref = vec(err, "position_m", 3)[sel], vec(ref, "position_ned_m", 3)[sel]
-    gt = fl.messages("/vehicle/ground_truth")
-    tr = M.truth_errors(t[sel], e, p_ref, times(gt), vec(gt, "position_ned_m", 3))
+    e = vec(err, "position_m", 3)[(t >= t_track) & (t < t_end)]
+    tr = truth_review(fl, t_track, t_end)
+    nan3 = [float("nan")] * 3
     return {
         "est": M.axis_stats(e)["rms"],
-        "truth": tr["position_error"]["rms"],
-        "est_truth": tr["estimate_error"]["rms"],
-        "truth_coverage": tr["coverage"],
+        "truth": tr["position_error"]["rms"] if tr else nan3,
+        "est_truth": tr["estimate_error"]["rms"] if tr else nan3,
+        "truth_coverage": tr["coverage"] if tr else 0.0,
     }
 
 
@@ -101,6 +100,9 @@ def main() -> int:
     ap.add_argument("--instance", type=int, default=None, help="PX4 instance (default: the first free)")
     ap.add_argument("--logs", type=Path, default=None, help="keep the logs here (default: a temp dir)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    ap.add_argument(
+        "--review-only", action="store_true", help="do not fly: tabulate the logs already in --logs"
+    )
     args = ap.parse_args()
     try:
         return run(args)
@@ -109,9 +111,23 @@ def main() -> int:
         return 2
 
 
+def from_log(log: Path) -> dict[str, Any]:
+    """A run's row from its log alone (--review-only)."""
+    meta = read_log(log, topics=[]).metadata.get("summary", {})
+    summary: dict[str, Any] = {}
+    for k, v in meta.items():
+        try:
+            summary[k] = json.loads(v)
+        except ValueError:
+            summary[k] = v
+    return {"summary": summary, "wall_s": float("nan"), "boot_s": float("nan"), **track_errors(log)}
+
+
 def run(args: argparse.Namespace) -> int:
-    root = find_sitl(args.px4)
-    instance = free_instance() if args.instance is None else args.instance
+    if args.review_only and args.logs is None:
+        raise SystemExit("--review-only needs --logs DIR")
+    root = Path(args.px4) if args.review_only else find_sitl(args.px4)
+    instance = free_instance() if args.instance is None and not args.review_only else args.instance
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
     logs = args.logs or Path(tempfile.mkdtemp(prefix="px4_figure8-"))
     logs.mkdir(parents=True, exist_ok=True)
@@ -119,7 +135,8 @@ def run(args: argparse.Namespace) -> int:
     for variant in variants:
         plan = plan_with_variant(args.plan, variant, logs)
         for run in range(1, args.runs + 1):
-            res = fly_once(root, instance, plan, logs / f"{args.plan.stem}_{variant}_{run}.mcap")
+            log = logs / f"{args.plan.stem}_{variant}_{run}.mcap"
+            res = from_log(log) if args.review_only else fly_once(root, instance, plan, log)
             rows.append({"variant": variant, "run": run, **res})
             if not args.json:
                 s = res["summary"]

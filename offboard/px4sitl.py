@@ -106,8 +106,15 @@ def _root_in(path: Path) -> Path | None:
 
 
 def cache_dir() -> Path:
+    """``$XDG_CACHE_HOME/offboard/px4-sitl`` (default ``~/.cache``); if that cannot be created (a read-only
+    home in CI), ``<tmp>/offboard-px4-sitl-<uid>``."""
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "offboard" / "px4-sitl"
+    path = Path(base) / "offboard" / "px4-sitl"
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        path = Path(tempfile.gettempdir()) / f"offboard-px4-sitl-{os.getuid()}"
+    return path
 
 
 def _sha256(path: Path) -> str:

@@ -77,9 +77,10 @@ def truth_errors(
 ) -> dict[str, Any]:
     """Tracking error against the ground truth, beside the one against the estimate.
 
-    At each control step (``t_s``, the controller's error ``e_p_m`` = estimate - reference and the
+    At each control step (at ``t_s``, the controller's error ``e_p_m`` = estimate - reference and the
     reference ``p_ref_m``) the true position is interpolated linearly from the truth samples
-    (``t_truth_s``, ``p_truth_m``; rows with a non-finite position are left out); steps outside the truth's
+    (``t_truth_s``, ``p_truth_m``, on the same clock as ``t_s``, any origin; rows with a non-finite
+    position are left out); steps outside the truth's
     time span or between two truth samples more than ``max_gap_s`` apart are left out. Returns the
     ``axis_stats`` of truth - reference ("position_error") and of estimate - truth ("estimate_error", the
     estimator's error), with how many steps they cover."""

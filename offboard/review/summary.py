@@ -87,10 +87,8 @@ def review(log: FlightLog) -> dict[str, Any]:
     events = log.messages("/events")
     mav = log.messages("/mavlink/in")
 
-    truth_msgs = log.messages("/vehicle/ground_truth")
-
     pos = M.axis_stats(vec(err, "position_m", 3))
-    truth = _truth(err, log.messages("/reference"), truth_msgs) if truth_msgs else None
+    truth = truth_review(log)
     vel = M.axis_stats(vec(err, "velocity_mps", 3))
     envelope = M.envelope_stats(times(env), flags(env, "inside"), num(env, "margin"))
     crit = M.critic_stats(
@@ -160,18 +158,33 @@ def review(log: FlightLog) -> dict[str, Any]:
     return M.finite_or_none(result)
 
 
-def _truth(
-    err: list[dict[str, Any]], ref: list[dict[str, Any]], truth: list[dict[str, Any]]
-) -> dict[str, Any]:
-    """The tracking error against ``/vehicle/ground_truth`` at the control steps (``/control/error`` and
-    ``/reference`` are written once per step with the same ``t_s``)."""
+def truth_review(log: FlightLog, t_from_s: float = -np.inf, t_to_s: float = np.inf) -> dict[str, Any] | None:
+    """The tracking error against ``/vehicle/ground_truth`` at the control steps whose ``t_s`` is in
+    [t_from_s, t_to_s) (``metrics.truth_errors``); None without truth samples.
+
+    Truth and control steps are matched on the log time (the host's wall clock at receipt and at the
+    step), not on ``t_s``: truth samples arrive from their own socket, some before the flight clock exists
+    (their ``t_s`` is then only the recorder's guess). ``/control/error`` and ``/reference`` are written
+    once per step with the same ``t_s``, which pairs them."""
+    truth = log.messages("/vehicle/ground_truth")
+    if not truth:
+        return None
+    err, ref = log.messages("/control/error"), log.messages("/reference")
     t_err, t_ref = times(err), times(ref)
     p_ref = vec(ref, "position_ned_m", 3)
     if len(t_ref) != len(t_err) or not np.array_equal(t_ref, t_err):  # pair them by their t_s
         at = {float(t): i for i, t in enumerate(t_ref)}
         p_ref = np.array([p_ref[at[t]] if t in at else [np.nan] * 3 for t in t_err.tolist()]).reshape(-1, 3)
+    ns_err = log.topics["/control/error"].log_time_ns
+    ns_truth = log.topics["/vehicle/ground_truth"].log_time_ns
+    ns0 = int(ns_truth[0])
+    sel = (t_err >= t_from_s) & (t_err < t_to_s)
     return M.truth_errors(
-        t_err, vec(err, "position_m", 3), p_ref, times(truth), vec(truth, "position_ned_m", 3)
+        (ns_err[sel] - ns0) * 1e-9,
+        vec(err, "position_m", 3)[sel],
+        p_ref[sel],
+        (ns_truth - ns0) * 1e-9,
+        vec(truth, "position_ned_m", 3),
     )
 
 

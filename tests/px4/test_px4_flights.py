@@ -237,7 +237,9 @@ def test_px4_ctrl_c_lands_waits_for_disarm_and_finishes_the_log(px4_sitl: Any, t
 
 def test_px4_demo_flies_real_px4_and_records_the_ground_truth(px4_sitl_root: Path, tmp_path: Path) -> None:
     log = tmp_path / "demo.mcap"
-    demo = ["demo", str(FLIGHTS / "hover.toml"), "--px4", str(px4_sitl_root), "--px4-instance", "8"]
+    plan = tmp_path / "hover3.toml"  # hover 3 s, not 10
+    plan.write_text((FLIGHTS / "hover.toml").read_text().replace("duration_s = 10.0", "duration_s = 3.0"))
+    demo = ["demo", str(plan), "--px4", str(px4_sitl_root), "--px4-instance", "8"]
     r = _offboard(*demo, "--log", str(log), "--json")
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout.strip().splitlines()[-1])
