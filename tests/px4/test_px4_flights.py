@@ -145,6 +145,10 @@ def test_px4_offboard_loss_falls_back_to_position_and_the_client_stops(px4_sitl:
     assert tel.system_status == 5  # MAV_STATE_CRITICAL: a failsafe is active
     fl = read_log(log)
     assert fl.finished and fl.metadata["summary"]["reason"] == res.reason
+    # PX4's own word (STATUSTEXT) is in the log, before the client's decision
+    t_abort = _phase_t(fl, "aborted")
+    said = [m for m in fl.messages("/events") if m["message"] == "vehicle: Failsafe activated"]
+    assert said and said[0]["t_s"] <= t_abort, [m["message"] for m in fl.messages("/events")]
     assert time.monotonic() - t0 < 60.0
 
 
