@@ -23,7 +23,8 @@ runs (a client on 14549 would latch whichever vehicle spoke first).
 Only one PX4 per instance number runs on a machine: it holds ``/tmp/px4_lock-N`` (flock) and serves its
 shell on ``/tmp/px4-sock-N``. ``shell("commander", "status")`` runs ``bin/px4-commander --instance N
 status`` against it. PX4 runs in its own process group, which ``stop()`` ends (SIGTERM, then SIGKILL) in
-every case (context manager, ``atexit``, and PR_SET_PDEATHSIG so it dies with a parent killed by SIGKILL);
+every case (context manager, ``atexit``, and PR_SET_PDEATHSIG so it dies with a parent killed by SIGKILL;
+that signal follows the *thread* that started it, so start an instance from a thread that outlives it);
 leftover lock and socket files of a dead instance are removed.
 """
 

@@ -393,8 +393,12 @@ def px4_demo_session(
     """``offboard demo --px4 DIR_OR_ARCHIVE``: boot PX4 SITL (SIH) on a free instance (or ``instance``),
     fly the plan on its offboard link with the ground truth from its SIH display link recorded beside
     (unless --no-log), and stop PX4 whatever happens."""
+    from offboard.flight.runner import controller_config
     from offboard.px4sitl import Px4Sitl, find_sitl, free_instance
 
+    controller_config(plan)  # the plan's and --speed's errors before PX4 boots (_bound_link checks again)
+    if not 0.1 <= speed <= 100.0:
+        raise OffboardError(f"--speed {speed:g}: must be in [0.1, 100]")
     root = find_sitl(px4)
     inst = free_instance() if instance is None else instance
     with Px4Sitl(root, inst, speed_factor=speed) as sitl:
