@@ -21,6 +21,10 @@ def _scalars(r: dict[str, Any]) -> dict[str, Any]:
     for key in ("rms_position_m", "p95_position_m", "max_position_m", "rms_velocity_mps", "max_velocity_mps"):
         for i, ax in enumerate(AXIS):
             out[f"{key}.{ax}"] = r[key][i]
+    truth = r.get("rms_position_truth_m")  # only logs with the simulator's ground truth
+    if truth is not None:
+        for i, ax in enumerate(AXIS):
+            out[f"rms_position_truth_m.{ax}"] = truth[i]
     out["rms_position_norm_m"] = r["position_error"]["rms_norm"]
     out["max_position_norm_m"] = r["position_error"]["max_norm"]
     out["time_inside_envelope"] = r["time_inside_envelope"]
@@ -63,7 +67,10 @@ def compare(a: FlightLog, ra: dict[str, Any], b: FlightLog, rb: dict[str, Any]) 
     return {
         "a": {"path": ra["path"], "status": ra["status"]},
         "b": {"path": rb["path"], "status": rb["status"]},
-        "metrics": {k: {"a": sa[k], "b": sb[k], "delta": _delta(sa[k], sb[k])} for k in sa},
+        "metrics": {
+            k: {"a": sa.get(k), "b": sb.get(k), "delta": _delta(sa.get(k), sb.get(k))}
+            for k in [*sa, *(k for k in sb if k not in sa)]  # (truth rows: one side may have none)
+        },
         "config_diff": config_diff(a, b),
         "events": {"a": ra["events"], "b": rb["events"]},
     }
