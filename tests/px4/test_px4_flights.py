@@ -278,3 +278,7 @@ def test_px4_demo_flies_real_px4_and_records_the_ground_truth(px4_sitl_root: Pat
     assert all(0.0 < x < 1.0 for x in res["rms_position_truth_m"]), res["truth"]
     text = _offboard("review", str(log)).stdout
     assert "position vs truth [m]" in text and "estimate - truth [m]" in text
+    cmp = _offboard("compare", str(log), str(log), "--json")
+    assert cmp.returncode == 0, cmp.stderr
+    row = json.loads(cmp.stdout)["metrics"]["rms_position_truth_m.y"]
+    assert row["a"] == row["b"] == res["rms_position_truth_m"][1] and row["delta"] == 0.0
