@@ -227,16 +227,20 @@ def _udp_free(port: int, host: str = "0.0.0.0") -> bool:
     return True
 
 
+PAYLOAD_LOCAL_PORT = 14280  # + N: PX4's camera payload link
+GIMBAL_LOCAL_PORT = 13030  # + N: PX4's gimbal link
+
+
+def px4_ports(instance: int) -> tuple[int, ...]:
+    """The UDP ports PX4 instance N binds. PX4 boots to "Ready for takeoff" even when they are taken
+    (it only logs "bind failed"): a client would then talk to whatever holds them."""
+    bases = (API_LOCAL_PORT, GCS_LOCAL_PORT, DISPLAY_LOCAL_PORT, PAYLOAD_LOCAL_PORT, GIMBAL_LOCAL_PORT)
+    return tuple(base + instance for base in bases)
+
+
 def instance_ports(instance: int) -> tuple[int, ...]:
-    """Every UDP port instance N binds or sends to on this host (ours and PX4's)."""
-    i = instance
-    return (
-        API_REMOTE_PORT + i,
-        API_LOCAL_PORT + i,
-        GCS_LOCAL_PORT + i,
-        TRUTH_REMOTE_PORT + i,
-        DISPLAY_LOCAL_PORT + i,
-    )
+    """Every UDP port instance N binds or sends to on this host (PX4's, and the client's and truth's)."""
+    return (API_REMOTE_PORT + instance, TRUTH_REMOTE_PORT + instance, *px4_ports(instance))
 
 
 def _sharing_14549() -> list[int]:
@@ -386,6 +390,12 @@ class Px4Sitl:
                 f"running instance(s) {', '.join(map(str, others))} send (PX4 sends every instance above 9 "
                 "there): choose another instance"
             )
+        taken = [p for p in px4_ports(self.instance) if not _udp_free(p)]
+        if taken:
+            raise Px4SitlError(
+                f"PX4 SITL instance {self.instance}: UDP port {taken[0]} is in use (another PX4 with "
+                f"instance {self.instance} still running, its lock file gone?): stop it or choose another"
+            )
         self._clean_leftovers()
         try:
             if self.workdir is None:
@@ -432,7 +442,13 @@ class Px4Sitl:
         assert self.proc is not None
         deadline = time.monotonic() + timeout_s
         while True:
-            if READY_TEXT.encode() in self._log_bytes():
+            text = self._log_bytes()
+            if b"bind failed" in text:  # a port taken after our check: never talk to someone else's PX4
+                lines = self.log_text().splitlines()
+                at = next(i for i, ln in enumerate(lines) if "bind failed" in ln)
+                what = " | ".join(ln.strip() for ln in lines[max(0, at - 1) : at + 1])
+                raise Px4SitlError(f"PX4 SITL instance {self.instance}: a MAVLink port is in use: {what}")
+            if READY_TEXT.encode() in text:
                 return
             code = self.proc.poll()
             if code is not None:

@@ -8,6 +8,7 @@ import io
 import multiprocessing
 import os
 import platform
+import socket
 import tarfile
 import time
 from pathlib import Path
@@ -176,3 +177,28 @@ def test_leftover_lock_and_socket_of_a_dead_instance_are_removed(tmp_path: Path)
     sock.write_text("")
     Px4Sitl(_sitl_tree(tmp_path / "s", "exit 0\n"), INSTANCE)._clean_leftovers()
     assert not lock.exists() and not sock.exists()
+
+
+@linux_x86
+def test_a_taken_port_is_refused_before_and_during_boot(tmp_path: Path) -> None:
+    # PX4 boots to "Ready for takeoff" even when its ports are taken (another PX4 of the same instance
+    # whose lock file is gone): the client would then fly that one. Refused before starting ...
+    root = _sitl_tree(tmp_path / "sitl", BOOTS)
+    api = px4sitl.API_LOCAL_PORT + INSTANCE
+    holder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    holder.bind(("0.0.0.0", api))
+    try:
+        with pytest.raises(Px4SitlError, match=f"UDP port {api} is in use"):
+            Px4Sitl(root, INSTANCE, workdir=tmp_path / "w1").start()
+    finally:
+        holder.close()
+    # ... and when PX4 says so while booting
+    ready = 'echo "INFO  [commander]'
+    failed = 'echo "INFO  [mavlink] mode: Onboard, on udp port 14588"; echo "WARN  [mavlink] bind failed"\n'
+    says = _sitl_tree(tmp_path / "says", BOOTS.replace(ready, failed + ready))
+    sitl = Px4Sitl(says, INSTANCE, workdir=tmp_path / "w2")
+    with pytest.raises(
+        Px4SitlError, match=r"a MAVLink port is in use: .*udp port 14588 \| WARN .*bind failed"
+    ):
+        sitl.start()
+    assert not sitl.running()
