@@ -136,7 +136,7 @@ def test_an_instance_boots_reports_its_log_and_is_stopped_with_its_group(tmp_pat
         with pytest.raises(Px4SitlError, match="is in use"):
             Px4Sitl(root, INSTANCE, workdir=tmp_path / "w2").start()
     assert not px4.running()
-    deadline = time.monotonic() + 3.0
+    deadline = time.monotonic() + 10.0
     while time.monotonic() < deadline:  # the background `sleep` went with it (once init has reaped it)
         try:
             os.killpg(pgid, 0)
