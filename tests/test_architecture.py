@@ -12,6 +12,7 @@ PURE = [
     "offboard/control",
     "offboard/trajectory.py",
     "offboard/identify.py",
+    "offboard/frames.py",
     "offboard/flight/machine.py",
     "offboard/review/metrics.py",
     "sim_bridge/plant.py",

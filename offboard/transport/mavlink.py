@@ -58,6 +58,7 @@ MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
 MAV_STATE_ACTIVE = 4
 NAN3 = (math.nan, math.nan, math.nan)
+STATUSTEXT_LEN = 50  # characters in one STATUSTEXT
 CATCH_UP = 3  # at most this many positions behind are each answered; further behind skips to the newest
 
 
@@ -94,8 +95,12 @@ class MavlinkLink:
         raw_hook: RawHook | None = None,
         text_hook: TextHook | None = None,
         control_priority: int = 0,
+        vehicle_sysid: int | None = None,
     ) -> None:
         self.spec: ConnectionSpec = parse_url(url)
+        # None: the first PX4 autopilot heard is the vehicle; a number: only that sysid (several vehicles
+        # can send to one port: PX4 SITL instances above 9 all send their API link to 14549)
+        self._want_sysid = vehicle_sysid
         self.url = url
         self.raw_hook = raw_hook
         self.text_hook = text_hook
@@ -110,6 +115,7 @@ class MavlinkLink:
         self._target: tuple[int, int] = (1, 1)
         self._pending: dict[int, _Pending] = {}
         self._texts: deque[tuple[float, int, str]] = deque(maxlen=64)
+        self._chunks: dict[int, list[str]] = {}  # STATUSTEXT id -> its chunks so far
         self._stop = threading.Event()
         self._hb_wake = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -323,7 +329,8 @@ class MavlinkLink:
         with self._cond:
             tel = self._tel
             if mtype == "HEARTBEAT":
-                if compid == 1 and msg.autopilot == MAV_AUTOPILOT_PX4 and sysid != 0:
+                ours = sysid != 0 and self._want_sysid in (None, sysid)
+                if compid == 1 and msg.autopilot == MAV_AUTOPILOT_PX4 and ours:
                     if tel.heartbeat_count == 0:
                         self._target = (sysid, compid)
                         self._hb_wake.set()  # answer at once: the vehicle latches its first peer
@@ -378,7 +385,10 @@ class MavlinkLink:
                         p.event.set()
             elif mtype == "STATUSTEXT":
                 text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
-                text = text.rstrip("\x00").strip()
+                whole = self._whole_text(getattr(msg, "id", 0), text.rstrip("\x00"))
+                if whole is None:
+                    return None  # a chunk of a longer text: the rest follows
+                text = whole.strip()
                 self._texts.append((now, msg.severity, text))
                 th = self.text_hook
                 if th is not None:
@@ -387,6 +397,20 @@ class MavlinkLink:
                     except Exception:
                         log.exception("text hook failed")
         return None
+
+    def _whole_text(self, text_id: int, chunk: str) -> str | None:
+        """STATUSTEXT chunks (MAVLink 2 ``id`` != 0: PX4 splits texts longer than 50 characters, one
+        ``chunk_seq`` each) joined into the whole text, returned with its last chunk (one shorter than 50
+        characters); None while more are to come. ``id`` 0 is a text of its own."""
+        if not text_id:
+            return chunk
+        parts = self._chunks.setdefault(text_id, [])
+        parts.append(chunk)
+        if len(chunk) >= STATUSTEXT_LEN:
+            if len(self._chunks) > 8:  # a text whose last chunk was lost: never kept for ever
+                self._chunks.pop(next(iter(self._chunks)))
+            return None
+        return "".join(self._chunks.pop(text_id))
 
     # --- telemetry ---------------------------------------------------------------------------------------
 
