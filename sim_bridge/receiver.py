@@ -6,15 +6,28 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar, Protocol
 
 from sim_bridge import autopilot as ap
-from sim_bridge.links import Link
+from sim_bridge.links import Link, ServerConfig
 from sim_bridge.param_protocol import param_name, param_set_value, param_value_msg
+from sim_bridge.simulation import Simulation
 
-if TYPE_CHECKING:
-    from sim_bridge.server import SimServer
+
+class SimServer(Protocol):
+    """What the receiver uses of the server (server.SimServer), so receiver does not import server."""
+
+    config: ServerConfig
+    lock: threading.RLock
+    gcs_seen: bool
+    sim: Simulation
+
+    def send(self, link: Link, msg: Any) -> None: ...
+    def send_message(self, link: Link, msgid: int, param2: float = 0.0, requested: bool = False) -> bool: ...
+    def flush_statustexts(self) -> None: ...
+
 
 log = logging.getLogger("sim_bridge.server")
 
