@@ -32,8 +32,8 @@ from offboard.flight.runner import FlightResult, FlightRunner
 from offboard.px4sitl import Px4Sitl, instance_in_use
 from offboard.recording.reader import read_log
 from offboard.transport.mavlink import MavlinkLink
+from tests.helpers.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 FLIGHTS = ROOT / "flights"
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(150)]
 
@@ -83,7 +83,7 @@ class _Flight:
             watcher.join(timeout=5.0)
 
 
-# The paper plan flies the first 20 s of its 40 s reference, as in tests/fly/test_loopback.py. Bounds on
+# The paper plan flies the first 20 s of its 40 s reference, as in tests/integration/flight/test_loopback.py. Bounds on
 # the rms position error per axis (against the estimate), loose on purpose: real PX4's estimate is noisier
 # than sim_bridge's (docs/px4.md), and on a loaded machine lockstep SIH can run 0.7 s of vehicle time in a
 # burst with no LOCAL_POSITION_NED (seen once: figure-8 rms y 0.42 m, otherwise 0.10-0.15 m). On the paper

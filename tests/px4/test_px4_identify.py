@@ -15,8 +15,9 @@ from offboard.flight.session import CONTROL_PRIORITY
 from offboard.identify import identify
 from offboard.transport.mavlink import MavlinkLink
 from offboard.vehicle import load_profile
+from tests.helpers.paths import FLIGHTS
 
-PROFILE = Path(__file__).resolve().parents[2] / "flights" / "vehicles" / "px4_sih.toml"
+PROFILE = FLIGHTS / "vehicles" / "px4_sih.toml"
 INSTANCE = 8  # tests/px4/test_px4_flights.py uses 1..7
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
 

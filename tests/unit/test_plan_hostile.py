@@ -21,8 +21,8 @@ from hypothesis import strategies as st
 
 from offboard.config import FlightPlan, load_plan
 from offboard.errors import ConfigError
+from tests.helpers.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 FLIGHTS = ROOT / "flights"
 SHIPPED = {p.stem: tomllib.loads(p.read_text()) for p in sorted(FLIGHTS.glob("*.toml"))}
 

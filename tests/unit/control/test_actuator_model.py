@@ -50,7 +50,7 @@ def test_modelled_lag_keeps_the_lag_out_of_the_disturbance_estimate() -> None:
     assert dh_none > 3 * dh_model, (dh_none, dh_model)
     # and with the reference led through the model (A5) the lag costs no tracking either (without the model
     # the estimate cancels the lag's effect too, but by a loop through the lag that limit-cycles with
-    # noise and link delay: tests/fly/test_default_gains.py)
+    # noise and link delay: tests/integration/flight/test_default_gains.py)
     assert ep_model < ep_none, (ep_model, ep_none)
 
 

@@ -1,5 +1,5 @@
 """The compiled control steps (offboard/control/kernel/) compute what their one source computes as plain
-Python (NUMBA_DISABLE_JIT=1), as tests/test_sim_kernels.py checks for sim_bridge's; they are compiled once,
+Python (NUMBA_DISABLE_JIT=1), as tests/unit/sim_bridge/test_sim_kernels.py checks for sim_bridge's; they are compiled once,
 and their on-disk cache is stamped by the whole kernel package."""
 
 from __future__ import annotations
@@ -8,19 +8,18 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 
 from offboard.control import kernel
 from offboard.control.kernel import _jit
 
-ROOT = Path(__file__).resolve().parents[3]
-
 # Closed loops through every branch of the steps: a point mass pushed hard (tilt and thrust limits, kicks far
 # outside the envelopes), jittered, repeated, backwards and long samples, non-finite inputs, resets; ppc with
 # and without the actuator model (tau != k, tau = 0), the e_s funnel, no limits, MPC_ACC_DECOUPLE off; wppc;
 # pid; and Example 1's single axis (unknown f_a, g_b(x) != 1) through chain.axis_pre / axis_post.
+from tests.helpers.paths import ROOT
+
 FLIGHTS = r"""
 import json, math
 import numpy as np

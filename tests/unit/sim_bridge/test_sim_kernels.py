@@ -8,15 +8,14 @@ import math
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sim_bridge import kernels as K
 from sim_bridge.simulation import SimConfig, Simulation
+from tests.helpers.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 NAN = math.nan
 
 # A flight through every compiled path: take-off (spool-up, ramp-up, integrators), acceleration, position

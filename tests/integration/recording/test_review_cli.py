@@ -15,9 +15,9 @@ import pytest
 
 from offboard.cli import main
 from offboard.recording import Recorder
+from tests.helpers.paths import ROOT
 from tests.helpers.synthetic import SyntheticFlight
 
-ROOT = Path(__file__).resolve().parents[2]
 T0 = 1_750_000_000_000_000_000
 N = 100  # 10 Hz for 10 s
 

@@ -27,8 +27,8 @@ from offboard.identify import IdentifyError, Manoeuvre, identify
 from offboard.transport.inprocess import InProcessLink
 from offboard.vehicle import VehicleProfile, load_profile, profile_toml
 from sim_bridge.simulation import SimConfig, Simulation
+from tests.helpers.paths import FLIGHTS
 
-FLIGHTS = Path(__file__).resolve().parents[2] / "flights"
 SIM_PROFILE = FLIGHTS / "vehicles" / "sim_bridge.toml"
 
 

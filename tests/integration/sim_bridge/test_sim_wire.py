@@ -13,7 +13,6 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -21,8 +20,8 @@ from pymavlink.dialects.v20 import development as mavlink
 
 from sim_bridge.server import ServerConfig, SimServer
 from sim_bridge.simulation import SimConfig, Simulation
+from tests.helpers.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 NAN = math.nan
 HOLD, OFFBOARD = 50593792, 393216
 

@@ -20,9 +20,9 @@ from offboard.errors import LogError
 from offboard.recording import TOPICS, Recorder, default_log_path
 from offboard.recording.reader import FINISHED, TRUNCATED, read_log
 from offboard.recording.salvage import recovered_path, salvage
+from tests.helpers.paths import ROOT
 from tests.helpers.synthetic import SyntheticFlight
 
-ROOT = Path(__file__).resolve().parents[2]
 T0 = 1_700_000_000_000_000_000
 
 

@@ -13,8 +13,12 @@ from sim_bridge.wind import ConstantWind, Gusts, PaperDisturbance, make_disturba
 
 DT = 0.001
 AF = AIRFRAMES["quad_x_2kg"]
-NO_DRAG = replace(AF, drag_linear_n_per_mps=(0.0, 0.0, 0.0), drag_quadratic_n_per_mps2=(0.0, 0.0, 0.0),
-                  rot_damping_nm_per_radps=0.0)
+NO_DRAG = replace(
+    AF,
+    drag_linear_n_per_mps=(0.0, 0.0, 0.0),
+    drag_quadratic_n_per_mps2=(0.0, 0.0, 0.0),
+    rot_damping_nm_per_radps=0.0,
+)
 
 
 def _run(plant: Plant, seconds: float) -> None:
@@ -83,8 +87,9 @@ def test_yaw_from_rotor_torque() -> None:
     u_hi, u_lo = 0.6, 0.4
     plant.set_motor_commands(u_hi, u_hi, u_lo, u_lo)
     t_max = AF.rotor_thrust_max_n
-    plant.set_state(rotor_speed_radps=tuple(AF.rotor_speed_max_radps * math.sqrt(u)
-                                            for u in (u_hi, u_hi, u_lo, u_lo)))
+    plant.set_state(
+        rotor_speed_radps=tuple(AF.rotor_speed_max_radps * math.sqrt(u) for u in (u_hi, u_hi, u_lo, u_lo))
+    )
     tau_z = AF.moment_constant_m * t_max * (2 * u_hi - 2 * u_lo)
     alpha = tau_z / AF.izz_kgm2
     _run(plant, 0.5)
@@ -126,7 +131,8 @@ def test_motor_lag_first_order() -> None:
     plant.set_motor_commands(1.0, 1.0, 1.0, 1.0)
     _run(plant, 0.02)
     assert plant.rotor[0] / AF.rotor_speed_max_radps == pytest.approx(
-        1.0 - math.exp(-0.02 / AF.motor_tau_up_s), rel=1e-9)
+        1.0 - math.exp(-0.02 / AF.motor_tau_up_s), rel=1e-9
+    )
     plant.set_motor_commands(0.0, 0.0, 0.0, 0.0)
     w0 = plant.rotor[0]
     _run(plant, 0.02)

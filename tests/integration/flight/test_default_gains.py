@@ -21,8 +21,8 @@ from offboard.flight.setup import controller_config
 from offboard.recording.reader import read_log
 from offboard.transport.inprocess import InProcessLink
 from sim_bridge.simulation import SimConfig, Simulation
+from tests.helpers.paths import FLIGHTS
 
-FLIGHTS = Path(__file__).resolve().parents[2] / "flights"
 SIM_DELAY_S = SimConfig().estimator_delay_s  # sim_bridge's own estimator delay (10 ms)
 
 

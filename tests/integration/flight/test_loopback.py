@@ -10,7 +10,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -30,8 +29,8 @@ from offboard.flight.runner import FlightResult, FlightRunner
 from offboard.flight.session import SimChild, sim_command
 from offboard.recording.reader import read_log
 from offboard.transport.mavlink import CATCH_UP, MavlinkLink
+from tests.helpers.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 FLIGHTS = ROOT / "flights"
 SPEED = 2.0
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(120)]
@@ -177,14 +176,6 @@ def test_refused_command_aborts_with_the_vehicles_reason(vehicle: Vehicle) -> No
     assert "Arming denied" in res.reason
 
 
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = int(s.getsockname()[1])
-    s.close()
-    return port
-
-
 def _offboard(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     return subprocess.run(
@@ -197,12 +188,12 @@ def _offboard(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[
     )
 
 
-def test_no_vehicle_is_a_one_line_error_naming_the_url(tmp_path: Path) -> None:
+def test_no_vehicle_is_a_one_line_error_naming_the_url(tmp_path: Path, free_udp_port: int) -> None:
     plan = tmp_path / "p.toml"
     plan.write_text(
         (FLIGHTS / "hover.toml").read_text().replace("[failsafe]\n", "[failsafe]\nconnect_timeout_s = 1.0\n")
     )
-    url = f"udpin://127.0.0.1:{_free_udp_port()}"
+    url = f"udpin://127.0.0.1:{free_udp_port}"
     r = _offboard("fly", str(plan), "--connect", url, "--no-log", "--json")
     assert r.returncode != 0
     err = [ln for ln in r.stderr.splitlines() if ln.strip()]
@@ -280,7 +271,9 @@ def test_demo_json_and_ctrl_c_lands_then_exits_non_zero(tmp_path: Path) -> None:
     assert sched == "SCHED_FIFO 10" or sched.startswith("normal (SCHED_FIFO 10 not permitted"), sched
 
 
-def test_unwritable_log_and_unbindable_address_are_user_errors_before_flying(tmp_path: Path) -> None:
+def test_unwritable_log_and_unbindable_address_are_user_errors_before_flying(
+    tmp_path: Path, free_udp_port: int
+) -> None:
     # Nothing listens: if either check came after connecting, this would wait for a vehicle and abort (1).
     plan = tmp_path / "p.toml"
     plan.write_text(
@@ -288,7 +281,7 @@ def test_unwritable_log_and_unbindable_address_are_user_errors_before_flying(tmp
     )
     existing = tmp_path / "old.mcap"
     existing.write_bytes(b"a previous flight")
-    url = f"udpin://127.0.0.1:{_free_udp_port()}"
+    url = f"udpin://127.0.0.1:{free_udp_port}"
     r = _offboard("fly", str(plan), "--connect", url, "--log", str(existing), timeout=20.0)
     assert r.returncode == 2, r.stderr
     assert r.stderr.count("\n") == 1 and str(existing) in r.stderr and "already exists" in r.stderr
@@ -299,7 +292,7 @@ def test_unwritable_log_and_unbindable_address_are_user_errors_before_flying(tmp
     assert "Traceback" not in r.stderr
 
 
-def test_fly_prints_the_plan_check_warnings_before_flying(tmp_path: Path) -> None:
+def test_fly_prints_the_plan_check_warnings_before_flying(tmp_path: Path, free_udp_port: int) -> None:
     plan = tmp_path / "p.toml"
     plan.write_text(
         (FLIGHTS / "hover.toml")
@@ -307,7 +300,7 @@ def test_fly_prints_the_plan_check_warnings_before_flying(tmp_path: Path) -> Non
         .replace("tilt_max_deg = 35.0", "tilt_max_deg = 50.0")
         .replace("[failsafe]\n", "[failsafe]\nconnect_timeout_s = 1.0\n")
     )
-    url = f"udpin://127.0.0.1:{_free_udp_port()}"
+    url = f"udpin://127.0.0.1:{free_udp_port}"
     r = _offboard("fly", str(plan), "--connect", url, "--no-log")
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 2, r.stderr

@@ -32,9 +32,9 @@ from offboard.errors import OffboardError
 from offboard.recording import Recorder
 from offboard.recording.reader import MCAP_MAGIC, read_log
 from offboard.review.summary import load, render_text, review, to_json
+from tests.helpers.paths import ROOT
 from tests.helpers.synthetic import SyntheticFlight
 
-ROOT = Path(__file__).resolve().parents[2]
 T0 = 1_750_000_000_000_000_000
 CHUNK = 8192  # small chunks: a 2 s log has many, so damage to one leaves the others readable
 

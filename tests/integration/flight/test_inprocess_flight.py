@@ -18,8 +18,8 @@ from offboard.transport.inprocess import InProcessLink
 from offboard.transport.link import MAV_LANDED_STATE_ON_GROUND
 from sim_bridge.params import HomeConfig
 from sim_bridge.simulation import SimConfig, Simulation
+from tests.helpers.paths import FLIGHTS
 
-FLIGHTS = Path(__file__).resolve().parents[2] / "flights"
 CONTRACT_TOPICS = [
     "/vehicle/local_position",
     "/vehicle/attitude",

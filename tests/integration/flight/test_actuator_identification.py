@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,8 +21,7 @@ from offboard.flight.machine import Phase
 from offboard.flight.runner import FlightRunner
 from offboard.transport.inprocess import InProcessLink
 from sim_bridge.simulation import SimConfig, Simulation
-
-FLIGHTS = Path(__file__).resolve().parents[2] / "flights"
+from tests.helpers.paths import FLIGHTS
 
 
 def _step_response(axis: int, amp_mps2: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import logging
 import math
-import socket
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -29,14 +28,6 @@ from sim_bridge.simulation import SimConfig, Simulation  # noqa: E402
 SPEED = 5.0
 
 
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = int(s.getsockname()[1])
-    s.close()
-    return port
-
-
 def _wait(pred: Callable[[], bool], timeout_s: float, what: str) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -47,13 +38,14 @@ def _wait(pred: Callable[[], bool], timeout_s: float, what: str) -> None:
 
 
 @pytest.fixture
-def flight() -> Iterator[tuple[SimServer, Any]]:
-    port = _free_udp_port()
-    # the protocol is under test here: no boot offset or wander of the estimate (tests/test_sim_fidelity.py
+def flight(free_udp_port: int) -> Iterator[tuple[SimServer, Any]]:
+    port = free_udp_port
+    # the protocol is under test here: no boot offset or wander of the estimate (tests/integration/sim_bridge/test_sim_fidelity.py
     # covers those), so estimate and truth agree to the white noise
     sim = Simulation(SimConfig(seed=11, speed_factor=SPEED, estimate_error=EstimateErrorConfig()))
-    server = SimServer(sim, ServerConfig(bind_host="127.0.0.1", api_port=0, api_remote_port=port,
-                                         gcs_port=None, speed=SPEED))
+    server = SimServer(
+        sim, ServerConfig(bind_host="127.0.0.1", api_port=0, api_remote_port=port, gcs_port=None, speed=SPEED)
+    )
     mavsdk_log = logging.getLogger("mavsdk")
     # MAVSDK's own log lines go to Python logging (pytest shows them with a failure) instead of the terminal
     log_subscribe(lambda level, msg, file, line: mavsdk_log.log(10 + 10 * int(level), msg) or True)
@@ -82,8 +74,11 @@ def test_mavsdk_discovers_arms_flies_offboard_lands_and_disarms(flight: tuple[Si
     offboard = Offboard(system)
     try:
         # telemetry: health from SYS_STATUS, mode from HEARTBEAT, landed state, local position
-        _wait(lambda: telemetry.health().is_armable and telemetry.health().is_local_position_ok, 15.0,
-              "armable + local position ok")
+        _wait(
+            lambda: telemetry.health().is_armable and telemetry.health().is_local_position_ok,
+            15.0,
+            "armable + local position ok",
+        )
         _wait(lambda: telemetry.health().is_home_position_ok, 15.0, "home position")
         assert telemetry.flight_mode() == FlightMode.HOLD
         assert telemetry.landed_state() == LandedState.ON_GROUND and not telemetry.armed()
@@ -96,14 +91,20 @@ def test_mavsdk_discovers_arms_flies_offboard_lands_and_disarms(flight: tuple[Si
         _wait(lambda: telemetry.flight_mode() == FlightMode.OFFBOARD, 10.0, "OFFBOARD in the heartbeat")
         action.arm()
         _wait(lambda: telemetry.armed(), 5.0, "armed")
-        _wait(lambda: abs(telemetry.position_velocity_ned().position.down_m + 3.0) < 0.15
-              and telemetry.in_air(), 20.0, "hover at 3 m")
+        _wait(
+            lambda: (
+                abs(telemetry.position_velocity_ned().position.down_m + 3.0) < 0.15 and telemetry.in_air()
+            ),
+            20.0,
+            "hover at 3 m",
+        )
         assert abs(sim.truth.p_ned_m[2] + 3.0) < 0.3
 
         # velocity setpoints: 1 m/s north
         offboard.set_velocity_ned(VelocityNedYaw(1.0, 0.0, 0.0, 0.0))
-        _wait(lambda: abs(telemetry.position_velocity_ned().velocity.north_m_s - 1.0) < 0.1, 15.0,
-              "1 m/s north")
+        _wait(
+            lambda: abs(telemetry.position_velocity_ned().velocity.north_m_s - 1.0) < 0.1, 15.0, "1 m/s north"
+        )
         assert telemetry.flight_mode() == FlightMode.OFFBOARD
 
         # acceleration setpoints: brake at 1 m/s^2 (NED, gravity excluded)

@@ -26,8 +26,8 @@ import pytest
 
 from offboard.recording.reader import TRUNCATED, read_log
 from offboard.recording.salvage import salvage
+from tests.helpers.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 MAX_LOSS_S = 1.0
 RATE_HZ = 250
 

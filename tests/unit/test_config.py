@@ -13,8 +13,8 @@ import offboard.trajectory as tr
 from offboard.config import load_plan
 from offboard.errors import ConfigError
 from offboard.flight.reference import plan_trajectory, track_duration_s
+from tests.helpers.paths import FLIGHTS
 
-FLIGHTS = Path(__file__).resolve().parents[2] / "flights"
 MIN = '[trajectory]\nkind = "hover"\n[plan]\nduration_s = 5.0\n'
 
 
