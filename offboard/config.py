@@ -602,7 +602,15 @@ def _apply_profile(
     over = prof.plan_overrides()
     gains = dict(ctrl.gains)
     gains.setdefault("actuator_tau_s", over["actuator_tau_s"])
-    ctrl = replace(ctrl, gains=gains)
+    for key in ("barrier_max_gain_p", "barrier_max_gain_v"):
+        if key in over:
+            gains.setdefault(key, over[key])
+    ctrl = replace(
+        ctrl,
+        gains=gains,
+        k_p_per_s=ctrl.k_p_per_s if ctrl.k_p_per_s is not None else over.get("k_p_per_s"),
+        k_v_per_s=ctrl.k_v_per_s if ctrl.k_v_per_s is not None else over.get("k_v_per_s"),
+    )
     lim_tbl = data.get("limits", {})
     if "hover_thrust" in over and not (isinstance(lim_tbl, dict) and "hover_thrust" in lim_tbl):
         try:

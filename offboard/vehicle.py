@@ -5,11 +5,15 @@ relative to the plan); the plan then gets from it what follows for the controlle
 unless the plan sets that itself:
 
 - ``[controller.gains] actuator_tau_s``, the controller's first-order model of the applied acceleration
-  (offboard/control/controller.py, "Actuator model"): per axis tau + dead time (the first-order lag with the
-  same mean delay) plus ``ACTUATOR_MODEL_MARGIN_S``, since a model slower than the vehicle adds delay margin
-  (same docstring: the defaults (0.25, 0.25, 0.1) s model about 0.1 s more than identified on sim_bridge).
+  (docs/controller.md, "The actuator model"): per axis tau + dead time (the first-order lag with the same
+  mean delay) plus ``ACTUATOR_MODEL_MARGIN_S``. On PX4 v1.16 SIH a model of tau + dead time (0.19, 0.19,
+  0.06 s) tracked best, against ground truth, of the models tried (0, 0.1, 0.2 and the older default 0.25 s
+  horizontal; docs/benchmarks.md, "Real PX4"), so the margin is 0.
   The dead time is recorded; the controller has no dead-time model to give it to.
 - ``[limits] hover_thrust`` (MPC_THR_HOVER for the controller's tilt and thrust limits), when identified.
+- from an optional hand-written ``[tuning]`` table: ``[controller] k_p_per_s`` / ``k_v_per_s`` and the
+  ``[controller.gains]`` secant-gain caps ``barrier_max_gain_p`` / ``barrier_max_gain_v``, the gains found
+  for this vehicle by flying it against its ground truth (``note`` says how; docs/benchmarks.md).
 
 File layout (units in the key names; every table required but [hover]):
 
@@ -18,6 +22,8 @@ File layout (units in the key names; every table required but [hover]):
                 excitation_mps2; rate_hz
     [hover]     hover_thrust (0..1)
     [noise]     position_m, velocity_mps (1 sigma per axis, the estimate in hover)
+    [tuning]    optional: k_p_per_s, k_v_per_s (per axis, 1/s), barrier_max_gain_p, barrier_max_gain_v (1/s),
+                note (how they were found)
 """
 
 from __future__ import annotations
@@ -25,14 +31,14 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from offboard.errors import ConfigError
 
 VEHICLES_DIR = Path(__file__).resolve().parents[1] / "flights" / "vehicles"
-ACTUATOR_MODEL_MARGIN_S = 0.1
+ACTUATOR_MODEL_MARGIN_S = 0.0
 
 Vec3 = tuple[float, float, float]
 
@@ -55,7 +61,9 @@ _RESPONSE_VEC_KEYS = (
     "fit_residual_mps",
     "excitation_mps2",
 )
-_TABLES = ("vehicle", "response", "hover", "noise")
+_TABLES = ("vehicle", "response", "hover", "noise", "tuning")
+_TUNING_VEC_KEYS = ("k_p_per_s", "k_v_per_s")
+_TUNING_NUM_KEYS = ("barrier_max_gain_p", "barrier_max_gain_v")
 
 
 @dataclass(frozen=True)
@@ -72,6 +80,7 @@ class VehicleProfile:
     position_noise_m: Vec3
     velocity_noise_mps: Vec3
     hover_thrust: float | None = None
+    tuning: Mapping[str, Any] = field(default_factory=dict)  # [tuning]: gains found on this vehicle
     description: str = ""
     identified_utc: str = ""
     command: str = ""
@@ -91,10 +100,12 @@ class VehicleProfile:
         return (t[0], t[1], t[2])
 
     def plan_overrides(self) -> dict[str, Any]:
-        """``{"actuator_tau_s": ..., "hover_thrust": ...}``: what a plan naming this profile gets."""
+        """``{"actuator_tau_s": ..., "hover_thrust": ..., [tuning] keys ...}``: what a plan naming this
+        profile gets (module docstring)."""
         out: dict[str, Any] = {"actuator_tau_s": self.actuator_model_tau_s}
         if self.hover_thrust is not None:
             out["hover_thrust"] = self.hover_thrust
+        out.update({k: v for k, v in self.tuning.items() if k != "note"})
         return out
 
 
@@ -176,6 +187,24 @@ def load_profile(path: str | Path) -> VehicleProfile:
         if not 0.05 <= th <= 0.95:
             raise _fail(p, "hover", "hover_thrust", f"must be in [0.05, 0.95], got {th}")
     noise = _table(p, data, "noise", ("position_m", "velocity_mps"), ("position_m", "velocity_mps"))
+    tun_tbl = _table(p, data, "tuning", (*_TUNING_VEC_KEYS, *_TUNING_NUM_KEYS, "note"), ())
+    tuning: dict[str, Any] = {}
+    for key in _TUNING_VEC_KEYS:
+        if key in tun_tbl:
+            g = _vec(p, "tuning", key, tun_tbl[key])
+            if not all(0.0 < x <= 100.0 for x in g):
+                raise _fail(p, "tuning", key, f"gains must be in (0, 100] 1/s, got {list(g)}")
+            tuning[key] = g
+    for key in _TUNING_NUM_KEYS:
+        if key in tun_tbl:
+            g1 = _num(p, "tuning", key, tun_tbl[key])
+            if not g1 > 0.0:
+                raise _fail(p, "tuning", key, f"must be > 0 1/s, got {g1}")
+            tuning[key] = g1
+    if "note" in tun_tbl:
+        if not isinstance(tun_tbl["note"], str):
+            raise _fail(p, "tuning", "note", f"expected a string, got {tun_tbl['note']!r}")
+        tuning["note"] = tun_tbl["note"]
     return VehicleProfile(
         name=str(info["name"]),
         tau_s=vecs["tau_s"],
@@ -189,6 +218,7 @@ def load_profile(path: str | Path) -> VehicleProfile:
         position_noise_m=_vec(p, "noise", "position_m", noise["position_m"]),
         velocity_noise_mps=_vec(p, "noise", "velocity_mps", noise["velocity_mps"]),
         hover_thrust=th,
+        tuning=tuning,
         **{k: str(info.get(k, "")) for k in _INFO_KEYS if k != "name"},
         source=p,
     )
@@ -240,4 +270,10 @@ def profile_toml(prof: VehicleProfile) -> str:
         f"velocity_mps = {_v(prof.velocity_noise_mps, 5)}",
         "",
     ]
+    if prof.tuning:
+        lines.append("[tuning]")
+        for key, val in prof.tuning.items():
+            text = _s(val) if isinstance(val, str) else _v(val, 4) if isinstance(val, tuple) else str(val)
+            lines.append(f"{key} = {text}")
+        lines.append("")
     return "\n".join(lines)

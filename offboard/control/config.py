@@ -68,6 +68,9 @@ class PositionControllerConfig:
     # (docs/controller.md, "The actuator model"), which buys delay margin.
     actuator_tau_s: tuple[float, float, float] = (0.25, 0.25, 0.1)
     cmd_filter_s: float = 0.05  # command-filter time constant for the virtual-velocity derivative, s
+    # velocity made consistent with position before the step (velocity.py, eq. (V1)-(V3)): the time
+    # constant of the bias estimate, s; 0 disables it (the paper's examples, whose plant has no estimator)
+    velocity_consistency_tau_s: float = 0.5
     barrier_gain_p: float = 0.25  # c_a, 1/s (slope of the barrier feedback at e = 0)
     barrier_gain_v: float = 0.25  # c_b, 1/s
     # caps on each level's secant gain G = -rate/e (linear plus barrier, also outside an envelope), 1/s
@@ -139,7 +142,16 @@ class PositionControllerConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"controller {name} must be > 0, got {v!r}")
-        for name in ("barrier_gain_p", "barrier_gain_v", "q_p", "q_v", "qc", "thr_min", "thr_xy_margin"):
+        for name in (
+            "barrier_gain_p",
+            "barrier_gain_v",
+            "q_p",
+            "q_v",
+            "qc",
+            "thr_min",
+            "thr_xy_margin",
+            "velocity_consistency_tau_s",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"controller {name} must be >= 0, got {v!r}")

@@ -46,6 +46,7 @@ from offboard.control import (
     StepOutput,
     make_position_controller,
 )
+from offboard.control.velocity import VelocityConsistency
 from offboard.errors import NoVehicle, OffboardError
 from offboard.flight.machine import Cmd, CommandReport, FlightMachine, MachineConfig, Observation, Phase
 from offboard.flight.reference import FlightReferences, references_at, track_duration_s
@@ -164,6 +165,8 @@ class _Loop:
     pending: PendingCommand | None = None
     pending_cmd: Cmd | None = None
     last_accel: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    # the controller sees the estimate's velocity made consistent with its position (None: as reported)
+    velocity_filter: VelocityConsistency | None = None
     # the last position/velocity setpoint for PX4's own controller (the px4 variant), None: acceleration only
     last_pos_vel: tuple[np.ndarray, np.ndarray] | None = None
     refs: FlightReferences | None = None
@@ -437,6 +440,11 @@ class FlightRunner:
             t_wall0=t_wall0,
             rate_hz=rate,
             input_pending=getattr(link, "input_pending", None),
+            velocity_filter=(
+                VelocityConsistency(cfg.velocity_consistency_tau_s)
+                if cfg.velocity_consistency_tau_s > 0
+                else None
+            ),
         )
         period_wall_s = 1.0 / rate / self.speed
         # A link with a reader thread steps the loop on that thread (recv -> decode -> step -> send, no
@@ -512,7 +520,12 @@ class FlightRunner:
             loop.last_seq = tel.position_seq
             t_s = loop.t_s = loop.vclock.update_ms(tel.time_boot_ms)
             loop.p = tel.position_ned_m
-            loop.v = tel.velocity_ned_mps
+            vc = loop.velocity_filter
+            loop.v = (
+                tel.velocity_ned_mps
+                if vc is None
+                else vc.update(t_s, tel.position_ned_m, tel.velocity_ned_mps)
+            )
             if self._stats["first_t"] is None:
                 self._stats["first_t"] = t_s
             self._stats["last_t"] = t_s

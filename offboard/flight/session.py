@@ -413,7 +413,7 @@ def px4_demo_session(
     """``offboard demo --px4 DIR_OR_ARCHIVE``: boot PX4 SITL (SIH) on a free instance (or ``instance``),
     fly the plan on its offboard link with the ground truth from its SIH display link recorded beside
     (unless --no-log), and stop PX4 whatever happens."""
-    from offboard.flight.runner import controller_config
+    from offboard.flight.setup import controller_config
     from offboard.px4sitl import Px4Sitl, find_sitl, free_instance
 
     cfg = controller_config(plan)  # the plan's and --speed's errors before PX4 boots

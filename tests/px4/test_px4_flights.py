@@ -83,7 +83,8 @@ class _Flight:
             watcher.join(timeout=5.0)
 
 
-# The paper plan flies the first 20 s of its 40 s reference, as in tests/integration/flight/test_loopback.py. Bounds on
+# The paper plan flies the first 20 s of its 40 s reference, as in tests/integration/flight/test_loopback.py.
+# Bounds on
 # the rms position error per axis (against the estimate), loose on purpose: real PX4's estimate is noisier
 # than sim_bridge's (docs/px4.md), and on a loaded machine lockstep SIH can run 0.7 s of vehicle time in a
 # burst with no LOCAL_POSITION_NED (seen once: figure-8 rms y 0.42 m, otherwise 0.10-0.15 m). On the paper

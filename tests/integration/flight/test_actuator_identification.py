@@ -20,6 +20,7 @@ from offboard.control import PositionControllerConfig
 from offboard.flight.machine import Phase
 from offboard.flight.runner import FlightRunner
 from offboard.transport.inprocess import InProcessLink
+from sim_bridge.estimator import EstimateErrorConfig
 from sim_bridge.simulation import SimConfig, Simulation
 from tests.helpers.paths import FLIGHTS
 
@@ -27,7 +28,10 @@ from tests.helpers.paths import FLIGHTS
 def _step_response(axis: int, amp_mps2: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     plan = load_plan(FLIGHTS / "hover.toml")
     plan = dataclasses.replace(plan, plan=dataclasses.replace(plan.plan, duration_s=6.0))
-    sim = Simulation(SimConfig(seed=0, position_noise_m=0.0, velocity_noise_mps=0.0))
+    # noise off: neither white noise nor the PX4-like estimate error (sim_bridge/estimator.py)
+    sim = Simulation(
+        SimConfig(seed=0, position_noise_m=0.0, velocity_noise_mps=0.0, estimate_error=EstimateErrorConfig())
+    )
     link = InProcessLink(sim, position_rate_hz=50.0)
     runner = FlightRunner(plan, link, record_raw=False)
     orig_send = link.send_accel_ned

@@ -1,7 +1,9 @@
 """The shipped plans fly the controller's defaults, and the defaults fly: in-process flights on a real
-sim_bridge Simulation with its default estimator noise (seeded), across seeds and with added loop delay
+sim_bridge Simulation with its estimator's white noise (seeded), across seeds and with added loop delay
 (the estimator output delay: everything the loop sees arrives that much later), plus a flight whose
-telemetry turns non-finite."""
+telemetry turns non-finite. The limit-cycle and delay tests fly the white-noise estimate they were written
+for (no PX4-like offset, wander or in-air velocity error: ``IDEAL``); the same hover with sim_bridge's
+default, PX4-like estimate error is its own test."""
 
 from __future__ import annotations
 
@@ -20,15 +22,26 @@ from offboard.flight.runner import FlightRunner
 from offboard.flight.setup import controller_config
 from offboard.recording.reader import read_log
 from offboard.transport.inprocess import InProcessLink
+from sim_bridge.estimator import EstimateErrorConfig
 from sim_bridge.simulation import SimConfig, Simulation
 from tests.helpers.paths import FLIGHTS
 
 SIM_DELAY_S = SimConfig().estimator_delay_s  # sim_bridge's own estimator delay (10 ms)
 
 
-def _fly(plan: FlightPlan, seed: int, added_delay_s: float = 0.0, disturbance: str = "none") -> Any:
+IDEAL = EstimateErrorConfig()  # white noise only (the estimate error model switched off)
+
+
+def _fly(
+    plan: FlightPlan,
+    seed: int,
+    added_delay_s: float = 0.0,
+    disturbance: str = "none",
+    estimate_error: EstimateErrorConfig | None = IDEAL,
+) -> Any:
+    extra = {} if estimate_error is None else {"estimate_error": estimate_error}
     sim = Simulation(
-        SimConfig(seed=seed, disturbance=disturbance, estimator_delay_s=SIM_DELAY_S + added_delay_s)
+        SimConfig(seed=seed, disturbance=disturbance, estimator_delay_s=SIM_DELAY_S + added_delay_s, **extra)
     )
     runner = FlightRunner(
         plan, InProcessLink(sim, position_rate_hz=plan.controller.rate_hz), record_raw=False
@@ -53,6 +66,19 @@ def test_hover_with_default_gains_and_noise_has_no_envelope_violation(seed: int)
     assert res.envelope_violations == 0
     assert max(res.max_position_m) < 0.1, res.max_position_m  # no limit cycle (it was +-0.3 m)
     assert max(res.rms_position_m) < 0.03, res.rms_position_m
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_hover_with_the_px4_like_estimate_error_stays_inside(seed: int) -> None:
+    """sim_bridge's default estimate: a boot offset, a slow wander and, in the air, a velocity error and a
+    vertical velocity bias as PX4 SIH's EKF2 shows (sim_bridge/estimator.py). The velocity consistency
+    filter (offboard/control/velocity.py) takes out the bias; the in-air velocity error (0.5 s Gauss-Markov)
+    remains. Measured: max |e_z| 0.12-0.19 m (0.24-0.30 m without the filter), 0 violations."""
+    res = _fly(load_plan(FLIGHTS / "hover.toml"), seed, estimate_error=None)
+    assert res.outcome == "completed", res.reason
+    assert res.envelope_violations == 0
+    assert max(res.max_position_m) < 0.25, res.max_position_m
+    assert max(res.rms_position_m) < 0.06, res.rms_position_m
 
 
 @pytest.mark.parametrize("added_delay_s", [0.06, 0.08])

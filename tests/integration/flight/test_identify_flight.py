@@ -26,6 +26,7 @@ from offboard.flight.setup import controller_config
 from offboard.identify import IdentifyError, Manoeuvre, identify
 from offboard.transport.inprocess import InProcessLink
 from offboard.vehicle import VehicleProfile, load_profile, profile_toml
+from sim_bridge.estimator import EstimateErrorConfig
 from sim_bridge.simulation import SimConfig, Simulation
 from tests.helpers.paths import FLIGHTS
 
@@ -33,7 +34,9 @@ SIM_PROFILE = FLIGHTS / "vehicles" / "sim_bridge.toml"
 
 
 def _inprocess_flight(tmp_path: Path, seed: int = 0) -> Path:
-    sim = Simulation(SimConfig(seed=seed))  # default estimator noise: 0.01 m, 0.02 m/s
+    # the estimator's white noise only (0.01 m, 0.02 m/s), which the fitted noise is compared with: the
+    # PX4-like offset, wander and in-air velocity error are off (sim_bridge/estimator.py)
+    sim = Simulation(SimConfig(seed=seed, estimate_error=EstimateErrorConfig()))
     link = InProcessLink(sim, position_rate_hz=50.0)
     log = tmp_path / "identify.mcap"
     res = fly_identification(load_plan(IDENTIFY_PLAN), link, log_path=log, record_raw=False)

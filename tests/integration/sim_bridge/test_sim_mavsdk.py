@@ -40,8 +40,9 @@ def _wait(pred: Callable[[], bool], timeout_s: float, what: str) -> None:
 @pytest.fixture
 def flight(free_udp_port: int) -> Iterator[tuple[SimServer, Any]]:
     port = free_udp_port
-    # the protocol is under test here: no boot offset or wander of the estimate (tests/integration/sim_bridge/test_sim_fidelity.py
-    # covers those), so estimate and truth agree to the white noise
+    # the protocol is under test here: no boot offset or wander of the estimate
+    # (tests/integration/sim_bridge/test_sim_fidelity.py covers those), so estimate and truth agree to the
+    # white noise
     sim = Simulation(SimConfig(seed=11, speed_factor=SPEED, estimate_error=EstimateErrorConfig()))
     server = SimServer(
         sim, ServerConfig(bind_host="127.0.0.1", api_port=0, api_remote_port=port, gcs_port=None, speed=SPEED)

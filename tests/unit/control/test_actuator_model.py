@@ -125,7 +125,11 @@ def _ctl(variant: str):  # type: ignore[no-untyped-def]
     return ctl
 
 
-@pytest.mark.parametrize("variant", VARIANTS)
+# the variants that compute an acceleration (px4 sends the reference; its hold has its own test below)
+ACCEL_VARIANTS = tuple(v for v in VARIANTS if v != "px4")
+
+
+@pytest.mark.parametrize("variant", ACCEL_VARIANTS)
 def test_non_finite_input_holds_the_last_setpoint_and_leaves_the_state_alone(variant: str) -> None:
     a, b = _ctl(variant), _ctl(variant)
     p, v = np.array([0.3, -0.2, -1.8]), np.array([0.1, 0.0, 0.0])
@@ -152,7 +156,7 @@ def test_non_finite_input_holds_the_last_setpoint_and_leaves_the_state_alone(var
     np.testing.assert_allclose(na.delta_hat_mps2, nb.delta_hat_mps2, rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.parametrize("variant", ACCEL_VARIANTS)
 def test_non_finite_input_gives_hover_before_any_output_and_after_the_hold(variant: str) -> None:
     ctl = _ctl(variant)
     out = ctl.step(0.02, NAN3, NAN3, REF)
@@ -170,7 +174,7 @@ def test_non_finite_input_gives_hover_before_any_output_and_after_the_hold(varia
     assert not nan_t.valid and np.all(np.isfinite(nan_t.accel_sp_ned_mps2))
 
 
-@pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.parametrize("variant", ACCEL_VARIANTS)
 def test_reset_forgets_the_held_setpoint(variant: str) -> None:
     # A NaN sample just after reset must give hover, never the previous flight's last command.
     ctl = _ctl(variant)
@@ -181,6 +185,28 @@ def test_reset_forgets_the_held_setpoint(variant: str) -> None:
     out = ctl.step(10.02, NAN3, NAN3, REF)
     assert not out.valid
     np.testing.assert_array_equal(out.accel_sp_ned_mps2, np.zeros(3))
+
+
+def test_px4_variant_holds_its_last_position_setpoint_on_non_finite_input() -> None:
+    """px4 sends the reference as PX4's position setpoint: a bad sample holds the last one (PX4 then holds
+    that position), before any output it is acceleration-only hover, and a reset forgets it."""
+    ctl = _ctl("px4")
+    first = ctl.step(0.02, NAN3, NAN3, REF)
+    assert not first.valid and first.pos_sp_ned_m is None
+    np.testing.assert_array_equal(first.accel_sp_ned_mps2, np.zeros(3))
+    p, v = np.array([0.3, -0.2, -1.8]), np.zeros(3)
+    good = ctl.step(0.04, p, v, REF)
+    assert good.valid and good.pos_sp_ned_m is not None and good.vel_sp_ned_mps is not None
+    np.testing.assert_array_equal(good.pos_sp_ned_m, REF.p_ned_m)
+    np.testing.assert_array_equal(good.vel_sp_ned_mps, REF.v_ned_mps)
+    np.testing.assert_array_equal(good.e_p_m, p - REF.p_ned_m)
+    bad_ref = RefSample(np.array([0.0, math.nan, -2.0]), REF.v_ned_mps, REF.a_ned_mps2)
+    held = ctl.step(0.06, p, v, bad_ref)
+    assert not held.valid
+    np.testing.assert_array_equal(held.pos_sp_ned_m, good.pos_sp_ned_m)
+    ctl.reset(10.0, REF.p_ned_m, REF.v_ned_mps, REF)
+    after = ctl.step(10.02, NAN3, NAN3, REF)
+    assert not after.valid and after.pos_sp_ned_m is None
 
 
 @pytest.mark.parametrize("name", ["virtual_margin", "funnel_inf", "nominal_dt_s", "max_decay_per_sample"])

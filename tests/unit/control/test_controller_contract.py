@@ -139,7 +139,7 @@ def test_the_registry_builds_each_variant_it_names() -> None:
     """controller.VARIANTS is the one registry (name -> factory) that plans and the factory read."""
     from offboard import config
 
-    assert list(VARIANTS) == ["ppc", "paper", "wppc", "pid"]
+    assert list(VARIANTS) == ["ppc", "paper", "wppc", "pid", "px4"]
     assert config.VARIANTS is VARIANTS  # the plan loader validates against the same registry
     for name, factory in VARIANTS.items():
         ctl = make_position_controller(PositionControllerConfig(variant=name))

@@ -1,6 +1,6 @@
 """The compiled control steps (offboard/control/kernel/) compute what their one source computes as plain
-Python (NUMBA_DISABLE_JIT=1), as tests/unit/sim_bridge/test_sim_kernels.py checks for sim_bridge's; they are compiled once,
-and their on-disk cache is stamped by the whole kernel package."""
+Python (NUMBA_DISABLE_JIT=1), as tests/unit/sim_bridge/test_sim_kernels.py checks for sim_bridge's; they
+are compiled once, and their on-disk cache is stamped by the whole kernel package."""
 
 from __future__ import annotations
 
