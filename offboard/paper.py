@@ -17,7 +17,7 @@ Printed parameters are used as printed (docs/method.md §1). Values the paper om
   levels (K_a = K_b = K), k = 0.01, Q = R = Qc = I, Upsilon = 2, ell = 5, command filter 0.01 s, barrier
   gains c_a = c_b = 1. Its own extra parameters, chosen so that it stays inside the envelopes:
   Example 1: virtual margin rho = 0.02, e_s funnel 10 1/s to 0.2, at most exp(-0.3) decay per sample;
-  Example 2: rho = 0.005, funnel 200 1/s to 0.05 starting 0.01 beyond |e_s(0)|, at most exp(-3) per
+  Example 2: rho = 0.007, funnel 200 1/s to 0.01 starting 0.01 beyond |e_s(0)|, at most exp(-3) per
   sample (the px envelope leaves no slack: see ex2_common_cost_lower_bound and the README).
 """
 
@@ -64,10 +64,10 @@ EX2_G_MPS2 = 9.8
 EX2_DRAG = 0.1  # Pi = 0.1 I, chosen: not given
 EX2_K = 2.0
 FUNNEL_RATE = 200.0
-FUNNEL_INF = 0.05
+FUNNEL_INF = 0.01
 FUNNEL_PAD = 0.01
 EX2_GDT_MAX = 3.0
-EX2_RHO = 0.005
+EX2_RHO = 0.007
 EX1_FUNNEL_INF = 0.2
 EX1_FUNNEL_RATE = 10.0
 EX1_GDT_MAX = 0.3

@@ -20,6 +20,7 @@ from offboard.control.compiled import KernelController
 from offboard.control.config import PositionControllerConfig
 from offboard.control.critic import ZERO_SYM3, ZERO_VEC3, Sym3, Vec3
 from offboard.control.envelope import CLIP_FRAC, Envelope
+from offboard.control.gain import AxisLoop, Ceiling, gain_ceiling
 from offboard.control.kernel import axis as _ka
 from offboard.control.kernel import layout as _l
 from offboard.control.kernel.layout import FF_LEAD_MAX
@@ -109,9 +110,26 @@ class AxisPre(NamedTuple):
     adp: float
 
 
+def axis_loop_of(cfg: PositionControllerConfig, axis: int) -> AxisLoop:
+    """The linearised loop of one axis (gain.py): the vehicle's lag actuator_tau_s (also the controller's
+    model of it) and dead_time_s, the control period nominal_dt_s, the USDE and command filters."""
+    tau = cfg.actuator_tau_s[axis]
+    return AxisLoop(tau, cfg.dead_time_s[axis], cfg.nominal_dt_s, cfg.usde_k_s, tau, cfg.cmd_filter_s)
+
+
+def axis_ceiling(cfg: PositionControllerConfig, axis: int) -> Ceiling:
+    """The gain ceiling of one axis: the most the barrier may raise K_p, K_v to (gain.py, (G5))."""
+    return gain_ceiling(axis_loop_of(cfg, axis), cfg.k_p[axis], cfg.k_v[axis])
+
+
 def axis_params_from(cfg: PositionControllerConfig, axis: int, ppc: bool) -> AxisParams:
-    """One quadrotor axis (0, 1, 2 = x, y, z) of ``cfg``: ppc, or wppc (``ppc`` False: no PPC term)."""
+    """One quadrotor axis (0, 1, 2 = x, y, z) of ``cfg``: ppc, or wppc (``ppc`` False: no PPC term). In ppc
+    each level's secant gain is capped at the vehicle's gain ceiling (axis_ceiling) and the config's cap."""
     wm = cfg.weight_max
+    gmax_a, gmax_b = cfg.barrier_max_gain_p, cfg.barrier_max_gain_v
+    if ppc:
+        ceil = axis_ceiling(cfg, axis)
+        gmax_a, gmax_b = min(gmax_a, ceil.gmax_a), min(gmax_b, ceil.gmax_b)
     return AxisParams(
         env_a=cfg.envelopes[axis],
         env_b=cfg.envelopes[axis + 3],
@@ -139,8 +157,8 @@ def axis_params_from(cfg: PositionControllerConfig, axis: int, ppc: bool) -> Axi
         gdt_max=cfg.max_decay_per_sample,
         dt_nominal=cfg.nominal_dt_s,
         tau_act=cfg.actuator_tau_s[axis],
-        gmax_a=cfg.barrier_max_gain_p,
-        gmax_b=cfg.barrier_max_gain_v,
+        gmax_a=gmax_a,
+        gmax_b=gmax_b,
     )
 
 
