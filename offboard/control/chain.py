@@ -127,7 +127,7 @@ def axis_params_from(cfg: PositionControllerConfig, axis: int, ppc: bool) -> Axi
     each level's secant gain is capped at the vehicle's gain ceiling (axis_ceiling) and the config's cap."""
     wm = cfg.weight_max
     gmax_a, gmax_b = cfg.barrier_max_gain_p, cfg.barrier_max_gain_v
-    if ppc:
+    if ppc and cfg.barrier_gain_ceiling:
         ceil = axis_ceiling(cfg, axis)
         gmax_a, gmax_b = min(gmax_a, ceil.gmax_a), min(gmax_b, ceil.gmax_b)
     return AxisParams(

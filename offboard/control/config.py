@@ -79,6 +79,7 @@ class PositionControllerConfig:
     # also caps it at the gain ceiling the vehicle allows (gain.py), whichever is lower
     barrier_max_gain_p: float = math.inf
     barrier_max_gain_v: float = math.inf
+    barrier_gain_ceiling: bool = True  # ppc: cap them at the vehicle's gain ceiling too (gain.py)
     virtual_margin: float = 0.03  # rho: keep cmd this fraction of the e_v envelope width inside it
     q_p: float = 1.0
     q_v: float = 1.0

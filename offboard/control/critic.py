@@ -47,6 +47,21 @@ def axis_policy(e_a: float, e_s: float, w: Vec3, g_b: float, r: float) -> float:
     return -0.5 * g_b / r * (w[1] * e_a + 2.0 * w[2] * e_s)
 
 
+def axis_policy_capped(
+    e_a: float, e_s: float, w: Vec3, g_b: float, r: float, room_a: float, room_b: float
+) -> float:
+    """(35) under a gain ceiling (G7) of docs/controller.md: g_b u* = -(c1 e_a + c2 e_s) with the policy's
+    feedback gains c1 = g_b^2 W2 / (2R) limited to [-room_a, room_a] and c2 = g_b^2 W3 / R to
+    [-room_b, room_b]; unchanged (axis_policy) where neither limit bites."""
+    u = axis_policy(e_a, e_s, w, g_b, r)
+    gg = g_b * g_b / r
+    c1, c2 = 0.5 * gg * w[1], gg * w[2]
+    c1c, c2c = min(max(c1, -room_a), room_a), min(max(c2, -room_b), room_b)
+    if c1c != c1 or c2c != c2:
+        return -(c1c * e_a + c2c * e_s) / g_b
+    return u
+
+
 def axis_weight_step(
     n: Sym3,
     s: Vec3,

@@ -175,10 +175,14 @@ def axis_pre(
         else:
             grad = e_a / (tu_a * (tu_a - e_a)) + e_a / (tl_a * (tl_a + e_a))
             r_a -= c_a * grad / (1.0 / (tu_a * tu_a) + 1.0 / (tl_a * tl_a))
+    gcap_a = gdt_max / h  # the most level 1's secant gain may be (ceiling or per-sample cap), 1/s
+    g_a_used = par[po + P_K_A]  # the secant gain level 1 applies (before the exact-rate map), 1/s
     if e_a != 0.0:  # exact rate: decay e_a by exp(-G h) over the held sample, capped
         gdt = -r_a / e_a * h
         if gdt >= 1e-6:
-            r_a = -(1.0 - math.exp(-(gdt if gdt < gdt_max else gdt_max))) / h * e_a
+            gdt = gdt if gdt < gdt_max else gdt_max
+            g_a_used = gdt / h
+            r_a = -(1.0 - math.exp(-gdt)) / h * e_a
     cmd = (xad_dot - fa_hat + r_a) / b_cpl - xbd
     pinned = 0  # +1 / -1: cmd held at the upper / lower edge of the e_b envelope
     rho = par[po + P_RHO]
@@ -229,10 +233,14 @@ def axis_pre(
         else:
             grad = e_s / (tu2 * (tu2 - e_s)) + e_s / (tl2 * (tl2 + e_s))
             r_b -= c_b * grad / (1.0 / (tu2 * tu2) + 1.0 / (tl2 * tl2))
+    gcap_b = gdt_max / h
+    g_b_used = par[po + P_K_B]
     if e_s != 0.0:
         gdt = -r_b / e_s * h
         if gdt >= 1e-6:
-            r_b = -(1.0 - math.exp(-(gdt if gdt < gdt_max else gdt_max))) / h * e_s
+            gdt = gdt if gdt < gdt_max else gdt_max
+            g_b_used = gdt / h
+            r_b = -(1.0 - math.exp(-gdt)) / h * e_s
     # feed-forward through the actuator model, eq. (A5): the reference acceleration led by tau
     lead = 0.0
     tau_act = par[po + P_TAU_ACT]
@@ -244,8 +252,20 @@ def axis_pre(
         elif lead < -ffmax:
             lead = -ffmax
     u_d = (xb_ref_dot + lead - dh_b + r_b) / g_b  # eq. (20) with G = g_b^-1, and (A5)
-    # 4. optimal term, eq. (35)
-    u_star = -0.5 * g_b / par[po + P_R] * (st[so + X_W + 1] * e_a + 2.0 * st[so + X_W + 2] * e_s)
+    # 4. optimal term, eq. (35): g_b u* = -(c1 e_a + c2 e_s), a feedback gain like the barrier's. Under a
+    # gain ceiling (P_GMAX finite, ppc) it may use only the room the barrier leaves below it (G7):
+    # c2 <= gcap_b - G_b, |c1| <= G_b (gcap_a - G_a), G_a, G_b the secant gains applied above.
+    w1, w2 = st[so + X_W + 1], st[so + X_W + 2]
+    u_star = -0.5 * g_b / par[po + P_R] * (w1 * e_a + 2.0 * w2 * e_s)
+    if par[po + P_GMAX_A] < math.inf or par[po + P_GMAX_B] < math.inf:
+        gg = g_b * g_b / par[po + P_R]
+        c1, c2 = 0.5 * gg * w1, gg * w2
+        room = pmax(gcap_b - g_b_used, 0.0)
+        c2c = pmin(pmax(c2, -room), room)
+        room = pmax(gcap_a - g_a_used, 0.0) * g_b_used
+        c1c = pmin(pmax(c1, -room), room)
+        if c1c != c1 or c2c != c2:
+            u_star = -(c1c * e_a + c2c * e_s) / g_b
     pre[qo + Q_E_A] = e_a
     pre[qo + Q_E_B] = e_b
     pre[qo + Q_E_S] = e_s

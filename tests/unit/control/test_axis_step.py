@@ -49,7 +49,14 @@ from offboard.control.chain import (
     axis_reset,
 )
 from offboard.control.config import PositionControllerConfig
-from offboard.control.critic import axis_basis, axis_phi, axis_policy, axis_weight_step, sym3_lambda_min
+from offboard.control.critic import (
+    axis_basis,
+    axis_phi,
+    axis_policy,
+    axis_policy_capped,
+    axis_weight_step,
+    sym3_lambda_min,
+)
 from offboard.control.envelope import Envelope, barrier, barrier_feedback
 from offboard.control.kernel import common as kernel_common
 from offboard.control.output import StepOutput
@@ -86,16 +93,24 @@ def sampled_rate(r: float, e: float, h: float, gdt_max: float) -> float:
     return -(1.0 - math.exp(-min(gdt, gdt_max))) / h * e
 
 
+def applied_gain(r: float, e: float, h: float, gdt_max: float, k_lin: float) -> float:
+    """The secant gain min(G h, gdt_max) / h the level applies (k_lin where G is not defined), for (G7)."""
+    if e == 0.0 or -r / e * h < 1e-6:
+        return k_lin
+    return min(-r / e * h, gdt_max) / h
+
+
 def level_rate(
     e: float, k_lin: float, c: float, tl: float, tu: float, h: float, gdt_max: float
-) -> tuple[float, int]:
-    """Reference rate of one level: -k e - c beta(e) (barrier_feedback) inside, fastest decay outside."""
+) -> tuple[float, int, float]:
+    """Reference rate of one level: -k e - c beta(e) (barrier_feedback) inside, fastest decay outside; and
+    the secant gain applied."""
     r = -k_lin * e
     clips = 0
     if c > 0.0:
         beta, clips = barrier_feedback(e, tl, tu)
         r = -gdt_max / h * e if clips else r - c * beta
-    return sampled_rate(r, e, h, gdt_max), clips
+    return sampled_rate(r, e, h, gdt_max), clips, applied_gain(r, e, h, gdt_max, k_lin)
 
 
 def _draw_error(rng: np.random.Generator, lo: float, up: float) -> float:
@@ -112,13 +127,23 @@ CASES = [
     # (config overrides, axis): tau = 0, tau != k, tau = k (limit branch of (A3)); a wide per-sample cap so
     # the barrier feedback is not hidden by the decay cap; unequal envelope sides
     ({"actuator_tau_s": (0.0, 0.0, 0.0)}, 0),
-    ({}, 0),
+    # (the gain ceiling off where the barrier is meant to reach high gains: it would rarely pin cmd)
+    ({"barrier_gain_ceiling": False}, 0),
     ({}, 2),
     ({"actuator_tau_s": (0.15, 0.15, 0.15), "usde_k_s": 0.15}, 1),
-    ({"max_decay_per_sample": 20.0, "barrier_max_gain_v": 300.0}, 0),
+    ({"max_decay_per_sample": 20.0, "barrier_max_gain_v": 300.0, "barrier_gain_ceiling": False}, 0),
     ({"actuator_tau_s": (0.0, 0.0, 0.0), "max_decay_per_sample": 20.0, "barrier_max_gain_p": 400.0}, 2),
     # the e_s funnel on (Example 2 uses it; flight defaults leave it off)
-    ({"funnel_rate": 3.0, "funnel_inf": 0.2, "funnel_pad": 0.05, "max_decay_per_sample": 20.0}, 1),
+    (
+        {
+            "funnel_rate": 3.0,
+            "funnel_inf": 0.2,
+            "funnel_pad": 0.05,
+            "max_decay_per_sample": 20.0,
+            "barrier_gain_ceiling": False,
+        },
+        1,
+    ),
 ]
 
 
@@ -138,6 +163,8 @@ def test_axis_step_matches_reference_functions(overrides: dict[str, Any], axis: 
     seen = {"clip_a": 0, "clip_b": 0, "sat": 0, "hold": 0, "learn": 0, "pinned": 0, "long": 0}
     if p.fun_a > 0.0:
         seen["funnel"] = 0
+    if p.gmax_a < math.inf or p.gmax_b < math.inf:  # ppc under a gain cap
+        seen["policy_capped"] = 0
     fun0 = math.nan  # the funnel's initial half-width, set on the first step
     for i in range(600):
         r = rng.random()
@@ -196,7 +223,8 @@ def test_axis_step_matches_reference_functions(overrides: dict[str, Any], axis: 
 
         # 2. level 1: barrier feedback on e_a, sampled, then the clip of cmd into the e_b envelope
         gmax = min(p.gdt_max, p.gmax_a * h)
-        r_a, clips_a = level_rate(e_a, p.k_a, p.c_a, tl_a, tu_a, h, gmax)
+        gcap_a = gmax / h
+        r_a, clips_a, g_a = level_rate(e_a, p.k_a, p.c_a, tl_a, tu_a, h, gmax)
         cmd = (xad_dot + r_a) / p.b - xbd
         wid = p.rho * (tu_b + tl_b)
         lo, hi = wid - tl_b, tu_b - wid
@@ -224,7 +252,7 @@ def test_axis_step_matches_reference_functions(overrides: dict[str, Any], axis: 
             elif pinned < 0 and rho_s < tu2:
                 tu2 = rho_s
                 seen["funnel"] += 1
-        r_b, clips_b = level_rate(e_s, p.k_b, p.c_b, tl2, tu2, h, gmax)
+        r_b, clips_b, g_b_used = level_rate(e_s, p.k_b, p.c_b, tl2, tu2, h, gmax)
         lead = 0.0
         if tau > 0.0 and dt > 0.0 and st.adp == st.adp:
             lead = min(max(tau * (xbd_dot - st.adp) / dt, -FF_LEAD_MAX), FF_LEAD_MAX)
@@ -233,8 +261,14 @@ def test_axis_step_matches_reference_functions(overrides: dict[str, Any], axis: 
         seen["clip_a"] += clips_a
         seen["clip_b"] += clips_b
 
-        # 4. critic policy (35) with the weights before the update
+        # 4. critic policy (35) with the weights before the update; under a gain ceiling (ppc) its gains use
+        # only the room the barrier leaves (G7)
         u_star = axis_policy(e_a, e_s, st.w, g_b, p.r)
+        if p.gmax_a < math.inf or p.gmax_b < math.inf:
+            room_a = max(gcap_a - g_a, 0.0) * g_b_used
+            room_b = max(gmax / h - g_b_used, 0.0)
+            u_star = axis_policy_capped(e_a, e_s, st.w, g_b, p.r, room_a, room_b)
+            seen["policy_capped"] += u_star != axis_policy(e_a, e_s, st.w, g_b, p.r)
         close(pre.u_star, u_star, "critic policy u*", i)
 
         # applied input: sometimes saturated (then the critic does not learn), as the chain controller does
