@@ -253,6 +253,12 @@ def _add_check(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     )
     p.add_argument("plan", metavar="PLAN", help="flight plan (TOML), e.g. flights/figure8.toml")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--disturbance",
+        choices=("none", "paper"),
+        default="none",
+        help="disturbance the envelope feasibility estimate assumes (paper: d_v(t), what demo flies)",
+    )
     p.set_defaults(handler=_cmd_check)
 
 
@@ -263,7 +269,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
     from offboard.flight.check import check_plan
 
     plan = load_plan(args.plan)
-    report = check_plan(plan)
+    report = check_plan(plan, disturbance=args.disturbance)
     if args.json:
         print(json.dumps({"plan": str(args.plan), "ok": True, "warnings": report.warnings, **report.info}))
         return 0

@@ -231,42 +231,49 @@ def gain_ceiling(
 
 
 class Feasibility(NamedTuple):
-    """Errors the linear loop leaves under a disturbance (sum of the components' peaks: an upper bound)."""
+    """Steady-state peak errors the linear loop leaves under a periodic disturbance."""
 
     e_p_m: float  # peak position error
     e_v_mps: float  # peak velocity error
 
 
 def disturbance_response(loop: AxisLoop, g_a: float, g_b: float, w: np.ndarray) -> tuple[np.ndarray, ...]:
-    """(G5): the position and velocity error per unit acceleration disturbance at s = j w."""
+    """(G6): the position and velocity error per unit acceleration disturbance at s = j w (continuous
+    approximation of the loop, valid well below the Nyquist frequency)."""
     s = 1j * w
-    pa = np.exp(-s * loop.delay_s) / (loop.tau_s * s + 1.0)
+    pa = np.exp(-s * loop.dead_s) / (loop.tau_s * s + 1.0)
     f = 1.0 / (loop.k_usde_s * s + 1.0)
     lm = 1.0 / (loop.tau_model_s * s + 1.0)
     c = g_a * s / (loop.tau_cmd_s * s + 1.0) + g_b * (s + g_a)
     # s^2 e = P_a u + d,  u (1 + F (P_a - L_m)) = -C e - F d
-    den = s**2 * (1.0 + f * (pa - lm)) + pa * c
-    e_p = (1.0 + f * (pa - lm) - pa * f) / den
+    e_p = (1.0 - f * lm) / (s**2 * (1.0 + f * (pa - lm)) + pa * c)
     return e_p, s * e_p
 
 
 def envelope_feasibility(
-    loop: AxisLoop, g_a: float, g_b: float, components: list[tuple[float, float]]
+    loop: AxisLoop, g_a: float, g_b: float, components: list[tuple[float, float, float]]
 ) -> Feasibility:
-    """Peak errors under a disturbance given as (amplitude m/s^2, frequency rad/s) components (G6)."""
+    """Steady-state peak errors under d(t) = sum a sin(w t + phi), components (a m/s^2, w rad/s, phi rad),
+    from (G6) evaluated over a time grid (the exact peak of the sum, not the sum of the peaks)."""
     if not components:
         return Feasibility(0.0, 0.0)
-    amp = np.array([a for a, _ in components])
-    w = np.array([max(f, 1e-6) for _, f in components])
-    e_p, e_v = disturbance_response(loop, g_a, g_b, w)
-    return Feasibility(float(np.sum(amp * np.abs(e_p))), float(np.sum(amp * np.abs(e_v))))
+    amp = np.array([c[0] for c in components])
+    w = np.array([max(c[1], 1e-6) for c in components])
+    ph = np.array([c[2] for c in components])
+    h_p, h_v = disturbance_response(loop, g_a, g_b, w)
+    t = np.linspace(0.0, 4.0 * math.pi / float(np.min(w)), 8000)[:, None]
+    e_p = np.sum(amp * np.abs(h_p) * np.sin(w * t + ph + np.angle(h_p)), axis=1)
+    e_v = np.sum(amp * np.abs(h_v) * np.sin(w * t + ph + np.angle(h_v)), axis=1)
+    return Feasibility(float(np.max(np.abs(e_p))), float(np.max(np.abs(e_v))))
 
 
-# The paper's d_v(t) (sim_bridge's "paper" disturbance, docs/method.md §1.8) as components per NED axis:
-# x: sin 4t + cos 2t - sin t; y: cos 4t + sin 2t - cos t; z: sin 3t cos 2t - cos t
-#  = 0.5 sin 5t + 0.5 sin t - cos t.
-PAPER_DISTURBANCE: tuple[tuple[tuple[float, float], ...], ...] = (
-    ((1.0, 4.0), (1.0, 2.0), (1.0, 1.0)),
-    ((1.0, 4.0), (1.0, 2.0), (1.0, 1.0)),
-    ((0.5, 5.0), (0.5, 1.0), (1.0, 1.0)),
+# The paper's d_v(t) (sim_bridge's "paper" disturbance, docs/method.md §1.8) per NED axis as components
+# (amplitude m/s^2, rad/s, phase rad) of a sum of sines:
+# x: sin 4t + cos 2t - sin t;  y: cos 4t + sin 2t - cos t;
+# z: sin 3t cos 2t - cos t = 0.5 sin 5t + 0.5 sin t - cos t.
+_HALF_PI = 0.5 * math.pi
+PAPER_DISTURBANCE: tuple[tuple[tuple[float, float, float], ...], ...] = (
+    ((1.0, 4.0, 0.0), (1.0, 2.0, _HALF_PI), (1.0, 1.0, math.pi)),
+    ((1.0, 4.0, _HALF_PI), (1.0, 2.0, 0.0), (1.0, 1.0, -_HALF_PI)),
+    ((0.5, 5.0, 0.0), (0.5, 1.0, 0.0), (1.0, 1.0, -_HALF_PI)),
 )

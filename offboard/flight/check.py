@@ -8,6 +8,12 @@ Warnings (never errors; the plan is valid):
   disturbance transient) that is not already inside its final width. Also ``a`` against the control rate:
   the envelope should not shrink by more than ~10 % per control period.
 - the reference against what the vehicle can do: peak acceleration against ``g tan(tilt_max)``.
+- the envelope against the vehicle's lag (docs/controller.md, "The gain ceiling"): with the vehicle's lag
+  ``actuator_tau_s`` and dead time ``dead_time_s`` the barrier may raise the gains only up to a ceiling
+  (control/gain.py); the linear loop at that ceiling still leaves errors under the disturbance (G6), and a
+  final envelope half-width below them cannot be kept. The disturbance is ``none`` (no estimate) or
+  ``paper`` (the paper's d_v(t), what ``offboard demo`` flies). Also: gains that lack the stated margin on
+  the vehicle even without the barrier.
 - limits beyond PX4's (px4-offboard.md §5/§6): tilt above MPC_TILTMAX_AIR's default, hover thrust outside
   MPC_THR_HOVER's range, speeds above MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_UP / _DN (PX4's own fallback modes use
   those), a stale-telemetry timeout not shorter than COM_OF_LOSS_T (PX4 would fail over first).
@@ -33,6 +39,14 @@ from offboard.config import (
     FlightPlan,
 )
 from offboard.control import PositionControllerConfig
+from offboard.control.chain import axis_ceiling, axis_loop_of
+from offboard.control.gain import (
+    DELAY_MARGIN_FACTOR,
+    PAPER_DISTURBANCE,
+    PHASE_MARGIN_DEG,
+    envelope_feasibility,
+)
+from offboard.errors import ConfigError
 from offboard.flight.reference import peak_speeds_and_accel, references_at, track_duration_s
 from offboard.flight.setup import controller_config
 
@@ -53,9 +67,61 @@ def _gains(plan: FlightPlan, cfg: PositionControllerConfig) -> tuple[np.ndarray,
     return np.array(cfg.k_p, dtype=float), np.array(cfg.k_v, dtype=float), source
 
 
-def check_plan(plan: FlightPlan, cfg: PositionControllerConfig | None = None) -> CheckReport:
+DISTURBANCES = ("none", "paper")
+
+
+def _feasibility(
+    plan: FlightPlan, cfg: PositionControllerConfig, disturbance: str, src: str, warnings: list[str]
+) -> dict[str, Any]:
+    """The gain ceiling per axis and, under ``disturbance``, the errors it leaves against each final
+    envelope half-width (warnings appended)."""
+    ceil = [axis_ceiling(cfg, i) for i in range(3)]
+    est: list[list[float]] = []
+    for i, c in enumerate(ceil):
+        loop = axis_loop_of(cfg, i)
+        if not c.nominal_ok:
+            warnings.append(
+                f"{src}: [controller] axis {'xyz'[i]}: the gains K_p = {cfg.k_p[i]:g}, "
+                f"K_v = {cfg.k_v[i]:g} 1/s lack the stated margin ({PHASE_MARGIN_DEG:g} deg phase, "
+                f"{DELAY_MARGIN_FACTOR:g} x the delay {loop.delay_s:.3g} s) on a vehicle with lag "
+                f"{loop.tau_s:g} s and dead time {loop.dead_s:g} s at {plan.controller.rate_hz:g} Hz "
+                f"(phase margin {c.phase_margin_deg:.0f} deg): the barrier adds no gain"
+            )
+        comps = list(PAPER_DISTURBANCE[i]) if disturbance == "paper" else []
+        f = envelope_feasibility(loop, c.gmax_a, c.gmax_b, comps)
+        est.append([f.e_p_m, f.e_v_mps])
+        if not comps:
+            continue
+        for j, (ch, e_min) in enumerate(((CHANNELS[i], f.e_p_m), (CHANNELS[i + 3], f.e_v_mps))):
+            env = cfg.envelopes[i + 3 * j]
+            half = min(env.l_low, env.l_up) * env.thinf
+            if e_min > half:
+                unit = "m" if j == 0 else "m/s"
+                warnings.append(
+                    f"{src}: [envelope.{ch}] final half-width {half:g} {unit} is tighter than the vehicle "
+                    f"allows under the paper's d_v(t): the loop leaves errors up to ~{e_min:.2g} {unit} "
+                    f"(lag {loop.tau_s:g} s, dead time {loop.dead_s:g} s at {plan.controller.rate_hz:g} Hz, "
+                    f"gains at their ceiling K_p {c.gmax_a:.3g}, K_v {c.gmax_b:.3g} 1/s)"
+                )
+    return {
+        "gain_ceiling_per_s": [[c.gmax_a, c.gmax_b] for c in ceil],
+        "gain_ceiling_phase_margin_deg": [c.phase_margin_deg for c in ceil],
+        "gain_ceiling_delay_margin_s": [c.delay_margin_s for c in ceil],
+        "disturbance": disturbance,
+        "disturbance_error_estimate": est,
+    }
+
+
+def check_plan(
+    plan: FlightPlan, cfg: PositionControllerConfig | None = None, disturbance: str = "none"
+) -> CheckReport:
     """``cfg``: the plan's controller config when the caller built it already; otherwise it is built here,
-    which also validates [controller.gains] and the limits against the controller (ConfigError)."""
+    which also validates [controller.gains] and the limits against the controller (ConfigError).
+    ``disturbance``: what the envelope feasibility estimate assumes (DISTURBANCES)."""
+    if disturbance not in DISTURBANCES:
+        raise ConfigError(
+            f"check: unknown disturbance {disturbance!r} (choose from {', '.join(DISTURBANCES)})"
+        )
     warnings: list[str] = []
     src = plan.source or plan.name
     if cfg is None:
@@ -136,6 +202,9 @@ def check_plan(plan: FlightPlan, cfg: PositionControllerConfig | None = None) ->
                 f"{src}: [trajectory] peak reference speed {val:.2f} m/s exceeds [limits] {key} = "
                 f"{lim_v:g} m/s"
             )
+    feas: dict[str, Any] = {}
+    if cfg.variant == "ppc":
+        feas = _feasibility(plan, cfg, disturbance, src, warnings)
     info = {
         "track_duration_s": dur,
         "peak_speed_xy_mps": vxy,
@@ -146,5 +215,6 @@ def check_plan(plan: FlightPlan, cfg: PositionControllerConfig | None = None) ->
         "k_v_per_s": kv.tolist(),
         "gains_from": gsrc,
         "rate_hz": rate,
+        **feas,
     }
     return CheckReport(plan, warnings, info)

@@ -207,3 +207,33 @@ def test_unknown_controller_gain_is_a_config_error(tmp_path: Path) -> None:
     path = _write(tmp_path, text)
     with pytest.raises(ConfigError, match=r"\[controller.gains\] barrier_gain_w: unknown gain"):
         check_plan(load_plan(path))
+
+
+def test_check_warns_when_the_envelope_is_tighter_than_the_lag_and_disturbance_allow(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The feasibility estimate (control/gain.py (G6)) at the gain ceiling, with its numbers."""
+    import json
+
+    from offboard import cli
+    from offboard.flight.check import check_plan
+
+    hover = load_plan(FLIGHTS / "hover.toml")
+    assert check_plan(hover).warnings == []  # no disturbance assumed: nothing to estimate
+    rep = check_plan(hover, disturbance="paper")  # +-0.3 m against d_v(t) on a 0.25 s + 40 ms vehicle
+    px = [w for w in rep.warnings if "[envelope.px] final half-width 0.3 m is tighter than the vehicle" in w]
+    assert len(px) == 1 and "lag 0.25 s, dead time 0.04 s at 50 Hz" in px[0], rep.warnings
+    est = rep.info["disturbance_error_estimate"][0][0]
+    assert 0.3 < est < 1.0 and f"~{est:.2g} m" in px[0]
+    assert check_plan(load_plan(FLIGHTS / "figure8.toml"), disturbance="paper").warnings == []
+    # gains beyond what the vehicle's lag allows even without the barrier
+    text = (FLIGHTS / "hover.toml").read_text()
+    hot = text.replace("rate_hz = 50\n", "rate_hz = 50\nk_p_per_s = 3.0\nk_v_per_s = 6.0\n", 1)
+    rep = check_plan(load_plan(_write(tmp_path, hot)))
+    assert any("axis x: the gains K_p = 3, K_v = 6 1/s lack the stated margin" in w for w in rep.warnings)
+    assert cli.main(["check", str(FLIGHTS / "figure8.toml"), "--json", "--disturbance", "paper"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    ga, gb = obj["gain_ceiling_per_s"][0]
+    assert 1.0 <= ga < 3.0 and 1.8 <= gb < 5.0 and obj["disturbance"] == "paper"
+    with pytest.raises(ConfigError, match="unknown disturbance"):
+        check_plan(hover, disturbance="gusts")

@@ -88,7 +88,7 @@ def test_the_feasibility_estimate_grows_with_lag_and_disturbance() -> None:
     slow = envelope_feasibility(_loop(0.25, 0.04), 1.0, 1.8, dist)
     fast = envelope_feasibility(_loop(0.1, 0.01), 1.0, 1.8, dist)
     assert slow.e_p_m > fast.e_p_m > 0.0 and slow.e_v_mps > fast.e_v_mps
-    half = envelope_feasibility(_loop(0.25, 0.04), 1.0, 1.8, [(a / 2, w) for a, w in dist])
+    half = envelope_feasibility(_loop(0.25, 0.04), 1.0, 1.8, [(a / 2, w, p) for a, w, p in dist])
     assert half.e_p_m == pytest.approx(slow.e_p_m / 2)
     # the tight envelope (+-5 cm) is beyond what a 0.25 s vehicle can keep under d_v(t)
     assert slow.e_p_m > 0.05
