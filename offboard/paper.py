@@ -18,7 +18,9 @@ Printed parameters are used as printed (docs/method.md §1). Values the paper om
   gains c_a = c_b = 1. Its own extra parameters, chosen so that it stays inside the envelopes:
   Example 1: virtual margin rho = 0.02, e_s funnel 10 1/s to 0.2, at most exp(-0.3) decay per sample;
   Example 2: rho = 0.007, funnel 200 1/s to 0.01 starting 0.01 beyond |e_s(0)|, at most exp(-3) per
-  sample (the px envelope leaves no slack: see ex2_common_cost_lower_bound and the README).
+  sample, and the gain ceiling of this lag-free plant at 5 ms, 118 1/s (docs/controller.md, "The gain
+  ceiling"; rho in [0.006, 0.008] keeps 0 violations under it). The px envelope leaves no slack: see
+  ex2_common_cost_lower_bound and the README.
 """
 
 from __future__ import annotations

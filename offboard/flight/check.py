@@ -71,7 +71,7 @@ DISTURBANCES = ("none", "paper")
 
 
 def _feasibility(
-    plan: FlightPlan, cfg: PositionControllerConfig, disturbance: str, src: str, warnings: list[str]
+    plan: FlightPlan, cfg: PositionControllerConfig, disturbance: str, src: object, warnings: list[str]
 ) -> dict[str, Any]:
     """The gain ceiling per axis and, under ``disturbance``, the errors it leaves against each final
     envelope half-width (warnings appended)."""
