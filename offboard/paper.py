@@ -289,7 +289,8 @@ def ex2_config(variant: str) -> PositionControllerConfig:
         k_v=(EX2_K,) * 3,
         usde_k_s=0.01,
         actuator_tau_s=(0.0, 0.0, 0.0),  # the example's plant applies u at once: no actuator model
-        dead_time_s=(0.0, 0.0, 0.0),  # nor a dead time: the gain ceiling sees only the 5 ms hold
+        vehicle_tau_s=(0.0, 0.0, 0.0),  # nor a lag or a dead time: the gain ceiling sees only the 5 ms hold
+        dead_time_s=(0.0, 0.0, 0.0),
         cmd_filter_s=0.01,
         barrier_gain_p=1.0,
         barrier_gain_v=1.0,

@@ -111,10 +111,16 @@ class AxisPre(NamedTuple):
 
 
 def axis_loop_of(cfg: PositionControllerConfig, axis: int) -> AxisLoop:
-    """The linearised loop of one axis (gain.py): the vehicle's lag actuator_tau_s (also the controller's
-    model of it) and dead_time_s, the control period nominal_dt_s, the USDE and command filters."""
-    tau = cfg.actuator_tau_s[axis]
-    return AxisLoop(tau, cfg.dead_time_s[axis], cfg.nominal_dt_s, cfg.usde_k_s, tau, cfg.cmd_filter_s)
+    """The linearised loop of one axis (gain.py): the vehicle's lag vehicle_tau_s and dead_time_s, the
+    control period nominal_dt_s, the USDE with its actuator model actuator_tau_s, the command filter."""
+    return AxisLoop(
+        cfg.vehicle_tau_s[axis],
+        cfg.dead_time_s[axis],
+        cfg.nominal_dt_s,
+        cfg.usde_k_s,
+        cfg.actuator_tau_s[axis],
+        cfg.cmd_filter_s,
+    )
 
 
 def axis_ceiling(cfg: PositionControllerConfig, axis: int) -> Ceiling:

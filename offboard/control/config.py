@@ -67,10 +67,12 @@ class PositionControllerConfig:
     # on sim_bridge: 0.15 s horizontal, 0.01 s vertical; the defaults deliberately model more lag
     # (docs/controller.md, "The actuator model"), which buys delay margin.
     actuator_tau_s: tuple[float, float, float] = (0.25, 0.25, 0.1)
-    # The vehicle's dead time from the acceleration setpoint to the applied acceleration (x, y, z), s. With
-    # actuator_tau_s as the vehicle's lag and the control period it sets the ceiling of the barrier's gain
-    # (gain.py, docs/controller.md "The gain ceiling"). Identified on sim_bridge: 0.043 s horizontal,
-    # ~0.01 s vertical (tests/fly/test_actuator_identification.py).
+    # The vehicle itself (x, y, z), s: the lag and the dead time from the acceleration setpoint to the applied
+    # acceleration. With the control period they set the ceiling of the barrier's gain (gain.py,
+    # docs/controller.md "The gain ceiling"). The model actuator_tau_s above is deliberately slower than the
+    # vehicle; the ceiling needs the vehicle's own lag. Identified on sim_bridge: 0.106 s + 0.043 s dead time
+    # horizontal, 0.010 s + ~0.01 s vertical (tests/fly/test_actuator_identification.py).
+    vehicle_tau_s: tuple[float, float, float] = (0.106, 0.106, 0.01)
     dead_time_s: tuple[float, float, float] = (0.04, 0.04, 0.01)
     cmd_filter_s: float = 0.05  # command-filter time constant for the virtual-velocity derivative, s
     barrier_gain_p: float = 0.25  # c_a, 1/s (slope of the barrier feedback at e = 0)
@@ -128,6 +130,7 @@ class PositionControllerConfig:
         object.__setattr__(self, "k_p", _f3(self.k_p, "k_p"))
         object.__setattr__(self, "k_v", _f3(self.k_v, "k_v"))
         object.__setattr__(self, "actuator_tau_s", _f3(self.actuator_tau_s, "actuator_tau_s", zero_ok=True))
+        object.__setattr__(self, "vehicle_tau_s", _f3(self.vehicle_tau_s, "vehicle_tau_s", zero_ok=True))
         object.__setattr__(self, "dead_time_s", _f3(self.dead_time_s, "dead_time_s", zero_ok=True))
         for name in (
             "usde_k_s",

@@ -219,21 +219,33 @@ def test_check_warns_when_the_envelope_is_tighter_than_the_lag_and_disturbance_a
     from offboard.flight.check import check_plan
 
     hover = load_plan(FLIGHTS / "hover.toml")
-    assert check_plan(hover).warnings == []  # no disturbance assumed: nothing to estimate
-    rep = check_plan(hover, disturbance="paper")  # +-0.3 m against d_v(t) on a 0.25 s + 40 ms vehicle
-    px = [w for w in rep.warnings if "[envelope.px] final half-width 0.3 m is tighter than the vehicle" in w]
-    assert len(px) == 1 and "lag 0.25 s, dead time 0.04 s at 50 Hz" in px[0], rep.warnings
-    est = rep.info["disturbance_error_estimate"][0][0]
-    assert 0.3 < est < 1.0 and f"~{est:.2g} m" in px[0]
-    assert check_plan(load_plan(FLIGHTS / "figure8.toml"), disturbance="paper").warnings == []
-    # gains beyond what the vehicle's lag allows even without the barrier
+    assert check_plan(hover, disturbance="paper").warnings == []  # +-0.3 m holds on sim_bridge's vehicle
     text = (FLIGHTS / "hover.toml").read_text()
-    hot = text.replace("rate_hz = 50\n", "rate_hz = 50\nk_p_per_s = 3.0\nk_v_per_s = 6.0\n", 1)
+    tight = text.replace(
+        "[envelope.px]\nl_low = 1.0\nl_up = 1.0\nth0 = 1.0\nthinf = 0.3",
+        "[envelope.px]\nl_low = 1.0\nl_up = 1.0\nth0 = 1.0\nthinf = 0.05",
+    )
+    assert tight != text
+    assert check_plan(load_plan(_write(tmp_path, tight))).warnings == []  # no disturbance assumed
+    rep = check_plan(load_plan(_write(tmp_path, tight)), disturbance="paper")  # +-5 cm against d_v(t)
+    px = [w for w in rep.warnings if "[envelope.px] final half-width 0.05 m is tighter than the vehicle" in w]
+    assert len(px) == 1 and "lag 0.106 s, dead time 0.04 s at 50 Hz" in px[0], rep.warnings
+    est = rep.info["disturbance_error_estimate"][0][0]
+    assert 0.05 < est < 1.0 and f"~{est:.2g} m" in px[0]
+    # a slower vehicle (0.25 s) leaves larger errors: then the hover plan's +-0.3 m does not hold either
+    slow = text.replace(
+        "rate_hz = 50\n", "rate_hz = 50\n[controller.gains]\nvehicle_tau_s = [0.25, 0.25, 0.1]\n", 1
+    )
+    rep = check_plan(load_plan(_write(tmp_path, slow)), disturbance="paper")
+    assert any("[envelope.px] final half-width 0.3 m" in w and "lag 0.25 s" in w for w in rep.warnings)
+    assert rep.info["disturbance_error_estimate"][0][0] > est
+    # gains beyond what the vehicle's lag allows even without the barrier
+    hot = text.replace("rate_hz = 50\n", "rate_hz = 50\nk_p_per_s = 4.0\nk_v_per_s = 8.0\n", 1)
     rep = check_plan(load_plan(_write(tmp_path, hot)))
-    assert any("axis x: the gains K_p = 3, K_v = 6 1/s lack the stated margin" in w for w in rep.warnings)
+    assert any("axis x: the gains K_p = 4, K_v = 8 1/s lack the stated margin" in w for w in rep.warnings)
     assert cli.main(["check", str(FLIGHTS / "figure8.toml"), "--json", "--disturbance", "paper"]) == 0
     obj = json.loads(capsys.readouterr().out)
     ga, gb = obj["gain_ceiling_per_s"][0]
-    assert 1.0 <= ga < 3.0 and 1.8 <= gb < 5.0 and obj["disturbance"] == "paper"
+    assert 1.0 <= ga < 5.0 and 1.8 <= gb < 9.0 and obj["disturbance"] == "paper"
     with pytest.raises(ConfigError, match="unknown disturbance"):
         check_plan(hover, disturbance="gusts")

@@ -126,7 +126,10 @@ def _draw_error(rng: np.random.Generator, lo: float, up: float) -> float:
 CASES = [
     # (config overrides, axis): tau = 0, tau != k, tau = k (limit branch of (A3)); a wide per-sample cap so
     # the barrier feedback is not hidden by the decay cap; unequal envelope sides
-    ({"actuator_tau_s": (0.0, 0.0, 0.0)}, 0),
+    (
+        {"actuator_tau_s": (0.0, 0.0, 0.0), "vehicle_tau_s": (0.0, 0.0, 0.0), "dead_time_s": (0.0, 0.0, 0.0)},
+        0,
+    ),
     # (the gain ceiling off where the barrier is meant to reach high gains: it would rarely pin cmd)
     ({"barrier_gain_ceiling": False}, 0),
     ({}, 2),
