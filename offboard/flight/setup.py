@@ -41,6 +41,8 @@ def controller_config(plan: FlightPlan) -> PositionControllerConfig:
     c = plan.controller
     src = plan.source or plan.name
     kw: dict[str, Any] = {"variant": c.variant}
+    if c.rate_hz > 0:  # the control period the gain ceiling is computed for (control/gain.py)
+        kw["nominal_dt_s"] = 1.0 / c.rate_hz
     if c.k_p_per_s is not None:
         kw["k_p"] = tuple(c.k_p_per_s)
     if c.k_v_per_s is not None:

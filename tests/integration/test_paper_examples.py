@@ -47,6 +47,27 @@ def test_ex2_ppc_costs_no_more_than_wppc(ex2: dict) -> None:
     assert ex2["ppc"]["J_common"] <= ex2["wppc"]["J_common"]
 
 
+# paper.ex2_common_cost_lower_bound() (about a minute to solve): 29.3 + 9.1 + 4.4 for x, y, z
+EX2_COMMON_COST_LOWER_BOUND = 42.8
+
+
+def test_ex2_ppc_cost_and_effort_near_what_the_envelopes_allow(ex2: dict) -> None:
+    """Issue 15: with the gain ceiling ppc stays inside at a cost within 1.2x of the lower bound, and its
+    effort is no longer 25x wppc's (it was 1.63e4 against 655)."""
+    assert ex2["ppc"]["violations"] == 0
+    assert ex2["ppc"]["J_common"] <= 1.2 * EX2_COMMON_COST_LOWER_BOUND
+    assert ex2["ppc"]["effort"] <= 10.0 * ex2["wppc"]["effort"]
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="infeasible: from v(0) = 0 keeping Example 2's px and vx inside needs an x input effort of at "
+    "least about 2.6e3 (docs/benchmarks.md, Example 2), against 3 x 655 for wppc",
+)
+def test_ex2_ppc_effort_within_3x_wppc(ex2: dict) -> None:
+    assert ex2["ppc"]["effort"] <= 3.0 * ex2["wppc"]["effort"]
+
+
 def test_paper_literal_leaves_the_envelope_in_both_examples(ex1: dict, ex2: dict) -> None:
     # paper-notes 2.2-2.3: no position feedback and a PPC term that rewards the lower bound
     assert ex1["paper"]["violations"] > ex1["wppc"]["violations"]
