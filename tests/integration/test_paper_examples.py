@@ -62,7 +62,7 @@ def test_ex2_ppc_cost_and_effort_near_what_the_envelopes_allow(ex2: dict) -> Non
 @pytest.mark.xfail(
     strict=True,
     reason="infeasible: from v(0) = 0 keeping Example 2's px and vx inside needs an x input effort of at "
-    "least about 2.6e3 (docs/benchmarks.md, Example 2), against 3 x 655 for wppc",
+    "least about 2.5e3 (docs/benchmarks.md, Example 2), against 3 x 655 for wppc",
 )
 def test_ex2_ppc_effort_within_3x_wppc(ex2: dict) -> None:
     assert ex2["ppc"]["effort"] <= 3.0 * ex2["wppc"]["effort"]
