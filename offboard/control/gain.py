@@ -4,15 +4,16 @@ The barrier terms of ppc (kernel/axis.py, steps 2-3 of docs/controller.md) raise
 secant gain G without bound as an error nears its envelope. On a vehicle that answers an acceleration
 setpoint with a lag tau and a dead time T_d, a loop gain that is too high has no phase left and the loop
 goes unstable; so the barrier may raise G only up to a ceiling that follows from the vehicle. The
-derivation, with its equations (G1)-(G6), is in docs/controller.md, "The gain ceiling". In short: one
+derivation, with its equations (G1)-(G7), is in docs/controller.md, "The gain ceiling". In short: one
 axis, linearised, with the controller's own structure (backstepping levels G_a, G_b, command filter,
-USDE with its actuator model), has the loop gain (G3) at the vehicle's input; the ceiling is the largest
+USDE with its actuator model), sampled exactly at the control period, has the loop gain (G3) at the
+vehicle's input; the ceiling (G5) is the largest
 common factor lam >= 1 on the nominal gains (K_a, K_b) such that for every pair of secant gains in the box
 [K_a, lam K_a] x [K_b, lam K_b] the closed loop is stable and keeps the stated margins (PHASE_MARGIN_DEG,
 DELAY_MARGIN_FACTOR).
 
-``envelope_feasibility`` uses the same linear loop at the ceiling gains to estimate the smallest errors a
-disturbance leaves (``offboard check`` warns when an envelope is tighter than that).
+``envelope_feasibility`` uses the same loop (continuous form (G6)) at the ceiling gains to estimate the
+smallest errors a disturbance leaves (``offboard check`` warns when an envelope is tighter than that).
 """
 
 from __future__ import annotations
