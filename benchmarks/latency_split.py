@@ -95,14 +95,17 @@ def main() -> int:
             r = fly_once(relay, args.rate, args.seconds, not args.no_log, not args.no_realtime)
             a = r["split_us"]
             q = np.percentile(r["arrival_ms"], [1, 10, 50, 90, 99])
-            print(f"run {k}: {len(a)} positions, control thread {r['scheduling']}, "
-                  f"{'with' if not args.no_log else 'no'} log; inter-arrival ms p1 {q[0]:.2f} p10 {q[1]:.2f} "
-                  f"p50 {q[2]:.2f} p90 {q[3]:.2f} p99 {q[4]:.2f}")
+            print(
+                f"run {k}: {len(a)} positions, control thread {r['scheduling']}, "
+                f"{'with' if not args.no_log else 'no'} log; inter-arrival ms p1 {q[0]:.2f} p10 {q[1]:.2f} "
+                f"p50 {q[2]:.2f} p90 {q[3]:.2f} p99 {q[4]:.2f}"
+            )
             parts = ("relay -> socket", "socket -> decoded", "decoded -> setpoint", "total")
             for i, name in enumerate(parts):
                 p = np.percentile(a[:, i], [50, 90, 99])
-                print(f"  {name:20} p50 {p[0]:7.1f} p90 {p[1]:7.1f} p99 {p[2]:7.1f} "
-                      f"max {a[:, i].max():7.1f} us")
+                print(
+                    f"  {name:20} p50 {p[0]:7.1f} p90 {p[1]:7.1f} p99 {p[2]:7.1f} max {a[:, i].max():7.1f} us"
+                )
             share = np.percentile(a[:, 2], 99) / np.percentile(a[:, 3], 99)
             print(f"  our code's share of the p99 (decoded -> setpoint p99 / total p99): {share:.2f}")
     finally:

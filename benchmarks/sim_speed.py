@@ -94,8 +94,10 @@ def main() -> int:
         (f"sim_bridge full stack, {args.disturbance}", wall_full, cpu_full),
     ]
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    result: dict[str, object] = {name: {"wall_s": w, "cpu_s": c, "realtime_x": seconds / w,
-                                        "realtime_x_cpu": seconds / c} for name, w, c in rows}
+    result: dict[str, object] = {
+        name: {"wall_s": w, "cpu_s": c, "realtime_x": seconds / w, "realtime_x_cpu": seconds / c}
+        for name, w, c in rows
+    }
     result["full_over_point_mass"] = wall_plain / wall_pm
     result["physics_hz"] = sim.physics_hz
     result["simulated_s"] = seconds
@@ -104,17 +106,25 @@ def main() -> int:
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
-    print(f"headless, {sim.physics_hz:g} Hz physics, {seconds:g} simulated s per run, best of {reps}, "
-          f"{os.cpu_count()} CPUs, load average {load:.2f}")
+    print(
+        f"headless, {sim.physics_hz:g} Hz physics, {seconds:g} simulated s per run, best of {reps}, "
+        f"{os.cpu_count()} CPUs, load average {load:.2f}"
+    )
     print(f"{'integrator':<40} {'wall s':>7} {'x real time':>12} {'us/step':>8} {'x (CPU time)':>13}")
     for name, w, c in rows:
-        print(f"{name:<40} {w:7.3f} {seconds / w:12.1f} {1e6 * w / (seconds * sim.physics_hz):8.2f} "
-              f"{seconds / c:13.1f}")
+        print(
+            f"{name:<40} {w:7.3f} {seconds / w:12.1f} {1e6 * w / (seconds * sim.physics_hz):8.2f} "
+            f"{seconds / c:13.1f}"
+        )
     x = seconds / wall_plain
-    print(f"full stack costs {wall_plain / wall_pm:.0f}x the point mass per simulated second; "
-          f"target >= 100x real time: {'met' if x >= 100.0 else 'NOT met'} ({x:.0f}x wall clock)")
-    print(f"importing the simulation (compiled kernels from numba's cache, or compiled into a cold one) "
-          f"took {IMPORT_S:.2f} s")
+    print(
+        f"full stack costs {wall_plain / wall_pm:.0f}x the point mass per simulated second; "
+        f"target >= 100x real time: {'met' if x >= 100.0 else 'NOT met'} ({x:.0f}x wall clock)"
+    )
+    print(
+        f"importing the simulation (compiled kernels from numba's cache, or compiled into a cold one) "
+        f"took {IMPORT_S:.2f} s"
+    )
     return 0
 
 

@@ -100,8 +100,10 @@ def main() -> int:
                 for i, name in enumerate(("send -> kernel", "kernel -> thread")):
                     v = a[:, i]
                     q = np.percentile(v, [50, 90, 99])
-                    print(f"{arm:6} {name:17} p50 {q[0]:7.1f} p90 {q[1]:7.1f} p99 {q[2]:7.1f} "
-                          f"max {v.max():7.1f} us")
+                    print(
+                        f"{arm:6} {name:17} p50 {q[0]:7.1f} p90 {q[1]:7.1f} p99 {q[2]:7.1f} "
+                        f"max {v.max():7.1f} us"
+                    )
                 p99[arm].append(float(np.percentile(a[:, 1], 99)))
     finally:
         if sim is not None:

@@ -602,7 +602,7 @@ def _apply_profile(
     over = prof.plan_overrides()
     gains = dict(ctrl.gains)
     gains.setdefault("actuator_tau_s", over["actuator_tau_s"])
-    for key in ("barrier_max_gain_p", "barrier_max_gain_v"):
+    for key in ("vehicle_tau_s", "dead_time_s", "barrier_max_gain_p", "barrier_max_gain_v"):
         if key in over:
             gains.setdefault(key, over[key])
     ctrl = replace(

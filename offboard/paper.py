@@ -18,8 +18,10 @@ Printed parameters are used as printed (docs/method.md §1). Values the paper om
   levels (K_a = K_b = K), k = 0.01, Q = R = Qc = I, Upsilon = 2, ell = 5, command filter 0.01 s, barrier
   gains c_a = c_b = 1. Its own extra parameters, chosen so that it stays inside the envelopes:
   Example 1: virtual margin rho = 0.02, e_s funnel 10 1/s to 0.2, at most exp(-0.3) decay per sample;
-  Example 2: rho = 0.005, funnel 200 1/s to 0.05 starting 0.01 beyond |e_s(0)|, at most exp(-3) per
-  sample (the px envelope leaves no slack: see ex2_common_cost_lower_bound and the README).
+  Example 2: rho = 0.007, funnel 200 1/s to 0.01 starting 0.01 beyond |e_s(0)|, at most exp(-3) per
+  sample, and the gain ceiling of this lag-free plant at 5 ms, 118 1/s (docs/controller.md, "The gain
+  ceiling"; rho in [0.006, 0.008] keeps 0 violations under it). The px envelope leaves no slack: see
+  ex2_common_cost_lower_bound and the README.
 """
 
 from __future__ import annotations
@@ -65,10 +67,10 @@ EX2_G_MPS2 = 9.8
 EX2_DRAG = 0.1  # Pi = 0.1 I, chosen: not given
 EX2_K = 2.0
 FUNNEL_RATE = 200.0
-FUNNEL_INF = 0.05
+FUNNEL_INF = 0.01
 FUNNEL_PAD = 0.01
 EX2_GDT_MAX = 3.0
-EX2_RHO = 0.005
+EX2_RHO = 0.007
 EX1_FUNNEL_INF = 0.2
 EX1_FUNNEL_RATE = 10.0
 EX1_GDT_MAX = 0.3
@@ -288,6 +290,8 @@ def ex2_config(variant: str) -> PositionControllerConfig:
         k_v=(EX2_K,) * 3,
         usde_k_s=0.01,
         actuator_tau_s=(0.0, 0.0, 0.0),  # the example's plant applies u at once: no actuator model
+        vehicle_tau_s=(0.0, 0.0, 0.0),  # nor a lag or a dead time: the gain ceiling sees only the 5 ms hold
+        dead_time_s=(0.0, 0.0, 0.0),
         cmd_filter_s=0.01,
         barrier_gain_p=1.0,
         barrier_gain_v=1.0,

@@ -9,7 +9,8 @@ unless the plan sets that itself:
   mean delay) plus ``ACTUATOR_MODEL_MARGIN_S``. On PX4 v1.16 SIH a model of tau + dead time (0.19, 0.19,
   0.06 s) tracked best, against ground truth, of the models tried (0, 0.1, 0.2 and the older default 0.25 s
   horizontal; docs/benchmarks.md, "Real PX4"), so the margin is 0.
-  The dead time is recorded; the controller has no dead-time model to give it to.
+  ``vehicle_tau_s`` and ``dead_time_s``: the vehicle's own lag and dead time, from which the barrier's gain
+  ceiling follows (docs/controller.md, "The gain ceiling").
 - ``[limits] hover_thrust`` (MPC_THR_HOVER for the controller's tilt and thrust limits), when identified.
 - from an optional hand-written ``[tuning]`` table: ``[controller] k_p_per_s`` / ``k_v_per_s`` and the
   ``[controller.gains]`` secant-gain caps ``barrier_max_gain_p`` / ``barrier_max_gain_v``, the gains found
@@ -102,7 +103,13 @@ class VehicleProfile:
     def plan_overrides(self) -> dict[str, Any]:
         """``{"actuator_tau_s": ..., "hover_thrust": ..., [tuning] keys ...}``: what a plan naming this
         profile gets (module docstring)."""
-        out: dict[str, Any] = {"actuator_tau_s": self.actuator_model_tau_s}
+        out: dict[str, Any] = {
+            "actuator_tau_s": self.actuator_model_tau_s,
+            # the vehicle's own lag and dead time: the barrier's gain ceiling follows from them
+            # (docs/controller.md, "The gain ceiling")
+            "vehicle_tau_s": self.tau_s,
+            "dead_time_s": self.dead_time_s,
+        }
         if self.hover_thrust is not None:
             out["hover_thrust"] = self.hover_thrust
         out.update({k: v for k, v in self.tuning.items() if k != "note"})

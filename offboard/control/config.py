@@ -67,15 +67,24 @@ class PositionControllerConfig:
     # on sim_bridge: 0.15 s horizontal, 0.01 s vertical; the defaults deliberately model more lag
     # (docs/controller.md, "The actuator model"), which buys delay margin.
     actuator_tau_s: tuple[float, float, float] = (0.25, 0.25, 0.1)
+    # The vehicle itself (x, y, z), s: the lag and the dead time from the acceleration setpoint to the applied
+    # acceleration. With the control period they set the ceiling of the barrier's gain (gain.py,
+    # docs/controller.md "The gain ceiling"). The model actuator_tau_s above is deliberately slower than the
+    # vehicle; the ceiling needs the vehicle's own lag. Identified on sim_bridge: 0.106 s + 0.043 s dead time
+    # horizontal, 0.010 s + ~0.01 s vertical (tests/fly/test_actuator_identification.py).
+    vehicle_tau_s: tuple[float, float, float] = (0.106, 0.106, 0.01)
+    dead_time_s: tuple[float, float, float] = (0.04, 0.04, 0.01)
     cmd_filter_s: float = 0.05  # command-filter time constant for the virtual-velocity derivative, s
     # velocity made consistent with position before the step (velocity.py, eq. (V1)-(V3)): the time
     # constant of the bias estimate, s; 0 disables it (the paper's examples, whose plant has no estimator)
     velocity_consistency_tau_s: float = 0.5
     barrier_gain_p: float = 0.25  # c_a, 1/s (slope of the barrier feedback at e = 0)
     barrier_gain_v: float = 0.25  # c_b, 1/s
-    # caps on each level's secant gain G = -rate/e (linear plus barrier, also outside an envelope), 1/s
+    # caps on each level's secant gain G = -rate/e (linear plus barrier, also outside an envelope), 1/s; ppc
+    # also caps it at the gain ceiling the vehicle allows (gain.py), whichever is lower
     barrier_max_gain_p: float = math.inf
     barrier_max_gain_v: float = math.inf
+    barrier_gain_ceiling: bool = True  # ppc: cap them at the vehicle's gain ceiling too (gain.py)
     virtual_margin: float = 0.03  # rho: keep cmd this fraction of the e_v envelope width inside it
     q_p: float = 1.0
     q_v: float = 1.0
@@ -124,6 +133,8 @@ class PositionControllerConfig:
         object.__setattr__(self, "k_p", _f3(self.k_p, "k_p"))
         object.__setattr__(self, "k_v", _f3(self.k_v, "k_v"))
         object.__setattr__(self, "actuator_tau_s", _f3(self.actuator_tau_s, "actuator_tau_s", zero_ok=True))
+        object.__setattr__(self, "vehicle_tau_s", _f3(self.vehicle_tau_s, "vehicle_tau_s", zero_ok=True))
+        object.__setattr__(self, "dead_time_s", _f3(self.dead_time_s, "dead_time_s", zero_ok=True))
         for name in (
             "usde_k_s",
             "cmd_filter_s",

@@ -238,10 +238,14 @@ def fly_session(
 SIM_READY_TIMEOUT_S = 60.0
 
 
-def sim_command(remote_port: int, speed: float, disturbance: str, seed: int) -> list[str]:
+def sim_command(
+    remote_port: int, speed: float, disturbance: str, seed: int, truth_port: int | None = None
+) -> list[str]:
     """sim_bridge on free loopback ports: its API link binds port 0 on 127.0.0.1 and sends to our port
     (PX4 SITL layout: the vehicle speaks first, we learn its address from that). No GCS link; the
-    child exits with us even if we are killed (--exit-with-parent)."""
+    child exits with us even if we are killed (--exit-with-parent). ``truth_port``: its ground-truth link
+    (HIL_STATE_QUATERNION, as PX4 SIH's display link) sends there."""
+    truth = [] if truth_port is None else ["--truth-port", str(truth_port)]
     return [
         sys.executable,
         "-m",
@@ -262,6 +266,7 @@ def sim_command(remote_port: int, speed: float, disturbance: str, seed: int) -> 
         disturbance,
         "--seed",
         str(seed),
+        *truth,
     ]
 
 
@@ -366,13 +371,17 @@ def demo_session(
 ) -> int:
     link, cfg = _bound_link(plan, "udpin://127.0.0.1:0", speed=speed, command="demo", realtime=realtime)
     port = link.local_port
-    child = SimChild(sim_command(port, speed, disturbance, seed))
+    # the ground truth (sim_bridge's display link, as PX4 SIH's) goes into the log beside the estimate
+    gt = None if no_log else _bound_truth("udpin://127.0.0.1:0", no_log)
+    child = SimChild(sim_command(port, speed, disturbance, seed, None if gt is None else gt.local_port))
     url = f"udpin://127.0.0.1:{port}"
     try:
         try:
             child.wait_ready(SIM_READY_TIMEOUT_S, notice=sys.stderr if sys.stderr.isatty() else None)
         except OffboardError:
             link.close()
+            if gt is not None:
+                gt.stop()
             raise
         code = run_flight(
             plan,
@@ -383,6 +392,7 @@ def demo_session(
             connection=f"{url} (sim_bridge child, speed {speed:g}, disturbance {disturbance})",
             json_out=json_out,
             command="demo",
+            truth=gt,
         )
         if code != 0:
             why = child.failure()
