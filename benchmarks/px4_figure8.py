@@ -2,7 +2,8 @@
 variant on PX4 v1.16 SITL (SIH), tracking error against the estimate and against the ground truth.
 
     python benchmarks/px4_figure8.py [--px4 DIR_OR_ARCHIVE] [--runs 2] [--variants ppc,wppc,pid]
-                                     [--plan flights/figure8.toml] [--instance N] [--logs DIR] [--json]
+                                     [--plan flights/figure8.toml] [--profile px4_sih] [--instance N]
+                                     [--logs DIR] [--json]
 
 Each run boots a fresh PX4 instance (factory parameters, same instance number every time), flies
 ``offboard fly PLAN --truth`` as a subprocess with the plan's ``[controller] variant`` replaced, stops PX4
@@ -40,11 +41,15 @@ from offboard.review.summary import times, truth_review, vec  # noqa: E402
 DEFAULT_ARCHIVE = ROOT.parent / "shared" / "px4-sitl" / "px4-sitl-sih.tar.zst"
 
 
-def plan_with_variant(plan: Path, variant: str, out_dir: Path) -> Path:
+def plan_with_variant(plan: Path, variant: str, out_dir: Path, profile: str | None = None) -> Path:
     text = plan.read_text()
     new, n = re.subn(r'(?m)^(variant\s*=\s*)"[^"]*"', rf'\g<1>"{variant}"', text, count=1)
     if n != 1:
         raise SystemExit(f"{plan}: no [controller] variant line to replace")
+    if profile is not None:
+        if re.search(r"(?m)^\[vehicle\]", new):
+            raise SystemExit(f"{plan}: has a [vehicle] table already; drop --profile")
+        new += f'\n[vehicle]\nprofile = "{profile}"\n'  # a vehicle profile of flights/vehicles/
     out = out_dir / f"{plan.stem}_{variant}.toml"
     out.write_text(new)
     return out
@@ -97,6 +102,7 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=2)
     ap.add_argument("--variants", default="ppc,wppc,pid")
     ap.add_argument("--plan", type=Path, default=ROOT / "flights" / "figure8.toml")
+    ap.add_argument("--profile", default=None, help="fly with this vehicle profile (e.g. px4_sih)")
     ap.add_argument("--instance", type=int, default=None, help="PX4 instance (default: the first free)")
     ap.add_argument("--logs", type=Path, default=None, help="keep the logs here (default: a temp dir)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
@@ -133,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
     logs.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
     for variant in variants:
-        plan = plan_with_variant(args.plan, variant, logs)
+        plan = plan_with_variant(args.plan, variant, logs, args.profile)
         for run in range(1, args.runs + 1):
             log = logs / f"{args.plan.stem}_{variant}_{run}.mcap"
             res = from_log(log) if args.review_only else fly_once(root, instance, plan, log)

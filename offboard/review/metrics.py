@@ -73,7 +73,13 @@ def axis_stats(e: Any) -> dict[str, Any]:
 
 
 def truth_errors(
-    t_s: Any, e_p_m: Any, p_ref_m: Any, t_truth_s: Any, p_truth_m: Any, max_gap_s: float = 0.25
+    t_s: Any,
+    e_p_m: Any,
+    p_ref_m: Any,
+    t_truth_s: Any,
+    p_truth_m: Any,
+    max_gap_s: float = 0.25,
+    anchor_offset_m: Any = None,
 ) -> dict[str, Any]:
     """Tracking error against the ground truth, beside the one against the estimate.
 
@@ -83,7 +89,13 @@ def truth_errors(
     position are left out); steps outside the truth's
     time span or between two truth samples more than ``max_gap_s`` apart are left out. Returns the
     ``axis_stats`` of truth - reference ("position_error") and of estimate - truth ("estimate_error", the
-    estimator's error), with how many steps they cover."""
+    estimator's error), with how many steps they cover.
+
+    ``anchor_offset_m``: the estimator's error (estimate - truth) where the references were anchored. The
+    references are relative to where the vehicle stood by its estimate, so a standing estimator offset
+    there (PX4 SIH: up to 0.5 m in z at boot) shifts the whole reference in the true frame; with it given,
+    "position_error" is truth - (reference shifted by that offset), the tracking error a person watching
+    the vehicle would see, and "position_error_absolute" is truth - reference in the estimator's frame."""
     t = np.asarray(t_s, dtype=float).ravel()
     e = as_matrix(e_p_m, 3)
     ref = as_matrix(p_ref_m, 3)
@@ -108,15 +120,22 @@ def truth_errors(
         empty = axis_stats(np.zeros((0, 3)))
         return {
             "position_error": empty,
+            "position_error_absolute": empty,
+            "anchor_offset_m": [math.nan] * 3,
             "estimate_error": empty,
+            "estimate_error_mean_m": [math.nan] * 3,
             "steps": 0,
             "coverage": 0.0,
             "truth_samples": len(tt),
         }
     r = ref[use]
+    off = np.zeros(3) if anchor_offset_m is None else np.asarray(anchor_offset_m, dtype=float).reshape(3)
     return {
-        "position_error": axis_stats(p_true - r),
+        "position_error": axis_stats(p_true - r + off),
+        "position_error_absolute": axis_stats(p_true - r),
+        "anchor_offset_m": _list(off),
         "estimate_error": axis_stats(e[use] + r - p_true),
+        "estimate_error_mean_m": _list(np.mean(e[use] + r - p_true, axis=0)),
         "steps": int(np.sum(use)),
         "coverage": float(np.mean(use)),
         "truth_samples": len(tt),

@@ -185,6 +185,9 @@ def _review(log: FlightLog) -> dict[str, Any]:
     return M.finite_or_none(result)
 
 
+ANCHOR_STEPS = 25  # control steps (0.5 s at 50 Hz) whose mean estimator error is taken as the anchor's
+
+
 def truth_review(log: FlightLog, t_from_s: float = -np.inf, t_to_s: float = np.inf) -> dict[str, Any] | None:
     """The tracking error against ``/vehicle/ground_truth`` at the control steps whose ``t_s`` is in
     [t_from_s, t_to_s) (``metrics.truth_errors``); None without truth samples.
@@ -205,14 +208,16 @@ def truth_review(log: FlightLog, t_from_s: float = -np.inf, t_to_s: float = np.i
     ns_err = log.topics["/control/error"].log_time_ns
     ns_truth = log.topics["/vehicle/ground_truth"].log_time_ns
     ns0 = int(ns_truth[0])
+    t_step = (ns_err - ns0) * 1e-9
+    e_p = vec(err, "position_m", 3)
+    t_truth, p_truth = (ns_truth - ns0) * 1e-9, vec(truth, "position_ned_m", 3)
+    # where the references were anchored: the first control steps (the vehicle on the ground, at rest)
+    first = np.zeros(len(t_step), dtype=bool)
+    first[:ANCHOR_STEPS] = True
+    anchor = M.truth_errors(t_step[first], e_p[first], p_ref[first], t_truth, p_truth)
+    offset = anchor["estimate_error_mean_m"] if anchor["steps"] else None
     sel = (t_err >= t_from_s) & (t_err < t_to_s)
-    return M.truth_errors(
-        (ns_err[sel] - ns0) * 1e-9,
-        vec(err, "position_m", 3)[sel],
-        p_ref[sel],
-        (ns_truth - ns0) * 1e-9,
-        vec(truth, "position_ned_m", 3),
-    )
+    return M.truth_errors(t_step[sel], e_p[sel], p_ref[sel], t_truth, p_truth, anchor_offset_m=offset)
 
 
 def to_json(result: dict[str, Any]) -> str:
@@ -268,6 +273,7 @@ def sections(r: dict[str, Any]) -> list[Section]:
     if truth:
         for name, key in (
             ("position vs truth [m]", "position_error"),
+            ("  (no anchor shift) [m]", "position_error_absolute"),
             ("estimate - truth [m]", "estimate_error"),
         ):
             s = truth[key]
@@ -275,7 +281,10 @@ def sections(r: dict[str, Any]) -> list[Section]:
         note = (
             "position/velocity: against the vehicle's estimate; vs truth: the simulator's true position "
             f"(/vehicle/ground_truth) at {truth['steps']} control steps "
-            f"({fmt(100 * (truth['coverage'] or 0.0), 1)} %)"
+            f"({fmt(100 * (truth['coverage'] or 0.0), 1)} %), the reference shifted by the estimator's error "
+            "where it was anchored (the first 0.5 s: "
+            + ", ".join(fmt(x) for x in truth["anchor_offset_m"])
+            + " m); the row below without that shift"
         )
     out: list[Section] = [("Tracking error (per axis x, y, z, and the norm)", ["", *_AXES], rows, note)]
     env = r["envelope"]

@@ -80,3 +80,17 @@ def test_truth_errors_leave_out_gaps_nulls_and_steps_outside_the_truth() -> None
     assert r["position_error"]["max"] == pytest.approx([0, 0, 0], abs=2e-3)  # (across the null: 80 ms)
     empty = truth_errors(t, np.zeros((len(t), 3)), ref, [], np.zeros((0, 3)))
     assert empty["steps"] == 0 and math.isnan(empty["position_error"]["rms"][0])
+
+
+def test_truth_errors_shift_the_reference_by_the_anchor_offset() -> None:
+    """A standing estimator offset where the references were anchored moves the whole reference in the
+    true frame: with that offset given, a vehicle tracking its estimate perfectly has no error vs truth."""
+    t, ref = _steps()
+    tt = np.arange(-0.2, 4.2, 0.04)
+    offset = np.array([0.02, -0.03, 0.4])  # estimate - truth, constant
+    true = lambda s: np.column_stack([np.sin(s), np.cos(s), -2.0 + 0.1 * s]) - offset  # noqa: E731
+    e_est = np.zeros((len(t), 3))  # the estimate follows the reference exactly
+    r = truth_errors(t, e_est, ref, tt, true(tt), anchor_offset_m=offset)
+    assert r["position_error"]["max"] == pytest.approx([0, 0, 0], abs=2e-4)
+    assert r["position_error_absolute"]["rms"] == pytest.approx(np.abs(offset), abs=2e-4)
+    assert r["estimate_error_mean_m"] == pytest.approx(offset, abs=2e-4)
