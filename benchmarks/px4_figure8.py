@@ -74,19 +74,28 @@ def track_errors(log: Path) -> dict[str, Any]:
     }
 
 
-def fly_once(root: Path, instance: int, plan: Path, log: Path) -> dict[str, Any]:
-    with Px4Sitl(root, instance) as px4:
-        env = dict(os.environ, PYTHONPATH=str(ROOT))
-        argv = [sys.executable, "-m", "offboard", "fly", str(plan), "--connect", px4.offboard_url]
-        argv += ["--truth", px4.truth_url, "--log", str(log), "--json"]
-        t0 = time.monotonic()
+def fly_once(root: Path | None, instance: int, plan: Path, log: Path, seed: int = 0) -> dict[str, Any]:
+    """One flight: on a fresh PX4 SITL instance (``offboard fly --truth``), or with ``root`` None on the
+    built-in sim_bridge (``offboard demo``, no disturbance, which records its ground truth too)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    boot_s = 0.0
+    t0 = time.monotonic()
+    if root is None:
+        argv = [sys.executable, "-m", "offboard", "demo", str(plan), "--disturbance", "none"]
+        argv += ["--seed", str(seed), "--log", str(log), "--json"]
         r = subprocess.run(argv, capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
-        wall_s = time.monotonic() - t0
+    else:
+        with Px4Sitl(root, instance) as px4:
+            argv = [sys.executable, "-m", "offboard", "fly", str(plan), "--connect", px4.offboard_url]
+            argv += ["--truth", px4.truth_url, "--log", str(log), "--json"]
+            r = subprocess.run(argv, capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+            boot_s = px4.boot_s
+    wall_s = time.monotonic() - t0
     lines = r.stdout.strip().splitlines()
     if not lines:
-        raise SystemExit(f"offboard fly printed nothing (exit {r.returncode}): {r.stderr.strip()}")
+        raise SystemExit(f"offboard printed nothing (exit {r.returncode}): {r.stderr.strip()}")
     summary = json.loads(lines[-1])
-    out = {"summary": summary, "wall_s": wall_s, "boot_s": px4.boot_s}
+    out = {"summary": summary, "wall_s": wall_s, "boot_s": boot_s}
     if summary.get("log"):
         out.update(track_errors(Path(summary["log"])))
     return out
@@ -99,6 +108,9 @@ def _f(x: Any) -> str:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--px4", default=os.environ.get("OFFBOARD_PX4_SITL") or str(DEFAULT_ARCHIVE))
+    ap.add_argument(
+        "--vehicle", choices=("px4", "sim"), default="px4", help="PX4 SITL (SIH), or the built-in sim_bridge"
+    )
     ap.add_argument("--runs", type=int, default=2)
     ap.add_argument("--variants", default="ppc,wppc,pid")
     ap.add_argument("--plan", type=Path, default=ROOT / "flights" / "figure8.toml")
@@ -132,8 +144,9 @@ def from_log(log: Path) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> int:
     if args.review_only and args.logs is None:
         raise SystemExit("--review-only needs --logs DIR")
-    root = Path(args.px4) if args.review_only else find_sitl(args.px4)
-    instance = free_instance() if args.instance is None and not args.review_only else args.instance
+    sim = args.vehicle == "sim"
+    root = None if sim else Path(args.px4) if args.review_only else find_sitl(args.px4)
+    instance = free_instance() if args.instance is None and not (args.review_only or sim) else args.instance
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
     logs = args.logs or Path(tempfile.mkdtemp(prefix="px4_figure8-"))
     logs.mkdir(parents=True, exist_ok=True)
@@ -142,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
         plan = plan_with_variant(args.plan, variant, logs, args.profile)
         for run in range(1, args.runs + 1):
             log = logs / f"{args.plan.stem}_{variant}_{run}.mcap"
-            res = from_log(log) if args.review_only else fly_once(root, instance, plan, log)
+            res = from_log(log) if args.review_only else fly_once(root, instance, plan, log, seed=run)
             rows.append({"variant": variant, "run": run, **res})
             if not args.json:
                 s = res["summary"]
@@ -153,7 +166,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({"plan": str(args.plan), "px4": str(root), "rows": rows}, default=float))
         return 0
-    print(f"plan {args.plan} on PX4 SITL (SIH) {root}, instance {instance}, logs in {logs}")
+    where = "the built-in sim_bridge" if sim else f"PX4 SITL (SIH) {root}, instance {instance}"
+    print(f"plan {args.plan} on {where}, logs in {logs}")
     print("rms position error over the track phase [m]; viol = control steps outside the envelope")
     head = "variant  run  outcome    est x  est y  est z  truth x truth y truth z  est-truth x  y  z     viol"
     print(head)
