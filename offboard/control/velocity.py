@@ -7,15 +7,16 @@ docs/px4.md) makes a velocity loop hold that bias, so the position settles where
 filter estimates the velocity's slowly varying bias b from the drift between the dead-reckoned velocity and
 the reported position, and the controller gets v + b:
 
-    (V1)  x_hat+ = x_hat + (v + b) h + k1 (p - x_hat - (v + b) h)
-    (V2)  b+     = b + k2 (p - x_hat - (v + b) h)
-    (V3)  k1 = 1 - exp(-2 zeta omega h),   k2 = omega^2 h        (omega = 1 / tau_s, zeta = 1)
+    (V1)  b+ = b + a ((p - p_prev) / h - v - b),     a = 1 - exp(-h / tau_s)
+    (V2)  v_c = v + b
 
-a second-order observer of the position with the bias as its integral state: a constant bias is removed
-with time constant about tau_s, position noise reaches b through a second-order low-pass (for 1 cm of
-white noise at 50 Hz and tau_s = 0.5 s, about 2-3 mm/s). With a consistent estimate b stays near zero and
-v + b is v. b is bounded to +-B_MAX_MPS (an EKF position reset is not a velocity), and a gap in the
-samples longer than GAP_S re-anchors x_hat on p and keeps b.
+a first-order low-pass (time constant tau_s) of the difference between the position's rate of change and
+the reported velocity, so a constant bias is removed with time constant tau_s and a consistent estimate
+leaves b near zero (its noise: the position noise differenced, then low-passed). On PX4 SIH this form
+with tau_s = 0.5 s halved the tracking error against the estimate (figure-8 rms 0.07/0.16/0.09 m ->
+0.03/0.05/0.02 m, docs/benchmarks.md "Real PX4"); a second-order observer of the position with the bias
+as its integral state, tried too, left about twice that. b is bounded to +-B_MAX_MPS (an EKF position
+reset is not a velocity), and a gap in the samples longer than GAP_S keeps b and restarts the difference.
 """
 
 from __future__ import annotations
@@ -35,7 +36,6 @@ class VelocityConsistency:
         if not (math.isfinite(tau_s) and tau_s > 0.0):
             raise ValueError(f"velocity consistency time constant must be a finite number > 0 s, got {tau_s}")
         self.tau_s = float(tau_s)
-        self._omega = 1.0 / self.tau_s
         self._t_prev = math.nan
         self._x = [0.0, 0.0, 0.0]
         self._b = [0.0, 0.0, 0.0]
@@ -52,19 +52,13 @@ class VelocityConsistency:
         if not math.isfinite(t_s + sum(p) + sum(v)):
             return v_ned_mps
         h = t_s - self._t_prev  # NaN before the first sample
-        x, b = self._x, self._b
-        if not 0.0 < h <= GAP_S:  # first sample, a gap, or time not advancing: anchor on p
-            if h != h or h > GAP_S:
-                self._x = [float(c) for c in p]
-            self._t_prev = t_s if h != h or h > 0.0 else self._t_prev
-            return np.array([v[i] + b[i] for i in range(3)])
-        om = self._omega
-        k1 = 1.0 - math.exp(-2.0 * om * h)  # (V3), zeta = 1
-        k2 = om * om * h
-        for i in range(3):
-            pred = x[i] + (v[i] + b[i]) * h  # (V1) dead reckoning
-            innov = p[i] - pred
-            x[i] = pred + k1 * innov  # (V1)
-            b[i] = min(B_MAX_MPS, max(-B_MAX_MPS, b[i] + k2 * innov))  # (V2), bounded
-        self._t_prev = t_s
-        return np.array([v[i] + b[i] for i in range(3)])
+        b = self._b
+        if 0.0 < h <= GAP_S:
+            a = 1.0 - math.exp(-h / self.tau_s)  # (V1)
+            x = self._x
+            for i in range(3):
+                b[i] = min(B_MAX_MPS, max(-B_MAX_MPS, b[i] + a * ((p[i] - x[i]) / h - v[i] - b[i])))
+        if not h <= 0.0:  # (time not advancing: keep the previous sample as the difference's base)
+            self._x = [float(c) for c in p]
+            self._t_prev = t_s
+        return np.array([v[i] + b[i] for i in range(3)])  # (V2)

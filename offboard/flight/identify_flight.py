@@ -27,7 +27,8 @@ from offboard.config import FlightPlan, load_plan
 from offboard.control import PositionControllerConfig, make_position_controller
 from offboard.errors import OffboardError
 from offboard.flight.machine import Phase
-from offboard.flight.runner import FlightResult, FlightRunner, interrupts_to
+from offboard.flight.runner import FlightResult, FlightRunner
+from offboard.flight.session import interrupts_to
 from offboard.identify import Identification, IdentifyData, IdentifyError, Manoeuvre, identify
 from offboard.vehicle import VehicleProfile, profile_toml
 

@@ -2,8 +2,9 @@
 
 Loop: each new LOCAL_POSITION_NED is one control step on the vehicle clock (``time_boot_ms``); the machine
 decides; while streaming, exactly one SET_POSITION_TARGET_LOCAL_NED (frame 1, type_mask 3135, acceleration
-only) goes out per step. When no new position arrives within 1.5 telemetry periods (wall time) the last
-setpoint is re-sent, until the stale-telemetry policy acts.
+only; 3072, the reference as position + velocity + acceleration, for the px4 variant) goes out per step.
+When no new position arrives within 1.5 telemetry periods (wall time) the last setpoint is re-sent, until
+the stale-telemetry policy acts.
 
 Threads: with a link that has a reader thread (MAVLink), the step runs in the link's position handler, on
 that thread: recv -> decode -> machine -> controller -> encode -> send with no wake-up of another thread
@@ -25,19 +26,16 @@ from __future__ import annotations
 import gc
 import logging
 import math
-import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
-from offboard import __version__
 from offboard.clock import VehicleClock
 from offboard.config import FlightPlan
 from offboard.control import (
@@ -48,7 +46,9 @@ from offboard.control import (
 )
 from offboard.control.velocity import VelocityConsistency
 from offboard.errors import NoVehicle, OffboardError
+from offboard.flight import records
 from offboard.flight.machine import Cmd, CommandReport, FlightMachine, MachineConfig, Observation, Phase
+from offboard.flight.records import FlightResult, Recorder, vec
 from offboard.flight.reference import FlightReferences, references_at, track_duration_s
 from offboard.flight.setup import controller_config
 from offboard.trajectory import RefSample
@@ -57,13 +57,10 @@ from offboard.transport.link import (
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_NAV_LAND,
     MAV_CMD_REQUEST_MESSAGE,
-    MAV_FRAME_LOCAL_NED,
     MAV_LANDED_STATE_IN_AIR,
     MODE_HOLD,
     MODE_OFFBOARD,
     MSG_LOCAL_POSITION_NED,
-    TYPE_MASK_ACCEL_ONLY,
-    TYPE_MASK_POS_VEL_ACCEL,
     PendingCommand,
     PositionHandler,
     Telemetry,
@@ -80,75 +77,9 @@ ProgressFn = Callable[[str, float, float, float], None]  # (phase, t_s, |e_p| m,
 StepHook = Callable[[float, Phase, RefSample, StepOutput], None]
 """(t_s, phase, reference, controller output) after every control step; the output's arrays may be views
 the next step overwrites (copy what you keep)."""
-SEVERITY_LEVEL = {
-    0: "fatal",
-    1: "fatal",
-    2: "error",
-    3: "error",
-    4: "warning",
-    5: "info",
-    6: "info",
-    7: "debug",
-}
-
-
-@dataclass
-class FlightResult:
-    outcome: str  # "completed" | "aborted"
-    reason: str
-    log: str | None
-    duration_s: float
-    rms_position_m: list[float]
-    max_position_m: list[float]
-    envelope_violations: int
-    samples: int
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    def to_json_dict(self) -> dict[str, Any]:
-        return {
-            "outcome": self.outcome,
-            "reason": self.reason,
-            "log": self.log,
-            "duration_s": round(self.duration_s, 3),
-            "rms_position_m": [round(x, 4) for x in self.rms_position_m],
-            "max_position_m": [round(x, 4) for x in self.max_position_m],
-            "envelope_violations": self.envelope_violations,
-            "samples": self.samples,
-        }
-
-
-class Recorder(Protocol):
-    """What the runner needs of the flight log (``offboard.recording.Recorder``, an MCAP file)."""
-
-    dropped: int  # messages lost to a full queue
-    error: str | None  # why the log is incomplete, if it is
-
-    def write(self, topic: str, log_time_ns: int, msg: dict[str, Any]) -> None: ...
-    def event(self, log_time_ns: int, level: str, text: str, *, t_s: float | None = None) -> None: ...
-    def mavlink(
-        self,
-        direction: str,
-        log_time_ns: int,
-        raw: bytes,
-        msgid: int,
-        sysid: int,
-        compid: int,
-        seq: int,
-        *,
-        name: str = "",
-    ) -> None: ...
-    def pose(
-        self, log_time_ns: int, p_ned_m: list[float], q_ned_frd: list[float], *, t_s: float | None = None
-    ) -> None: ...
-    def pace(self, until_s: float, busy: Callable[[], bool] | None = None) -> None: ...
-    def finish(self, summary: dict[str, Any] | None = None) -> Path: ...
 
 
 # --- the runner -----------------------------------------------------------------------------------------
-
-
-def _v(x: np.ndarray) -> list[float]:
-    return [float(c) for c in np.asarray(x).ravel()]
 
 
 @dataclass
@@ -252,27 +183,11 @@ class FlightRunner:
     def _open_recorder(self) -> None:
         if self.log_path is None:
             return
-        from importlib.metadata import PackageNotFoundError, version
-
         from offboard.recording import Recorder as McapRecorder
         from offboard.recording import host_info
 
-        def ver(name: str) -> str:
-            try:
-                return version(name)
-            except PackageNotFoundError:
-                return "?"
-
-        run = {
-            "plan": self.plan.name,
-            "connection": self.connection,
-            "variant": self.plan.controller.variant,
-            "versions": f"offboard {__version__}, pymavlink {ver('pymavlink')}, numpy {ver('numpy')}, "
-            f"numba {ver('numba')}, mcap {ver('mcap')}",
-        }
-        run.update(host_info())
         meta = {
-            "run": run,
+            "run": {**records.run_info(self.plan, self.connection), **host_info()},
             "config": self.plan.flatten(),
         }
         rec: Recorder = McapRecorder(self.log_path, meta, self.plan.source)
@@ -341,22 +256,8 @@ class FlightRunner:
 
     def _finish(self, outcome: str, reason: str) -> FlightResult:
         st = self._stats
-        err = np.array(st["err"]) if st["err"] else np.zeros((0, 3))
-        rms = _v(np.sqrt(np.mean(err**2, axis=0))) if len(err) else [0.0, 0.0, 0.0]
-        mx = _v(np.max(np.abs(err), axis=0)) if len(err) else [0.0, 0.0, 0.0]
-        dur = (st["last_t"] - st["first_t"]) if st["first_t"] is not None else 0.0
         path: str | None = None
-        result = FlightResult(
-            outcome,
-            reason,
-            None,
-            dur,
-            rms,
-            mx,
-            int(st["viol"]),
-            len(err),
-            extra={"missed_steps": st["missed"], "invalid_steps": st["invalid"]},
-        )
+        result = records.result_of(outcome, reason, st)
         try:
             self.link.close()
         except Exception:  # closing must never lose the log
@@ -379,7 +280,7 @@ class FlightRunner:
         return result
 
     def _on_text(self, severity: int, text: str) -> None:
-        self._event(SEVERITY_LEVEL.get(severity, "info"), f"vehicle: {text}")
+        self._event(records.SEVERITY_LEVEL.get(severity, "info"), f"vehicle: {text}")
 
     def _issue(self, cmd: Cmd, armed: bool) -> PendingCommand:
         return self.link.command_async(*self._command_args(cmd, armed))
@@ -653,35 +554,14 @@ class FlightRunner:
     def _record_setpoint(
         self, t_s: float, accel: np.ndarray, pos_vel: tuple[np.ndarray, np.ndarray] | None
     ) -> None:
-        """``/setpoint``: what ``_send_setpoint`` just sent (LOCAL_NED; position and velocity only when the
-        setpoint carried them)."""
-        rec: dict[str, object] = {
-            "t_s": t_s,
-            "type_mask": TYPE_MASK_ACCEL_ONLY if pos_vel is None else TYPE_MASK_POS_VEL_ACCEL,
-            "frame": MAV_FRAME_LOCAL_NED,
-            "acceleration_ned_mps2": _v(accel),
-        }
-        if pos_vel is not None:
-            rec["position_ned_m"] = _v(pos_vel[0])
-            rec["velocity_ned_mps"] = _v(pos_vel[1])
-        self._write("/setpoint", rec)
+        self._write("/setpoint", records.setpoint_msg(t_s, accel, pos_vel))
 
     def _record_status(self, loop: _Loop, tel: Telemetry, t_s: float | None) -> None:
         """``/vehicle/status`` once per new heartbeat."""
         if tel.heartbeat_count == loop.last_hb:
             return
         loop.last_hb = tel.heartbeat_count
-        self._write(
-            "/vehicle/status",
-            {
-                "t_s": t_s if t_s is not None else 0.0,
-                "armed": tel.armed,
-                "mode": tel.mode,
-                "landed_state": tel.landed_state,
-                "battery_v": tel.battery_v,
-                "battery_remaining": tel.battery_remaining,
-            },
-        )
+        self._write("/vehicle/status", records.status_msg(tel, t_s))
 
     def _note_validity(
         self, valid: bool, t_s: float, p: np.ndarray, v: np.ndarray, accel: np.ndarray
@@ -696,7 +576,7 @@ class FlightRunner:
                 self._event(
                     "warning",
                     f"non-finite controller input (position {np.asarray(p).tolist()}, velocity "
-                    f"{np.asarray(v).tolist()} or the reference): holding setpoint {_v(accel)}",
+                    f"{np.asarray(v).tolist()} or the reference): holding setpoint {vec(accel)}",
                     t_s,
                 )
         elif self._invalid_run:
@@ -726,16 +606,9 @@ class FlightRunner:
     def _record_telemetry(self, tel: Telemetry, t_s: float) -> None:
         if self._rec is None:
             return
-        p, q = _v(tel.position_ned_m), _v(tel.q_ned_frd)
-        self._write(
-            "/vehicle/local_position",
-            {
-                "t_s": t_s,
-                "time_boot_ms": tel.time_boot_ms,
-                "position_ned_m": p,
-                "velocity_ned_mps": _v(tel.velocity_ned_mps),
-            },
-        )
+        msg = records.local_position_msg(tel, t_s)
+        p, q = msg["position_ned_m"], vec(tel.q_ned_frd)
+        self._write("/vehicle/local_position", msg)
         self._write("/vehicle/attitude", {"t_s": t_s, "q_ned_frd": q})
         self._rec.pose(time.time_ns(), p, q, t_s=t_s)
 
@@ -750,56 +623,5 @@ class FlightRunner:
             self.on_step(t_s, phase, ref, out)
         if self._rec is None:
             return
-        w = self._write
-        w(
-            "/reference",
-            {
-                "t_s": t_s,
-                "position_ned_m": _v(ref.p_ned_m),
-                "velocity_ned_mps": _v(ref.v_ned_mps),
-                "acceleration_ned_mps2": _v(ref.a_ned_mps2),
-            },
-        )
-        w("/control/error", {"t_s": t_s, "position_m": _v(out.e_p_m), "velocity_mps": _v(out.e_v_mps)})
-        w(
-            "/control/envelope",
-            {
-                "t_s": t_s,
-                "lower": _v(out.lower),
-                "upper": _v(out.upper),
-                "margin": float(out.margin),
-                "inside": bool(out.inside),
-            },
-        )
-        w("/control/usde", {"t_s": t_s, "delta_hat_mps2": _v(out.delta_hat_mps2)})
-        w(
-            "/control/critic",
-            {
-                "t_s": t_s,
-                "weights": _v(out.weights),
-                "lambda_min_N": float(out.lambda_min_N),
-                "u_d_mps2": _v(out.u_d_mps2),
-                "u_star_mps2": _v(out.u_star_mps2),
-                "saturated": bool(out.saturated),
-                "clip_count": int(out.clip_count),
-            },
-        )
-
-
-@contextmanager
-def interrupts_to(runner: FlightRunner) -> Iterator[None]:
-    """SIGINT and SIGTERM call ``runner.interrupt()`` (first: land; second: stop at once)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum: int, frame: object) -> None:
-        runner.interrupt()
-
-    old_int = signal.signal(signal.SIGINT, handler)
-    old_term = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old_int)
-        signal.signal(signal.SIGTERM, old_term)
+        for topic, msg in records.control_msgs(t_s, ref, out):
+            self._write(topic, msg)

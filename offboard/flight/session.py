@@ -6,16 +6,19 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 from offboard.config import FlightPlan
 from offboard.control import PositionControllerConfig
 from offboard.errors import NoVehicle, OffboardError
-from offboard.flight.runner import FlightResult, FlightRunner, interrupts_to
+from offboard.flight.runner import FlightResult, FlightRunner
 from offboard.flight.setup import controller_config
 from offboard.transport.link import VehicleLink
 
@@ -463,3 +466,22 @@ def px4_demo_session(
         if code != 0 and not sitl.running():
             print(f"offboard demo: PX4 exited: {sitl.log_tail()}", file=sys.stderr)
         return code
+
+
+@contextmanager
+def interrupts_to(runner: FlightRunner) -> Iterator[None]:
+    """SIGINT and SIGTERM call ``runner.interrupt()`` (first: land; second: stop at once)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        runner.interrupt()
+
+    old_int = signal.signal(signal.SIGINT, handler)
+    old_term = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGTERM, old_term)

@@ -73,7 +73,7 @@ def test_hover_with_the_px4_like_estimate_error_stays_inside(seed: int) -> None:
     """sim_bridge's default estimate: a boot offset, a slow wander and, in the air, a velocity error and a
     vertical velocity bias as PX4 SIH's EKF2 shows (sim_bridge/estimator.py). The velocity consistency
     filter (offboard/control/velocity.py) takes out the bias; the in-air velocity error (0.5 s Gauss-Markov)
-    remains. Measured: max |e_z| 0.12-0.19 m (0.24-0.30 m without the filter), 0 violations."""
+    remains. Measured: max |e_z| 0.11-0.15 m (0.24-0.30 m without the filter), 0 violations."""
     res = _fly(load_plan(FLIGHTS / "hover.toml"), seed, estimate_error=None)
     assert res.outcome == "completed", res.reason
     assert res.envelope_violations == 0
