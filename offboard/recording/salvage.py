@@ -15,8 +15,9 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
 from offboard.errors import LogError
-from offboard.recording.reader import Progress, StreamState, check_log_path, stream_records
+from offboard.recording.reader import check_log_path
 from offboard.recording.recorder import CHUNK_SIZE_BYTES
+from offboard.recording.stream import Progress, StreamState, stream_records
 
 
 @dataclass(frozen=True)

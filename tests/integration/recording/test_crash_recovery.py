@@ -76,7 +76,9 @@ def _side_times(side: Path) -> list[int]:
 CHILDREN = {
     "synthetic-2.6s": (synthetic_child, 2.6),
     "synthetic-3.37s": (synthetic_child, 3.37),
-    "demo-in-flight": (demo_child, 7.0),  # connect + prestream + arm + take-off: airborne by then
+    # connect + prestream + OFFBOARD (seen at the next 1 Hz heartbeat, as on PX4) + arm + take-off: airborne
+    # by then even on a loaded machine (7 s was not always enough once the mode shows with PX4's delay)
+    "demo-in-flight": (demo_child, 10.0),
 }
 
 
