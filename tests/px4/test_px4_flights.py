@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -32,6 +31,7 @@ from offboard.flight.runner import FlightResult, FlightRunner
 from offboard.px4sitl import Px4Sitl, instance_in_use
 from offboard.recording.reader import read_log
 from offboard.transport.mavlink import MavlinkLink
+from tests.helpers.interrupt import interrupt_while_tracking
 from tests.helpers.paths import ROOT
 
 FLIGHTS = ROOT / "flights"
@@ -203,31 +203,10 @@ def test_px4_refused_arm_exits_1_with_px4s_reason(px4_sitl: Any) -> None:
 def test_px4_ctrl_c_lands_waits_for_disarm_and_finishes_the_log(px4_sitl: Any, tmp_path: Path) -> None:
     px4 = px4_sitl(7)
     log = tmp_path / "ctrl_c.mcap"
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
     plan = str(FLIGHTS / "hover.toml")
     argv = [sys.executable, "-m", "offboard", "fly", plan, "--connect", px4.offboard_url, "--log", str(log)]
-    proc = subprocess.Popen(
-        [*argv, "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT
-    )
-    try:
-        deadline = time.monotonic() + 60.0
-        phases: list[str] = []
-        while time.monotonic() < deadline and "track" not in phases:
-            time.sleep(0.3)
-            if log.exists():
-                try:
-                    msgs = read_log(log, topics=["/flight/phase"]).messages("/flight/phase")
-                    phases = [m["phase"] for m in msgs]
-                except Exception:
-                    phases = []
-        assert "track" in phases, phases
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=60.0)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 1, err
+    code, out, err = interrupt_while_tracking([*argv, "--json"], log)
+    assert code == 1, err
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["outcome"] == "aborted"
     assert summary["reason"] == "interrupted: landed and disarmed"

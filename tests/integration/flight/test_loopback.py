@@ -29,6 +29,7 @@ from offboard.flight.runner import FlightResult, FlightRunner
 from offboard.flight.session import SimChild, sim_command
 from offboard.recording.reader import read_log
 from offboard.transport.mavlink import CATCH_UP, MavlinkLink
+from tests.helpers.interrupt import interrupt_while_tracking
 from tests.helpers.paths import ROOT
 
 FLIGHTS = ROOT / "flights"
@@ -215,46 +216,11 @@ def test_bad_url_and_bad_plan_are_one_line_errors(tmp_path: Path) -> None:
 
 def test_demo_json_and_ctrl_c_lands_then_exits_non_zero(tmp_path: Path) -> None:
     log = tmp_path / "demo.mcap"
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "offboard",
-            "demo",
-            str(FLIGHTS / "hover.toml"),
-            "--speed",
-            str(SPEED),
-            "--disturbance",
-            "none",
-            "--log",
-            str(log),
-            "--json",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-        cwd=ROOT,
+    argv = [sys.executable, "-m", "offboard", "demo", str(FLIGHTS / "hover.toml"), "--speed", str(SPEED)]
+    code, out, err = interrupt_while_tracking(
+        [*argv, "--disturbance", "none", "--log", str(log), "--json"], log
     )
-    try:
-        deadline = time.monotonic() + 60.0
-        phases: list[str] = []
-        while time.monotonic() < deadline and "track" not in phases:
-            time.sleep(0.3)
-            if log.exists():
-                try:
-                    msgs = read_log(log, topics=["/flight/phase"]).messages("/flight/phase")
-                    phases = [m["phase"] for m in msgs]
-                except Exception:
-                    phases = []
-        assert "track" in phases, phases
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=60.0)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 1, err
+    assert code == 1, err
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["outcome"] == "aborted"
     assert summary["reason"] == "interrupted: landed and disarmed"
