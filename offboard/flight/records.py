@@ -1,7 +1,7 @@
 """What a flight returns and records: FlightResult, the Recorder the runner writes to, and the messages of
-the log's flight topics built from what the loop has (no sockets, files or threads: the runner hands them
-to the recorder). The topics and their schemas are Contract 4 (offboard/recording/topics.py,
-docs/architecture.md).
+the log's flight topics built from what the loop has (no sockets or threads; the runner hands them to
+the recorder; ``run_info`` reads the installed packages' versions). The topics and their schemas are
+Contract 4 (offboard/recording/topics.py, docs/architecture.md).
 """
 
 from __future__ import annotations

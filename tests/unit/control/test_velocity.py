@@ -56,7 +56,8 @@ def test_bounded_non_finite_passes_and_a_gap_keeps_the_bias() -> None:
     b = f.bias_mps
     assert np.all(np.abs(b) <= B_MAX_MPS + 1e-12) and b[0] == pytest.approx(B_MAX_MPS)
     bad = np.array([math.nan, 0.0, 0.0])
-    assert f.update(1.1, bad, np.zeros(3)) is not None  # passes through, unchanged
+    v_in = np.array([0.3, 0.0, 0.0])
+    assert f.update(1.1, bad, v_in) is v_in  # a non-finite sample passes the reported velocity through
     np.testing.assert_array_equal(f.bias_mps, b)  # untouched by the non-finite sample
     f.update(5.0, np.full(3, 100.0), np.zeros(3))  # after a 4 s gap: no jump from the difference
     np.testing.assert_array_equal(f.bias_mps, b)
