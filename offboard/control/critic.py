@@ -107,22 +107,27 @@ _TWO_PI_3 = 2.0 * math.pi / 3.0
 
 
 def sym3_lambda_min(n: Sym3) -> float:
-    """Smallest eigenvalue of a symmetric 3x3 matrix (closed form, trigonometric method)."""
+    """Smallest eigenvalue of a symmetric 3x3 matrix (closed form, trigonometric method), on N scaled by
+    its largest entry (tiny errors made N ~1e-120 and p**3 underflow to 0; issue 12 defect 8)."""
     a, b, c, d, e, f = n  # [[a b c] [b d e] [c e f]]
+    s = max(max(max(abs(a), abs(b)), max(abs(c), abs(d))), max(abs(e), abs(f)))
+    if not s > 0.0:
+        return 0.0 if s == 0.0 else math.nan
+    if s == math.inf:
+        return math.nan
+    a, b, c, d, e, f = a / s, b / s, c / s, d / s, e / s, f / s
     p1 = b * b + c * c + e * e
     q = (a + d + f) / 3.0
-    if p1 <= 1e-300:
-        return min(a, d, f)
+    if p1 <= 1e-24:  # off-diagonals below 1e-12 of the largest entry
+        return min(a, d, f) * s
     aq, dq, fq = a - q, d - q, f - q
     p2 = aq * aq + dq * dq + fq * fq + 2.0 * p1
-    if p2 <= 0.0:
-        return q
-    p = math.sqrt(p2 / 6.0)
+    p = math.sqrt(p2 / 6.0)  # p2 >= 2 p1 > 2e-24: p**3 cannot underflow
     # r = det((A - q I) / p) / 2
     det = aq * (dq * fq - e * e) - b * (b * fq - e * c) + c * (b * e - dq * c)
     r = det / (2.0 * p * p * p)
     r = -1.0 if r < -1.0 else (1.0 if r > 1.0 else r)
-    return q + 2.0 * p * math.cos(math.acos(r) / 3.0 + _TWO_PI_3)
+    return (q + 2.0 * p * math.cos(math.acos(r) / 3.0 + _TWO_PI_3)) * s
 
 
 # --- general quadratic basis (numpy; the paper variant) ------------------------------------------------

@@ -86,18 +86,25 @@ def limit_accel(ax: float, ay: float, az: float, par: Any) -> tuple[float, float
 
 @jit
 def sym3_lambda_min(st: Any, n: int) -> float:
-    """lambda_min(N), eq. (44): smallest eigenvalue of the symmetric 3x3 N at st[n:n+6] (closed form)."""
+    """lambda_min(N), eq. (44): smallest eigenvalue of the symmetric 3x3 N at st[n:n+6] (closed form).
+
+    N is scaled by its largest entry first: with errors of ~1e-30 (a noise-free hover) N's entries are
+    ~1e-120 and the closed form's p**3 underflowed to 0 (ZeroDivisionError, issue 12 defect 8)."""
     a, b, c, d, e, f = st[n], st[n + 1], st[n + 2], st[n + 3], st[n + 4], st[n + 5]
+    s = pmax(pmax(pmax(abs(a), abs(b)), pmax(abs(c), abs(d))), pmax(abs(e), abs(f)))
+    if not s > 0.0:
+        return 0.0 if s == 0.0 else math.nan
+    if s == math.inf:
+        return math.nan
+    a, b, c, d, e, f = a / s, b / s, c / s, d / s, e / s, f / s
     p1 = b * b + c * c + e * e
     q = (a + d + f) / 3.0
-    if p1 <= 1e-300:
-        return pmin(pmin(a, d), f)
+    if p1 <= 1e-24:  # off-diagonals below 1e-12 of the largest entry: lambda_min moves by less than that
+        return pmin(pmin(a, d), f) * s
     aq, dq, fq = a - q, d - q, f - q
     p2 = aq * aq + dq * dq + fq * fq + 2.0 * p1
-    if p2 <= 0.0:
-        return q
-    p = math.sqrt(p2 / 6.0)
+    p = math.sqrt(p2 / 6.0)  # p2 >= 2 p1 > 2e-24: p**3 cannot underflow
     det = aq * (dq * fq - e * e) - b * (b * fq - e * c) + c * (b * e - dq * c)
     r = det / (2.0 * p * p * p)
     r = -1.0 if r < -1.0 else (1.0 if r > 1.0 else r)
-    return q + 2.0 * p * math.cos(math.acos(r) / 3.0 + _TWO_PI_3)
+    return (q + 2.0 * p * math.cos(math.acos(r) / 3.0 + _TWO_PI_3)) * s
