@@ -38,13 +38,25 @@ class ManualClock:
         self._t = float(t_s)
 
 
+MS_WRAP = 1 << 32  # time_boot_ms is a uint32: it wraps to 0 after 49.7 days of uptime
+WRAP_WINDOW_MS = 60_000  # a step from the last minute before the wrap into the first minute after it
+REBOOT_UPTIME_S = 120.0  # a rebooted vehicle's clock starts again from 0: its new stamps are this young
+
+
 class VehicleClock:
     """Maps the vehicle's boot time (ms or µs stamps of its messages) to controller time in seconds.
 
     Controller time is ``vehicle_s - epoch_s`` where the epoch is the first stamp seen (or set by
-    ``set_epoch``). Stamps going backwards by more than ``reboot_jump_s`` mean the vehicle rebooted:
-    ``rebooted`` is set and time continues from the last value (the flight machine treats this as an abort).
-    A stamp that repeats or steps back slightly (jitter between streams) never makes time go backwards.
+    ``set_epoch``); it never goes backwards. What a step back in the stamps means (issue 12, defect 4):
+
+    - the 32-bit ``time_boot_ms`` wrapping (4294967295 -> 0 after 49.7 days): unwrapped, time goes on
+      with the true step (``wraps`` counts them);
+    - a step back of up to ``reboot_jump_s`` (jitter between streams): time is held;
+    - a larger step back to a young boot time (under REBOOT_UPTIME_S): the vehicle rebooted, ``rebooted``
+      is set (the flight machine aborts, asking for Hold first);
+    - a larger step back anywhere else is a clock jump, not a reboot (``jumps`` counts them).
+
+    After any step back, time continues from the last value.
     """
 
     def __init__(self, reboot_jump_s: float = 1.0) -> None:
@@ -53,6 +65,9 @@ class VehicleClock:
         self._offset = 0.0
         self._last = 0.0
         self.rebooted = False
+        self.jumps = 0
+        self.wraps = 0
+        self._last_ms: int | None = None
         self._reboot_jump_s = reboot_jump_s
 
     @property
@@ -66,7 +81,14 @@ class VehicleClock:
         self._last_vehicle_s = vehicle_s
 
     def update_ms(self, time_boot_ms: int) -> float:
-        return self.update(time_boot_ms * 1e-3)
+        ms = int(time_boot_ms) % MS_WRAP
+        last = self._last_ms
+        if last is not None and last >= MS_WRAP - WRAP_WINDOW_MS and ms < WRAP_WINDOW_MS:
+            self.wraps += 1
+        elif last is not None and last < WRAP_WINDOW_MS and ms >= MS_WRAP - WRAP_WINDOW_MS and self.wraps:
+            return self.update((ms + (self.wraps - 1) * MS_WRAP) * 1e-3)  # a late stamp from before it
+        self._last_ms = ms
+        return self.update((ms + self.wraps * MS_WRAP) * 1e-3)
 
     def update_us(self, time_usec: int) -> float:
         return self.update(time_usec * 1e-6)
@@ -76,7 +98,10 @@ class VehicleClock:
             self.set_epoch(vehicle_s)
         assert self._epoch is not None
         if self._last_vehicle_s is not None and vehicle_s < self._last_vehicle_s - self._reboot_jump_s:
-            self.rebooted = True
+            if vehicle_s - self.wraps * MS_WRAP * 1e-3 < REBOOT_UPTIME_S:
+                self.rebooted = True
+            else:
+                self.jumps += 1
             self._offset = self._last - (vehicle_s - self._epoch)
         self._last_vehicle_s = vehicle_s
         t = vehicle_s - self._epoch + self._offset
