@@ -30,7 +30,9 @@ A plan file has these tables (every key optional unless marked; units in the key
 ``[failsafe]``    stale_telemetry_s (default 0.5), connect_timeout_s (default 10), position_timeout_s
                   (default 15), command_timeout_s (per try, default 0.5), command_retries (default 3),
                   on_breach: "continue" (count, default) | "land" | "hold",
-                  land_timeout_s (from the land command to disarm, default 60).
+                  land_timeout_s (from the land command to disarm, default 60); link loss in the air
+                  (docs/safety.md): link_loss_timeout_s (from the last valid position, default 5),
+                  resume_on_link (default true), link_loss_action: "hold" | "land" (default) | "return".
 ``[vehicle]``     profile: a vehicle profile by name ("sim_bridge": flights/vehicles/sim_bridge.toml) or path
                   (relative to the plan); the plan then takes the controller's actuator model and the hover
                   thrust from it where it does not set them itself (offboard/vehicle.py).
@@ -233,6 +235,9 @@ class FailsafeSection:
     command_retries: int = 3
     on_breach: str = "continue"
     land_timeout_s: float = 60.0
+    link_loss_timeout_s: float = 5.0
+    resume_on_link: bool = True
+    link_loss_action: str = "land"
 
     def __post_init__(self) -> None:
         _req(
@@ -272,6 +277,17 @@ class FailsafeSection:
             _finite(self.land_timeout_s) and 1.0 <= self.land_timeout_s <= 3600.0,
             "land_timeout_s",
             f"must be in [1, 3600] s, got {self.land_timeout_s}",
+        )
+        _req(
+            _finite(self.link_loss_timeout_s) and self.stale_telemetry_s <= self.link_loss_timeout_s <= 600.0,
+            "link_loss_timeout_s",
+            f"must be in [stale_telemetry_s = {self.stale_telemetry_s:g}, 600] s, "
+            f"got {self.link_loss_timeout_s}",
+        )
+        _req(
+            self.link_loss_action in ("hold", "land", "return"),
+            "link_loss_action",
+            f'must be "hold", "land" or "return", got {self.link_loss_action!r}',
         )
 
 
@@ -478,6 +494,9 @@ _SPEC_FAILSAFE = {
     "command_retries": "int",
     "on_breach": "str",
     "land_timeout_s": "float",
+    "link_loss_timeout_s": "float",
+    "resume_on_link": "bool",
+    "link_loss_action": "str",
 }
 _TOP = ("plan", "trajectory", "controller", "envelope", "limits", "failsafe", "vehicle")
 

@@ -14,6 +14,7 @@ PURE = [
     "offboard/identify.py",
     "offboard/frames.py",
     "offboard/flight/machine.py",
+    "offboard/flight/failsafe.py",
     "offboard/review/metrics.py",
     "sim_bridge/plant.py",
     "sim_bridge/autopilot",

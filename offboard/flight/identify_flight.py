@@ -348,7 +348,7 @@ def identify_session(
     except OffboardError:
         link.close()
         raise
-    if result.outcome != "completed":
+    if not result.flown:  # completed_with_breach still fits: the excitation may leave the envelope
         return print_result(result, json_out, "identify")
     if result.log is None:
         print("offboard identify: error: the flight's log was not written", file=sys.stderr)

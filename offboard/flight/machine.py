@@ -3,11 +3,21 @@ time and carries out the Decision it returns.
 
 Phases, in order: connect -> wait_position -> prestream (>= prestream_s of setpoints, vehicle time) ->
 offboard (DO_SET_MODE OFFBOARD, wait for the heartbeat to show it) -> arm -> takeoff -> track -> land
-(AUTO.LAND) -> wait_disarm -> done. Any phase can end in aborted.
+(AUTO.LAND) -> wait_disarm -> done. Any phase can end in aborted. In the air, takeoff and track can pass
+through link_lost (-> resume) and back (docs/safety.md).
+
+Outcomes (``outcome``): "completed" (done, the envelope kept while tracking), "completed_with_breach" (done,
+the envelope not kept: ``breaches`` > 0) and "aborted" (with ``reason``).
 
 Failsafe decisions:
-- telemetry stale (no new LOCAL_POSITION_NED for ``stale_s`` of vehicle time, estimated from wall time):
-  stop the controller, ask for Hold if armed, abort.
+- telemetry stale (no new valid LOCAL_POSITION_NED for ``stale_s`` of vehicle time): on the ground, stop
+  and abort (asking for Hold if armed); in the air (takeoff, track, resume), the link-loss policy: stop the
+  controller and the setpoints, ask for Hold (phase link_lost). Telemetry back within
+  ``link_loss_timeout_s`` and ``resume_on_link``: stream again, switch back to OFFBOARD (phase resume) and go
+  on from where the reference stopped, the controller reset. Otherwise ``link_loss_action`` (hold, land,
+  return) and abort; a vehicle that took another mode meanwhile (a pilot, PX4's own failsafe) is not taken
+  back.
+- the vehicle rebooted in flight: abort, asking for Hold first.
 - the vehicle left OFFBOARD while we were commanding it (a pilot or the autopilot took over): stop
   commanding at once, send nothing more (never fight it), abort.
 - a refused command: abort with the vehicle's reason. A timed-out command: abort.
@@ -37,11 +47,13 @@ class Phase(StrEnum):
     WAIT_DISARM = "wait_disarm"
     DONE = "done"
     ABORTED = "aborted"
+    LINK_LOST = "link_lost"  # in the air without telemetry: no control, the vehicle asked to hold
+    RESUME = "resume"  # telemetry back: streaming again to switch back to OFFBOARD
 
 
 TERMINAL = frozenset({Phase.DONE, Phase.ABORTED})
 # Phases in which setpoints stream (the proof-of-life PX4 needs, and the control output once armed).
-STREAMING = frozenset({Phase.PRESTREAM, Phase.OFFBOARD, Phase.ARM, Phase.TAKEOFF, Phase.TRACK})
+STREAMING = frozenset({Phase.PRESTREAM, Phase.OFFBOARD, Phase.ARM, Phase.TAKEOFF, Phase.TRACK, Phase.RESUME})
 # Phases in which the vehicle must be in OFFBOARD because we put it there.
 OWNED = frozenset({Phase.ARM, Phase.TAKEOFF, Phase.TRACK})
 
@@ -51,6 +63,13 @@ class Cmd(StrEnum):
     ARM = "arm"  # COMPONENT_ARM_DISARM p1=1
     LAND = "land"  # NAV_LAND -> AUTO.LAND
     HOLD = "hold"  # DO_SET_MODE (1, 4, 3) AUTO.LOITER
+    RETURN = "return"  # NAV_RETURN_TO_LAUNCH -> AUTO.RTL
+
+
+# the mode a command puts the vehicle in (what the runner waits for after the abort's command)
+CMD_MODE = {Cmd.HOLD: "AUTO.LOITER", Cmd.LAND: "AUTO.LAND", Cmd.RETURN: "AUTO.RTL", Cmd.OFFBOARD: "OFFBOARD"}
+LINK_LOSS_CMD = {"hold": Cmd.HOLD, "land": Cmd.LAND, "return": Cmd.RETURN}
+OUTCOMES = ("completed", "completed_with_breach", "aborted")
 
 
 @dataclass(frozen=True)
@@ -75,6 +94,10 @@ class MachineConfig:
     land_timeout_s: float = 60.0
     on_breach: str = "continue"
     url: str = ""
+    link_loss_timeout_s: float = 5.0  # from the last valid position; then link_loss_action
+    resume_on_link: bool = True
+    link_loss_action: str = "land"  # "hold" | "land" | "return"
+    hold_tries: int = 3  # Hold commands sent at most while the link is lost (each one retried by the link)
 
 
 @dataclass(frozen=True)
@@ -121,6 +144,12 @@ class MachineState:
     outcome_reason: str = ""
     land_reason: str = ""
     hold_sent: bool = False
+    lost_from: Phase | None = None  # the phase the link loss interrupted (takeoff or track)
+    lost_t_s: float = math.nan  # vehicle time of the last valid position before the loss
+    lost_since_t_s: float = math.nan  # the interrupted phase's since_t_s
+    lost_holds: int = 0  # Hold commands sent since the loss
+    link_losses: int = 0
+    resumed: int = 0
 
 
 class FlightMachine:
@@ -155,6 +184,14 @@ class FlightMachine:
     def breaches(self) -> int:
         return self.state.breaches
 
+    @property
+    def outcome(self) -> str:
+        """ "completed", "completed_with_breach" (done, with envelope violations while tracking) or
+        "aborted" (also while the flight is still going)."""
+        if self.state.phase is not Phase.DONE:
+            return "aborted"
+        return "completed_with_breach" if self.state.breaches else "completed"
+
     # --- helpers ---------------------------------------------------------------------------------------
 
     def _go(self, obs: Observation, phase: Phase, reason: str = "", **kw: Any) -> None:
@@ -175,6 +212,108 @@ class FlightMachine:
         if obs.t_s is None or math.isnan(self.state.since_t_s):
             return 0.0
         return obs.t_s - self.state.since_t_s
+
+    def _link_lost(self, obs: Observation) -> None:
+        """Telemetry stopped in the air: no controller, no setpoints, Hold (docs/safety.md)."""
+        st = self.state
+        first = st.lost_from is None
+        lost_from = st.phase if first else st.lost_from
+        self._go(
+            obs,
+            Phase.LINK_LOST,
+            f"no valid position from the vehicle for {obs.telemetry_age_s:.2f} s "
+            f"(limit {self.cfg.stale_s:g} s): Hold, waiting up to {self.cfg.link_loss_timeout_s:g} s "
+            "for telemetry",
+            lost_from=lost_from,
+            lost_t_s=st.lost_t_s if not first else (obs.t_s if obs.t_s is not None else math.nan),
+            lost_since_t_s=st.lost_since_t_s if not first else st.since_t_s,
+            lost_holds=1,
+            link_losses=st.link_losses + 1,
+        )
+        self._command = Cmd.HOLD
+        self.state = replace(self.state, pending=Cmd.HOLD)
+
+    def _link_abort(self, obs: Observation, why: str) -> None:
+        """The link-loss policy gives up: the configured action, then abort."""
+        cmd = LINK_LOSS_CMD[self.cfg.link_loss_action]
+        self._go(obs, Phase.ABORTED, f"{why}; asked the vehicle to {cmd.value}", outcome_reason="")
+        self.state = replace(self.state, outcome_reason=self._reason, hold_sent=True)
+        self._command = cmd
+
+    def _step_link(self, obs: Observation, stale: bool) -> None:
+        """link_lost and resume: wait for telemetry, then resume or give up (docs/safety.md)."""
+        cfg, st = self.cfg, self.state
+        rep = obs.command
+        if rep is not None and st.pending is not None and rep.cmd is st.pending:
+            if rep.accepted:
+                keep = None if rep.cmd is Cmd.HOLD else st.pending
+                self.state = st = replace(st, granted=True, pending=keep)
+            elif rep.cmd is Cmd.OFFBOARD:
+                why = f": {rep.reason}" if rep.reason else ""
+                self._abort(obs, f"telemetry returned but OFFBOARD was refused{why}", hold=True)
+                return
+            else:
+                self.state = st = replace(st, pending=None)
+        if st.phase is Phase.LINK_LOST:
+            if stale or not obs.position_valid:
+                if obs.telemetry_age_s > cfg.link_loss_timeout_s:
+                    self._link_abort(
+                        obs,
+                        f"no valid position from the vehicle for {obs.telemetry_age_s:.1f} s "
+                        f"(link_loss_timeout_s = {cfg.link_loss_timeout_s:g})",
+                    )
+                elif st.pending is None and st.lost_holds < cfg.hold_tries and obs.mode != "AUTO.LOITER":
+                    self._command = Cmd.HOLD  # the last one went unanswered: again (the link retries each)
+                    self.state = replace(st, pending=Cmd.HOLD, lost_holds=st.lost_holds + 1)
+                return
+            # Telemetry is back.
+            if not obs.armed:
+                self._abort(obs, "vehicle disarmed while the link was lost")
+                return
+            if obs.mode not in ("AUTO.LOITER", "OFFBOARD"):
+                self._abort(obs, f"telemetry returned with the vehicle in {obs.mode}: not taking it back")
+                return
+            if not cfg.resume_on_link:
+                cmd = LINK_LOSS_CMD[cfg.link_loss_action]
+                if cmd is Cmd.HOLD and obs.mode == "AUTO.LOITER":
+                    self._abort(obs, "link lost; telemetry returned (resume_on_link = false): left in Hold")
+                else:
+                    self._link_abort(obs, "link lost; telemetry returned (resume_on_link = false)")
+                return
+            if st.pending is not None:
+                return  # the Hold's answer first
+            self._go(obs, Phase.RESUME, "telemetry returned: streaming setpoints to resume in OFFBOARD")
+            return
+        # RESUME: stream (the runner sends hover setpoints) for prestream_s, then OFFBOARD, then go on.
+        if not obs.armed:
+            self._abort(obs, "vehicle disarmed while resuming")
+            return
+        if obs.mode not in ("AUTO.LOITER", "OFFBOARD"):
+            self._abort(obs, f"vehicle in {obs.mode} while resuming: not taking it back")
+            return
+        if st.pending is None and not st.granted:
+            if self._elapsed(obs) >= cfg.prestream_s:
+                self._command = Cmd.OFFBOARD
+                self.state = replace(st, pending=Cmd.OFFBOARD)
+            return
+        if st.granted and obs.mode == "OFFBOARD":
+            assert st.lost_from is not None and obs.t_s is not None
+            pause = obs.t_s - st.lost_t_s  # the reference waited this long: it goes on where it stopped
+            back = st.lost_from
+            self._go(
+                obs,
+                back,
+                f"in OFFBOARD again after {pause:.2f} s without control: resuming {back.value}",
+                takeoff_t_s=st.takeoff_t_s + pause,
+                track_t_s=st.track_t_s + pause,
+                lost_from=None,
+                lost_t_s=math.nan,
+                resumed=st.resumed + 1,
+            )
+            self.state = replace(self.state, since_t_s=st.lost_since_t_s + pause, lost_since_t_s=math.nan)
+            self._reset = True
+        elif st.granted and self._elapsed(obs) > cfg.prestream_s + cfg.mode_confirm_s:
+            self._abort(obs, f"OFFBOARD accepted but the vehicle still reports {obs.mode}", hold=True)
 
     def _land(self, obs: Observation, why: str) -> None:
         self._go(obs, Phase.LAND, why, land_reason=why)
@@ -217,10 +356,14 @@ class FlightMachine:
 
         # Second interrupt: stop at once, whatever we were doing; nothing more is sent.
         if obs.interrupts >= 2:
-            self._abort(obs, "interrupted twice: stopped at once")
+            # never walk away from a vehicle we hold in OFFBOARD: one Hold (the runner waits, bounded)
+            ours = st.airborne and obs.mode == "OFFBOARD"
+            self._abort(obs, "interrupted twice: stopped at once", hold=ours)
             return
         if obs.rebooted and ph not in (Phase.CONNECT, Phase.WAIT_POSITION):
-            self._abort(obs, "vehicle rebooted (its boot time went backwards)")
+            self._abort(
+                obs, "vehicle rebooted (its boot time restarted from 0)", hold=st.airborne or obs.armed
+            )
             return
 
         # First interrupt.
@@ -229,15 +372,22 @@ class FlightMachine:
             # In ARM the arm command may already be on its way (or granted and not yet reported): land
             # rather than walk away, so a vehicle that arms after all is brought down and disarms.
             flying = st.airborne or obs.armed or ph is Phase.ARM
-            if flying and ph in (Phase.ARM, Phase.TAKEOFF, Phase.TRACK):
+            if flying and ph in (Phase.ARM, Phase.TAKEOFF, Phase.TRACK, Phase.LINK_LOST, Phase.RESUME):
                 self._land(obs, "interrupted: landing")
                 return
             if ph not in (Phase.LAND, Phase.WAIT_DISARM):
                 self._abort(obs, "interrupted before takeoff")
                 return
 
-        # Telemetry stale while we depend on it.
-        if ph in STREAMING and obs.t_s is not None and obs.telemetry_age_s > cfg.stale_s:
+        # Telemetry stale while we depend on it: in the air, the link-loss policy.
+        stale = obs.t_s is not None and obs.telemetry_age_s > cfg.stale_s
+        if stale and st.airborne and ph in (Phase.TAKEOFF, Phase.TRACK, Phase.RESUME):
+            self._link_lost(obs)
+            return
+        if ph is Phase.LINK_LOST or ph is Phase.RESUME:
+            self._step_link(obs, stale)
+            return
+        if ph in STREAMING and stale:
             self._abort(
                 obs,
                 f"telemetry stale: no LOCAL_POSITION_NED for {obs.telemetry_age_s:.2f} s "

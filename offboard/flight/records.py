@@ -47,7 +47,7 @@ def vec(x: np.ndarray) -> list[float]:
 
 @dataclass
 class FlightResult:
-    outcome: str  # "completed" | "aborted"
+    outcome: str  # "completed" | "completed_with_breach" | "aborted" (machine.OUTCOMES)
     reason: str
     log: str | None
     duration_s: float
@@ -56,11 +56,20 @@ class FlightResult:
     envelope_violations: int
     samples: int
     extra: dict[str, Any] = field(default_factory=dict)
+    vehicle_left: str = ""  # the state the vehicle was left in ("landed, disarmed", ...; docs/safety.md)
+    tracking_violations: int = 0  # envelope violations while tracking (completed_with_breach if > 0)
+
+    @property
+    def flown(self) -> bool:
+        """The plan was flown to its end (completed, with or without a breach)."""
+        return self.outcome in ("completed", "completed_with_breach")
 
     def to_json_dict(self) -> dict[str, Any]:
         return {
             "outcome": self.outcome,
             "reason": self.reason,
+            "vehicle_left": self.vehicle_left,
+            "tracking_violations": self.tracking_violations,
             "log": self.log,
             "duration_s": round(self.duration_s, 3),
             "rms_position_m": [round(x, 4) for x in self.rms_position_m],
@@ -173,23 +182,60 @@ def control_msgs(t_s: float, ref: RefSample, out: StepOutput) -> list[tuple[str,
     ]
 
 
+class ErrorStats:
+    """Running per-axis statistics of the tracking error: count, sum of squares, largest magnitude. Constant
+    memory however long the flight (a list per control step grew without bound over a soak flight)."""
+
+    __slots__ = ("maxabs", "n", "sumsq")
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.sumsq = [0.0, 0.0, 0.0]
+        self.maxabs = [0.0, 0.0, 0.0]
+
+    def add(self, e: Any) -> None:
+        x, y, z = float(e[0]), float(e[1]), float(e[2])
+        s, m = self.sumsq, self.maxabs
+        s[0] += x * x
+        s[1] += y * y
+        s[2] += z * z
+        ax, ay, az = abs(x), abs(y), abs(z)
+        if ax > m[0]:
+            m[0] = ax
+        if ay > m[1]:
+            m[1] = ay
+        if az > m[2]:
+            m[2] = az
+        self.n += 1
+
+    def rms(self) -> list[float]:
+        n = self.n
+        return [float(np.sqrt(s / n)) for s in self.sumsq] if n else [0.0, 0.0, 0.0]
+
+    def max(self) -> list[float]:
+        return list(self.maxabs)
+
+
 def result_of(outcome: str, reason: str, stats: Mapping[str, Any]) -> FlightResult:
-    """The FlightResult of a flight from the runner's counters: the tracking errors collected while
-    tracking (``err``), violations, missed and invalid steps, and the vehicle-time span."""
-    err = np.array(stats["err"]) if stats["err"] else np.zeros((0, 3))
-    rms = vec(np.sqrt(np.mean(err**2, axis=0))) if len(err) else [0.0, 0.0, 0.0]
-    mx = vec(np.max(np.abs(err), axis=0)) if len(err) else [0.0, 0.0, 0.0]
+    """The FlightResult of a flight from the runner's counters: the tracking errors' running statistics
+    (``err``, an ErrorStats), violations, missed and invalid steps, and the vehicle-time span."""
+    err: ErrorStats = stats["err"]
     dur = (stats["last_t"] - stats["first_t"]) if stats["first_t"] is not None else 0.0
     return FlightResult(
         outcome,
         reason,
         None,
         dur,
-        rms,
-        mx,
+        err.rms(),
+        err.max(),
         int(stats["viol"]),
-        len(err),
-        extra={"missed_steps": stats["missed"], "invalid_steps": stats["invalid"]},
+        err.n,
+        extra={
+            "missed_steps": stats["missed"],
+            "invalid_steps": stats["invalid"],
+            "invalid_telemetry": stats.get("bad_telemetry", 0),
+        },
+        tracking_violations=int(stats.get("track_viol", 0)),
     )
 
 

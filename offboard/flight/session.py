@@ -1,6 +1,7 @@
 """What ``offboard fly`` and ``offboard demo`` do around a FlightRunner: open the link, start sim_bridge
 as a child (demo), install the interrupt handlers, print the live progress line and the summary, and
-return the exit code (0 only for a completed flight)."""
+return the exit code: 0 completed, 3 completed_with_breach (the plan flown, the envelope not kept while
+tracking), 1 aborted (docs/safety.md)."""
 
 from __future__ import annotations
 
@@ -73,11 +74,19 @@ def warn_plan(plan: FlightPlan, cfg: PositionControllerConfig, command: str) -> 
         print(f"offboard {command}: warning: {w}", file=sys.stderr)
 
 
+EXIT_COMPLETED = 0
+EXIT_ABORTED = 1
+EXIT_BREACH = 3  # the plan was flown, the envelope was not kept while tracking
+EXIT_CODES = {"completed": EXIT_COMPLETED, "completed_with_breach": EXIT_BREACH, "aborted": EXIT_ABORTED}
+
+
 def print_result(result: FlightResult, json_out: bool, command: str) -> int:
     r = result
     flew = r.duration_s > 0.0 or r.log is not None
     if not json_out and flew:
         print(f"outcome: {r.outcome} ({r.reason})")
+        if r.vehicle_left:
+            print(f"vehicle left: {r.vehicle_left}")
         print(
             f"duration: {r.duration_s:.1f} s, samples: {r.samples}, "
             f"envelope violations: {r.envelope_violations}"
@@ -101,10 +110,16 @@ def print_result(result: FlightResult, json_out: bool, command: str) -> int:
             "loop could not keep up (a busy computer, or --speed too high)",
             file=sys.stderr,
         )
-    if r.outcome != "completed":
-        print(f"offboard {command}: aborted: {r.reason}", file=sys.stderr)
-        return 1
-    return 0
+    if r.outcome == "completed_with_breach":
+        print(
+            f"offboard {command}: warning: the envelope was not kept: {r.tracking_violations} envelope "
+            "violation(s) while tracking",
+            file=sys.stderr,
+        )
+    elif r.outcome != "completed":
+        left = f" (left: {r.vehicle_left})" if r.vehicle_left else ""
+        print(f"offboard {command}: aborted: {r.reason}{left}", file=sys.stderr)
+    return EXIT_CODES.get(r.outcome, EXIT_ABORTED)
 
 
 def run_flight(

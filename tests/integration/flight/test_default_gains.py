@@ -99,7 +99,7 @@ def test_figure8_with_the_paper_disturbance_and_added_delay_stays_inside() -> No
     assert float(np.linalg.norm(res.rms_position_m)) < 0.3, res.rms_position_m
 
 
-def test_non_finite_telemetry_holds_the_setpoint_and_is_logged(tmp_path: Path) -> None:
+def test_non_finite_telemetry_is_not_fed_to_the_controller_and_is_logged(tmp_path: Path) -> None:
     plan = load_plan(FLIGHTS / "hover.toml")
     plan = dataclasses.replace(plan, plan=dataclasses.replace(plan.plan, duration_s=3.0))
     sim = Simulation(SimConfig(seed=1))
@@ -132,9 +132,11 @@ def test_non_finite_telemetry_holds_the_setpoint_and_is_logged(tmp_path: Path) -
     assert poisoned[0] == 5
     assert res.outcome == "completed", res.reason
     assert all(np.all(np.isfinite(a)) for a in sent)
-    assert res.extra["invalid_steps"] == 5
-    assert valid.count(False) == 5 and len(valid) > 100
+    # Non-finite telemetry is not a position (issue 12, defect 3): never the controller's input; the last
+    # setpoint is re-sent as in a silence, and one event says so (and one when it is valid again).
+    assert res.extra["invalid_telemetry"] == 5 and res.extra["invalid_steps"] == 0
+    assert valid.count(False) == 0 and len(valid) > 100
     assert res.envelope_violations == 0 and all(math.isfinite(x) for x in res.rms_position_m)
     texts = [m["message"] for m in read_log(log).messages("/events")]
-    assert sum("non-finite controller input" in t for t in texts) == 1, texts
-    assert any("finite again after 5 step(s)" in t for t in texts), texts
+    assert sum("invalid telemetry (non-finite" in t for t in texts) == 1, texts
+    assert any("valid telemetry again after 5 invalid position(s)" in t for t in texts), texts

@@ -44,6 +44,8 @@ class Driver:
 
     def step(self, **changes: object) -> Decision:
         t = 0.0 if self.obs.t_s is None else self.obs.t_s + DT
+        if "t_s" in changes:  # a given vehicle time (it stands still while no telemetry arrives)
+            t = changes.pop("t_s")  # type: ignore[assignment]
         self.obs = replace(self.obs, wall_s=self.obs.wall_s + DT, t_s=t, command=self.pending, **changes)
         self.pending = None
         d = self.m.decide(self.obs)
@@ -173,20 +175,37 @@ def test_already_armed_vehicle_is_not_taken_over() -> None:
     assert drv.commands == []
 
 
-@pytest.mark.parametrize("phase", [Phase.PRESTREAM, Phase.TAKEOFF, Phase.TRACK])
-def test_stale_telemetry_stops_the_controller_and_asks_hold_when_armed(phase: Phase) -> None:
+def test_stale_telemetry_on_the_ground_stops_and_aborts() -> None:
     drv = Driver()
-    drv.run_until(phase)
+    drv.run_until(Phase.PRESTREAM)
     d = drv.step(telemetry_age_s=0.4)
-    assert d.phase is phase  # below the limit: keep going (the runner re-sends the last setpoint)
+    assert d.phase is Phase.PRESTREAM  # below the limit: keep going (the runner re-sends the last setpoint)
     d = drv.step(telemetry_age_s=0.6)
     assert d.phase is Phase.ABORTED and not d.stream and not d.control
     assert "stale" in drv.m.reason
-    if phase is Phase.PRESTREAM:
-        assert d.command is None  # on the ground, disarmed: nothing to hold
-    else:
-        assert d.command is Cmd.HOLD
+    assert d.command is None  # on the ground, disarmed: nothing to hold
     assert not drv.m.completed
+
+
+@pytest.mark.parametrize("phase", [Phase.TAKEOFF, Phase.TRACK])
+def test_stale_telemetry_in_the_air_stops_the_controller_asks_hold_then_the_link_loss_action(
+    phase: Phase,
+) -> None:
+    drv = Driver()
+    drv.run_until(phase)
+    d = drv.step(telemetry_age_s=0.4)
+    assert d.phase is phase
+    d = drv.step(telemetry_age_s=0.6)
+    assert d.phase is Phase.LINK_LOST and not d.stream and not d.control and d.command is Cmd.HOLD
+    age = 0.6
+    while not drv.m.done:
+        age += DT
+        d = drv.step(telemetry_age_s=age, t_s=drv.obs.t_s)  # vehicle time stands still: no telemetry
+        assert not d.stream and (d.command is None or drv.m.done)
+    assert age == pytest.approx(CFG.link_loss_timeout_s + DT, abs=1.5 * DT)
+    assert d.command is Cmd.LAND  # the default link_loss_action
+    assert "no valid position from the vehicle for 5.0 s" in drv.m.reason and "land" in drv.m.reason
+    assert drv.m.outcome == "aborted"
 
 
 @pytest.mark.parametrize("phase", [Phase.TAKEOFF, Phase.TRACK])
@@ -254,8 +273,15 @@ def test_second_interrupt_stops_at_once() -> None:
     drv.run_until(Phase.TRACK)
     drv.step(interrupts=1)
     d = drv.step(interrupts=2)
-    assert d.phase is Phase.ABORTED and d.command is None and not d.stream
+    assert d.phase is Phase.ABORTED and d.command is None and not d.stream  # landing already: no Hold
     assert "twice" in drv.m.reason
+
+
+def test_second_interrupt_while_still_in_offboard_asks_hold() -> None:
+    drv = Driver()
+    drv.run_until(Phase.TRACK)
+    d = drv.step(interrupts=2)
+    assert d.phase is Phase.ABORTED and d.command is Cmd.HOLD and not d.stream
 
 
 def test_interrupt_on_the_ground_aborts_without_commands() -> None:
@@ -297,11 +323,12 @@ def test_land_timeout_aborts() -> None:
     assert d.phase is Phase.ABORTED and "not disarmed" in drv.m.reason
 
 
-def test_reboot_aborts() -> None:
+def test_reboot_aborts_asking_hold_first() -> None:
     drv = Driver()
     drv.run_until(Phase.TRACK)
     d = drv.step(rebooted=True)
     assert d.phase is Phase.ABORTED and "rebooted" in drv.m.reason
+    assert d.command is Cmd.HOLD
 
 
 def test_terminal_phase_is_sticky() -> None:
@@ -356,3 +383,86 @@ def test_lost_land_ack_never_cancels_a_landing_the_vehicle_shows() -> None:
     assert Cmd.HOLD not in drv.commands
     d = drv.step(armed=False, landed=True)
     assert d.phase is Phase.DONE
+
+
+def _lose_link(drv: Driver, steps: int) -> float:
+    """Track, then ``steps`` passes with no telemetry (vehicle time stands still); returns the age."""
+    age = 0.0
+    t = drv.obs.t_s
+    for _ in range(steps):
+        age += DT
+        drv.step(telemetry_age_s=age, t_s=t)
+    return age
+
+
+def test_link_back_within_the_timeout_resumes_in_offboard_where_the_reference_stopped() -> None:
+    drv = Driver()
+    drv.run_until(Phase.TRACK)
+    for _ in range(10):
+        drv.step()
+    track_t0 = drv.m.state.track_t_s
+    t_lost = drv.obs.t_s
+    assert t_lost is not None
+    _lose_link(drv, 100)  # 2 s without telemetry
+    assert drv.m.phase is Phase.LINK_LOST and drv.commands[-1] is Cmd.HOLD
+    assert drv.obs.mode == "AUTO.LOITER"  # the Driver's vehicle obeyed the Hold
+    # telemetry returns 2.5 s of vehicle time later
+    d = drv.step(telemetry_age_s=0.0, t_s=t_lost + 2.5)
+    assert d.phase is Phase.RESUME and d.stream and not d.control
+    d = drv.run_until(Phase.TRACK, telemetry_age_s=0.0)
+    assert drv.commands[-1] is Cmd.OFFBOARD
+    assert d.phase is Phase.TRACK and d.reset_controller
+    assert drv.obs.t_s is not None
+    # the reference waited: it goes on from where it stopped, the rest of the plan is flown after
+    assert drv.m.state.track_t_s == pytest.approx(track_t0 + drv.obs.t_s - t_lost)
+    drv.run_until(Phase.WAIT_DISARM)
+    drv.step(armed=False, landed=True)
+    assert drv.m.outcome == "completed" and drv.m.state.resumed == 1, drv.m.reason
+
+
+@pytest.mark.parametrize(("action", "cmd"), [("hold", Cmd.HOLD), ("land", Cmd.LAND), ("return", Cmd.RETURN)])
+def test_link_loss_action_when_telemetry_does_not_return(action: str, cmd: Cmd) -> None:
+    drv = Driver(replace(CFG, link_loss_action=action, link_loss_timeout_s=2.0))
+    drv.run_until(Phase.TRACK)
+    _lose_link(drv, 150)
+    assert drv.m.phase is Phase.ABORTED and drv.commands[-1] is cmd
+    assert "link_loss_timeout_s = 2" in drv.m.reason and f"asked the vehicle to {cmd.value}" in drv.m.reason
+
+
+def test_without_resume_on_link_the_action_follows_when_telemetry_returns() -> None:
+    drv = Driver(replace(CFG, resume_on_link=False))
+    drv.run_until(Phase.TRACK)
+    t = drv.obs.t_s
+    _lose_link(drv, 50)
+    assert drv.m.phase is Phase.LINK_LOST
+    d = drv.step(telemetry_age_s=0.0, t_s=t + 1.5)
+    assert d.phase is Phase.ABORTED and d.command is Cmd.LAND and "resume_on_link = false" in drv.m.reason
+
+
+def test_a_vehicle_in_another_mode_when_telemetry_returns_is_not_taken_back() -> None:
+    drv = Driver()
+    drv.run_until(Phase.TRACK)
+    t = drv.obs.t_s
+    _lose_link(drv, 50)
+    d = drv.step(telemetry_age_s=0.0, t_s=t + 1.5, mode="POSCTL")  # a pilot (or PX4's failsafe) has it
+    assert d.phase is Phase.ABORTED and d.command is None and "POSCTL" in drv.m.reason
+
+
+def test_an_unanswered_hold_is_sent_again_a_bounded_number_of_times() -> None:
+    drv = Driver()
+    drv.answer[Cmd.HOLD] = CommandReport(Cmd.HOLD, False, "no COMMAND_ACK after 4 tries")
+    drv.run_until(Phase.TRACK)
+    _lose_link(drv, 300)
+    assert drv.commands.count(Cmd.HOLD) == CFG.hold_tries
+    assert drv.m.phase is Phase.ABORTED and drv.commands[-1] is Cmd.LAND
+
+
+def test_outcome_completed_with_breach_when_the_envelope_was_not_kept() -> None:
+    drv = Driver()
+    drv.run_until(Phase.TRACK)
+    drv.step(inside=False)
+    drv.step(inside=True)
+    drv.run_until(Phase.WAIT_DISARM, inside=True)
+    drv.step(armed=False, landed=True)
+    assert drv.m.completed and drv.m.breaches == 1
+    assert drv.m.outcome == "completed_with_breach"
