@@ -343,7 +343,7 @@ def fly_measured(
     time.sleep(0.5)
     pos, sps = relay.measure(seconds)
     th.join(timeout=60.0)
-    if not done or done[0].outcome != "completed":
+    if not done or not done[0].flown:
         raise RuntimeError(f"the runner's flight did not complete: {done[0].reason if done else 'timeout'}")
     return pos, sps
 

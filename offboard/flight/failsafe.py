@@ -14,7 +14,9 @@ from collections.abc import Sequence
 
 POSITION_LIMIT_M = 1e5  # |p| per axis: 100 km from the local origin is not a multicopter's position
 VELOCITY_LIMIT_MPS = 1e3  # |v| per axis: three times the speed of sound
-HEARTBEAT_FRESH_S = 3.0  # vehicle seconds: PX4 sends HEARTBEAT at 1 Hz; older than this, the state is unknown
+# vehicle seconds since the vehicle last said anything (a position or its 1 Hz HEARTBEAT): older, and the
+# state it was left in is unknown
+FRESH_S = 1.5
 
 MODE_WORDS = {
     "AUTO.LOITER": "holding in Hold mode",
@@ -45,7 +47,8 @@ def vehicle_left(*, seen: bool, age_s: float, mode: str, armed: bool, landed: bo
     """The state the vehicle was left in, for the outcome line: "landed, disarmed", "holding in Hold mode,
     armed", "unknown (no telemetry for 6.0 s; last seen in OFFBOARD, armed)".
 
-    ``seen``: a heartbeat ever arrived; ``age_s``: vehicle seconds since the last one; ``landed``: the
+    ``seen``: a heartbeat ever arrived; ``age_s``: vehicle seconds since the vehicle last said anything
+    (a position or a heartbeat); ``landed``: the
     landed state (None when the vehicle does not report it)."""
     if not seen:
         return "unknown (no telemetry)"
@@ -57,6 +60,6 @@ def vehicle_left(*, seen: bool, age_s: float, mode: str, armed: bool, landed: bo
         now = f"on the ground, {what}, armed"
     else:
         now = f"{what}, {arm}" + (", in the air" if landed is False and not armed else "")
-    if age_s > HEARTBEAT_FRESH_S:
+    if age_s > FRESH_S:
         return f"unknown (no telemetry for {age_s:.1f} s; last seen {now})"
     return now

@@ -114,6 +114,7 @@ class Observation:
     interrupts: int = 0  # how many interrupts (Ctrl-C/SIGTERM) so far
     command: CommandReport | None = None  # a command finished since the last observation
     rebooted: bool = False
+    failsafe: bool = False  # HEARTBEAT system_status CRITICAL: a PX4 failsafe is active (docs/px4.md §6)
 
 
 @dataclass(frozen=True)
@@ -240,6 +241,12 @@ class FlightMachine:
         self.state = replace(self.state, outcome_reason=self._reason, hold_sent=True)
         self._command = cmd
 
+    @staticmethod
+    def _resumable(obs: Observation) -> bool:
+        """In Hold (ours), still in OFFBOARD, or in PX4's own offboard-loss fallback (a failsafe: its user
+        intention is still OFFBOARD, docs/px4.md §6). Any other mode is a pilot's or another failsafe's."""
+        return obs.mode in ("AUTO.LOITER", "OFFBOARD") or (obs.failsafe and obs.mode in ("POSCTL", "ALTCTL"))
+
     def _step_link(self, obs: Observation, stale: bool) -> None:
         """link_lost and resume: wait for telemetry, then resume or give up (docs/safety.md)."""
         cfg, st = self.cfg, self.state
@@ -270,7 +277,7 @@ class FlightMachine:
             if not obs.armed:
                 self._abort(obs, "vehicle disarmed while the link was lost")
                 return
-            if obs.mode not in ("AUTO.LOITER", "OFFBOARD"):
+            if not self._resumable(obs):
                 self._abort(obs, f"telemetry returned with the vehicle in {obs.mode}: not taking it back")
                 return
             if not cfg.resume_on_link:
@@ -288,7 +295,7 @@ class FlightMachine:
         if not obs.armed:
             self._abort(obs, "vehicle disarmed while resuming")
             return
-        if obs.mode not in ("AUTO.LOITER", "OFFBOARD"):
+        if not self._resumable(obs):
             self._abort(obs, f"vehicle in {obs.mode} while resuming: not taking it back")
             return
         if st.pending is None and not st.granted:

@@ -47,7 +47,7 @@ from offboard.control import (
 from offboard.control.velocity import VelocityConsistency
 from offboard.errors import NoVehicle, OffboardError
 from offboard.flight import records
-from offboard.flight.failsafe import implausible, vehicle_left
+from offboard.flight.failsafe import implausible
 from offboard.flight.machine import (
     CMD_MODE,
     Cmd,
@@ -60,6 +60,7 @@ from offboard.flight.machine import (
 from offboard.flight.records import ErrorStats, FlightResult, Recorder, vec
 from offboard.flight.reference import FlightReferences, references_at, track_duration_s
 from offboard.flight.setup import controller_config
+from offboard.flight.watch import VehicleWatch
 from offboard.trajectory import RefSample
 from offboard.transport.link import (
     MAV_CMD_COMPONENT_ARM_DISARM,
@@ -67,8 +68,6 @@ from offboard.transport.link import (
     MAV_CMD_NAV_LAND,
     MAV_CMD_REQUEST_MESSAGE,
     MAV_LANDED_STATE_IN_AIR,
-    MAV_LANDED_STATE_ON_GROUND,
-    MAV_LANDED_STATE_UNDEFINED,
     MODE_HOLD,
     MODE_OFFBOARD,
     MSG_LOCAL_POSITION_NED,
@@ -82,6 +81,7 @@ from offboard.transport.link import (
 log = logging.getLogger(__name__)
 
 MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_STATE_CRITICAL = 5  # HEARTBEAT system_status while a failsafe is active (docs/px4.md §6)
 AIRBORNE = frozenset({Phase.TAKEOFF, Phase.TRACK, Phase.LINK_LOST, Phase.RESUME})
 SWITCH_INTERVAL_S = 2e-4  # the interpreter's thread switch interval while flying (default 5 ms)
 RECORDER_WINDOW = 0.5  # of a telemetry period after each position: the recorder writes in it (pace())
@@ -126,11 +126,8 @@ class _Loop:
     final: tuple[Cmd, bool] | None = None  # the abort's command, sent synchronously after the loop
     error: BaseException | None = None  # raised in a pass on the link's reader thread
     input_pending: Callable[[], bool] | None = None  # the link's "bytes are waiting" poll, if it has one
-    valid_stamp: float | None = None  # vehicle-clock stamp of the last valid position (its age: link loss)
     valid_now: bool = False  # the last position received was valid
     bad_run: int = 0  # invalid positions since the last valid one
-    hb_count: int = 0
-    hb_stamp: float | None = None  # vehicle-clock stamp of the last new heartbeat
 
 
 class FlightRunner:
@@ -169,10 +166,7 @@ class FlightRunner:
         self._lock = threading.Lock()
         self._step_lock = threading.Lock()  # one loop pass at a time (reader thread or this one)
         self._loop: _Loop | None = None
-        # A link may give the vehicle's clock now (the in-process link in tests: simulated seconds); else the
-        # monotonic clock times --speed. Ages of telemetry (link loss) are measured on it.
-        self._vehicle_clock: Callable[[], float] | None = getattr(link, "vehicle_clock_s", None)
-        self._left = "unknown (no telemetry)"
+        self._watch = VehicleWatch(link, self.speed)  # telemetry ages (link loss), the state left in
 
     # called from signal handlers or other threads
     def interrupt(self) -> None:
@@ -282,77 +276,16 @@ class FlightRunner:
             raise
         return self._finish(outcome, reason)
 
-    # --- the state the vehicle is left in ------------------------------------------------------------------
-
-    def _vnow(self) -> float:
-        f = self._vehicle_clock
-        return f() if f is not None else time.monotonic() * self.speed
-
-    def _stamp(self, mono_s: float) -> float:
-        """A monotonic receive time on the vehicle clock (the link's own clock, when it has one: now)."""
-        return self._vnow() if self._vehicle_clock is not None else mono_s * self.speed
-
-    def _note_heartbeat(self, loop: _Loop, tel: Telemetry) -> None:
-        if tel.heartbeat_count != loop.hb_count:
-            loop.hb_count = tel.heartbeat_count
-            loop.hb_stamp = self._stamp(tel.heartbeat_mono_s)
-
-    def _await_mode(self, loop: _Loop, mode: str, timeout_s: float = 3.0) -> bool:
-        """After the abort's command: wait (bounded: ``timeout_s`` vehicle seconds) for the heartbeat to show
-        ``mode`` (for AUTO.LAND, disarmed also counts)."""
-        link = self.link
-        tel = link.snapshot()
-        deadline = self._vnow() + timeout_s
-        for _ in range(int(timeout_s * loop.rate_hz * 1.5) + 2):  # the in-process link steps per call
-            self._note_heartbeat(loop, tel)
-            if tel.mode == mode or (mode == "AUTO.LAND" and tel.heartbeat_count and not tel.armed):
-                return True
-            if self._vnow() >= deadline:
-                break
-            tel = link.wait_position(tel.position_seq, min(0.1, timeout_s / self.speed))
-        return False
-
-    def _describe_left(self) -> str:
-        loop = self._loop
-        try:
-            tel = self.link.snapshot()
-        except Exception:
-            return "unknown (no telemetry)"
-        if loop is None:
-            return "unknown (no telemetry)" if not tel.heartbeat_count else f"in {tel.mode}"
-        self._note_heartbeat(loop, tel)
-        age = self._vnow() - loop.hb_stamp if loop.hb_stamp is not None else math.inf
-        ls = tel.landed_state
-        return vehicle_left(
-            seen=tel.heartbeat_count > 0,
-            age_s=age,
-            mode=tel.mode,
-            armed=tel.armed,
-            landed=None if ls == MAV_LANDED_STATE_UNDEFINED else ls == MAV_LANDED_STATE_ON_GROUND,
-        )
-
     def _hold_if_ours(self) -> None:
-        """An error ended the flight: a vehicle we were flying in OFFBOARD gets Hold (bounded), never left
-        armed in OFFBOARD with nobody commanding it."""
         loop = self._loop
-        if loop is None or loop.phase not in AIRBORNE:
-            return
-        try:
-            tel = self.link.snapshot()
-            if tel.armed and tel.mode == "OFFBOARD":
-                r = self.link.command(*self._command_args(Cmd.HOLD, True))
-                said = "accepted" if r.accepted else r.reason
-                self._event("info" if r.accepted else "error", f"hold: {said}")
-                if r.accepted:
-                    self._await_mode(loop, CMD_MODE[Cmd.HOLD])
-        except Exception:  # the flight is ending on an error already; the log must still be finished
-            log.exception("the Hold after an error failed")
+        if loop is not None and loop.phase in AIRBORNE:
+            self._watch.hold_if_offboard(self._command_args(Cmd.HOLD, True), loop.rate_hz, self._event)
 
     def _finish(self, outcome: str, reason: str) -> FlightResult:
         st = self._stats
         path: str | None = None
         result = records.result_of(outcome, reason, st)
-        self._left = result.vehicle_left = self._describe_left()
+        result.vehicle_left = self._watch.left()
         if outcome == "aborted":
             self._event("error", f"aborted: {reason}; left: {result.vehicle_left}")
         elif outcome == "completed_with_breach":
@@ -491,7 +424,7 @@ class FlightRunner:
                 f"{cmd.value}: {'accepted' if r.accepted else r.reason}",
                 loop.t_s,
             )
-            if r.accepted and not self._await_mode(loop, CMD_MODE[cmd]):
+            if r.accepted and not self._watch.await_mode(CMD_MODE[cmd], loop.rate_hz):
                 self._event("warning", f"{cmd.value} accepted but the vehicle does not show {CMD_MODE[cmd]}")
 
     def _on_position(self, tel: Telemetry) -> None:
@@ -522,10 +455,12 @@ class FlightRunner:
         now = time.monotonic()
         t_s = loop.t_s
         recorded: tuple[RefSample, StepOutput] | None = None
-        self._note_heartbeat(loop, tel)
+        watch = self._watch
+        watch.heartbeat(tel)
         if new:
             loop.last_seq = tel.position_seq
             bad = implausible(tel.position_ned_m.tolist(), tel.velocity_ned_mps.tolist())
+            watch.position(tel, not bad)
             loop.valid_now = not bad
             if bad:  # not a position: never the controller's input; its age grows as in silence (link loss)
                 new = False
@@ -534,7 +469,6 @@ class FlightRunner:
             if loop.bad_run:
                 self._event("info", f"valid telemetry again after {loop.bad_run} invalid position(s)", t_s)
                 loop.bad_run = 0
-            loop.valid_stamp = self._stamp(tel.position_mono_s)
             t_s = loop.t_s = loop.vclock.update_ms(tel.time_boot_ms)
             loop.p = tel.position_ned_m
             vc = loop.velocity_filter
@@ -547,7 +481,7 @@ class FlightRunner:
                 self._stats["first_t"] = t_s
             self._stats["last_t"] = t_s
         p, v = loop.p, loop.v
-        age = self._vnow() - loop.valid_stamp if loop.valid_stamp is not None else 0.0
+        age = watch.valid_age_s()
         report: CommandReport | None = None
         pending = loop.pending
         if pending is not None and pending.done():
@@ -574,6 +508,7 @@ class FlightRunner:
             interrupts=self.interrupts,
             command=report,
             rebooted=loop.vclock.rebooted,
+            failsafe=tel.armed and tel.system_status == MAV_STATE_CRITICAL,
         )
         d = machine.decide(obs)
         loop.phase, loop.control = d.phase, d.control

@@ -181,6 +181,7 @@ def _review(log: FlightLog) -> dict[str, Any]:
             for m in events
         ],
         "summary": summary_meta,
+        "outcome": summary_meta.get("outcome"),
     }
     return M.finite_or_none(result)
 
@@ -382,6 +383,10 @@ def render_text(r: dict[str, Any]) -> str:
     )
     if run:
         parts.append("run: " + ", ".join(f"{k}={v}" for k, v in run.items()))
+    end = r.get("summary") or {}
+    if end.get("outcome"):  # completed | completed_with_breach | aborted (docs/safety.md)
+        left = f"; vehicle left: {end['vehicle_left']}" if end.get("vehicle_left") else ""
+        parts.append(f"outcome: {end['outcome']} ({end.get('reason', '')}){left}")
     for title, headers, rows, note in sections(r):
         parts.append(f"\n{title}")
         parts.append(table(headers, rows))

@@ -40,7 +40,7 @@ def test_px4_sih_identification_matches_the_shipped_profile(
     link.bind()
     log = tmp_path / "identify.mcap"
     res = fly_identification(plan, link, log_path=log, connection=px4.offboard_url)
-    assert res.outcome == "completed", res.reason
+    assert res.flown, res.reason
     ident = identify(identification_data(log))
     ident.check()  # enough excitation, residuals within bounds
     prof = load_profile(PROFILE)

@@ -54,7 +54,7 @@ def _step_response(axis: int, amp_mps2: float) -> tuple[np.ndarray, np.ndarray, 
 
     link.send_accel_ned = send  # type: ignore[method-assign]
     res = runner.run()
-    assert res.outcome == "completed", res.reason
+    assert res.flown, res.reason  # the steps may leave the envelope (completed_with_breach)
     d = np.array(rows)
     return d[:, 0], d[:, 1], d[:, 2]
 

@@ -40,7 +40,7 @@ def _inprocess_flight(tmp_path: Path, seed: int = 0) -> Path:
     link = InProcessLink(sim, position_rate_hz=50.0)
     log = tmp_path / "identify.mcap"
     res = fly_identification(load_plan(IDENTIFY_PLAN), link, log_path=log, record_raw=False)
-    assert res.outcome == "completed", res.reason
+    assert res.flown, res.reason
     assert res.envelope_violations == 0, res.to_json_dict()
     return log
 
@@ -74,7 +74,7 @@ def test_a_log_without_excitation_is_refused(tmp_path: Path, capsys: pytest.Capt
     plan = identification_plan(load_plan(IDENTIFY_PLAN), Manoeuvre())
     log = tmp_path / "plain.mcap"
     res = FlightRunner(plan, InProcessLink(sim), log_path=log, record_raw=False).run()  # no excitation
-    assert res.outcome == "completed", res.reason
+    assert res.flown, res.reason
     with pytest.raises(IdentifyError, match="refusing the identification: axis x: excitation too small"):
         identify(identification_data(log)).check()
     assert main(["identify", "--from-log", str(log), "--out", str(tmp_path / "p.toml")]) == 2
@@ -89,7 +89,7 @@ def test_a_short_flight_is_not_fitted(tmp_path: Path) -> None:
     res = FlightRunner(
         load_plan(FLIGHTS / "hover.toml"), InProcessLink(sim), log_path=log, record_raw=False
     ).run()
-    assert res.outcome == "completed"
+    assert res.flown
     with pytest.raises(IdentifyError, match="shorter than the manoeuvre"):
         identification_data(log)
 

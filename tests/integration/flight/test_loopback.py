@@ -114,7 +114,7 @@ def test_loopback_flight_lands_disarmed_with_zero_violations(
 
 
 def test_stale_telemetry_stops_the_controller_and_aborts(vehicle: Vehicle) -> None:
-    plan = _short(load_plan(FLIGHTS / "hover.toml"), 30.0, command_retries=0)
+    plan = _short(load_plan(FLIGHTS / "hover.toml"), 30.0, command_retries=0, link_loss_timeout_s=1.0)
     orig = vehicle.link.wait_position
     stopped = []
 
@@ -133,7 +133,10 @@ def test_stale_telemetry_stops_the_controller_and_aborts(vehicle: Vehicle) -> No
             os.kill(vehicle.child.proc.pid, signal.SIGCONT)
     assert stopped, "never got airborne"
     assert res.outcome == "aborted"
-    assert res.reason.startswith("telemetry stale: no LOCAL_POSITION_NED"), res.reason
+    # the link-loss policy (docs/safety.md): Hold, no telemetry within link_loss_timeout_s, then land
+    assert res.reason.startswith("no valid position from the vehicle for 1.0 s (link_loss_timeout_s = 1)")
+    assert res.reason.endswith("asked the vehicle to land"), res.reason
+    assert res.vehicle_left.startswith("unknown (no telemetry for"), res.vehicle_left
 
 
 def test_vehicle_leaving_offboard_is_not_fought(vehicle: Vehicle, tmp_path: Path) -> None:
@@ -299,7 +302,7 @@ def test_position_handler_runs_on_the_reader_thread_for_every_position_in_order(
 
 
 def test_runner_steps_on_the_reader_thread_and_re_sends_from_its_own(vehicle: Vehicle) -> None:
-    plan = _short(load_plan(FLIGHTS / "hover.toml"), 30.0, command_retries=0)
+    plan = _short(load_plan(FLIGHTS / "hover.toml"), 30.0, command_retries=0, link_loss_timeout_s=1.0)
     link = vehicle.link
     orig_send, orig_wait = link.send_accel_ned, link.wait_position
     sent: list[tuple[int, str]] = []
@@ -323,7 +326,7 @@ def test_runner_steps_on_the_reader_thread_and_re_sends_from_its_own(vehicle: Ve
     finally:
         if stopped:
             os.kill(vehicle.child.proc.pid, signal.SIGCONT)
-    assert res.outcome == "aborted" and res.reason.startswith("telemetry stale"), res.reason
+    assert res.outcome == "aborted" and res.reason.startswith("no valid position from the vehicle"), res.reason
     first = {}
     for boot, name in sent:
         first.setdefault(boot, name)
