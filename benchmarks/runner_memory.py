@@ -20,13 +20,13 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from offboard.config import load_plan  # noqa: E402
-from offboard.flight.machine import Phase  # noqa: E402
-from offboard.flight.runner import FlightRunner  # noqa: E402
-from offboard.transport.inprocess import InProcessLink  # noqa: E402
-from sim_bridge.simulation import SimConfig, Simulation  # noqa: E402
+from offboard.config import load_plan
+from offboard.flight.machine import Phase
+from offboard.flight.runner import FlightRunner
+from offboard.transport.inprocess import InProcessLink
+from sim_bridge.simulation import SimConfig, Simulation
 
 FLIGHTS = Path(__file__).resolve().parents[1] / "flights"
 PAGE = os.sysconf("SC_PAGE_SIZE")
@@ -83,7 +83,10 @@ def main() -> None:
     if args.json:
         print(json.dumps(r))
         return
-    print(f"hover, {r['minutes']:g} simulated minutes, {r['tracking_steps']} tracking steps, {r['wall_s']} s wall")
+    print(
+        f"hover, {r['minutes']:g} simulated minutes, {r['tracking_steps']} tracking steps, "
+        f"{r['wall_s']} s wall"
+    )
     print(f"outcome: {r['outcome']}")
     print(f"{'':24}{'RSS [MiB]':>12}")
     print(f"{'tracking starts':24}{r['rss_start_mib']:>12.2f}")

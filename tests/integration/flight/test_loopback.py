@@ -326,7 +326,8 @@ def test_runner_steps_on_the_reader_thread_and_re_sends_from_its_own(vehicle: Ve
     finally:
         if stopped:
             os.kill(vehicle.child.proc.pid, signal.SIGCONT)
-    assert res.outcome == "aborted" and res.reason.startswith("no valid position from the vehicle"), res.reason
+    assert res.outcome == "aborted", res.reason
+    assert res.reason.startswith("no valid position from the vehicle"), res.reason
     first = {}
     for boot, name in sent:
         first.setdefault(boot, name)
