@@ -518,5 +518,9 @@ class FlightMachine:
                 self._abort(obs, f"vehicle left AUTO.LAND (now {obs.mode}) before disarming")
                 return
             if self._elapsed(obs) > cfg.land_timeout_s or obs.wall_s - st.since_wall_s > cfg.land_timeout_s:
-                self._abort(obs, f"not disarmed within {cfg.land_timeout_s:g} s of the land command")
+                self._abort(
+                    obs,
+                    f"not disarmed within {cfg.land_timeout_s:g} s of the land command",
+                    hold=obs.armed and obs.mode == "OFFBOARD",  # never walk away from it in OFFBOARD
+                )
             return

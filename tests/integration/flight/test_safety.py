@@ -20,6 +20,7 @@ from offboard.flight.machine import Phase
 from offboard.flight.runner import FlightRunner
 from offboard.flight.session import EXIT_ABORTED, EXIT_BREACH, print_result
 from offboard.recording.reader import read_log
+from offboard.review.summary import render_text, review
 from offboard.transport.link import MAV_LANDED_STATE_ON_GROUND
 from sim_bridge.simulation import SimConfig, Simulation
 from tests.helpers.faulty_link import FaultyInProcessLink
@@ -182,6 +183,9 @@ def test_latency_that_breaks_the_envelope_ends_completed_with_breach_exit_3(
     assert code == EXIT_BREACH
     assert "outcome: completed_with_breach" in out and "vehicle left: landed, disarmed" in out
     assert f"the envelope was not kept: {res.tracking_violations} envelope violation(s)" in err
+    # `offboard review` reads the outcome back from the log
+    text = render_text(review(read_log(log)))
+    assert "outcome: completed_with_breach (landed and disarmed); vehicle left: landed, disarmed" in text
 
 
 def test_the_results_statistics_are_those_of_the_log(tmp_path: Path) -> None:
