@@ -39,7 +39,11 @@ ONBOARD_RATES_HZ: dict[int, float] = {
     331: 30.0,  # ODOMETRY
     436: 0.5,  # CURRENT_MODE
 }
-# every message id the streams can carry (SET_MESSAGE_INTERVAL accepts these)
+# the shortest stream interval, in simulated time: 250 Hz is the top rate (docs/px4.md §3). PX4 accepts a
+# shorter one and its MAVLink loop caps what it sends; sim_bridge clamps it to this, and GET_MESSAGE_INTERVAL
+# says so
+MIN_INTERVAL_S = 0.004
+# every message id the streams can carry (SET_MESSAGE_INTERVAL accepts these, HEARTBEAT excepted)
 STREAMABLE = frozenset(
     {0, 1, 2, 24, 30, 31, 32, 33, 49, 74, 83, 85, 105, 111, 141, 147, 230, 241, 242, 245, 264, 331, 436}
 )
@@ -169,11 +173,13 @@ class Link:
                 log.debug("%s link: send to %s failed: %s", self.cfg.name, self.remote, exc)
 
     def set_interval(self, msgid_f: float, interval_us: float, now_s: float) -> int:
-        """SET_MESSAGE_INTERVAL on this link: -1 off, 0 this link's default, else the interval in us."""
+        """SET_MESSAGE_INTERVAL on this link: -1 off, 0 this link's default, else the interval in us
+        (clamped to MIN_INTERVAL_S). The caller holds the server's lock: the simulation thread iterates
+        these tables. HEARTBEAT's rate is the link's own: refused, as PX4's set_message_interval does."""
         if not (math.isfinite(msgid_f) and math.isfinite(interval_us)):
             return ap.FAILED
         mid = int(msgid_f)
-        if mid not in STREAMABLE:
+        if mid not in STREAMABLE or mid == 0:
             return ap.FAILED
         if interval_us < -0.5:
             self.intervals_s.pop(mid, None)
@@ -186,6 +192,6 @@ class Link:
             else:
                 self.intervals_s[mid] = 1.0 / hz
             return ap.ACCEPTED
-        self.intervals_s[mid] = max(interval_us * 1e-6, 1e-4)
+        self.intervals_s[mid] = max(interval_us * 1e-6, MIN_INTERVAL_S)
         self.next_due_s[mid] = now_s
         return ap.ACCEPTED

@@ -151,13 +151,15 @@ class Receiver:
         else:
             params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
             is_int = False
-        if cmd == 511:  # SET_MESSAGE_INTERVAL
-            result = link.set_interval(params[0], params[1], self.srv.sim.time_s)
+        if cmd == 511:  # SET_MESSAGE_INTERVAL: the simulation thread iterates the tables under the lock
+            with self.srv.lock:
+                result = link.set_interval(params[0], params[1], self.srv.sim.time_s)
             self.ack(link, cmd, result, sysid, compid)
             return
         if cmd == 510:  # GET_MESSAGE_INTERVAL
             mid = int(params[0]) if math.isfinite(params[0]) else -1
-            iv = link.intervals_s.get(mid)
+            with self.srv.lock:
+                iv = link.intervals_s.get(mid)
             self.srv.send(link, link.tx.message_interval_encode(mid, int(iv * 1e6) if iv else -1))
             self.ack(link, cmd, ap.ACCEPTED, sysid, compid)
             return
