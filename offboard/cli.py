@@ -296,6 +296,26 @@ def _add_fly_common(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="run the control step at normal priority (default: SCHED_FIFO 10 where permitted)",
     )
+    _add_signing_key(p)
+
+
+def _add_signing_key(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        default=None,
+        help="sign our MAVLink 2 messages and check the vehicle's (docs/signing.md): FILE holds 64 hex "
+        "digits (the 32-byte key) or one passphrase line (its SHA-256 is the key)",
+    )
+
+
+def _signing_key(args: argparse.Namespace) -> bytes | None:
+    """The key from --signing-key FILE (a one-line error naming the file), or None."""
+    if args.signing_key is None:
+        return None
+    from offboard.transport.signing import load_key
+
+    return load_key(args.signing_key)
 
 
 def _add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -346,6 +366,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         command="fly",
         realtime=not args.no_realtime,
         truth=args.truth,
+        signing_key=_signing_key(args),
     )
 
 
@@ -389,6 +410,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from offboard.flight.session import default_demo_plan, demo_session, px4_demo_session
 
     plan = load_plan(args.plan if args.plan else default_demo_plan())
+    key = _signing_key(args)
+    if args.px4 is not None and key is not None:
+        raise OffboardError("--signing-key: not with --px4 (the PX4 SITL build here, 1.16, does not sign)")
     if args.px4 is not None:
         if args.disturbance not in (None, "none"):
             raise OffboardError(f"--disturbance {args.disturbance}: PX4 SITL (SIH) has none (drop it)")
@@ -413,6 +437,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         no_log=args.no_log,
         json_out=args.json,
         realtime=not args.no_realtime,
+        signing_key=key,
+        signing_key_file=None if key is None else Path(args.signing_key).resolve(),
     )
 
 
@@ -453,6 +479,7 @@ def _add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
         action="store_true",
         help="run the control step at normal priority (default: SCHED_FIFO 10 where permitted)",
     )
+    _add_signing_key(p)
     p.set_defaults(handler=_cmd_identify)
 
 
@@ -492,6 +519,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         command=command,
         description=args.description,
         realtime=not args.no_realtime,
+        signing_key=_signing_key(args),
     )
 
 

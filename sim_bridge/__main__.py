@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import json
 import logging
 import os
@@ -104,7 +105,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"sim-bridge {__version__}")
     net = p.add_argument_group("ports and addresses (0 = pick a free port; the chosen one is printed)")
     net.add_argument(
-        "--bind", default="0.0.0.0", metavar="HOST", help="local address to bind (default 0.0.0.0)"
+        "--bind",
+        default="127.0.0.1",
+        metavar="HOST",
+        help="local address to bind (default 127.0.0.1, loopback only; another address without "
+        "--signing-key prints a warning: anyone who reaches it can command the vehicle)",
+    )
+    net.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        default=None,
+        help="MAVLink 2 signing key (docs/signing.md): FILE holds 64 hex digits (the 32-byte key) or one "
+        "passphrase line (its SHA-256 is the key). Sets MAV_SIGN_CFG=2 unless --param sets it: "
+        "outgoing messages signed, unsigned or badly signed input ignored",
     )
     net.add_argument(
         "--remote-host",
@@ -268,6 +281,13 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _is_loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return host == "localhost"
+
+
 def _watch_parent_during_startup(parent_pid: int, started: threading.Event) -> None:
     """--exit-with-parent while start-up (a cold kernel compile) runs: exit at once if the parent dies."""
     while not started.wait(0.5):
@@ -293,6 +313,8 @@ def _main(argv: Sequence[str] | None) -> int:
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
         stream=sys.stderr,
     )
+    if not args.verbose:  # pymavlink logs every failed signature check at INFO ("sig mismatch")
+        logging.getLogger("pymavlink").setLevel(logging.WARNING)
     parent_pid = os.getppid()
     started = threading.Event()
     if args.exit_with_parent:
@@ -302,6 +324,18 @@ def _main(argv: Sequence[str] | None) -> int:
             daemon=True,
             name="sim-bridge-parent-watch",
         ).start()
+    key = None
+    if args.signing_key is not None:
+        from sim_bridge.signing import read_key_file
+
+        try:
+            key = read_key_file(args.signing_key)
+        except ValueError as exc:
+            print(f"sim-bridge: {exc}", file=sys.stderr)
+            return 2
+    params = {**dict(args.param), "MAV_SYS_ID": args.sysid}
+    if key is not None:
+        params.setdefault("MAV_SIGN_CFG", 2.0)  # a key given at start is meant to be required
     from sim_bridge.estimator import PX4_SIH_ESTIMATE_ERROR, EstimateErrorConfig
     from sim_bridge.server import ServerConfig, SimServer
     from sim_bridge.simulation import SimConfig, Simulation
@@ -328,7 +362,7 @@ def _main(argv: Sequence[str] | None) -> int:
             seed=args.seed,
             physics_hz=args.physics_hz,
             home=home,
-            params={**dict(args.param), "MAV_SYS_ID": args.sysid},
+            params=params,
             speed_factor=args.speed,
         )
         sim = Simulation(cfg)
@@ -348,6 +382,7 @@ def _main(argv: Sequence[str] | None) -> int:
             truth_bind_port=args.truth_bind_port,
             speed=args.speed,
             sysid=args.sysid,
+            signing_key=key,
         ),
     )
     stop = threading.Event()
@@ -363,6 +398,12 @@ def _main(argv: Sequence[str] | None) -> int:
         print(str(exc), file=sys.stderr)
         return 2
     info = server.describe()
+    if not server.signing.enforcing and not _is_loopback(args.bind):
+        print(
+            f"sim-bridge: warning: listening on {args.bind} without signing: anyone who can reach this "
+            "address can arm, fly or disarm the vehicle (give --signing-key, or --bind 127.0.0.1)",
+            file=sys.stderr,
+        )
     print(
         f"sim-bridge {__version__}: {sim.airframe.name}, "
         f"speed x{args.speed:g}, disturbance {'+'.join(disturbance) or 'none'}, seed {args.seed}"
@@ -387,7 +428,7 @@ def _main(argv: Sequence[str] | None) -> int:
                 break
     finally:
         server.stop()
-    print("sim-bridge: stopped", flush=True)
+    print(f"sim-bridge: stopped; {server.signing.summary()}", flush=True)
     return 0
 
 

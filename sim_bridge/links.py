@@ -85,7 +85,7 @@ TRUTH_RATES_HZ: dict[int, float] = {0: 1.0, 115: 25.0}
 
 @dataclass
 class ServerConfig:
-    bind_host: str = "0.0.0.0"
+    bind_host: str = "127.0.0.1"  # loopback unless asked (docs/signing.md: other interfaces want signing)
     remote_host: str = "127.0.0.1"
     api_port: int = 14580
     api_remote_port: int = 14540
@@ -97,6 +97,7 @@ class ServerConfig:
     sysid: int = 1
     compid: int = 1
     tick_s: float = 0.002  # wall-clock period of the simulation thread
+    signing_key: bytes | None = None  # MAVLink 2 signing key (docs/signing.md); SETUP_SIGNING can set one
 
     def links(self) -> list[LinkConfig]:
         out = [

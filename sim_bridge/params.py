@@ -220,6 +220,8 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("MAV_SYS_ID", 1, "", 1, 250, True, "MAVLink system id", True),
     ParamSpec("MAV_COMP_ID", 1, "", 1, 250, True, "MAVLink component id", True),
     ParamSpec("MAV_TYPE", 2, "", 0, 22, True, "vehicle type (2 quadrotor)", True),
+    # PX4 1.17 (docs/signing.md); sim_bridge has no USB link, so 1 acts as 2
+    ParamSpec("MAV_SIGN_CFG", 0, "", 0, 2, True, "MAVLink signing: 0 optional, 1 except USB, 2 always"),
     ParamSpec("SYS_AUTOSTART", 4001, "", 0, 9999999, True, "airframe id (4001 generic quadrotor x)", True),
 )
 

@@ -13,6 +13,7 @@ from typing import Any, ClassVar, Protocol
 from sim_bridge import autopilot as ap
 from sim_bridge.links import Link, ServerConfig
 from sim_bridge.param_protocol import param_name, param_set_value, param_value_msg
+from sim_bridge.signing import VehicleSigning
 from sim_bridge.simulation import Simulation
 
 
@@ -23,6 +24,7 @@ class SimServer(Protocol):
     lock: threading.RLock
     gcs_seen: bool
     sim: Simulation
+    signing: VehicleSigning
 
     def send(self, link: Link, msg: Any) -> None: ...
     def send_message(self, link: Link, msgid: int, param2: float = 0.0, requested: bool = False) -> bool: ...
@@ -213,6 +215,16 @@ class Receiver:
             pv = param_value_msg(link.tx, params, name)
         self.srv.send(link, pv)
 
+    def _on_setup_signing(self, link: Link, msg: Any) -> None:
+        """SETUP_SIGNING: it got here, so it passed the signing checks (docs/signing.md: from anyone while
+        signing is optional and no key is set, else only signed with the current key). No ACK exists."""
+        if msg.target_system not in (0, self.srv.config.sysid):
+            return
+        text = self.srv.signing.setup(bytes(msg.secret_key), int(msg.initial_timestamp))
+        log.info("%s link: %s by %d/%d", link.cfg.name, text, msg.get_srcSystem(), msg.get_srcComponent())
+        with self.srv.lock:
+            self.srv.sim.autopilot.texts.append((ap.SEV_INFO, text))
+
     HANDLERS: ClassVar[dict[str, Callable[[Receiver, Link, Any], None]]] = {
         "HEARTBEAT": _on_heartbeat,
         "COMMAND_LONG": _on_command,
@@ -227,4 +239,5 @@ class Receiver:
         "PARAM_REQUEST_READ": _on_param,
         "PARAM_SET": _on_param,
         "MISSION_REQUEST_LIST": _on_mission_request_list,
+        "SETUP_SIGNING": _on_setup_signing,
     }

@@ -31,6 +31,7 @@ from pymavlink.dialects.v20 import development as mavlink
 from sim_bridge.links import STREAMABLE, Link, LinkConfig, ServerConfig
 from sim_bridge.params import SPEED_SCALED_PARAMS
 from sim_bridge.receiver import Receiver
+from sim_bridge.signing import VehicleSigning
 from sim_bridge.simulation import Simulation
 from sim_bridge.streams import StreamBuilder
 
@@ -62,6 +63,9 @@ class SimServer:
             sim, int(time.time() * 1e6) - int(sim.time_s * 1e6), int(time.time() * 1e6) & 0xFFFFFFFFFFFFFFFF
         )
         self.achieved_speed = 0.0
+        # MAVLink 2 signing (docs/signing.md): the key from the config or SETUP_SIGNING, MAV_SIGN_CFG live
+        self.signing = VehicleSigning(self.config.signing_key, lambda: int(sim.params["MAV_SIGN_CFG"]))
+        self._reject_told = False
         self.receiver = Receiver(self)
         # PX4_SIM_SPEED_FACTOR semantics: clients keep wall-clock rates, so the failsafe timeouts scale
         # with the speed (unless the Simulation was configured for this speed already)
@@ -88,13 +92,17 @@ class SimServer:
             sock.settimeout(0.1)
             tx = mavlink.MAVLink(None, srcSystem=cfg.sysid, srcComponent=cfg.compid)
             link = Link(lc, sock, tx, (lc.remote_host, lc.remote_port))
+            self.signing.add_sender(tx, link.tx_lock, len(self.links))  # link id: 0 api, 1 gcs, 2 truth
             for msgid, hz in lc.rates_hz.items():
                 link.intervals_s[msgid] = 1.0 / hz
                 link.next_due_s[msgid] = 0.0
             self.links[lc.name] = link
-        for link in self.links.values():
+        for link_id, link in enumerate(self.links.values()):
             t = threading.Thread(
-                target=self._reader, args=(link,), name=f"sim-bridge-rx-{link.cfg.name}", daemon=True
+                target=self._reader,
+                args=(link, link_id),
+                name=f"sim-bridge-rx-{link.cfg.name}",
+                daemon=True,
             )
             self._threads.append(t)
         self._threads.append(threading.Thread(target=self._sim_loop, name="sim-bridge-sim", daemon=True))
@@ -139,6 +147,7 @@ class SimServer:
             "speed": self.config.speed,
             "sysid": self.config.sysid,
             "compid": self.config.compid,
+            "signing": "required" if self.signing.enforcing else ("on" if self.signing.key else "off"),
         }
         for name, link in self.links.items():
             out[f"{name}_port"] = link.port
@@ -243,7 +252,16 @@ class SimServer:
                     self.send(link, link.tx.statustext_encode(severity, chunk, text_id, k))
 
     # ------------------------------------------------------------------ receiving
-    def _reader(self, link: Link) -> None:
+    def _tell_rejection(self) -> None:
+        """Once per run: a STATUSTEXT warning that signing turned a message away (the count is in the
+        summary sim-bridge prints when it stops)."""
+        if self._reject_told:
+            return
+        self._reject_told = True
+        with self.lock:  # severity 4: MAV_SEVERITY_WARNING
+            self.sim.autopilot.texts.append((4, f"MAVLink signing: rejected {self.signing.first_reject}"))
+
+    def _reader(self, link: Link, link_id: int = 0) -> None:
         while not self._stop.is_set():
             try:
                 data, addr = link.sock.recvfrom(65535)
@@ -259,8 +277,7 @@ class SimServer:
                 log.info("%s link: partner IP: %s:%d", link.cfg.name, addr[0], addr[1])
             # a UDP datagram carries whole frames: parse each on its own, so a truncated or garbage
             # datagram can never swallow the start of the next one
-            parser = mavlink.MAVLink(None)
-            parser.robust_parsing = True
+            parser = self.signing.parser(link_id)  # robust parsing, signatures checked (docs/signing.md)
             try:
                 msgs = parser.parse_buffer(data) or []
             except Exception as exc:  # pymavlink raises on some malformed frames
@@ -269,7 +286,10 @@ class SimServer:
                 continue
             for msg in msgs:
                 if msg.get_type() == "BAD_DATA":
-                    link.bad_count += 1
+                    if self.signing.rejection(msg, parser, link.cfg.name):
+                        self._tell_rejection()
+                    else:
+                        link.bad_count += 1
                     continue
                 link.rx_count += 1
                 try:

@@ -324,6 +324,7 @@ def identify_session(
     command: str,
     description: str = "",
     realtime: bool = True,
+    signing_key: bytes | None = None,
 ) -> int:
     """``offboard identify --connect URL``: fly, then fit the flight's log. The control step runs at the
     priority ``offboard fly`` gives it (``realtime``): a late step is a longer dead time in the fit."""
@@ -341,6 +342,7 @@ def identify_session(
         command_timeout_s=plan.failsafe.command_timeout_s,
         command_retries=plan.failsafe.command_retries,
         control_priority=CONTROL_PRIORITY if realtime else 0,
+        signing_key=signing_key,
     )
     link.bind()
     try:

@@ -178,6 +178,7 @@ def _bound_link(
     realtime: bool,
     sysid: int | None = None,
     cfg: PositionControllerConfig | None = None,
+    signing_key: bytes | None = None,
 ) -> tuple[MavlinkLink, PositionControllerConfig]:
     """What fly and demo check before anything starts (the controller config, --speed, the plan's
     warnings on stderr), then their MAVLink link, bound: a bad URL, an address that cannot be bound or a
@@ -196,6 +197,7 @@ def _bound_link(
         command_retries=plan.failsafe.command_retries,
         control_priority=CONTROL_PRIORITY if realtime else 0,
         vehicle_sysid=sysid,
+        signing_key=signing_key,
     )
     link.bind()
     return link, cfg
@@ -212,10 +214,13 @@ def fly_session(
     command: str,
     realtime: bool = True,
     truth: str | None = None,
+    signing_key: bytes | None = None,
 ) -> int:
     gt = _bound_truth(truth, no_log)
     try:
-        link, cfg = _bound_link(plan, url, speed=speed, command=command, realtime=realtime)
+        link, cfg = _bound_link(
+            plan, url, speed=speed, command=command, realtime=realtime, signing_key=signing_key
+        )
     except BaseException:
         if gt is not None:
             gt.stop()
@@ -242,13 +247,20 @@ SIM_READY_TIMEOUT_S = 60.0
 
 
 def sim_command(
-    remote_port: int, speed: float, disturbance: str, seed: int, truth_port: int | None = None
+    remote_port: int,
+    speed: float,
+    disturbance: str,
+    seed: int,
+    truth_port: int | None = None,
+    signing_key_file: Path | None = None,
 ) -> list[str]:
     """sim_bridge on free loopback ports: its API link binds port 0 on 127.0.0.1 and sends to our port
     (PX4 SITL layout: the vehicle speaks first, we learn its address from that). No GCS link; the
     child exits with us even if we are killed (--exit-with-parent). ``truth_port``: its ground-truth link
     (HIL_STATE_QUATERNION, as PX4 SIH's display link) sends there."""
     truth = [] if truth_port is None else ["--truth-port", str(truth_port)]
+    if signing_key_file is not None:  # the child signs with the same key (docs/signing.md)
+        truth += ["--signing-key", str(signing_key_file)]
     return [
         sys.executable,
         "-m",
@@ -371,12 +383,17 @@ def demo_session(
     no_log: bool,
     json_out: bool,
     realtime: bool = True,
+    signing_key: bytes | None = None,
+    signing_key_file: Path | None = None,
 ) -> int:
-    link, cfg = _bound_link(plan, "udpin://127.0.0.1:0", speed=speed, command="demo", realtime=realtime)
+    link, cfg = _bound_link(
+        plan, "udpin://127.0.0.1:0", speed=speed, command="demo", realtime=realtime, signing_key=signing_key
+    )
     port = link.local_port
     # the ground truth (sim_bridge's display link, as PX4 SIH's) goes into the log beside the estimate
     gt = None if no_log else _bound_truth("udpin://127.0.0.1:0", no_log)
-    child = SimChild(sim_command(port, speed, disturbance, seed, None if gt is None else gt.local_port))
+    truth_port = None if gt is None else gt.local_port
+    child = SimChild(sim_command(port, speed, disturbance, seed, truth_port, signing_key_file))
     url = f"udpin://127.0.0.1:{port}"
     try:
         try:

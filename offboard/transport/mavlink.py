@@ -48,6 +48,7 @@ from offboard.transport.link import (
     TextHook,
     evolve,
 )
+from offboard.transport.signing import ClientSigning, SigningError
 from offboard.transport.url import ConnectionSpec, parse_url
 
 log = logging.getLogger(__name__)
@@ -96,6 +97,7 @@ class MavlinkLink:
         text_hook: TextHook | None = None,
         control_priority: int = 0,
         vehicle_sysid: int | None = None,
+        signing_key: bytes | None = None,
     ) -> None:
         self.spec: ConnectionSpec = parse_url(url)
         # None: the first PX4 autopilot heard is the vehicle; a number: only that sysid (several vehicles
@@ -108,6 +110,8 @@ class MavlinkLink:
         self._cmd_timeout_s = command_timeout_s
         self._cmd_retries = command_retries
         self._conn: Any = None
+        self._signing_key = signing_key  # MAVLink 2 signing (docs/signing.md); None: we sign nothing
+        self._signing: ClientSigning | None = None
         self._lock = threading.Lock()  # guards the telemetry snapshot and the pending commands
         self._cond = threading.Condition(self._lock)
         self._send_lock = threading.Lock()
@@ -163,6 +167,7 @@ class MavlinkLink:
         except Exception as exc:  # pymavlink raises bare Exceptions for some device errors
             raise OffboardError(f"cannot open {self.url}: {exc}") from None
         self._conn.mav.robust_parsing = True
+        self._signing = ClientSigning(self._conn, self._signing_key, self._send_lock)
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="offboard-cmd")
         for name, fn in (("offboard-rx", self._reader), ("offboard-hb", self._heartbeats)):
             t = threading.Thread(target=fn, name=name, daemon=True)
@@ -172,13 +177,17 @@ class MavlinkLink:
     def open(self, timeout_s: float) -> Telemetry:
         self.bind()
         deadline = time.monotonic() + timeout_s
+        signing = self._signing
         with self._cond:
             while self._tel.heartbeat_count == 0:
                 left = deadline - time.monotonic()
-                if left <= 0 or self._stop.is_set():
+                if left <= 0 or self._stop.is_set() or (signing and signing.refusal(False)):
                     break
                 self._cond.wait(min(left, 0.1))
             tel = self._tel
+        why = signing.refusal(tel.heartbeat_count > 0) if signing else None
+        if why:  # the vehicle's signing and ours do not match: say so, rather than time out
+            raise SigningError(f"{self.url}: {why}")
         if tel.heartbeat_count == 0:
             raise NoVehicle(f"no PX4 autopilot heartbeat on {self.url} within {timeout_s:g} s")
         return tel
@@ -322,6 +331,8 @@ class MavlinkLink:
         Waiters are notified by the caller for positions (after the position handler), here otherwise."""
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
+            if self._signing is not None:
+                self._signing.rejected(msg)  # a HEARTBEAT turned away by signing tells why none arrive
             return None
         now = time.monotonic()
         self.messages_in += 1
@@ -335,6 +346,8 @@ class MavlinkLink:
                         self._target = (sysid, compid)
                         self._hb_wake.set()  # answer at once: the vehicle latches its first peer
                     if sysid == self._target[0]:
+                        if self._signing is not None:
+                            self._signing.heartbeat(msg)
                         self._tel = evolve(
                             tel,
                             heartbeat_count=tel.heartbeat_count + 1,
