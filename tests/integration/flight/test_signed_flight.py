@@ -189,3 +189,27 @@ def test_signing_key_file_errors_are_one_line_errors_naming_the_file(tmp_path: P
         assert r.returncode == 2, (argv, r.stderr)
         err = [ln for ln in r.stderr.splitlines() if ln.strip()]
         assert len(err) == 1 and f"--signing-key {path}" in err[0] and why in err[0], r.stderr
+
+
+def test_a_key_against_a_vehicle_that_does_not_sign_names_that(key_file: Path) -> None:
+    """PX4 before 1.17 (or one without a key) sends unsigned frames: a link given a key turns them away
+    and says why, rather than waiting out the connect timeout for a heartbeat."""
+    from offboard.transport.signing import SigningError
+    from sim_bridge.server import ServerConfig, SimServer
+    from sim_bridge.simulation import SimConfig, Simulation
+
+    link = MavlinkLink("udpin://127.0.0.1:0", signing_key=load_key(key_file))
+    link.bind()
+    server = SimServer(
+        Simulation(SimConfig.ideal()),
+        ServerConfig(api_port=0, api_remote_port=link.local_port, gcs_port=None),
+    )
+    server.start()
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(SigningError, match="the vehicle does not sign its messages"):
+            link.open(30.0)
+        assert time.monotonic() - t0 < 5.0  # two of its 1 Hz heartbeats, not the 30 s timeout
+    finally:
+        link.close()
+        server.stop()
