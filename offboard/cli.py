@@ -498,6 +498,73 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 _COMMANDS.append(_add_identify)
 
 
+# --- many flights: campaign (docs/campaigns.md) -----------------------------------------------------------
+
+
+def _add_campaign(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "campaign",
+        help="Monte Carlo comparison of controller variants under sampled conditions",
+        description="Fly a campaign spec (flights/campaigns/*.toml): every variant on the same sampled "
+        "conditions per run (paired design), on the in-process sim_bridge or PX4 SITL (SIH), on local "
+        "processes or a Dask cluster. Rows are appended to --out as runs finish: an interrupted campaign "
+        "resumes, a finished one is not flown again. Prints a table per variant (or --json).",
+    )
+    p.add_argument(
+        "spec", metavar="SPEC", help="campaign spec (TOML), e.g. flights/campaigns/paper_disturbance.toml"
+    )
+    p.add_argument("--runs", type=int, default=None, help="runs per plan and variant (default: the spec's)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument(
+        "--vehicle", choices=("sim", "px4"), default=None, help="sim_bridge in process (default) or PX4 SITL"
+    )
+    p.add_argument(
+        "--dask",
+        metavar="ADDRESS",
+        default=None,
+        help="run on Dask: 'local' (a LocalCluster of --workers processes) or a scheduler tcp://HOST:PORT",
+    )
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        default=None,
+        help="results directory (default flights/logs/campaigns/<name>_<vehicle>)",
+    )
+    p.add_argument(
+        "--logs",
+        choices=("worst", "all", "none"),
+        default="worst",
+        help="MCAP logs to keep (default worst: one per variant)",
+    )
+    p.add_argument(
+        "--px4",
+        metavar="DIR_OR_ARCHIVE",
+        default=None,
+        help="PX4 SITL build or archive for --vehicle px4 (default $OFFBOARD_PX4_SITL)",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    p.set_defaults(handler=_cmd_campaign)
+
+
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    from offboard.campaign.session import campaign_session
+
+    return campaign_session(
+        args.spec,
+        runs=args.runs,
+        workers=args.workers,
+        vehicle=args.vehicle,
+        dask=args.dask,
+        out=args.out,
+        logs=args.logs,
+        json_out=args.json,
+        px4=args.px4,
+    )
+
+
+_COMMANDS.append(_add_campaign)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)

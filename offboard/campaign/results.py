@@ -1,0 +1,112 @@
+"""The campaign's results directory (boundary: files): ``runs.jsonl`` gets one line per finished run as it
+finishes (flushed and fsynced), so an interrupted campaign resumes where it stopped and a finished one is
+not flown again; ``campaign.json`` says which spec and vehicle the directory belongs to; ``runs.csv`` is
+the same rows as CSV, rewritten at the end. docs/campaigns.md ("Results directory").
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from offboard.errors import OffboardError
+
+RUNS = "runs.jsonl"
+CSV = "runs.csv"
+META = "campaign.json"
+KEY = ("plan_name", "variant", "run")
+
+
+def run_key(row: Mapping[str, Any]) -> tuple[str, str, int]:
+    return (str(row["plan_name"]), str(row["variant"]), int(row["run"]))
+
+
+def _finite(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+class ResultsDir:
+    def __init__(self, out: str | Path) -> None:
+        self.out = Path(out)
+
+    def open(self, meta: Mapping[str, Any]) -> dict[tuple[str, str, int], dict[str, Any]]:
+        """Create the directory (or check it belongs to this campaign: the same spec file contents and
+        vehicle) and return the rows already there, by key."""
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OffboardError(f"--out {self.out}: cannot create it ({exc.strerror or exc})") from None
+        meta_path = self.out / META
+        if meta_path.exists():
+            try:
+                old = json.loads(meta_path.read_text())
+            except (OSError, ValueError) as exc:
+                raise OffboardError(
+                    f"--out {self.out}: {META} is unreadable ({exc}); use another --out"
+                ) from None
+            for k in ("spec_digest", "vehicle"):
+                if old.get(k) != meta.get(k):
+                    raise OffboardError(
+                        f"--out {self.out}: holds a campaign of another {k.replace('_', ' ')} "
+                        f"({old.get(k)} here, {meta.get(k)} now); use another --out"
+                    )
+        else:
+            self._write_atomic(meta_path, json.dumps(dict(meta), indent=2))
+        return {run_key(r): r for r in self.rows()}
+
+    def rows(self) -> list[dict[str, Any]]:
+        """Every complete row of runs.jsonl (a line cut short by a kill is skipped: that run flies again)."""
+        path = self.out / RUNS
+        if not path.exists():
+            return []
+        rows: dict[tuple[str, str, int], dict[str, Any]] = {}
+        with path.open("r", encoding="utf-8") as f:
+            for line in f:
+                try:
+                    row = json.loads(line)
+                    rows[run_key(row)] = row  # a re-flown run (a worst-run log) replaces its row
+                except (ValueError, KeyError, TypeError):
+                    continue
+        return list(rows.values())
+
+    def append(self, row: Mapping[str, Any]) -> None:
+        line = json.dumps({k: _finite(v) for k, v in row.items()}, allow_nan=False)
+        try:
+            with (self.out / RUNS).open("a", encoding="utf-8") as f:
+                f.write(line + "\n")
+                f.flush()
+                os.fsync(f.fileno())
+        except OSError as exc:
+            raise OffboardError(
+                f"--out {self.out}: cannot append to {RUNS} ({exc.strerror or exc})"
+            ) from None
+
+    def write_csv(self, rows: Iterable[Mapping[str, Any]]) -> Path:
+        rows = list(rows)
+        cols: list[str] = []
+        for r in rows:
+            for k in r:
+                if k not in cols:
+                    cols.append(k)
+        path = self.out / CSV
+        tmp = path.with_suffix(".csv.tmp")
+        with tmp.open("w", newline="", encoding="utf-8") as f:
+            w = csv.DictWriter(f, fieldnames=cols)
+            w.writeheader()
+            for r in sorted(rows, key=run_key):
+                w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in cols})
+        tmp.replace(path)
+        return path
+
+    @staticmethod
+    def _write_atomic(path: Path, text: str) -> None:
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(text)
+        tmp.replace(path)
