@@ -59,7 +59,25 @@ class ResultsDir:
                     )
         else:
             self._write_atomic(meta_path, json.dumps(dict(meta), indent=2))
+        self._end_cut_line()
         return {run_key(r): r for r in self.rows()}
+
+    def _end_cut_line(self) -> None:
+        """A run killed mid-write leaves a line without its newline: end it, so the next row starts on a
+        line of its own (the cut line is skipped when read)."""
+        path = self.out / RUNS
+        try:
+            with path.open("rb") as f:
+                f.seek(0, os.SEEK_END)
+                if f.tell() == 0:
+                    return
+                f.seek(-1, os.SEEK_END)
+                last = f.read(1)
+        except FileNotFoundError:
+            return
+        if last != b"\n":
+            with path.open("ab") as f:
+                f.write(b"\n")
 
     def rows(self) -> list[dict[str, Any]]:
         """Every complete row of runs.jsonl (a line cut short by a kill is skipped: that run flies again)."""

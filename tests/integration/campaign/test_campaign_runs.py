@@ -1,0 +1,180 @@
+"""`offboard campaign` end to end on the in-process sim_bridge: real worker processes, a real Dask
+LocalCluster, real results files and MCAP logs. Short hover plans keep each flight to about 7 s of
+simulated time (well under a second of CPU)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+from offboard.campaign.flight import DelayedSim
+from offboard.cli import main
+from offboard.recording.reader import read_log
+from sim_bridge.simulation import SimConfig, Simulation
+from tests.helpers.paths import FLIGHTS
+
+pytestmark = pytest.mark.slow
+
+SPEC = """
+[campaign]
+name = "tiny"
+plans = ["short_hover"]
+variants = ["ppc", "px4"]
+runs = 2
+seed = 5
+
+[disturbance]
+paper_scale = {{ uniform = [0.3, 0.6] }}
+gust_sigma_mps = 0.3
+
+[airframe]
+mass_scale = {{ uniform = [0.8, 1.2] }}
+
+[link]
+loop_delay_s = {{ choice = [0.0, 0.02] }}
+{extra}
+"""
+
+
+def _spec(tmp_path: Path, extra: str = "") -> Path:
+    plan = (FLIGHTS / "hover.toml").read_text()
+    plan = plan.replace("takeoff_duration_s = 4.0", "takeoff_duration_s = 2.5")
+    plan = plan.replace("duration_s = 10.0", "duration_s = 1.5").replace("settle_s = 1.0", "settle_s = 0.5")
+    (tmp_path / "short_hover.toml").write_text(plan)
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(SPEC.format(extra=extra))
+    return spec
+
+
+def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    code = main(["campaign", *argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _rows(out: Path) -> list[dict]:
+    return [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+
+
+def test_local_pool_paired_rows_worst_logs_resume_and_no_second_flight(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    spec, out = _spec(tmp_path), tmp_path / "out"
+    code, stdout, err = _run(capsys, str(spec), "--workers", "2", "--out", str(out), "--json")
+    assert code == 0, err
+    first = json.loads(stdout.strip().splitlines()[-1])
+    assert first["runs"] == 2 and set(first["variants"]) == {"ppc", "px4"}
+    for v in first["variants"].values():
+        assert list(v) == [
+            "violation_rate",
+            "rms_position_m_p50",
+            "rms_position_m_p95",
+            "J_common_mean",
+            "aborted",
+            "win_rate_vs_px4",
+        ]
+        assert v["aborted"] == 0 and 0.0 < v["rms_position_m_p50"] < 0.5
+    assert 0.0 <= first["variants"]["ppc"]["win_rate_vs_px4"] <= 1.0
+    assert first["variants"]["px4"]["win_rate_vs_px4"] is None
+    assert "tiny [" in err and "4/4 runs" in err  # the progress bar
+    rows = _rows(out)
+    flown = [r for r in rows if not r["log"]]
+    assert len(flown) == 4 and all(r["outcome"] == "completed" for r in flown)
+    by = {(r["variant"], r["run"]): r for r in flown}
+    cond = [k for k in by[("ppc", 0)] if k.startswith("c.")]
+    assert "c.airframe.mass_scale" in cond and "c.sim_seed" in cond
+    for run in (0, 1):  # paired: both variants flew the very same conditions
+        assert {k: by[("ppc", run)][k] for k in cond} == {k: by[("px4", run)][k] for k in cond}
+    assert by[("ppc", 0)]["c.airframe.mass_scale"] != by[("ppc", 1)]["c.airframe.mass_scale"]
+    # --logs worst: each variant's worst run flown again with a log, the same flight (deterministic)
+    logged = [r for r in rows if r["log"]]
+    assert sorted(r["variant"] for r in logged) == ["ppc", "px4"]
+    for r in logged:
+        twin = by[(r["variant"], r["run"])]
+        assert r["rms_position_m"] == twin["rms_position_m"] and r["violations"] == twin["violations"]
+        log = read_log(Path(r["log"]))
+        assert log.finished and log.metadata["run"]["variant"] == r["variant"]
+    assert {p.name for p in (out / "plots").iterdir()} >= {"box_rms_position_m.png", "box_J_common.png"}
+    csv = (out / "runs.csv").read_text().splitlines()
+    assert len(csv) == 1 + 4
+
+    # finished: nothing is flown again, the same answer
+    code, stdout, err = _run(capsys, str(spec), "--out", str(out), "--json")
+    assert code == 0 and "nothing to fly" in err
+    assert json.loads(stdout.strip().splitlines()[-1]) == first
+    assert len(_rows(out)) == len(rows)
+
+    # interrupted after run 0: run 1 flies again, and the table is the same (seeded runs are deterministic)
+    keep = [line for line in (out / "runs.jsonl").read_text().splitlines() if json.loads(line)["run"] == 0]
+    (out / "runs.jsonl").write_text("\n".join(keep) + "\n" + '{"plan_name": "short_hover", "vari')
+    code, stdout, err = _run(
+        capsys, str(spec), "--out", str(out), "--json", "--logs", "none", "--workers", "1"
+    )
+    assert code == 0, err
+    assert "resuming: 2 of 4 runs" in err
+    assert json.loads(stdout.strip().splitlines()[-1]) == first
+
+    # another spec in the same directory is refused, in one line
+    spec.write_text(spec.read_text().replace("seed = 5", "seed = 6"))
+    code, _, err = _run(capsys, str(spec), "--out", str(out))
+    assert code == 2 and "holds a campaign of another spec digest" in err and err.count("\n") == 1
+
+
+@pytest.mark.skipif(shutil.which("true") is None, reason="needs a POSIX system")
+def test_dask_local_cluster_gives_the_local_pools_answer(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("dask.distributed")
+    spec = _spec(tmp_path)
+    args = [str(spec), "--runs", "1", "--logs", "none", "--json"]
+    code, stdout, err = _run(capsys, *args, "--dask", "local", "--workers", "2", "--out", str(tmp_path / "d"))
+    assert code == 0, err
+    dask = json.loads(stdout.strip().splitlines()[-1])
+    code, stdout, err = _run(capsys, *args, "--workers", "1", "--out", str(tmp_path / "p"))
+    assert code == 0, err
+    assert dask == json.loads(stdout.strip().splitlines()[-1])
+    assert len(_rows(tmp_path / "d")) == 2
+
+
+def test_user_mistakes_are_one_line_without_a_traceback(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    spec = _spec(tmp_path, extra="[link.faults]\ndrop_rate = 0.1\n")
+    code, _, err = _run(capsys, str(spec), "--out", str(tmp_path / "o"))
+    assert code == 2 and "offers no fault injection" in err and "Traceback" not in err
+    assert err.count("\n") == 1
+    spec = _spec(tmp_path)
+    for argv, message in (
+        (["--runs", "0"], "--runs 0: must be in"),
+        (["--workers", "0"], "--workers 0: must be in"),
+        (["--out", str(spec)], "cannot create it"),
+        (["--dask", "tcp://127.0.0.1:9"], "--dask tcp://127.0.0.1:9: cannot connect"),
+    ):
+        code, _, err = _run(capsys, str(spec), *argv)
+        assert code == 2 and message in err and "Traceback" not in err, err
+    env = dict(os.environ)
+    os.environ.pop("OFFBOARD_PX4_SITL", None)
+    try:
+        code, _, err = _run(capsys, str(spec), "--vehicle", "px4")
+        assert code == 2 and "--vehicle px4: give --px4" in err
+    finally:
+        os.environ.clear()
+        os.environ.update(env)
+
+
+def test_added_loop_delay_delivers_each_setpoint_late_in_simulated_time() -> None:
+    sim = Simulation(SimConfig.ideal(seed=1))
+    late = DelayedSim(sim, 0.05)
+    late.step(0.01)
+    t_sent = sim.time_s
+    late.set_position_target_local_ned(1, 3135, (0.0,) * 3, (0.0,) * 3, (0.0, 0.0, -0.1), 0.0, 0.0)
+    before = sim.autopilot._ocm_t_s  # when the autopilot last received a setpoint
+    late.step(0.03)
+    assert sim.autopilot._ocm_t_s == before  # not yet
+    late.step(0.03)
+    assert sim.autopilot._ocm_t_s == pytest.approx(t_sent + 0.05, abs=1e-3)
+    assert sim.time_s == pytest.approx(0.07, abs=1e-3)  # the simulation went on to where it was asked
