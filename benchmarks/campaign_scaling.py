@@ -80,7 +80,7 @@ def _print(results: list[dict], base: dict, per: str = "1000 flights") -> None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--flights", type=int, default=40, help="in-process flights per configuration")
+    ap.add_argument("--flights", type=int, default=40, help="in-process flights per configuration (0: none)")
     ap.add_argument("--no-dask", action="store_true", help="skip the Dask LocalCluster row")
     ap.add_argument(
         "--px4", default=None, help="PX4 SITL build or archive: also measure SIH 1 vs 2 instances"
@@ -89,29 +89,33 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     load0 = os.getloadavg()
-    tasks = _tasks(args.flights, "sim", None)
-    out = [_time("local pool, 1 worker", execute.run_local(tasks, 1))]
-    out.append(_time("local pool, 2 workers", execute.run_local(tasks, 2)))
-    if not args.no_dask:
-        out.append(_time("dask LocalCluster, 2 workers", execute.run_dask(tasks, "local", 2)))
-    load1 = os.getloadavg()
-    print(
-        "in-process flights: figure-8 (31 s simulated), ppc, paper_disturbance conditions; "
-        f"cores {os.cpu_count()}"
-    )
-    print(
-        f"load average before {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, "
-        f"after {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}"
-    )
-    _print(out, out[0])
+    load1 = load0
+    out: list[dict] = []
+    if args.flights > 0:  # 0: only the PX4 rows
+        tasks = _tasks(args.flights, "sim", None)
+        out.append(_time("local pool, 1 worker", execute.run_local(tasks, 1)))
+        out.append(_time("local pool, 2 workers", execute.run_local(tasks, 2)))
+        if not args.no_dask:
+            out.append(_time("dask LocalCluster, 2 workers", execute.run_dask(tasks, "local", 2)))
+        load1 = os.getloadavg()
+        print(
+            "in-process flights: figure-8 (31 s simulated), ppc, paper_disturbance conditions; "
+            f"cores {os.cpu_count()}"
+        )
+        print(
+            f"load average before {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, "
+            f"after {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}"
+        )
+        _print(out, out[0])
     px4_out: list[dict] = []
     if args.px4:
-        from offboard.px4sitl import find_sitl
+        from offboard.px4sitl import find_sitl, instance_in_use
 
         root = str(find_sitl(args.px4))
+        free = [i for i in range(9) if not instance_in_use(i)][:2]  # other users' PX4s keep theirs
         ptasks = _tasks(args.px4_flights, "px4", root)
-        px4_out.append(_time("PX4 SIH, 1 instance", execute.run_local(ptasks, 1, [0])))
-        px4_out.append(_time("PX4 SIH, 2 instances", execute.run_local(ptasks, 2, [0, 1])))
+        px4_out.append(_time("PX4 SIH, 1 instance", execute.run_local(ptasks, 1, free[:1])))
+        px4_out.append(_time("PX4 SIH, 2 instances", execute.run_local(ptasks, 2, free)))
         load2 = os.getloadavg()
         print(
             "PX4 SITL SIH flights: figure-8, ppc, speed 1; "

@@ -13,6 +13,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import signal
+import sys
 from collections.abc import Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any
@@ -81,16 +82,33 @@ def run_local(
     )
     pending: dict[Future[tuple[dict[str, Any] | None, str | None]], Mapping[str, Any]] = {}
     it = iter(tasks)
+    stopping = False
     try:
         while True:
-            while len(pending) < 2 * workers:
+            while not stopping and len(pending) < 2 * workers:
                 task = next(it, None)
                 if task is None:
                     break
                 pending[pool.submit(_safe, task)] = task
             if not pending:
                 break
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            try:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            except KeyboardInterrupt:
+                if stopping:  # a second Ctrl-C: stop at once (PX4 children die with their worker)
+                    _terminate(pool)
+                    raise
+                # the first: no new runs; the running ones finish and their rows are kept
+                stopping = True
+                for fut in list(pending):
+                    if fut.cancel():
+                        del pending[fut]
+                print(
+                    f"offboard campaign: interrupted: waiting for {len(pending)} running flight(s) "
+                    "(Ctrl-C again to stop at once)",
+                    file=sys.stderr,
+                )
+                continue
             for fut in done:
                 task = pending.pop(fut)
                 try:
@@ -98,8 +116,16 @@ def run_local(
                 except Exception as exc:  # a worker died (killed, out of memory)
                     row, err = None, f"worker failed: {type(exc).__name__}: {exc}"
                 yield task, row, err
+        if stopping:
+            raise KeyboardInterrupt
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _terminate(pool: ProcessPoolExecutor) -> None:
+    """End the pool's worker processes now (concurrent.futures offers no public way)."""
+    for proc in list(getattr(pool, "_processes", {}).values()):
+        proc.terminate()
 
 
 def run_dask(tasks: Sequence[Mapping[str, Any]], address: str, workers: int) -> Iterator[Outcome]:

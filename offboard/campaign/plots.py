@@ -42,6 +42,10 @@ def write_box_plots(
             continue
         fig, ax = plt.subplots(figsize=(1.6 * len(data) + 2.0, 4.0))
         ax.boxplot(data, tick_labels=names, whis=(5, 95), showfliers=True)
+        lo = min(min(d) for d in data)
+        hi = max(max(d) for d in data)
+        if lo > 0.0 and hi / lo > 30.0:  # one variant far off the others: keep the others readable
+            ax.set_yscale("log")
         ax.set_ylabel(label)
         ax.set_title(f"{title}: {label} (whiskers p5-p95)")
         ax.grid(axis="y", alpha=0.3)
