@@ -95,7 +95,14 @@ def truth_errors(
     references are relative to where the vehicle stood by its estimate, so a standing estimator offset
     there (PX4 SIH: up to 0.5 m in z at boot) shifts the whole reference in the true frame; with it given,
     "position_error" is truth - (reference shifted by that offset), the tracking error a person watching
-    the vehicle would see, and "position_error_absolute" is truth - reference in the estimator's frame."""
+    the vehicle would see, and "position_error_absolute" is truth - reference in the estimator's frame.
+
+    "estimate_drift": the estimator's error less its value at the anchor (estimate - truth - offset). The
+    error against the truth is exactly the one against the estimate minus this drift (truth - shifted
+    reference = (estimate - reference) - (estimate - truth - offset)), so when a controller tracks its
+    estimate closely, its error against the truth is the estimator's drift since the anchor, not the
+    estimator's error itself: PX4 SIH's height error differs by ~0.35 m between the ground and the air
+    (docs/benchmarks.md "Real PX4")."""
     t = np.asarray(t_s, dtype=float).ravel()
     e = as_matrix(e_p_m, 3)
     ref = as_matrix(p_ref_m, 3)
@@ -124,6 +131,7 @@ def truth_errors(
             "anchor_offset_m": [math.nan] * 3,
             "estimate_error": empty,
             "estimate_error_mean_m": [math.nan] * 3,
+            "estimate_drift": empty,
             "steps": 0,
             "coverage": 0.0,
             "truth_samples": len(tt),
@@ -136,6 +144,7 @@ def truth_errors(
         "anchor_offset_m": _list(off),
         "estimate_error": axis_stats(e[use] + r - p_true),
         "estimate_error_mean_m": _list(np.mean(e[use] + r - p_true, axis=0)),
+        "estimate_drift": axis_stats(e[use] + r - p_true - off),
         "steps": int(np.sum(use)),
         "coverage": float(np.mean(use)),
         "truth_samples": len(tt),

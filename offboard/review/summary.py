@@ -275,8 +275,11 @@ def sections(r: dict[str, Any]) -> list[Section]:
             ("position vs truth [m]", "position_error"),
             ("  (no anchor shift) [m]", "position_error_absolute"),
             ("estimate - truth [m]", "estimate_error"),
+            ("  less its anchor value [m]", "estimate_drift"),
         ):
-            s = truth[key]
+            s = truth.get(key)
+            if s is None:  # (a review written before the row existed)
+                continue
             rows.append([name, *s["rms"], *s["p95"], *s["max"], s["rms_norm"], s["max_norm"]])
         note = (
             "position/velocity: against the vehicle's estimate; vs truth: the simulator's true position "
@@ -284,7 +287,8 @@ def sections(r: dict[str, Any]) -> list[Section]:
             f"({fmt(100 * (truth['coverage'] or 0.0), 1)} %), the reference shifted by the estimator's error "
             "where it was anchored (the first 0.5 s: "
             + ", ".join(fmt(x) for x in truth["anchor_offset_m"])
-            + " m); the row below without that shift"
+            + " m); the row below without that shift; vs truth = vs the estimate - the estimator's error "
+            "less its anchor value"
         )
     out: list[Section] = [("Tracking error (per axis x, y, z, and the norm)", ["", *_AXES], rows, note)]
     env = r["envelope"]

@@ -94,3 +94,22 @@ def test_truth_errors_shift_the_reference_by_the_anchor_offset() -> None:
     assert r["position_error"]["max"] == pytest.approx([0, 0, 0], abs=2e-4)
     assert r["position_error_absolute"]["rms"] == pytest.approx(np.abs(offset), abs=2e-4)
     assert r["estimate_error_mean_m"] == pytest.approx(offset, abs=2e-4)
+
+
+def test_the_error_vs_truth_is_the_tracking_error_less_the_estimators_drift() -> None:
+    """truth - shifted reference == (estimate - reference) - (estimate - truth - anchor offset), per step:
+    a vehicle tracking its estimate exactly is off the truth by what the estimator drifted since the
+    anchor (here 0.3 m in z after a ground offset of 0.2 m: 0.1 m, not the estimator's 0.3 m)."""
+    t, ref = _steps()
+    est_err = np.column_stack([0.05 * np.sin(3 * t), np.zeros_like(t), np.full_like(t, 0.3)])
+    e_track = np.column_stack([np.zeros_like(t), 0.02 * np.cos(t), np.zeros_like(t)])
+    e_est = e_track  # estimate - reference; the truth is then reference + e_track - est_err
+    p_true = ref + e_track - est_err
+    offset = np.array([0.0, 0.0, 0.2])
+    r = truth_errors(t, e_est, ref, t, p_true, anchor_offset_m=offset)
+    assert r["estimate_drift"]["rms"] == pytest.approx(np.sqrt(np.mean((est_err - offset) ** 2, axis=0)))
+    assert r["position_error"]["rms"] == pytest.approx(
+        np.sqrt(np.mean((e_track - est_err + offset) ** 2, axis=0))
+    )
+    assert r["position_error"]["rms"][2] == pytest.approx(0.1)
+    assert r["estimate_error"]["rms"][2] == pytest.approx(0.3)
