@@ -296,6 +296,15 @@ def _add_fly_common(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="run the control step at normal priority (default: SCHED_FIFO 10 where permitted)",
     )
+    p.add_argument(
+        "--live",
+        nargs="?",
+        const="8765",
+        default=None,
+        metavar="[HOST:]PORT",
+        help="serve the log's topics live to the Foxglove app over WebSocket (default 127.0.0.1:8765; "
+        "needs the extra offboard[live]; docs/live.md)",
+    )
 
 
 def _add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -333,20 +342,22 @@ def _add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 def _cmd_fly(args: argparse.Namespace) -> int:
     from offboard.config import load_plan
-    from offboard.flight.session import fly_session
+    from offboard.flight.session import fly_session, live_view
 
     plan = load_plan(args.plan)
-    return fly_session(
-        plan,
-        args.connect,
-        log=args.log,
-        no_log=args.no_log,
-        json_out=args.json,
-        speed=args.speed,
-        command="fly",
-        realtime=not args.no_realtime,
-        truth=args.truth,
-    )
+    with live_view(args.live, args.no_log, "fly") as live:
+        return fly_session(
+            plan,
+            args.connect,
+            log=args.log,
+            no_log=args.no_log,
+            json_out=args.json,
+            speed=args.speed,
+            command="fly",
+            realtime=not args.no_realtime,
+            truth=args.truth,
+            live=live,
+        )
 
 
 def _add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -386,34 +397,38 @@ def _add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     from offboard.config import load_plan
-    from offboard.flight.session import default_demo_plan, demo_session, px4_demo_session
+    from offboard.flight.session import default_demo_plan, demo_session, live_view, px4_demo_session
 
     plan = load_plan(args.plan if args.plan else default_demo_plan())
     if args.px4 is not None:
         if args.disturbance not in (None, "none"):
             raise OffboardError(f"--disturbance {args.disturbance}: PX4 SITL (SIH) has none (drop it)")
-        return px4_demo_session(
+        with live_view(args.live, args.no_log, "demo") as live:
+            return px4_demo_session(
+                plan,
+                args.px4,
+                instance=args.px4_instance,
+                speed=args.speed,
+                log=args.log,
+                no_log=args.no_log,
+                json_out=args.json,
+                realtime=not args.no_realtime,
+                live=live,
+            )
+    if args.px4_instance is not None:
+        raise OffboardError("--px4-instance: only with --px4")
+    with live_view(args.live, args.no_log, "demo") as live:
+        return demo_session(
             plan,
-            args.px4,
-            instance=args.px4_instance,
             speed=args.speed,
+            disturbance=args.disturbance or "paper",
+            seed=args.seed,
             log=args.log,
             no_log=args.no_log,
             json_out=args.json,
             realtime=not args.no_realtime,
+            live=live,
         )
-    if args.px4_instance is not None:
-        raise OffboardError("--px4-instance: only with --px4")
-    return demo_session(
-        plan,
-        speed=args.speed,
-        disturbance=args.disturbance or "paper",
-        seed=args.seed,
-        log=args.log,
-        no_log=args.no_log,
-        json_out=args.json,
-        realtime=not args.no_realtime,
-    )
 
 
 _COMMANDS += [_add_check, _add_fly, _add_demo]

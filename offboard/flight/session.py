@@ -23,6 +23,7 @@ from offboard.flight.setup import controller_config
 from offboard.transport.link import VehicleLink
 
 if TYPE_CHECKING:
+    from offboard.recording.live import LiveServer
     from offboard.transport.mavlink import MavlinkLink
     from offboard.transport.truth import GroundTruth
 
@@ -118,6 +119,7 @@ def run_flight(
     json_out: bool,
     command: str,
     truth: GroundTruth | None = None,
+    live: LiveServer | None = None,
 ) -> int:
     progress = _Progress(sys.stderr) if sys.stderr.isatty() and not json_out else None
     runner = FlightRunner(
@@ -136,6 +138,8 @@ def run_flight(
         if truth is not None:
             truth.stop()
         raise
+    if live is not None:
+        _tap_live(runner, live)
     if truth is not None:
         # The ground truth goes into the flight's log from its own thread (the recorder's write is
         # thread-safe); the runner keeps its recorder in ``_rec`` once the log is open.
@@ -212,6 +216,7 @@ def fly_session(
     command: str,
     realtime: bool = True,
     truth: str | None = None,
+    live: LiveServer | None = None,
 ) -> int:
     gt = _bound_truth(truth, no_log)
     try:
@@ -230,6 +235,7 @@ def fly_session(
         json_out=json_out,
         command=command,
         truth=gt,
+        live=live,
     )
 
 
@@ -371,6 +377,7 @@ def demo_session(
     no_log: bool,
     json_out: bool,
     realtime: bool = True,
+    live: LiveServer | None = None,
 ) -> int:
     link, cfg = _bound_link(plan, "udpin://127.0.0.1:0", speed=speed, command="demo", realtime=realtime)
     port = link.local_port
@@ -396,6 +403,7 @@ def demo_session(
             json_out=json_out,
             command="demo",
             truth=gt,
+            live=live,
         )
         if code != 0:
             why = child.failure()
@@ -422,6 +430,7 @@ def px4_demo_session(
     no_log: bool,
     json_out: bool,
     realtime: bool = True,
+    live: LiveServer | None = None,
 ) -> int:
     """``offboard demo --px4 DIR_OR_ARCHIVE``: boot PX4 SITL (SIH) on a free instance (or ``instance``),
     fly the plan on its offboard link with the ground truth from its SIH display link recorded beside
@@ -462,6 +471,7 @@ def px4_demo_session(
             json_out=json_out,
             command="demo",
             truth=gt,
+            live=live,
         )
         if code != 0 and not sitl.running():
             print(f"offboard demo: PX4 exited: {sitl.log_tail()}", file=sys.stderr)
@@ -485,3 +495,38 @@ def interrupts_to(runner: FlightRunner) -> Iterator[None]:
     finally:
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
+
+
+# --- the live view (docs/live.md) ------------------------------------------------------------------------
+
+
+@contextmanager
+def live_view(address: str | None, no_log: bool, command: str) -> Iterator[LiveServer | None]:
+    """``--live [[HOST:]PORT]``: a Foxglove WebSocket server serving the log's topics, started before
+    anything flies (a missing extra or a port in use is the user's error) and stopped in every case."""
+    if address is None:
+        yield None
+        return
+    if no_log:
+        raise OffboardError(f"--live {address}: the live view serves the log's messages; drop --no-log")
+    from offboard.recording.live import LiveServer, parse_live_address
+
+    host, port = parse_live_address(address)
+    server = LiveServer(port, host)
+    try:
+        print(
+            f"offboard {command}: live view on {server.url} (Foxglove: Open connection, Foxglove WebSocket)",
+            file=sys.stderr,
+            flush=True,
+        )
+        yield server
+    finally:
+        server.stop()
+
+
+def _tap_live(runner: FlightRunner, live: LiveServer) -> None:
+    """Every message the runner's recorder logs goes to the live view too, from the writer thread."""
+    from offboard.recording.recorder import Recorder
+
+    if isinstance(runner._rec, Recorder):
+        runner._rec.tap = live.publish

@@ -207,6 +207,7 @@ class Recorder:
         self._pace_busy: Callable[[], bool] | None = None
         self._chunk_messages = 0  # messages in the chunk in progress
         self._flush_cost_s_per_msg = _FLUSH_COST_S_PER_MSG
+        self.tap: Callable[[str, int, bytes], None] | None = None  # (topic, log_time_ns, JSON): live.py
 
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -564,6 +565,13 @@ class Recorder:
         self._counts[topic] += 1
         self.written += 1
         self._chunk_messages += 1
+        tap = self.tap  # the live view (recording/live.py): the same bytes; a failing tap is dropped
+        if tap is not None:
+            try:
+                tap(topic, log_time_ns, data)
+            except Exception as exc:
+                self.tap = None
+                log.warning("%s: the live view stopped (the log goes on): %s", self.path, exc)
 
     # --- setup helpers ----------------------------------------------------------------------------------
 

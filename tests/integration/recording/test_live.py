@@ -1,0 +1,186 @@
+"""The live view (docs/live.md): foxglove-sdk's WebSocket server, watched by a real WebSocket client
+(tests/helpers/foxglove_ws.py), during a real flight (`offboard demo --live` over loopback UDP)."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import socket
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+from offboard.errors import OffboardError
+from offboard.recording import TOPICS
+from offboard.recording.live import LiveServer, parse_live_address
+from offboard.recording.reader import read_log
+from offboard.recording.recorder import encode_json
+from tests.helpers.foxglove_ws import LiveClient
+from tests.helpers.paths import FLIGHTS, ROOT
+
+T0 = 1_700_000_000_000_000_000
+
+
+def test_every_log_topic_is_advertised_with_the_logs_schema_and_messages_arrive_as_published() -> None:
+    with LiveServer(0) as server:
+        client = LiveClient(server.url).open()
+        try:
+            assert client.subprotocol is not None
+            client.wait_advertised(list(TOPICS))
+            for topic, spec in TOPICS.items():
+                ch = client.channels[topic]
+                assert ch["encoding"] == "json"
+                assert ch["schemaEncoding"] == "jsonschema"
+                assert ch["schemaName"] == spec.schema_name
+                assert json.loads(ch["schema"]) == spec.schema
+            client.subscribe(["/pose", "/control/error"])
+            sent = {
+                "/pose": encode_json({"t_s": 1.0, "frame_id": "ned", "pose": {"position": {"x": 1.5}}}),
+                "/control/error": encode_json({"t_s": 1.0, "position_m": [0.1, -0.2, None]}),
+            }
+            # Publish until the subscription has taken effect on the server (it is asynchronous).
+            stop = threading.Event()
+
+            def publish() -> None:
+                i = 0
+                while not stop.wait(0.01):
+                    for topic, data in sent.items():
+                        server.publish(topic, T0 + i, data)
+                    i += 1
+
+            t = threading.Thread(target=publish, daemon=True)
+            t.start()
+            try:
+                got = client.receive({"/pose": 3, "/control/error": 3}, timeout_s=10.0)
+            finally:
+                stop.set()
+                t.join()
+            for topic, msgs in got.items():
+                assert all(m.payload == sent[topic] for m in msgs)
+                assert all(m.log_time_ns >= T0 for m in msgs)
+            # a topic the list does not know is advertised when first published, as in the log
+            server.publish("/extra/thing", T0, b'{"t_s":0}')
+            client.wait_advertised(["/extra/thing"])
+            assert client.channels["/extra/thing"]["schemaName"] == "offboard.Any"
+        finally:
+            client.close()
+        assert server.published > 0
+
+
+def test_a_port_in_use_is_a_one_line_error_and_stop_is_idempotent() -> None:
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        with pytest.raises(OffboardError, match=rf"^--live: cannot serve on 127\.0\.0\.1:{port}: .*in use"):
+            LiveServer(port)
+    server = LiveServer(0)
+    server.stop()
+    server.stop()
+    server.publish("/pose", T0, b"{}")  # after stop: ignored, no error
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [("8765", ("127.0.0.1", 8765)), ("0.0.0.0:9000", ("0.0.0.0", 9000)), ("[::1]:0", ("::1", 0))],
+)
+def test_live_addresses(text: str, expected: tuple[str, int]) -> None:
+    assert parse_live_address(text) == expected
+
+
+@pytest.mark.parametrize("text", ["abc", "host:", "70000", "-1"])
+def test_a_bad_live_address_names_itself(text: str) -> None:
+    with pytest.raises(OffboardError, match=rf"^--live {re.escape(text)}: not a port"):
+        parse_live_address(text)
+
+
+# --- the CLI ------------------------------------------------------------------------------------------------
+
+
+def _offboard(*args: str, prelude: str = "", timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    code = f"{prelude}\nfrom offboard.cli import main\nraise SystemExit(main({list(args)!r}))"
+    return subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        cwd=ROOT,
+    )
+
+
+def test_cli_live_errors_are_one_line_and_come_before_flying(tmp_path: Path) -> None:
+    hover = str(FLIGHTS / "hover.toml")
+    log = str(tmp_path / "x.mcap")
+    # foxglove-sdk not installed (its import fails, as it does without the extra)
+    r = _offboard("demo", hover, "--live", "--log", log, prelude="import sys; sys.modules['foxglove'] = None")
+    assert r.returncode == 2, r.stderr
+    assert r.stderr == "offboard demo: error: --live needs the optional extra: pip install 'offboard[live]'\n"
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        r = _offboard("demo", hover, "--live", str(port), "--log", log)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and f"127.0.0.1:{port}" in r.stderr and "in use" in r.stderr
+    r = _offboard("fly", hover, "--live", "--no-log")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "drop --no-log" in r.stderr, r.stderr
+    r = _offboard("demo", hover, "--live", "port", "--log", log)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--live port: not a port" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert not Path(log).exists()  # nothing flew, no log was started
+
+
+def test_a_client_watches_pose_and_error_live_during_a_demo_flight(tmp_path: Path) -> None:
+    log = tmp_path / "live.mcap"
+    argv = [sys.executable, "-m", "offboard", "demo", str(FLIGHTS / "hover.toml"), "--speed", "5"]
+    argv += ["--disturbance", "none", "--live", "0", "--log", str(log), "--json"]
+    proc = subprocess.Popen(
+        argv,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        cwd=ROOT,
+    )
+    client: LiveClient | None = None
+    try:
+        assert proc.stderr is not None
+        line = proc.stderr.readline()
+        found = re.search(r"live view on (ws://\S+)", line)
+        assert found, line
+        client = LiveClient(found.group(1)).open()
+        client.wait_advertised(["/pose", "/control/error"])
+        client.subscribe(["/pose", "/control/error"])
+        got = client.receive({"/pose": 20, "/control/error": 20}, timeout_s=60.0)
+        assert proc.poll() is None, "the messages came during the flight"
+        client.close()
+        client = None
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if client is not None:
+            client.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["outcome"] == "completed"
+    pose = got["/pose"][-1].json()
+    assert pose["frame_id"] == "ned" and set(pose["pose"]["position"]) == {"x", "y", "z"}
+    error = got["/control/error"][-1].json()
+    assert len(error["position_m"]) == 3 and len(error["velocity_mps"]) == 3 and error["t_s"] > 0
+    # the log is the same flight: every message seen live is in it, byte for byte, at the same log time
+    from mcap.reader import make_reader
+
+    logged: dict[str, set[tuple[int, bytes]]] = {"/pose": set(), "/control/error": set()}
+    with open(log, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(topics=list(logged)):
+            logged[channel.topic].add((message.log_time, message.data))
+    for topic, msgs in got.items():
+        assert {(m.log_time_ns, m.payload) for m in msgs} <= logged[topic]
+    assert read_log(log).finished
