@@ -98,7 +98,7 @@ def test_a_bad_live_address_names_itself(text: str) -> None:
         parse_live_address(text)
 
 
-# --- the CLI ------------------------------------------------------------------------------------------------
+# --- the CLI ---------------------------------------------------------------------------------------------
 
 
 def _offboard(*args: str, prelude: str = "", timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
@@ -184,3 +184,53 @@ def test_a_client_watches_pose_and_error_live_during_a_demo_flight(tmp_path: Pat
     for topic, msgs in got.items():
         assert {(m.log_time_ns, m.payload) for m in msgs} <= logged[topic]
     assert read_log(log).finished
+
+
+# --- docs/foxglove-layout.json ---------------------------------------------------------------------------
+
+
+def _field_of(schema: dict[str, object], path: str) -> bool:
+    """Whether ``field.sub[0]`` names a property of ``schema`` (arrays indexed, objects descended)."""
+    node: object = schema
+    for part in re.findall(r"[A-Za-z_][A-Za-z0-9_]*|\[\d+\]", path):
+        if not isinstance(node, dict):
+            return False
+        if part.startswith("["):
+            if node.get("type") != "array":
+                return False
+            node = node.get("items", {})
+            continue
+        props = node.get("properties")
+        if not isinstance(props, dict) or part not in props:
+            return False
+        node = props[part]
+    return True
+
+
+def test_the_foxglove_layout_names_only_log_topics_and_fields() -> None:
+    layout = json.loads((ROOT / "docs" / "foxglove-layout.json").read_text())
+    configs = layout["configById"]
+    # every panel placed in the mosaic has a config, and every config is placed
+    placed: list[str] = []
+
+    def walk(node: object) -> None:
+        if isinstance(node, str):
+            placed.append(node)
+        else:
+            assert isinstance(node, dict)
+            walk(node["first"])
+            walk(node["second"])
+
+    walk(layout["layout"])
+    assert sorted(placed) == sorted(configs)
+    kinds = {panel.split("!")[0] for panel in configs}
+    assert {"3D", "Plot", "Log", "StateTransitions"} <= kinds
+    paths = [p["value"] for c in configs.values() for p in c.get("paths", [])]
+    assert len(paths) >= 20
+    for path in paths:
+        topic, _, field_path = path.partition(".")
+        assert topic in TOPICS, path
+        assert _field_of(TOPICS[topic].schema, field_path), path
+    assert configs["Log!events"]["topicToRender"] == "/events"
+    assert set(configs["3D!offboard"]["topics"]) <= set(TOPICS)
+    assert "/control/envelope.lower[0]" in paths and "/control/error.position_m[0]" in paths
