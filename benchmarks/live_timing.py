@@ -117,15 +117,38 @@ def fly_once(plan_path: Path, log: Path, speed: float, live: bool) -> dict[str, 
     }
 
 
+P99 = "|wall dt - period| p99, ms"
+LATE = "late steps (wall dt > 1.5 periods), %"
+
+
+def stats(rs: list[dict[str, Any]]) -> dict[str, float]:
+    """Pooled over flights: the wall-clock step period against the nominal one, and the step time."""
+    dt = np.concatenate([r["wall_dt"] for r in rs])
+    period = rs[0]["period_s"]
+    comp = np.concatenate([r["compute"] for r in rs])
+    dev = np.abs(dt - period)
+    return {
+        "|wall dt - period| p50, ms": float(np.percentile(dev, 50)) * 1e3,
+        "|wall dt - period| p90, ms": float(np.percentile(dev, 90)) * 1e3,
+        P99: float(np.percentile(dev, 99)) * 1e3,
+        "period jitter (std of wall dt), ms": float(np.std(dt)) * 1e3,
+        LATE: 100.0 * float(np.mean(dt > 1.5 * period)),
+        "missed steps (runner, vehicle clock)": float(sum(r["missed"] for r in rs)),
+        "step receive-to-send p50, us": float(np.percentile(comp, 50)) * 1e6,
+        "step receive-to-send p99, us": float(np.percentile(comp, 99)) * 1e6,
+    }
+
+
 def flights(args: argparse.Namespace, out: Path) -> None:
     runs: dict[str, list[dict[str, Any]]] = {"off": [], "live": []}
     for k in range(2 * args.pairs):
         mode = "live" if k % 2 else "off"
         r = fly_once(args.plan, out / f"flight_{k}_{mode}.mcap", args.speed, mode == "live")
         runs[mode].append(r)
+        one = stats([r])
         print(
             f"  flight {k + 1} ({mode}): exit {r['code']}, {r['steps']} steps, "
-            f"{r['messages']} messages logged"
+            f"|dt - period| p99 {one[P99]:.2f} ms, late {one[LATE]:.1f} %, {r['messages']} messages logged"
             + (
                 f", {r['published']} published live, {r['received']} received by the client"
                 if r["published"]
@@ -133,20 +156,6 @@ def flights(args: argparse.Namespace, out: Path) -> None:
             ),
             flush=True,
         )
-
-    def stats(rs: list[dict[str, Any]]) -> dict[str, float]:
-        dt = np.concatenate([r["wall_dt"] for r in rs])
-        period = rs[0]["period_s"]
-        comp = np.concatenate([r["compute"] for r in rs])
-        dev = np.abs(dt - period)
-        return {
-            "period jitter (std of wall dt), ms": float(np.std(dt)) * 1e3,
-            "|wall dt - period| p99, ms": float(np.percentile(dev, 99)) * 1e3,
-            "late steps (wall dt > 1.5 periods), %": 100.0 * float(np.mean(dt > 1.5 * period)),
-            "missed steps (runner, vehicle clock)": float(sum(r["missed"] for r in rs)),
-            "step receive-to-send p50, us": float(np.percentile(comp, 50)) * 1e6,
-            "step receive-to-send p99, us": float(np.percentile(comp, 99)) * 1e6,
-        }
 
     off, live = stats(runs["off"]), stats(runs["live"])
     print(
@@ -400,7 +409,7 @@ def _count(path: Path) -> int:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--part", choices=("flights", "writers", "both"), default="both")
-    ap.add_argument("--pairs", type=int, default=2, help="flight pairs (off, live), alternating")
+    ap.add_argument("--pairs", type=int, default=3, help="flight pairs (off, live), alternating")
     ap.add_argument("--speed", type=float, default=2.0, help="sim_bridge speed factor for the flights")
     ap.add_argument("--plan", type=Path, default=ROOT / "flights" / "hover.toml")
     ap.add_argument("--messages", type=int, default=60_000, help="messages per writer")

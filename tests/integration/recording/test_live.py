@@ -10,16 +10,19 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import pytest
 
 from offboard.errors import OffboardError
+from offboard.flight.session import live_view
 from offboard.recording import TOPICS
 from offboard.recording.live import LiveServer, parse_live_address
 from offboard.recording.reader import read_log
 from offboard.recording.recorder import encode_json
 from tests.helpers.foxglove_ws import LiveClient
+from tests.helpers.interrupt import interrupt_while_tracking
 from tests.helpers.paths import FLIGHTS, ROOT
 
 T0 = 1_700_000_000_000_000_000
@@ -84,6 +87,24 @@ def test_a_port_in_use_is_a_one_line_error_and_stop_is_idempotent() -> None:
     server.publish("/pose", T0, b"{}")  # after stop: ignored, no error
 
 
+def test_the_session_stops_the_server_when_the_flight_raises() -> None:
+    with pytest.raises(KeyboardInterrupt), live_view("127.0.0.1:0", False, "demo") as server:
+        assert server is not None
+        port = server.port
+        with LiveClient(server.url) as client:
+            client.wait_advertised(["/pose"])
+            raise KeyboardInterrupt
+    # the port is free again (foxglove-sdk's stop closes the listener asynchronously: seen up to 0.2 s later)
+    for _ in range(50):
+        try:
+            LiveServer(port).stop()
+            break
+        except OffboardError:
+            time.sleep(0.1)
+    else:
+        pytest.fail(f"port {port} still taken 5 s after the server stopped")
+
+
 @pytest.mark.parametrize(
     ("text", "expected"),
     [("8765", ("127.0.0.1", 8765)), ("0.0.0.0:9000", ("0.0.0.0", 9000)), ("[::1]:0", ("::1", 0))],
@@ -137,7 +158,10 @@ def test_cli_live_errors_are_one_line_and_come_before_flying(tmp_path: Path) -> 
 
 def test_a_client_watches_pose_and_error_live_during_a_demo_flight(tmp_path: Path) -> None:
     log = tmp_path / "live.mcap"
-    argv = [sys.executable, "-m", "offboard", "demo", str(FLIGHTS / "hover.toml"), "--speed", "5"]
+    plan = tmp_path / "hover.toml"  # hover for 3 s; --speed 2 as the other loopback flights (a loaded
+    # machine's stall must stay under the plan's stale-telemetry limit, 0.5 s of vehicle time)
+    plan.write_text((FLIGHTS / "hover.toml").read_text().replace("duration_s = 10.0", "duration_s = 3.0"))
+    argv = [sys.executable, "-m", "offboard", "demo", str(plan), "--speed", "2"]
     argv += ["--disturbance", "none", "--live", "0", "--log", str(log), "--json"]
     proc = subprocess.Popen(
         argv,
@@ -234,3 +258,14 @@ def test_the_foxglove_layout_names_only_log_topics_and_fields() -> None:
     assert configs["Log!events"]["topicToRender"] == "/events"
     assert set(configs["3D!offboard"]["topics"]) <= set(TOPICS)
     assert "/control/envelope.lower[0]" in paths and "/control/error.position_m[0]" in paths
+
+
+def test_ctrl_c_with_live_lands_finishes_the_log_and_exits(tmp_path: Path) -> None:
+    log = tmp_path / "interrupted.mcap"
+    argv = [sys.executable, "-m", "offboard", "demo", str(FLIGHTS / "hover.toml"), "--speed", "2"]
+    argv += ["--disturbance", "none", "--live", "0", "--log", str(log), "--json"]
+    code, out, err = interrupt_while_tracking(argv, log)
+    assert code == 1, err
+    assert json.loads(out.strip().splitlines()[-1])["reason"] == "interrupted: landed and disarmed"
+    assert "Traceback" not in err and "live view on ws://127.0.0.1:" in err
+    assert read_log(log).finished
