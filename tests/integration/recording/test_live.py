@@ -17,13 +17,14 @@ import pytest
 
 from offboard.errors import OffboardError
 from offboard.flight.session import live_view
-from offboard.recording import TOPICS
+from offboard.recording import TOPICS, Recorder
 from offboard.recording.live import LiveServer, parse_live_address
 from offboard.recording.reader import read_log
 from offboard.recording.recorder import encode_json
 from tests.helpers.foxglove_ws import LiveClient
 from tests.helpers.interrupt import interrupt_while_tracking
 from tests.helpers.paths import FLIGHTS, ROOT
+from tests.helpers.synthetic import SyntheticFlight
 
 T0 = 1_700_000_000_000_000_000
 
@@ -72,6 +73,34 @@ def test_every_log_topic_is_advertised_with_the_logs_schema_and_messages_arrive_
         finally:
             client.close()
         assert server.published > 0
+
+
+def test_the_recorder_taps_every_message_it_logs_and_a_failing_tap_never_costs_the_log(
+    tmp_path: Path,
+) -> None:
+    tapped: list[tuple[str, int, bytes]] = []
+    rec = Recorder(tmp_path / "tapped.mcap", {"run": {"plan": "t"}}, None)
+    rec.tap = lambda topic, ns, data: tapped.append((topic, ns, data))
+    SyntheticFlight(rate_hz=50, duration_s=1.0).run(rec, t0_ns=T0)
+    rec.finish({})
+    from mcap.reader import make_reader
+
+    with open(tmp_path / "tapped.mcap", "rb") as f:
+        logged = [
+            (c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=False)
+        ]
+    assert tapped == logged and len(logged) > 500  # the same messages, bytes and times, in writing order
+
+    def broken(topic: str, ns: int, data: bytes) -> None:
+        raise RuntimeError("client gone")
+
+    rec = Recorder(tmp_path / "broken.mcap", {"run": {"plan": "t"}}, None)
+    rec.tap = broken
+    steps = SyntheticFlight(rate_hz=50, duration_s=1.0).run(rec, t0_ns=T0)
+    rec.finish({})
+    assert rec.tap is None and rec.error is None and rec.dropped == 0
+    fl = read_log(tmp_path / "broken.mcap")
+    assert fl.finished and fl.count("/control/error") == steps
 
 
 def test_a_port_in_use_is_a_one_line_error_and_stop_is_idempotent() -> None:
