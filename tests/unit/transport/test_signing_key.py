@@ -1,0 +1,50 @@
+"""The signing key file (docs/signing.md §1): 64 hex digits or a passphrase line, read alike by the client
+and by sim-bridge (two loaders, since sim_bridge imports nothing from offboard)."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import pytest
+
+from offboard.transport.signing import SigningError, load_key
+from sim_bridge.signing import read_key_file
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        (
+            "00112233445566778899aabbccddeeff" * 2 + "\n",
+            bytes.fromhex("00112233445566778899aabbccddeeff" * 2),
+        ),
+        ("\n  my vehicle's passphrase  \n", hashlib.sha256(b"my vehicle's passphrase").digest()),
+        ("0011" * 15 + "\n", hashlib.sha256(b"0011" * 15).digest()),  # 60 hex digits: a passphrase
+        ("g" * 64, hashlib.sha256(b"g" * 64).digest()),  # 64 characters, not all hex: a passphrase
+    ],
+)
+def test_both_sides_read_the_same_key(tmp_path: Path, text: str, key: bytes) -> None:
+    path = tmp_path / "k"
+    path.write_text(text)
+    assert load_key(path) == key == read_key_file(path)
+
+
+@pytest.mark.parametrize(
+    ("content", "why"),
+    [
+        (b"", "empty"),
+        (b" \n\n", "empty"),
+        (b"a\nb", "2 lines"),
+        (b"0" * 64, "all-zero"),
+        (b"\xff\xfe", "not text"),
+    ],
+)
+def test_bad_key_files_name_the_file_and_the_fault(tmp_path: Path, content: bytes, why: str) -> None:
+    path = tmp_path / "bad.key"
+    path.write_bytes(content)
+    with pytest.raises(SigningError, match=why) as exc:
+        load_key(path)
+    assert str(path) in str(exc.value) and "\n" not in str(exc.value)
+    with pytest.raises(ValueError, match=why):
+        read_key_file(path)
