@@ -100,9 +100,13 @@ def test_signed_flight_ignores_injected_and_replayed_messages(key_file: Path) ->
         runner = FlightRunner(plan, link, log_path=None, speed=SPEED, connection=link.url)
         orig = link.wait_position
 
+        z0: list[float] = []
+
         def wait(after_seq: int, timeout_s: float) -> Any:
             tel = orig(after_seq, timeout_s)
-            if not started and tel.armed and tel.position_ned_m[2] < -1.8:
+            if not z0 and math.isfinite(tel.position_ned_m[2]):
+                z0.append(float(tel.position_ned_m[2]))  # on the ground (the estimate's z has an offset)
+            if not started and tel.armed and z0 and tel.position_ned_m[2] < z0[0] - 1.8:
                 started.append(time.monotonic())
                 threading.Thread(target=attack, daemon=True).start()
             return tel
@@ -112,7 +116,7 @@ def test_signed_flight_ignores_injected_and_replayed_messages(key_file: Path) ->
         attacker.close()
     finally:
         child.stop()
-    assert started, "never got airborne"
+    assert started, f"never got airborne: {res.outcome}: {res.reason}"
     assert res.outcome == "completed", res.reason
     assert res.envelope_violations == 0, res.to_json_dict()
     assert max(res.max_position_m) < 0.3, res.max_position_m  # stayed where planned
