@@ -51,11 +51,14 @@ from mcap.writer import CompressionType, Writer
 from offboard.errors import LogError
 from offboard.recording.topics import (
     BODY_FRAME,
+    GLOBAL_POSITION_INT_ID,
     LOG_LEVELS,
     TOPICS,
     WORLD_FRAME,
     TopicSpec,
     generic_spec,
+    location_fix,
+    root_transform,
 )
 
 log = logging.getLogger(__name__)
@@ -291,7 +294,7 @@ class Recorder:
         *,
         t_s: float | None = None,
     ) -> None:
-        """``/pose`` (foxglove.PoseInFrame in frame "ned") and ``/tf`` (ned -> base_link_frd)."""
+        """``/pose`` (foxglove.PoseInFrame in frame "ned") and ``/tf`` (enu -> ned, ned -> base_link_frd)."""
         p = [float(v) for v in p_ned_m]
         q = [float(v) for v in q_ned_frd]
         self._put((_KIND_POSE, "/pose", int(log_time_ns), (p, q, t_s)))
@@ -510,6 +513,12 @@ class Recorder:
                     "data_b64": base64.b64encode(raw).decode(),
                 },
             )
+            if msgid == GLOBAL_POSITION_INT_ID and topic == "/mavlink/in":  # Foxglove's Map panel
+                fix = location_fix(raw, _stamp(log_time_ns))
+                if fix is not None:
+                    self._emit(
+                        "/vehicle/location", log_time_ns, {**fix, "t_s": self._flight_time(log_time_ns, t_s)}
+                    )
         elif kind == _KIND_POSE:
             p, q, t_s = payload
             t = self._flight_time(log_time_ns, t_s)
@@ -531,13 +540,14 @@ class Recorder:
                 log_time_ns,
                 {
                     "transforms": [
+                        root_transform(stamp),  # the z-up root above "ned" (topics.py)
                         {
                             "timestamp": stamp,
                             "parent_frame_id": WORLD_FRAME,
                             "child_frame_id": BODY_FRAME,
                             "translation": position,
                             "rotation": orientation,
-                        }
+                        },
                     ],
                     "t_s": t,
                 },

@@ -1,9 +1,10 @@
 """The log's topics and their JSON Schemas (the file format: Contract 4 in docs/architecture.md).
 
 Every message is one JSON object. Our own topics carry ``t_s`` (flight time in seconds on the vehicle
-clock) besides the fields below. The three Foxglove topics use Foxglove's published JSON Schemas
-(``foxglove.Log``, ``foxglove.PoseInFrame``, ``foxglove.FrameTransforms``) so its Log, 3D and
-Plot panels read them with no setup; they carry ``t_s`` as an extra property, which those schemas allow.
+clock) besides the fields below. The Foxglove topics use Foxglove's published JSON Schemas
+(``foxglove.Log``, ``foxglove.PoseInFrame``, ``foxglove.FrameTransforms``, ``foxglove.LocationFix``) so
+its Log, 3D, Map and Plot panels read them with no setup; they carry ``t_s`` as an extra property, which
+those schemas allow. ``/tf`` roots the frames in a z-up ``enu`` frame above ``ned`` (docs/recording.md).
 
 Non-finite floats (NaN, inf) are not JSON: the recorder writes them as ``null``.
 """
@@ -11,6 +12,8 @@ Non-finite floats (NaN, inf) are not JSON: the recorder writes them as ``null``.
 from __future__ import annotations
 
 import json
+import math
+import struct
 from dataclasses import dataclass
 from typing import Any
 
@@ -62,91 +65,184 @@ def _own(
     }
 
 
-# --- Foxglove's published schemas (github.com/foxglove/schemas, jsonschema/) ---------------------------
+# --- Foxglove's published schemas (github.com/foxglove/foxglove-sdk, schemas/jsonschema/) ----------------
+# Equal to upstream's files apart from their generator's "$comment": tests/data/foxglove_schemas/ holds
+# the copies (with their commit and licence); tests/integration/recording/test_foxglove_schemas.py
+# compares them.
 
-_TIME: dict[str, Any] = {
-    "type": "object",
-    "title": "time",
-    "properties": {
-        "sec": {"type": "integer", "minimum": 0},
-        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
-    },
-}
-_VECTOR3: dict[str, Any] = {
-    "title": "foxglove.Vector3",
-    "type": "object",
-    "properties": {"x": NUMBER, "y": NUMBER, "z": NUMBER},
-}
-_QUATERNION: dict[str, Any] = {
-    "title": "foxglove.Quaternion",
-    "type": "object",
-    "properties": {"x": NUMBER, "y": NUMBER, "z": NUMBER, "w": NUMBER},
-}
 
-FOXGLOVE_LOG: dict[str, Any] = {
-    "title": "foxglove.Log",
-    "description": "A log message",
-    "type": "object",
-    "properties": {
-        "timestamp": {**_TIME, "description": "Timestamp of log message"},
-        "level": {
-            "title": "foxglove.LogLevel",
-            "description": "Log level",
-            "oneOf": [
-                {"title": "UNKNOWN", "const": 0},
-                {"title": "DEBUG", "const": 1},
-                {"title": "INFO", "const": 2},
-                {"title": "WARNING", "const": 3},
-                {"title": "ERROR", "const": 4},
-                {"title": "FATAL", "const": 5},
-            ],
+def _time(description: str) -> dict[str, Any]:
+    return {
+        "type": "object",
+        "title": "time",
+        "properties": {
+            "sec": {"type": "integer", "minimum": 0},
+            "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
         },
-        "message": {"type": "string", "description": "Log message"},
-        "name": {"type": "string", "description": "Process or node name"},
-        "file": {"type": "string", "description": "Filename"},
+        "description": description,
+    }
+
+
+def _object(title: str, description: str, fields: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """A Foxglove object type: every field required (as upstream generates them)."""
+    return {
+        "title": title,
+        "description": description,
+        "type": "object",
+        "properties": fields,
+        "required": list(fields),
+    }
+
+
+def _vector3(description: str) -> dict[str, Any]:
+    return _object(
+        "foxglove.Vector3",
+        description,
+        {axis: _described(NUMBER, f"{axis} component") for axis in "xyz"},
+    )
+
+
+def _quaternion(description: str) -> dict[str, Any]:
+    return _object("foxglove.Quaternion", description, {c: _described(NUMBER, f"{c} value") for c in "xyzw"})
+
+
+def _enum(title: str, description: str, values: list[tuple[str, str]]) -> dict[str, Any]:
+    return {
+        "title": title,
+        "description": description,
+        "oneOf": [{"title": name, "const": i, "description": text} for i, (name, text) in enumerate(values)],
+    }
+
+
+FOXGLOVE_LOG: dict[str, Any] = _object(
+    "foxglove.Log",
+    "A log message",
+    {
+        "timestamp": _time("Timestamp of log message"),
+        "level": _enum(
+            "foxglove.LogLevel",
+            "Log level",
+            [
+                (n, f"{n.capitalize()} log level")
+                for n in ("UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL")
+            ],
+        ),
+        "message": _described(STRING, "Log message"),
+        "name": _described(STRING, "Process or node name"),
+        "file": _described(STRING, "Filename"),
         "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"},
     },
-}
+)
 
-FOXGLOVE_POSE_IN_FRAME: dict[str, Any] = {
-    "title": "foxglove.PoseInFrame",
-    "description": "A timestamped pose for an object or reference frame in 3D space",
-    "type": "object",
-    "properties": {
-        "timestamp": {**_TIME, "description": "Timestamp of pose"},
-        "frame_id": {"type": "string", "description": "Frame of reference for pose position and orientation"},
-        "pose": {
-            "title": "foxglove.Pose",
-            "description": "Pose in 3D space",
-            "type": "object",
-            "properties": {"position": _VECTOR3, "orientation": _QUATERNION},
-        },
+FOXGLOVE_POSE_IN_FRAME: dict[str, Any] = _object(
+    "foxglove.PoseInFrame",
+    "A timestamped pose for an object or reference frame in 3D space",
+    {
+        "timestamp": _time("Timestamp of pose"),
+        "frame_id": _described(STRING, "Frame of reference for pose position and orientation"),
+        "pose": _object(
+            "foxglove.Pose",
+            "Pose in 3D space",
+            {
+                "position": _vector3("Point denoting position in 3D space"),
+                "orientation": _quaternion("Quaternion denoting orientation in 3D space"),
+            },
+        ),
     },
-}
+)
 
-FOXGLOVE_FRAME_TRANSFORMS: dict[str, Any] = {
-    "title": "foxglove.FrameTransforms",
-    "description": "An array of FrameTransform messages",
-    "type": "object",
-    "properties": {
+_FRAME_TRANSFORM_TEXT = (
+    "A transform between two reference frames in 3D space. The transform defines the position and "
+    "orientation of a child frame within a parent frame. Translation moves the origin of the child frame "
+    "relative to the parent origin. The rotation changes the orientation of the child frame around its "
+    "origin.\n\nExamples:\n\n- With translation (x=1, y=0, z=0) and identity rotation (x=0, y=0, z=0, "
+    "w=1), a point at (x=0, y=0, z=0) in the child frame maps to (x=1, y=0, z=0) in the parent frame.\n\n"
+    "- With translation (x=1, y=2, z=0) and a 90-degree rotation around the z-axis (x=0, y=0, z=0.707, "
+    "w=0.707), a point at (x=1, y=0, z=0) in the child frame maps to (x=-1, y=3, z=0) in the parent frame."
+)
+
+FOXGLOVE_FRAME_TRANSFORMS: dict[str, Any] = _object(
+    "foxglove.FrameTransforms",
+    "An array of FrameTransform messages",
+    {
         "transforms": {
             "type": "array",
-            "description": "Array of transforms",
-            "items": {
-                "title": "foxglove.FrameTransform",
-                "description": "A transform between two reference frames in 3D space",
-                "type": "object",
-                "properties": {
-                    "timestamp": {**_TIME, "description": "Timestamp of transform"},
-                    "parent_frame_id": {"type": "string", "description": "Name of the parent frame"},
-                    "child_frame_id": {"type": "string", "description": "Name of the child frame"},
-                    "translation": _VECTOR3,
-                    "rotation": _QUATERNION,
+            "items": _object(
+                "foxglove.FrameTransform",
+                _FRAME_TRANSFORM_TEXT,
+                {
+                    "timestamp": _time("Timestamp of transform"),
+                    "parent_frame_id": _described(STRING, "Name of the parent frame"),
+                    "child_frame_id": _described(STRING, "Name of the child frame"),
+                    "translation": _vector3(
+                        "Translation component of the transform, representing the position of the child "
+                        "frame's origin in the parent frame."
+                    ),
+                    "rotation": _quaternion(
+                        "Rotation component of the transform, representing the orientation of the child "
+                        "frame in the parent frame"
+                    ),
                 },
-            },
+            ),
+            "description": "Array of transforms",
         }
     },
-}
+)
+
+_LOCATION_FIX = _object(
+    "foxglove.LocationFix",
+    "A navigation satellite fix for any Global Navigation Satellite System",
+    {
+        "timestamp": _time("Timestamp of the message"),
+        "frame_id": _described(
+            STRING, "Frame for the sensor. Latitude and longitude readings are at the origin of the frame."
+        ),
+        "latitude": _described(NUMBER, "Latitude in degrees"),
+        "longitude": _described(NUMBER, "Longitude in degrees"),
+        "altitude": _described(NUMBER, "Altitude in meters"),
+        "position_covariance": {
+            "type": "array",
+            "items": NUMBER,
+            "minItems": 9,
+            "maxItems": 9,
+            "description": "Position covariance (m^2) defined relative to a tangential plane through the "
+            "reported position. The components are East, North, and Up (ENU), in row-major order.",
+        },
+        "position_covariance_type": _enum(
+            "foxglove.PositionCovarianceType",
+            "If `position_covariance` is available, `position_covariance_type` must be set to indicate the "
+            "type of covariance.",
+            [
+                ("UNKNOWN", "Unknown position covariance type"),
+                ("APPROXIMATED", "Position covariance is approximated"),
+                ("DIAGONAL_KNOWN", "Position covariance is per-axis, so put it along the diagonal"),
+                ("KNOWN", "Position covariance of the fix is known"),
+            ],
+        ),
+        "heading": _described(NUMBER, "Heading (yaw angle), in radians, measured clockwise from north"),
+        "velocity": _vector3("Velocity in local East-North-Up (ENU) frame in m/s"),
+        "color": _object(
+            "foxglove.Color",
+            "Color used to visualize the location",
+            {
+                c: _described(NUMBER, f"{name} value between 0 and 1")
+                for c, name in zip("rgba", ("Red", "Green", "Blue", "Alpha"), strict=True)
+            },
+        ),
+        "metadata": {
+            "type": "array",
+            "items": _object(
+                "foxglove.KeyValuePair",
+                "A key with its associated value",
+                {"key": _described(STRING, "Key"), "value": _described(STRING, "Value")},
+            ),
+            "description": "Additional user-provided metadata associated with the location fix. Keys must "
+            "be unique.",
+        },
+    },
+)
+# Only the first seven are required upstream.
+FOXGLOVE_LOCATION_FIX: dict[str, Any] = {**_LOCATION_FIX, "required": _LOCATION_FIX["required"][:7]}
 
 # Log levels as the recorder API names them -> foxglove.LogLevel values.
 LOG_LEVELS: dict[str, int] = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
@@ -154,6 +250,64 @@ LEVEL_NAMES: dict[int, str] = {v: k for k, v in LOG_LEVELS.items()} | {0: "unkno
 
 WORLD_FRAME = "ned"
 BODY_FRAME = "base_link_frd"
+# A z-up root above "ned", so that Foxglove's 3D panel (which draws z up) does not show the flight upside
+# down: "enu" (x east, y north, z up) -> "ned" is the fixed rotation by 180 deg about (x + y)/sqrt(2),
+# which maps north to y, east to x and down to -z. Every /tf message carries it beside the body's pose.
+ROOT_FRAME = "enu"
+_SQRT_HALF = math.sqrt(0.5)
+Q_ENU_NED_XYZW = (_SQRT_HALF, _SQRT_HALF, 0.0, 0.0)
+
+
+def root_transform(stamp: dict[str, int]) -> dict[str, Any]:
+    """The fixed ``enu -> ned`` entry of a foxglove.FrameTransforms message."""
+    x, y, z, w = Q_ENU_NED_XYZW
+    return {
+        "timestamp": stamp,
+        "parent_frame_id": ROOT_FRAME,
+        "child_frame_id": WORLD_FRAME,
+        "translation": {"x": 0.0, "y": 0.0, "z": 0.0},
+        "rotation": {"x": x, "y": y, "z": z, "w": w},
+    }
+
+
+GLOBAL_POSITION_INT_ID = 33
+_GPI = struct.Struct("<IiiiihhhH")  # time_boot_ms, lat, lon, alt, relative_alt, vx, vy, vz, hdg (wire order)
+
+
+def mavlink_payload(frame: bytes) -> tuple[int, bytes] | None:
+    """(msgid, payload) of one whole MAVLink 1 or 2 frame; None when it is not one. MAVLink 2 drops a
+    payload's trailing zero bytes on the wire; they are restored by the caller's fixed-size unpack."""
+    if len(frame) >= 8 and frame[0] == 0xFE:
+        n = frame[1]
+        return frame[5], frame[6 : 6 + n]
+    if len(frame) >= 12 and frame[0] == 0xFD:
+        n = frame[1]
+        return frame[7] | frame[8] << 8 | frame[9] << 16, frame[10 : 10 + n]
+    return None
+
+
+def location_fix(frame: bytes, stamp: dict[str, int]) -> dict[str, Any] | None:
+    """A foxglove.LocationFix (Foxglove's Map panel) from one GLOBAL_POSITION_INT frame; None for any
+    other frame. Altitude is AMSL as PX4 sends it; velocity goes NED -> ENU; no covariance is known."""
+    parsed = mavlink_payload(frame)
+    if parsed is None or parsed[0] != GLOBAL_POSITION_INT_ID:
+        return None
+    payload = parsed[1][: _GPI.size].ljust(_GPI.size, b"\0")
+    _, lat, lon, alt_mm, _, vn, ve, vd, hdg_cdeg = _GPI.unpack(payload)
+    msg: dict[str, Any] = {
+        "timestamp": stamp,
+        "frame_id": BODY_FRAME,
+        "latitude": lat * 1e-7,
+        "longitude": lon * 1e-7,
+        "altitude": alt_mm * 1e-3,
+        "position_covariance": [0.0] * 9,
+        "position_covariance_type": 0,
+        "velocity": {"x": ve * 0.01, "y": vn * 0.01, "z": -vd * 0.01},
+    }
+    if hdg_cdeg != 0xFFFF:
+        msg["heading"] = math.radians(hdg_cdeg * 0.01)
+    return msg
+
 
 _MAVLINK_FIELDS = {
     "msgid": INTEGER,
@@ -309,6 +463,28 @@ SPECS: tuple[TopicSpec, ...] = (
         "offboard.MavlinkFrame",
         _own("offboard.MavlinkFrame", "a raw MAVLink frame", _MAVLINK_FIELDS),
     ),
+    TopicSpec(
+        "/vehicle/parameters",
+        "offboard.VehicleParameters",
+        _own(
+            "offboard.VehicleParameters",
+            "the vehicle's parameters, read once at connect (PARAM_REQUEST_LIST, then PARAM_REQUEST_READ "
+            "for the indices that did not come)",
+            {
+                "values": {
+                    "type": "object",
+                    "additionalProperties": NUMBER,
+                    "description": "name -> value (integer parameters as integers)",
+                },
+                "count": _described(INTEGER, "how many parameters the vehicle said it has (param_count)"),
+                "complete": _described(BOOLEAN, "every index 0..count-1 arrived"),
+                "missing_indices": {"type": "array", "items": INTEGER},
+                "requests": _described(INTEGER, "requests sent (the list, then reads of missing indices)"),
+                "duration_s": _described(NUMBER, "wall time the read took, s"),
+            },
+        ),
+    ),
+    TopicSpec("/vehicle/location", "foxglove.LocationFix", FOXGLOVE_LOCATION_FIX),
     TopicSpec("/events", "foxglove.Log", FOXGLOVE_LOG),
     TopicSpec("/pose", "foxglove.PoseInFrame", FOXGLOVE_POSE_IN_FRAME),
     TopicSpec("/tf", "foxglove.FrameTransforms", FOXGLOVE_FRAME_TRANSFORMS),

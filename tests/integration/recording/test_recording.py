@@ -86,7 +86,9 @@ def test_round_trip_through_mcaps_reader_every_topic_schema_metadata_attachment(
         schema = TOPICS[topic].schema
         for _t, m in items:
             assert "t_s" in m
-            if "required" in schema:
+            if schema["title"].startswith("foxglove."):  # upstream's schema, with our t_s beside it
+                assert set(schema["required"]) <= set(m), topic
+            elif "required" in schema:
                 assert set(m) == set(schema["required"]), topic
     lp = msgs["/vehicle/local_position"]
     assert lp[0][0] == T0 and lp[1][0] == T0 + 20_000_000
@@ -104,7 +106,8 @@ def test_round_trip_through_mcaps_reader_every_topic_schema_metadata_attachment(
     pose = msgs["/pose"][1][1]
     assert pose["frame_id"] == "ned"
     assert pose["pose"]["orientation"]["w"] == pytest.approx(math.cos(0.05))
-    tf = msgs["/tf"][1][1]["transforms"][0]
+    root, tf = msgs["/tf"][1][1]["transforms"]  # the z-up root above ned, then the body
+    assert root["parent_frame_id"] == "enu" and root["child_frame_id"] == "ned"
     assert tf["parent_frame_id"] == "ned" and tf["translation"] == pose["pose"]["position"]
     # raw MAVLink round-trips byte-exactly
     import base64
