@@ -11,6 +11,7 @@ from collections.abc import Callable
 from typing import Any, ClassVar, Protocol
 
 from sim_bridge import autopilot as ap
+from sim_bridge import mission
 from sim_bridge.links import Link, ServerConfig
 from sim_bridge.param_protocol import param_name, param_set_value, param_value_msg
 from sim_bridge.simulation import Simulation
@@ -99,13 +100,29 @@ class Receiver:
                 link, link.tx.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent())
             )
 
-    def _on_mission_request_list(self, link: Link, msg: Any) -> None:
+    def _on_mission(self, link: Link, msg: Any) -> None:
+        """Missions, fences and rally points are not implemented: refused at once (sim_bridge/mission.py)."""
         if msg.target_system != self.srv.config.sysid:
             return
-        mission_type = getattr(msg, "mission_type", 0)
-        self.srv.send(
-            link, link.tx.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0, mission_type)
-        )
+        mtype = msg.get_type()
+        if mtype == "MISSION_REQUEST_LIST":
+            out = mission.empty_count(link.tx, msg)
+        elif mtype == "MISSION_CLEAR_ALL":
+            out = mission.clear_ack(link.tx, msg)
+        else:  # MISSION_COUNT (an upload), or an item nobody asked for
+            out = mission.upload_refusal(link.tx, msg)
+        self.srv.send(link, out)
+
+    def _on_ftp(self, link: Link, msg: Any) -> None:
+        """MAVLink FTP is not implemented: every request gets an FTP NAK at once (sim_bridge/mission.py)."""
+        if msg.target_system != self.srv.config.sysid or msg.target_component not in (
+            0,
+            self.srv.config.compid,
+        ):
+            return
+        out = mission.ftp_nak(link.tx, msg)
+        if out is not None:
+            self.srv.send(link, out)
 
     def _on_global_target(self, link: Link, msg: Any) -> None:
         """SET_POSITION_TARGET_GLOBAL_INT: lat/lon/alt converted to the local frame around home."""
@@ -224,5 +241,10 @@ class Receiver:
         "PARAM_REQUEST_LIST": _on_param,
         "PARAM_REQUEST_READ": _on_param,
         "PARAM_SET": _on_param,
-        "MISSION_REQUEST_LIST": _on_mission_request_list,
+        "MISSION_REQUEST_LIST": _on_mission,
+        "MISSION_COUNT": _on_mission,
+        "MISSION_ITEM_INT": _on_mission,
+        "MISSION_ITEM": _on_mission,
+        "MISSION_CLEAR_ALL": _on_mission,
+        "FILE_TRANSFER_PROTOCOL": _on_ftp,
     }
