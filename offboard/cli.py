@@ -131,13 +131,17 @@ _COMMANDS.append(_add_compare)
 def _add_export(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "export",
-        help="export a flight log to CSV, one file per topic",
-        description="Export a flight log to CSV: one file per topic (/a/b -> a_b.csv), nested fields "
-        "flattened (position_ned_m.0, pose.position.x), first column log_time_ns.",
+        help="export a flight log to CSV, one file per topic (or per MAVLink message)",
+        description="Export a flight log to CSV: with --csv one file per topic (/a/b -> a_b.csv), nested "
+        "fields flattened (position_ned_m.0, pose.position.x), first column log_time_ns; with --mavlink the "
+        "raw frames of /mavlink/in decoded by pymavlink, one file per message type (HEARTBEAT.csv, ...).",
     )
     p.add_argument("log", type=Path, help="the .mcap flight log")
-    p.add_argument("--csv", type=Path, metavar="DIR", required=True, help="directory for the CSV files")
-    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics (default: all)")
+    p.add_argument("--csv", type=Path, metavar="DIR", help="directory for the per-topic CSV files")
+    p.add_argument(
+        "--mavlink", type=Path, metavar="DIR", help="directory for the decoded MAVLink CSV files, per message"
+    )
+    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics (default: all; --csv)")
     p.set_defaults(handler=_cmd_export)
 
 
@@ -145,10 +149,21 @@ def _cmd_export(args: argparse.Namespace) -> int:
     from offboard.review.export import export_csv
     from offboard.review.progress import TerminalProgress
 
+    if args.csv is None and args.mavlink is None:
+        raise OffboardError("export: say where to: --csv DIR, --mavlink DIR, or both")
+    paths = []
     with TerminalProgress(args.log) as progress:
-        paths = export_csv(
-            args.log, args.csv, args.topics, progress=progress, warn=lambda w: print(w, file=sys.stderr)
-        )
+        if args.csv is not None:
+            paths += export_csv(
+                args.log, args.csv, args.topics, progress=progress, warn=lambda w: print(w, file=sys.stderr)
+            )
+    if args.mavlink is not None:
+        from offboard.review.mavlink_frames import export_mavlink
+
+        with TerminalProgress(args.log) as progress:
+            paths += export_mavlink(
+                args.log, args.mavlink, progress=progress, warn=lambda w: print(w, file=sys.stderr)
+            )
     for path in paths:
         print(path)
     return 0

@@ -330,6 +330,7 @@ class FlightRunner:
         self._autopilot_version = str(getattr(link, "autopilot_version", "")) if ver.accepted else ""
         if self._autopilot_version:
             self._event("info", f"autopilot version {self._autopilot_version}")
+        self._read_parameters()
         res = link.set_message_interval(MSG_LOCAL_POSITION_NED, rate)
         if not res.accepted:
             self._event("warning", f"SET_MESSAGE_INTERVAL LOCAL_POSITION_NED {rate:g} Hz: {res.reason}")
@@ -388,6 +389,17 @@ class FlightRunner:
                 f"{cmd.value}: {'accepted' if r.accepted else r.reason}",
                 loop.t_s,
             )
+
+    def _read_parameters(self) -> None:
+        """The vehicle's parameters into the log, once (offboard/transport/params.py): a vehicle that does not
+        answer costs a few seconds at most and a warning; the flight goes on."""
+        read = getattr(self.link, "read_parameters", None)
+        if read is None:
+            return
+        params = read(cancel=lambda: self.interrupts > 0)
+        self._event("info" if params.complete else "warning", params.describe())
+        if params.answered:
+            self._write("/vehicle/parameters", params.record())
 
     def _on_position(self, tel: Telemetry) -> None:
         """The link's position handler: one control step on the link's reader thread."""

@@ -12,6 +12,7 @@ from offboard.errors import LogError
 from offboard.recording.reader import FlightLog
 from offboard.review.plots import AXES, COLORS, Series, _legend, _line
 from offboard.review.summary import fmt, table
+from offboard.review.vehicle import parameter_diff
 
 AXIS = ("x", "y", "z")
 
@@ -72,6 +73,7 @@ def compare(a: FlightLog, ra: dict[str, Any], b: FlightLog, rb: dict[str, Any]) 
             for k in [*sa, *(k for k in sb if k not in sa)]  # (truth rows: one side may have none)
         },
         "config_diff": config_diff(a, b),
+        "parameter_diff": parameter_diff(ra.get("parameters"), rb.get("parameters")),
         "events": {"a": ra["events"], "b": rb["events"]},
     }
 
@@ -92,6 +94,14 @@ def render_text(c: dict[str, Any]) -> str:
         parts.append(
             table(["key", "A", "B"], [[k, v["a"] or "-", v["b"] or "-"] for k, v in c["config_diff"].items()])
         )
+    else:
+        parts.append("(none)")
+    parts.append("\nVehicle parameter differences")
+    pdiff = c.get("parameter_diff")
+    if pdiff is None:
+        parts.append("(a log has no vehicle parameters)")
+    elif pdiff:
+        parts.append(table(["parameter", "A", "B"], [[k, v["a"], v["b"]] for k, v in pdiff.items()]))
     else:
         parts.append("(none)")
     for side in ("a", "b"):

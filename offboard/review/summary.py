@@ -12,6 +12,7 @@ import numpy as np
 from offboard.recording.reader import FlightLog, Progress, read_log
 from offboard.recording.topics import LEVEL_NAMES
 from offboard.review import metrics as M
+from offboard.review import vehicle
 
 # Topics the review decodes; everything else only gets counted (fast on long logs).
 REVIEW_TOPICS = (
@@ -27,6 +28,7 @@ REVIEW_TOPICS = (
     "/mavlink/in",
     "/vehicle/ground_truth",
     "/reference",
+    "/vehicle/parameters",
 )
 PLOT_TOPICS = (*REVIEW_TOPICS, "/vehicle/local_position")
 
@@ -181,6 +183,8 @@ def _review(log: FlightLog) -> dict[str, Any]:
             for m in events
         ],
         "summary": summary_meta,
+        "parameters": vehicle.parameters(log),
+        "vehicle_health": vehicle.health(log),
     }
     return M.finite_or_none(result)
 
@@ -350,6 +354,7 @@ def sections(r: dict[str, Any]) -> list[Section]:
             "",
         )
     )
+    out.extend(vehicle.sections(r))
     loss = r["mavlink_loss"]
     if loss["received"]:
         out.append(

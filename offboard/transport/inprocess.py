@@ -32,6 +32,7 @@ from offboard.transport.link import (
     Telemetry,
     TextHook,
 )
+from offboard.transport.params import ParamSet
 
 SRC = (246, 191)
 NAN3 = (math.nan, math.nan, math.nan)
@@ -157,6 +158,20 @@ class InProcessLink:
 
     def command_async(self, command: int, params: Sequence[float]) -> DoneCommand:
         return DoneCommand(self.command(command, params))
+
+    def read_parameters(self, timeout_s: float = 0.0, cancel: Any = None) -> ParamSet:
+        """The simulation's PX4 parameters as the MAVLink link reads them (in process nothing is lost;
+        a simulation without parameters answers nothing)."""
+        params = getattr(self.sim, "params", None)
+        if params is None:
+            return ParamSet(requests=1)
+        from sim_bridge.params import SPEC_BY_NAME
+
+        values: dict[str, float | int] = {
+            name: int(v) if name in SPEC_BY_NAME and SPEC_BY_NAME[name].is_int else float(v)
+            for name, v in params.as_dict().items()
+        }
+        return ParamSet(values=values, count=len(values), requests=1)
 
     def set_message_interval(self, msgid: int, rate_hz: float) -> CommandResult:
         interval_us = 1e6 / rate_hz if rate_hz > 0 else -1.0

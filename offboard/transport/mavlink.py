@@ -48,6 +48,7 @@ from offboard.transport.link import (
     TextHook,
     evolve,
 )
+from offboard.transport.params import TIMEOUT_S, ParamCollector, ParamSet, read_all
 from offboard.transport.url import ConnectionSpec, parse_url
 
 log = logging.getLogger(__name__)
@@ -126,6 +127,7 @@ class MavlinkLink:
         self.messages_in = 0
         self.autopilot_version = ""  # "major.minor.patch" from AUTOPILOT_VERSION, once requested
         self.messages_out = 0
+        self._params: ParamCollector | None = None  # while read_parameters runs
         # > 0: the reader thread (it runs the position handler: the control step) asks for SCHED_FIFO at
         # this priority; ``scheduling`` says what it got.
         self._control_priority = int(control_priority)
@@ -374,6 +376,10 @@ class MavlinkLink:
             elif mtype == "SYS_STATUS":
                 v = msg.voltage_battery / 1000.0 if msg.voltage_battery != 65535 else math.nan
                 self._tel = evolve(tel, battery_v=v, battery_remaining=msg.battery_remaining)
+            elif mtype == "PARAM_VALUE":
+                collector = self._params
+                if collector is not None and compid == self._target[1]:
+                    collector.feed_message(msg)
             elif mtype == "COMMAND_ACK":
                 p = self._pending.get(msg.command)
                 tgt_ok = getattr(msg, "target_system", 0) in (0, self._src[0])
@@ -560,6 +566,26 @@ class MavlinkLink:
     def command_async(self, command: int, params: Sequence[float]) -> _FutureCommand:
         assert self._executor is not None, "open() first"
         return _FutureCommand(self._executor.submit(self.command, command, params))
+
+    def read_parameters(
+        self, timeout_s: float = TIMEOUT_S, cancel: Callable[[], bool] | None = None
+    ) -> ParamSet:
+        """The vehicle's parameters (PARAM_REQUEST_LIST, then reads of what is missing; bounded by
+        ``timeout_s``: offboard/transport/params.py). Not from a position handler (answers come through
+        the reader thread)."""
+        collector = self._params = ParamCollector()
+        sysid, compid = self._target
+        mav = self._conn.mav
+        try:
+            return read_all(
+                collector,
+                lambda: self._send(mav.param_request_list_encode(sysid, compid)),
+                lambda index: self._send(mav.param_request_read_encode(sysid, compid, b"", index)),
+                timeout_s=timeout_s,
+                cancel=cancel,
+            )
+        finally:
+            self._params = None
 
     def set_message_interval(self, msgid: int, rate_hz: float) -> CommandResult:
         interval_us = 1e6 / rate_hz if rate_hz > 0 else -1.0
