@@ -218,6 +218,12 @@ def _add_paper(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         help="comma-separated variants among ppc,paper,wppc,pid (default: all that apply; pid: ex2 only)",
     )
     p.add_argument("--plots", metavar="DIR", default=None, help="write PNG plots into DIR")
+    p.add_argument(
+        "--lower-bound",
+        action="store_true",
+        help="ex2: also solve for the least common cost any controller can have inside the envelopes "
+        "(about a minute; needs scipy: pip install 'offboard[paper]')",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     p.set_defaults(handler=_cmd_paper)
 
@@ -238,7 +244,12 @@ def _cmd_paper(args: argparse.Namespace) -> int:
             raise OffboardError(
                 f"--controllers: unknown variant {unknown[0]!r} (choose from ppc,paper,wppc,pid)"
             )
+    if args.lower_bound and args.example != "ex2":
+        raise OffboardError("--lower-bound: only for ex2 (Example 2's envelopes)")
+    if args.lower_bound:
+        paper.require_scipy_minimize()  # before the reproduction: a missing scipy is said at once
     result, traces = paper.reproduce(args.example, variants)
+    bound = paper.ex2_common_cost_lower_bound() if args.lower_bound else None
     if args.plots:
         from offboard.paper_plots import write_plots
 
@@ -247,9 +258,15 @@ def _cmd_paper(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise OffboardError(f"--plots {args.plots}: cannot write plots ({exc.strerror or exc})") from None
     if args.json:
-        print(json.dumps(result))
+        print(json.dumps(result if bound is None else {**result, "common_cost_lower_bound": bound}))
     else:
         print(paper.format_table(result, paper.NAMES[args.example]))
+        if bound is not None:
+            total = sum(bound[a] for a in ("x", "y", "z"))
+            print(
+                f"lower bound on J_common inside the envelopes: {total:.1f} "
+                f"(x {bound['x']:.1f}, y {bound['y']:.1f}, z {bound['z']:.1f})"
+            )
         if args.plots:
             print("plots: " + ", ".join(str(p) for p in written))
     return 0

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -37,7 +38,7 @@ from offboard.control.controller import make_position_controller
 from offboard.control.critic import example1_basis
 from offboard.control.envelope import Envelope, EnvelopeSet
 from offboard.control.literal import PaperParams, paper_reset, paper_step
-from offboard.errors import ConfigError
+from offboard.errors import ConfigError, OffboardError
 from offboard.trajectory import RefSample, paper_example2_reference
 
 DT_S = 0.005
@@ -481,14 +482,26 @@ NAMES = {"ex1": ("e1", "e2"), "ex2": ("px", "py", "pz", "vx", "vy", "vz")}
 # --- a lower bound on Example 2's common cost under its envelopes ------------------------------------------
 
 
+def require_scipy_minimize() -> Any:
+    """scipy's ``minimize``, or a one-line OffboardError saying how to install it (the ``paper`` extra:
+    scipy is optional, only this lower bound uses it)."""
+    try:
+        from scipy.optimize import minimize
+    except ImportError:
+        raise OffboardError(
+            "the lower bound of Example 2's cost needs scipy, which is not installed: "
+            "pip install 'offboard[paper]'"
+        ) from None
+    return minimize
+
+
 def ex2_common_cost_lower_bound(dt_s: float = 0.01, horizon_s: float = 10.0) -> dict[str, float]:
     """Smallest integral of e_p^2 + e_v^2 per axis over all error trajectories that stay inside Example 2's
     position AND velocity envelopes, with unbounded (even impulsive) acceleration, so for any controller
     and any v(0). Each axis is a convex QP in e_p (box = position envelope, differences = velocity
     envelope), solved with L-BFGS-B and a growing penalty on the velocity bounds. The u* part of J_common
     is >= 0, so sum(result) bounds J_common of any variant with 0 violations from below."""
-    from scipy.optimize import minimize
-
+    minimize = require_scipy_minimize()
     n = round(horizon_s / dt_s)
     tp = (np.arange(n) + 1) * dt_s
     tv = np.arange(n) * dt_s

@@ -10,9 +10,15 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
 import numpy as np
-from scipy.integrate import cumulative_trapezoid
 
 from offboard.paper import Trace
+
+
+def cumulative_trapezoid(y: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The running trapezoidal integral of ``y`` over ``t``, starting at 0 (scipy's, with initial=0)."""
+    y, t = np.asarray(y, dtype=float), np.asarray(t, dtype=float)
+    return np.concatenate([[0.0], np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(t))])
+
 
 COLORS = {"ppc": "tab:blue", "paper": "tab:red", "wppc": "tab:green", "pid": "tab:purple"}
 
@@ -103,8 +109,8 @@ def plot_cost(traces: dict[str, Trace], path: Path) -> Path:
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 3.6))
     for v, tr in traces.items():
         common = np.sum(tr.e**2, axis=1) + np.sum(tr.u_star**2, axis=1)
-        ax1.plot(tr.t, cumulative_trapezoid(common, tr.t, initial=0.0), color=COLORS.get(v), label=v)
-        ax2.plot(tr.t, cumulative_trapezoid(tr.cost_own, tr.t, initial=0.0), color=COLORS.get(v), label=v)
+        ax1.plot(tr.t, cumulative_trapezoid(common, tr.t), color=COLORS.get(v), label=v)
+        ax2.plot(tr.t, cumulative_trapezoid(tr.cost_own, tr.t), color=COLORS.get(v), label=v)
     ax1.set_title("J_common: integral of e'Qe + u*'Ru*")
     ax2.set_title("J_own: integral of each variant's own cost")
     for ax in (ax1, ax2):
