@@ -1,4 +1,5 @@
-"""Missions, geofences, rally points and MAVLink FTP: what sim_bridge answers instead of implementing them.
+"""Missions, geofences, rally points and MAVLink FTP: what sim_bridge answers instead of implementing them
+(docs/ground-stations.md).
 
 sim_bridge flies no missions and stores no fence (docs/px4.md, appendix). A ground station that tries
 anyway must learn so at once, not after its own timeouts (MAVSDK 0.5 s x retries, QGroundControl and

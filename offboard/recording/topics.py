@@ -4,7 +4,7 @@ Every message is one JSON object. Our own topics carry ``t_s`` (flight time in s
 clock) besides the fields below. The Foxglove topics use Foxglove's published JSON Schemas
 (``foxglove.Log``, ``foxglove.PoseInFrame``, ``foxglove.FrameTransforms``, ``foxglove.LocationFix``) so
 its Log, 3D, Map and Plot panels read them with no setup; they carry ``t_s`` as an extra property, which
-those schemas allow. ``/tf`` roots the frames in a z-up ``enu`` frame above ``ned`` (docs/recording.md).
+those schemas allow. ``/tf`` roots the frames in a z-up ``enu`` frame above ``ned`` (docs/vehicle.md).
 
 Non-finite floats (NaN, inf) are not JSON: the recorder writes them as ``null``.
 """

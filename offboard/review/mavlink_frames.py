@@ -7,7 +7,7 @@ message id) is counted, never fatal.
 
 The export writes one CSV per message type, ``<MESSAGE_NAME>.csv``: ``log_time_ns`` (receive wall clock),
 ``t_s`` (flight time), ``sysid``, ``compid``, ``seq``, then the message's fields in pymavlink's order,
-array fields flattened by index (``q.0`` ... ``q.3``) and character arrays as text (docs/recording.md).
+array fields flattened by index (``q.0`` ... ``q.3``) and character arrays as text (docs/vehicle.md).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 connect) and its health from the raw frames on ``/mavlink/in``: vibration (VIBRATION), the estimator's
 flags and test ratios (ESTIMATOR_STATUS), system state and sensor health (HEARTBEAT system_status,
 SYS_STATUS), battery (BATTERY_STATUS, SYS_STATUS voltage). Each part is None when the log has none of it.
-``review`` shows them (docs/recording.md, "Reviewing the vehicle"), ``compare`` diffs the parameters.
+``review`` shows them (docs/vehicle.md, "Reviewing the vehicle"), ``compare`` diffs the parameters.
 """
 
 from __future__ import annotations

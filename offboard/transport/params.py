@@ -4,7 +4,7 @@ PARAM_REQUEST_LIST makes the vehicle stream one PARAM_VALUE per parameter, each 
 total ``param_count``. UDP loses some; when the stream pauses (no PARAM_VALUE for ``idle_s``), every index
 still missing is asked for with PARAM_REQUEST_READ, for up to ``rounds`` rounds. Everything is bounded
 by ``timeout_s`` of wall time, and a vehicle that never answers costs ``2 x first_s`` (the list is sent
-twice): the caller logs that and flies on (docs/recording.md, "Vehicle parameters").
+twice): the caller logs that and flies on (docs/vehicle.md, "Vehicle parameters").
 
 Values: PX4 encodes integer parameters byte-wise in the float field (PARAM_ENCODE_BYTEWISE, docs/px4.md
 §7); they are decoded from the frame's own four bytes (a float round-trip could quieten a NaN pattern),
