@@ -52,6 +52,7 @@ from offboard.errors import LogError
 from offboard.recording.topics import (
     BODY_FRAME,
     GLOBAL_POSITION_INT_ID,
+    LOCATION_FIX_INTERVAL_NS,
     LOG_LEVELS,
     TOPICS,
     WORLD_FRAME,
@@ -203,6 +204,7 @@ class Recorder:
         # flight-time mapping: the latest (log_time_ns, t_s) pair seen in a message
         self._time_pair: tuple[int, float] | None = None
         self._first_log_ns: int | None = None
+        self._last_fix_ns = -LOCATION_FIX_INTERVAL_NS  # the last /vehicle/location's log time
         # pacing: the owner's loop is idle until _pace_until_s (monotonic); _pace_at_s: when it last said so
         self._pace_event = threading.Event()
         self._pace_until_s = 0.0
@@ -513,9 +515,14 @@ class Recorder:
                     "data_b64": base64.b64encode(raw).decode(),
                 },
             )
-            if msgid == GLOBAL_POSITION_INT_ID and topic == "/mavlink/in":  # Foxglove's Map panel
+            if (  # Foxglove's Map panel, at most every LOCATION_FIX_INTERVAL_NS
+                msgid == GLOBAL_POSITION_INT_ID
+                and topic == "/mavlink/in"
+                and log_time_ns - self._last_fix_ns >= LOCATION_FIX_INTERVAL_NS
+            ):
                 fix = location_fix(raw, _stamp(log_time_ns))
                 if fix is not None:
+                    self._last_fix_ns = log_time_ns
                     self._emit(
                         "/vehicle/location", log_time_ns, {**fix, "t_s": self._flight_time(log_time_ns, t_s)}
                     )

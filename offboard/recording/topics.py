@@ -271,6 +271,9 @@ def root_transform(stamp: dict[str, int]) -> dict[str, Any]:
 
 
 GLOBAL_POSITION_INT_ID = 33
+# /vehicle/location at most this often (log time): a map needs no 50 Hz (PX4's GLOBAL_POSITION_INT rate),
+# and every message costs the writer thread ~15 us next to the control loop
+LOCATION_FIX_INTERVAL_NS = 100_000_000
 _GPI = struct.Struct("<IiiiihhhH")  # time_boot_ms, lat, lon, alt, relative_alt, vx, vy, vz, hdg (wire order)
 
 

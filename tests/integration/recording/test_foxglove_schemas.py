@@ -64,8 +64,8 @@ def _flight(tmp_path: Path) -> Path:
     rec = Recorder(tmp_path / "f.mcap", {"run": {"plan": "t"}})
     frame = _gpi_frame(473977420, 85455940, 488_123, (150, -250, 30), 9000)
     for i in range(5):
-        ns = T0 + i * 20_000_000
-        rec.write("/control/error", ns, {"t_s": i * 0.02, "position_m": [0.0] * 3, "velocity_mps": [0.0] * 3})
+        ns = T0 + i * 100_000_000
+        rec.write("/control/error", ns, {"t_s": i * 0.1, "position_m": [0.0] * 3, "velocity_mps": [0.0] * 3})
         rec.pose(ns, [1.0, 2.0, -3.0], [1.0, 0.0, 0.0, 0.0])
         rec.event(ns, "info", f"event {i}")
         rec.mavlink("in", ns, frame, 33, 1, 1, i, name="GLOBAL_POSITION_INT")
@@ -86,6 +86,18 @@ def test_logged_foxglove_messages_validate_against_upstreams_schemas(tmp_path: P
     bad = dict(log.messages("/vehicle/location")[0])
     del bad["position_covariance_type"]
     assert not jsonschema.Draft7Validator(_upstream("LocationFix")).is_valid(bad)
+
+
+def test_location_fix_is_written_at_most_every_100_ms_of_log_time(tmp_path: Path) -> None:
+    rec = Recorder(tmp_path / "f.mcap", {"run": {"plan": "t"}})
+    frame = _gpi_frame(473977420, 85455940, 488_123, (0, 0, 0), 0)
+    for i in range(50):  # 50 Hz for 1 s
+        rec.mavlink("in", T0 + i * 20_000_000, frame, 33, 1, 1, i, name="GLOBAL_POSITION_INT")
+    rec.finish({})
+    log = read_log(tmp_path / "f.mcap")
+    assert log.count("/mavlink/in") == 50  # every raw frame is kept
+    ns = log.topics["/vehicle/location"].log_time_ns
+    assert len(ns) == 10 and int(ns[0]) == T0 and set(np.diff(ns).tolist()) == {100_000_000}
 
 
 def test_location_fix_carries_global_position_int(tmp_path: Path) -> None:
