@@ -2,13 +2,13 @@
 (docs/ground-stations.md).
 
 sim_bridge flies no missions and stores no fence (docs/px4.md, appendix). A ground station that tries
-anyway must learn so at once, not after its own timeouts (MAVSDK 0.5 s x retries, QGroundControl and
-MAVProxy up to 20 s): an upload (MISSION_COUNT, or a stray MISSION_ITEM[_INT]) is refused with
-MISSION_ACK MAV_MISSION_UNSUPPORTED for its mission type, a download (MISSION_REQUEST_LIST) gets
-MISSION_COUNT 0, MISSION_CLEAR_ALL is accepted (there is nothing to clear), and every FILE_TRANSFER_PROTOCOL
-request gets an FTP NAK with MAV_FTP_ERR_UNKNOWNCOMMAND (the AUTOPILOT_VERSION capabilities already clear
-the FTP bit; this answers clients that try regardless). The builders here only encode; the receiver
-checks the addressing and sends.
+anyway must learn so at once, not after its own timeouts (MAVSDK 2.5 s for a mission and 32 s for FTP,
+measured). An upload (MISSION_COUNT, or a stray MISSION_ITEM[_INT]) is refused with MISSION_ACK
+MAV_MISSION_UNSUPPORTED for its mission type. MISSION_CLEAR_ALL is accepted (there is nothing to clear).
+Every FILE_TRANSFER_PROTOCOL request gets an FTP NAK with MAV_FTP_ERR_UNKNOWNCOMMAND (the
+AUTOPILOT_VERSION capabilities already clear the FTP bit; this answers clients that try regardless). A
+download (MISSION_REQUEST_LIST) gets MISSION_COUNT 0 from the receiver's own handler. The builders here
+only encode; the receiver checks the addressing and sends.
 """
 
 from __future__ import annotations
@@ -43,11 +43,6 @@ def clear_ack(tx: Any, msg: Any) -> Any:
     return tx.mission_ack_encode(
         msg.get_srcSystem(), msg.get_srcComponent(), MAV_MISSION_ACCEPTED, mission_type_of(msg)
     )
-
-
-def empty_count(tx: Any, msg: Any) -> Any:
-    """MISSION_REQUEST_LIST: an empty list of the requested type."""
-    return tx.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0, mission_type_of(msg))
 
 
 def ftp_nak(tx: Any, msg: Any) -> Any | None:

@@ -100,14 +100,19 @@ class Receiver:
                 link, link.tx.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent())
             )
 
-    def _on_mission(self, link: Link, msg: Any) -> None:
-        """Missions, fences and rally points are not implemented: refused at once (sim_bridge/mission.py)."""
+    def _on_mission_request_list(self, link: Link, msg: Any) -> None:
         if msg.target_system != self.srv.config.sysid:
             return
-        mtype = msg.get_type()
-        if mtype == "MISSION_REQUEST_LIST":
-            out = mission.empty_count(link.tx, msg)
-        elif mtype == "MISSION_CLEAR_ALL":
+        mission_type = getattr(msg, "mission_type", 0)
+        self.srv.send(
+            link, link.tx.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0, mission_type)
+        )
+
+    def _on_mission(self, link: Link, msg: Any) -> None:
+        """Mission, fence and rally uploads are not implemented: refused at once (sim_bridge/mission.py)."""
+        if msg.target_system != self.srv.config.sysid:
+            return
+        if msg.get_type() == "MISSION_CLEAR_ALL":
             out = mission.clear_ack(link.tx, msg)
         else:  # MISSION_COUNT (an upload), or an item nobody asked for
             out = mission.upload_refusal(link.tx, msg)
@@ -115,10 +120,7 @@ class Receiver:
 
     def _on_ftp(self, link: Link, msg: Any) -> None:
         """MAVLink FTP is not implemented: every request gets an FTP NAK at once (sim_bridge/mission.py)."""
-        if msg.target_system != self.srv.config.sysid or msg.target_component not in (
-            0,
-            self.srv.config.compid,
-        ):
+        if not self._for_me(msg, broadcast=False):
             return
         out = mission.ftp_nak(link.tx, msg)
         if out is not None:
@@ -238,13 +240,13 @@ class Receiver:
         "SET_POSITION_TARGET_GLOBAL_INT": _on_global_target,
         "TIMESYNC": _on_timesync,
         "PING": _on_ping,
-        "PARAM_REQUEST_LIST": _on_param,
-        "PARAM_REQUEST_READ": _on_param,
-        "PARAM_SET": _on_param,
-        "MISSION_REQUEST_LIST": _on_mission,
-        "MISSION_COUNT": _on_mission,
+        "MISSION_COUNT": _on_mission,  # uploads and FTP: refused at once (sim_bridge/mission.py)
         "MISSION_ITEM_INT": _on_mission,
         "MISSION_ITEM": _on_mission,
         "MISSION_CLEAR_ALL": _on_mission,
         "FILE_TRANSFER_PROTOCOL": _on_ftp,
+        "PARAM_REQUEST_LIST": _on_param,
+        "PARAM_REQUEST_READ": _on_param,
+        "PARAM_SET": _on_param,
+        "MISSION_REQUEST_LIST": _on_mission_request_list,
     }

@@ -285,6 +285,17 @@ class FlightRunner:
     def _issue(self, cmd: Cmd, armed: bool) -> PendingCommand:
         return self.link.command_async(*self._command_args(cmd, armed))
 
+    def _read_parameters(self) -> None:
+        """The vehicle's parameters into the log, once (offboard/transport/params.py): a vehicle that does not
+        answer costs a few seconds at most and a warning; the flight goes on."""
+        read = getattr(self.link, "read_parameters", None)
+        if read is None:
+            return
+        params = read(cancel=lambda: self.interrupts > 0)
+        self._event("info" if params.complete else "warning", params.describe())
+        if params.answered:
+            self._write("/vehicle/parameters", params.record())
+
     def _fly(self, t_wall0: float) -> None:
         plan = self.plan
         fs = plan.failsafe
@@ -389,17 +400,6 @@ class FlightRunner:
                 f"{cmd.value}: {'accepted' if r.accepted else r.reason}",
                 loop.t_s,
             )
-
-    def _read_parameters(self) -> None:
-        """The vehicle's parameters into the log, once (offboard/transport/params.py): a vehicle that does not
-        answer costs a few seconds at most and a warning; the flight goes on."""
-        read = getattr(self.link, "read_parameters", None)
-        if read is None:
-            return
-        params = read(cancel=lambda: self.interrupts > 0)
-        self._event("info" if params.complete else "warning", params.describe())
-        if params.answered:
-            self._write("/vehicle/parameters", params.record())
 
     def _on_position(self, tel: Telemetry) -> None:
         """The link's position handler: one control step on the link's reader thread."""

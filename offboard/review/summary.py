@@ -173,6 +173,8 @@ def _review(log: FlightLog) -> dict[str, Any]:
         "timeline": timeline,
         "phases": phases,
         "mavlink_loss": loss,
+        "parameters": vehicle.parameters(log),  # docs/vehicle.md
+        "vehicle_health": vehicle.health(log),
         "topics": topics,
         "events": [
             {
@@ -183,8 +185,6 @@ def _review(log: FlightLog) -> dict[str, Any]:
             for m in events
         ],
         "summary": summary_meta,
-        "parameters": vehicle.parameters(log),
-        "vehicle_health": vehicle.health(log),
     }
     return M.finite_or_none(result)
 
