@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from offboard.errors import NoVehicle
+from offboard.transport import params as vehicle_params
 from offboard.transport.link import (
     MAV_AUTOPILOT_PX4,
     MAV_CMD_SET_MESSAGE_INTERVAL,
@@ -32,7 +33,6 @@ from offboard.transport.link import (
     Telemetry,
     TextHook,
 )
-from offboard.transport.params import ParamSet
 
 SRC = (246, 191)
 NAN3 = (math.nan, math.nan, math.nan)
@@ -159,19 +159,19 @@ class InProcessLink:
     def command_async(self, command: int, params: Sequence[float]) -> DoneCommand:
         return DoneCommand(self.command(command, params))
 
-    def read_parameters(self, timeout_s: float = 0.0, cancel: Any = None) -> ParamSet:
+    def read_parameters(self, timeout_s: float = 0.0, cancel: Any = None) -> vehicle_params.ParamSet:
         """The simulation's PX4 parameters as the MAVLink link reads them (in process nothing is lost;
         a simulation without parameters answers nothing)."""
         params = getattr(self.sim, "params", None)
         if params is None:
-            return ParamSet(requests=1)
+            return vehicle_params.ParamSet(requests=1)
         from sim_bridge.params import SPEC_BY_NAME
 
         values: dict[str, float | int] = {
             name: int(v) if name in SPEC_BY_NAME and SPEC_BY_NAME[name].is_int else float(v)
             for name, v in params.as_dict().items()
         }
-        return ParamSet(values=values, count=len(values), requests=1)
+        return vehicle_params.ParamSet(values=values, count=len(values), requests=1)
 
     def set_message_interval(self, msgid: int, rate_hz: float) -> CommandResult:
         interval_us = 1e6 / rate_hz if rate_hz > 0 else -1.0

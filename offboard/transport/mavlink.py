@@ -35,6 +35,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from offboard.errors import NoVehicle, OffboardError
+from offboard.transport import params as vehicle_params
 from offboard.transport.link import (
     MAV_AUTOPILOT_PX4,
     MAV_CMD_SET_MESSAGE_INTERVAL,
@@ -48,7 +49,6 @@ from offboard.transport.link import (
     TextHook,
     evolve,
 )
-from offboard.transport.params import TIMEOUT_S, ParamCollector, ParamSet, read_all
 from offboard.transport.url import ConnectionSpec, parse_url
 
 log = logging.getLogger(__name__)
@@ -127,7 +127,7 @@ class MavlinkLink:
         self.messages_in = 0
         self.autopilot_version = ""  # "major.minor.patch" from AUTOPILOT_VERSION, once requested
         self.messages_out = 0
-        self._params: ParamCollector | None = None  # while read_parameters runs
+        self._params: vehicle_params.ParamCollector | None = None  # while read_parameters runs
         # > 0: the reader thread (it runs the position handler: the control step) asks for SCHED_FIFO at
         # this priority; ``scheduling`` says what it got.
         self._control_priority = int(control_priority)
@@ -568,16 +568,16 @@ class MavlinkLink:
         return _FutureCommand(self._executor.submit(self.command, command, params))
 
     def read_parameters(
-        self, timeout_s: float = TIMEOUT_S, cancel: Callable[[], bool] | None = None
-    ) -> ParamSet:
+        self, timeout_s: float = vehicle_params.TIMEOUT_S, cancel: Callable[[], bool] | None = None
+    ) -> vehicle_params.ParamSet:
         """The vehicle's parameters (PARAM_REQUEST_LIST, then reads of what is missing; bounded by
         ``timeout_s``: offboard/transport/params.py). Not from a position handler (answers come through
         the reader thread)."""
-        collector = self._params = ParamCollector()
+        collector = self._params = vehicle_params.ParamCollector()
         sysid, compid = self._target
         mav = self._conn.mav
         try:
-            return read_all(
+            return vehicle_params.read_all(
                 collector,
                 lambda: self._send(mav.param_request_list_encode(sysid, compid)),
                 lambda index: self._send(mav.param_request_read_encode(sysid, compid, b"", index)),
