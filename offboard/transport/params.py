@@ -31,6 +31,7 @@ FIRST_S = 1.0  # the first PARAM_VALUE must come within this of the list request
 IDLE_S = 0.3  # no PARAM_VALUE for this long: the stream paused; ask for what is missing
 ROUNDS = 3  # rounds of PARAM_REQUEST_READ for the missing indices
 TIMEOUT_S = 10.0  # the whole read, wall time
+HASH_CHECK = "_HASH_CHECK"
 
 
 def decode_value(raw4: bytes, param_type: int) -> float | int:
@@ -112,14 +113,16 @@ class ParamCollector:
     def feed(self, name: str, raw4: bytes, param_type: int, count: int, index: int) -> None:
         value = decode_value(raw4, param_type)
         with self._cond:
+            self.last_rx_s = self._clock()
+            self._cond.notify_all()
+            if name == HASH_CHECK:  # PX4's hash of the whole set after the list, index 65535: no parameter
+                return
             if 0 < count < 65535:
                 self.count = count
             if 0 <= index < 65535:
                 self.by_index[index] = (name, value)
             else:
                 self.unindexed[name] = value
-            self.last_rx_s = self._clock()
-            self._cond.notify_all()
 
     def feed_message(self, msg: Any) -> None:
         """One pymavlink PARAM_VALUE."""

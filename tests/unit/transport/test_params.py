@@ -57,3 +57,10 @@ def test_cancel_stops_the_read_at_once() -> None:
     c = ParamCollector()
     got = read_all(c, lambda: None, lambda i: None, first_s=5.0, cancel=lambda: True)
     assert got.requests == 1 and not got.answered
+
+
+def test_px4s_hash_check_is_no_parameter() -> None:
+    c = ParamCollector()
+    c.feed("MPC_XY_P", struct.pack("<f", 0.95), REAL32, 1, 0)
+    c.feed("_HASH_CHECK", struct.pack("<i", 12345), INT32, 1, 65535)
+    assert list(c.values()) == ["MPC_XY_P"] and c.missing() == [] and c.count == 1
