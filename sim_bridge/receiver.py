@@ -11,6 +11,7 @@ from collections.abc import Callable
 from typing import Any, ClassVar, Protocol
 
 from sim_bridge import autopilot as ap
+from sim_bridge import mission
 from sim_bridge.links import Link, ServerConfig
 from sim_bridge.param_protocol import param_name, param_set_value, param_value_msg
 from sim_bridge.signing import VehicleSigning
@@ -108,6 +109,24 @@ class Receiver:
         self.srv.send(
             link, link.tx.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0, mission_type)
         )
+
+    def _on_mission(self, link: Link, msg: Any) -> None:
+        """Mission, fence and rally uploads are not implemented: refused at once (sim_bridge/mission.py)."""
+        if msg.target_system != self.srv.config.sysid:
+            return
+        if msg.get_type() == "MISSION_CLEAR_ALL":
+            out = mission.clear_ack(link.tx, msg)
+        else:  # MISSION_COUNT (an upload), or an item nobody asked for
+            out = mission.upload_refusal(link.tx, msg)
+        self.srv.send(link, out)
+
+    def _on_ftp(self, link: Link, msg: Any) -> None:
+        """MAVLink FTP is not implemented: every request gets an FTP NAK at once (sim_bridge/mission.py)."""
+        if not self._for_me(msg, broadcast=False):
+            return
+        out = mission.ftp_nak(link.tx, msg)
+        if out is not None:
+            self.srv.send(link, out)
 
     def _on_global_target(self, link: Link, msg: Any) -> None:
         """SET_POSITION_TARGET_GLOBAL_INT: lat/lon/alt converted to the local frame around home."""
@@ -235,6 +254,11 @@ class Receiver:
         "SET_POSITION_TARGET_GLOBAL_INT": _on_global_target,
         "TIMESYNC": _on_timesync,
         "PING": _on_ping,
+        "MISSION_COUNT": _on_mission,  # uploads and FTP: refused at once (sim_bridge/mission.py)
+        "MISSION_ITEM_INT": _on_mission,
+        "MISSION_ITEM": _on_mission,
+        "MISSION_CLEAR_ALL": _on_mission,
+        "FILE_TRANSFER_PROTOCOL": _on_ftp,
         "PARAM_REQUEST_LIST": _on_param,
         "PARAM_REQUEST_READ": _on_param,
         "PARAM_SET": _on_param,

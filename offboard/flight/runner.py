@@ -318,6 +318,17 @@ class FlightRunner:
     def _issue(self, cmd: Cmd, armed: bool) -> PendingCommand:
         return self.link.command_async(*self._command_args(cmd, armed))
 
+    def _read_parameters(self) -> None:
+        """The vehicle's parameters into the log, once (offboard/transport/params.py): a vehicle that does not
+        answer costs a few seconds at most and a warning; the flight goes on."""
+        read = getattr(self.link, "read_parameters", None)
+        if read is None:
+            return
+        params = read(cancel=lambda: self.interrupts > 0)
+        self._event("info" if params.complete else "warning", params.describe())
+        if params.answered:
+            self._write("/vehicle/parameters", params.record())
+
     def _fly(self, t_wall0: float) -> None:
         plan = self.plan
         fs = plan.failsafe
@@ -366,6 +377,7 @@ class FlightRunner:
         self._autopilot_version = str(getattr(link, "autopilot_version", "")) if ver.accepted else ""
         if self._autopilot_version:
             self._event("info", f"autopilot version {self._autopilot_version}")
+        self._read_parameters()
         res = link.set_message_interval(MSG_LOCAL_POSITION_NED, rate)
         if not res.accepted:
             self._event("warning", f"SET_MESSAGE_INTERVAL LOCAL_POSITION_NED {rate:g} Hz: {res.reason}")

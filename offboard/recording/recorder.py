@@ -51,11 +51,15 @@ from mcap.writer import CompressionType, Writer
 from offboard.errors import LogError
 from offboard.recording.topics import (
     BODY_FRAME,
+    GLOBAL_POSITION_INT_ID,
+    LOCATION_FIX_INTERVAL_NS,
     LOG_LEVELS,
     TOPICS,
     WORLD_FRAME,
     TopicSpec,
     generic_spec,
+    location_fix,
+    root_transform,
 )
 
 log = logging.getLogger(__name__)
@@ -200,6 +204,7 @@ class Recorder:
         # flight-time mapping: the latest (log_time_ns, t_s) pair seen in a message
         self._time_pair: tuple[int, float] | None = None
         self._first_log_ns: int | None = None
+        self._last_fix_ns = -LOCATION_FIX_INTERVAL_NS  # the last /vehicle/location's log time
         # pacing: the owner's loop is idle until _pace_until_s (monotonic); _pace_at_s: when it last said so
         self._pace_event = threading.Event()
         self._pace_until_s = 0.0
@@ -292,7 +297,7 @@ class Recorder:
         *,
         t_s: float | None = None,
     ) -> None:
-        """``/pose`` (foxglove.PoseInFrame in frame "ned") and ``/tf`` (ned -> base_link_frd)."""
+        """``/pose`` (foxglove.PoseInFrame in frame "ned") and ``/tf`` (enu -> ned, ned -> base_link_frd)."""
         p = [float(v) for v in p_ned_m]
         q = [float(v) for v in q_ned_frd]
         self._put((_KIND_POSE, "/pose", int(log_time_ns), (p, q, t_s)))
@@ -511,6 +516,17 @@ class Recorder:
                     "data_b64": base64.b64encode(raw).decode(),
                 },
             )
+            if (  # Foxglove's Map panel, at most every LOCATION_FIX_INTERVAL_NS
+                msgid == GLOBAL_POSITION_INT_ID
+                and topic == "/mavlink/in"
+                and log_time_ns - self._last_fix_ns >= LOCATION_FIX_INTERVAL_NS
+            ):
+                fix = location_fix(raw, _stamp(log_time_ns))
+                if fix is not None:
+                    self._last_fix_ns = log_time_ns
+                    self._emit(
+                        "/vehicle/location", log_time_ns, {**fix, "t_s": self._flight_time(log_time_ns, t_s)}
+                    )
         elif kind == _KIND_POSE:
             p, q, t_s = payload
             t = self._flight_time(log_time_ns, t_s)
@@ -532,13 +548,14 @@ class Recorder:
                 log_time_ns,
                 {
                     "transforms": [
+                        root_transform(stamp),  # the z-up root above "ned" (topics.py)
                         {
                             "timestamp": stamp,
                             "parent_frame_id": WORLD_FRAME,
                             "child_frame_id": BODY_FRAME,
                             "translation": position,
                             "rotation": orientation,
-                        }
+                        },
                     ],
                     "t_s": t,
                 },

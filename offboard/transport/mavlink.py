@@ -35,6 +35,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from offboard.errors import NoVehicle, OffboardError
+from offboard.transport import params as vehicle_params
 from offboard.transport.link import (
     MAV_AUTOPILOT_PX4,
     MAV_CMD_SET_MESSAGE_INTERVAL,
@@ -130,6 +131,7 @@ class MavlinkLink:
         self.messages_in = 0
         self.autopilot_version = ""  # "major.minor.patch" from AUTOPILOT_VERSION, once requested
         self.messages_out = 0
+        self._params: vehicle_params.ParamCollector | None = None  # while read_parameters runs
         # > 0: the reader thread (it runs the position handler: the control step) asks for SCHED_FIFO at
         # this priority; ``scheduling`` says what it got.
         self._control_priority = int(control_priority)
@@ -387,6 +389,10 @@ class MavlinkLink:
             elif mtype == "SYS_STATUS":
                 v = msg.voltage_battery / 1000.0 if msg.voltage_battery != 65535 else math.nan
                 self._tel = evolve(tel, battery_v=v, battery_remaining=msg.battery_remaining)
+            elif mtype == "PARAM_VALUE":
+                collector = self._params
+                if collector is not None and compid == self._target[1]:
+                    collector.feed_message(msg)
             elif mtype == "COMMAND_ACK":
                 p = self._pending.get(msg.command)
                 tgt_ok = getattr(msg, "target_system", 0) in (0, self._src[0])
@@ -573,6 +579,26 @@ class MavlinkLink:
     def command_async(self, command: int, params: Sequence[float]) -> _FutureCommand:
         assert self._executor is not None, "open() first"
         return _FutureCommand(self._executor.submit(self.command, command, params))
+
+    def read_parameters(
+        self, timeout_s: float = vehicle_params.TIMEOUT_S, cancel: Callable[[], bool] | None = None
+    ) -> vehicle_params.ParamSet:
+        """The vehicle's parameters (PARAM_REQUEST_LIST, then reads of what is missing; bounded by
+        ``timeout_s``: offboard/transport/params.py). Not from a position handler (answers come through
+        the reader thread)."""
+        collector = self._params = vehicle_params.ParamCollector()
+        sysid, compid = self._target
+        mav = self._conn.mav
+        try:
+            return vehicle_params.read_all(
+                collector,
+                lambda: self._send(mav.param_request_list_encode(sysid, compid)),
+                lambda index: self._send(mav.param_request_read_encode(sysid, compid, b"", index)),
+                timeout_s=timeout_s,
+                cancel=cancel,
+            )
+        finally:
+            self._params = None
 
     def set_message_interval(self, msgid: int, rate_hz: float) -> CommandResult:
         interval_us = 1e6 / rate_hz if rate_hz > 0 else -1.0
