@@ -48,6 +48,7 @@ from offboard.control.velocity import VelocityConsistency
 from offboard.errors import NoVehicle, OffboardError
 from offboard.flight import records
 from offboard.flight.failsafe import implausible
+from offboard.flight.flight_log import FlightLogging, StepHook
 from offboard.flight.machine import (
     CMD_MODE,
     Cmd,
@@ -57,7 +58,7 @@ from offboard.flight.machine import (
     Observation,
     Phase,
 )
-from offboard.flight.records import ErrorStats, FlightResult, Recorder, vec
+from offboard.flight.records import ErrorStats, FlightResult, Recorder
 from offboard.flight.reference import FlightReferences, references_at, track_duration_s
 from offboard.flight.setup import controller_config
 from offboard.flight.watch import VehicleWatch
@@ -87,9 +88,6 @@ SWITCH_INTERVAL_S = 2e-4  # the interpreter's thread switch interval while flyin
 RECORDER_WINDOW = 0.5  # of a telemetry period after each position: the recorder writes in it (pace())
 
 ProgressFn = Callable[[str, float, float, float], None]  # (phase, t_s, |e_p| m, margin)
-StepHook = Callable[[float, Phase, RefSample, StepOutput], None]
-"""(t_s, phase, reference, controller output) after every control step; the output's arrays may be views
-the next step overwrites (copy what you keep)."""
 
 
 # --- the runner -----------------------------------------------------------------------------------------
@@ -130,7 +128,7 @@ class _Loop:
     bad_run: int = 0  # invalid positions since the last valid one
 
 
-class FlightRunner:
+class FlightRunner(FlightLogging):
     def __init__(
         self,
         plan: FlightPlan,
@@ -183,18 +181,6 @@ class FlightRunner:
     def interrupts(self) -> int:
         with self._lock:
             return self._interrupts
-
-    # --- recording helpers -----------------------------------------------------------------------------
-
-    def _event(self, level: str, text: str, t_s: float | None = None) -> None:
-        # For people running with -v; the CLI prints the outcome itself, so nothing here goes above INFO.
-        log.log(10 if level == "debug" else 20, "%s: %s", level, text)
-        if self._rec is not None:
-            self._rec.event(time.time_ns(), level, text, t_s=t_s)
-
-    def _write(self, topic: str, msg: dict[str, Any]) -> None:
-        if self._rec is not None:
-            self._rec.write(topic, time.time_ns(), msg)
 
     def _open_recorder(self) -> None:
         if self.log_path is None:
@@ -602,50 +588,6 @@ class FlightRunner:
         else:
             link.send_position_target_ned(pos_vel[0], pos_vel[1], accel, time_boot_ms)
 
-    def _record_setpoint(
-        self, t_s: float, accel: np.ndarray, pos_vel: tuple[np.ndarray, np.ndarray] | None
-    ) -> None:
-        self._write("/setpoint", records.setpoint_msg(t_s, accel, pos_vel))
-
-    def _record_status(self, loop: _Loop, tel: Telemetry, t_s: float | None) -> None:
-        """``/vehicle/status`` once per new heartbeat."""
-        if tel.heartbeat_count == loop.last_hb:
-            return
-        loop.last_hb = tel.heartbeat_count
-        self._write("/vehicle/status", records.status_msg(tel, t_s))
-
-    def _note_validity(
-        self, valid: bool, t_s: float, p: np.ndarray, v: np.ndarray, accel: np.ndarray
-    ) -> None:
-        """An event when the controller's input turns non-finite (it then holds its last setpoint, or
-        hover) and one when it is finite again; not one per step."""
-        st = self._stats
-        if not valid:
-            st["invalid"] += 1
-            self._invalid_run += 1
-            if self._invalid_run == 1:
-                self._event(
-                    "warning",
-                    f"non-finite controller input (position {np.asarray(p).tolist()}, velocity "
-                    f"{np.asarray(v).tolist()} or the reference): holding setpoint {vec(accel)}",
-                    t_s,
-                )
-        elif self._invalid_run:
-            self._event("info", f"controller input finite again after {self._invalid_run} step(s)", t_s)
-            self._invalid_run = 0
-
-    def _note_bad_telemetry(self, loop: _Loop, why: str, tel: Telemetry) -> None:
-        """An event when positions turn invalid (and counts), not one per message."""
-        self._stats["bad_telemetry"] += 1
-        loop.bad_run += 1
-        if loop.bad_run == 1:
-            self._event(
-                "warning",
-                f"invalid telemetry ({why}: position {vec(tel.position_ned_m)}, velocity "
-                f"{vec(tel.velocity_ned_mps)}): not fed to the controller",
-                loop.t_s,
-            )
-
     def _command_args(self, cmd: Cmd, armed: bool) -> tuple[int, list[float]]:
         if cmd is Cmd.RETURN:
             return MAV_CMD_NAV_RETURN_TO_LAUNCH, [math.nan] * 7
@@ -662,33 +604,3 @@ class FlightRunner:
         if which in ("takeoff", "settle"):
             return refs.takeoff.sample(t_s - st.takeoff_t_s)
         return refs.track.sample(t_s - st.track_t_s)
-
-    def _phase_event(self, phase: Phase, reason: str, t_s: float | None) -> None:
-        self._write("/flight/phase", {"t_s": t_s if t_s is not None else 0.0, "phase": phase.value})
-        level = "error" if phase is Phase.ABORTED else "info"
-        self._event(level, f"phase {phase.value}" + (f": {reason}" if reason else ""), t_s)
-
-    def _record_telemetry(self, tel: Telemetry, t_s: float) -> None:
-        if self._rec is None:
-            return
-        msg = records.local_position_msg(tel, t_s)
-        p, q = msg["position_ned_m"], vec(tel.q_ned_frd)
-        self._write("/vehicle/local_position", msg)
-        self._write("/vehicle/attitude", {"t_s": t_s, "q_ned_frd": q})
-        self._rec.pose(time.time_ns(), p, q, t_s=t_s)
-
-    def _record_control(self, t_s: float, ref: RefSample, out: StepOutput, phase: Phase) -> None:
-        st = self._stats
-        valid = bool(out.valid)  # a held output (non-finite input) has no error to count
-        if valid and not out.inside:
-            st["viol"] += 1
-            if phase is Phase.TRACK:
-                st["track_viol"] += 1
-        if valid and phase is Phase.TRACK:
-            st["err"].add(out.e_p_m)
-        if self.on_step is not None:
-            self.on_step(t_s, phase, ref, out)
-        if self._rec is None:
-            return
-        for topic, msg in records.control_msgs(t_s, ref, out):
-            self._write(topic, msg)
