@@ -383,3 +383,29 @@ def test_a_refused_priority_leaves_the_control_thread_normal_and_says_why() -> N
         assert all(t.is_alive() for t in link._threads)  # its reader (and heartbeat) still run
     finally:
         link.close()
+
+
+def test_a_short_silence_in_the_air_holds_then_resumes_over_mavlink(vehicle: Vehicle, tmp_path: Path) -> None:
+    """The link-loss policy over the wire (docs/safety.md): the vehicle goes silent for 1 s of wall time in
+    the air (SIGSTOP), we stop and ask for Hold; when it speaks again we stream, switch back to OFFBOARD
+    and finish the plan."""
+    plan = _short(load_plan(FLIGHTS / "hover.toml"), 6.0)
+    orig = vehicle.link.wait_position
+    stopped: list[float] = []
+
+    def wait(after_seq: int, timeout_s: float) -> Any:
+        tel = orig(after_seq, timeout_s)
+        if not stopped and tel.armed and tel.position_ned_m[2] < -1.0:
+            os.kill(vehicle.child.proc.pid, signal.SIGSTOP)
+            stopped.append(time.monotonic())
+            threading.Timer(1.0, os.kill, (vehicle.child.proc.pid, signal.SIGCONT)).start()
+        return tel
+
+    vehicle.link.wait_position = wait  # type: ignore[method-assign]
+    log = tmp_path / "silence.mcap"
+    _, res = _run(plan, vehicle, log)
+    assert stopped, "never got airborne"
+    texts = [m["message"] for m in read_log(log).messages("/events")]
+    assert res.flown, (res.reason, texts)
+    assert any("phase link_lost" in t for t in texts) and any("resuming" in t for t in texts), texts
+    assert res.vehicle_left == "landed, disarmed"
