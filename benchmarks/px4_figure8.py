@@ -3,15 +3,18 @@ variant on PX4 v1.16 SITL (SIH), tracking error against the estimate and against
 
     python benchmarks/px4_figure8.py [--px4 DIR_OR_ARCHIVE] [--runs 2] [--variants ppc,wppc,pid]
                                      [--plan flights/figure8.toml] [--profile px4_sih] [--instance N]
-                                     [--logs DIR] [--json]
+                                     [--logs DIR] [--json] [--vehicle sim [--airframe sihsim_quadx]]
 
 Each run boots a fresh PX4 instance (factory parameters, same instance number every time), flies
 ``offboard fly PLAN --truth`` as a subprocess with the plan's ``[controller] variant`` replaced, stops PX4
 and reads the log. Errors are over the track phase only (as ``offboard fly`` reports them): rms per axis
 of estimate - reference ("est") and of truth - reference ("truth", the true position from SIH's
-HIL_STATE_QUATERNION, see offboard/transport/truth.py); "est-truth" is the estimator's rms error; "viol"
+HIL_STATE_QUATERNION, see offboard/transport/truth.py); "est-truth" is the estimator's rms error; "drift"
+that error less its value where the references were anchored (truth = est - drift, step by step); "viol"
 the control steps outside the envelope (all phases, as ``offboard fly`` counts them).
 PX4 is found from --px4, else $OFFBOARD_PX4_SITL, else ../shared/px4-sitl/px4-sitl-sih.tar.zst.
+``--vehicle sim`` flies sim_bridge instead (``offboard demo``, its default airframe); with ``--airframe``
+sim_bridge runs as its own child process with that airframe and is flown with ``offboard fly --truth``.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ import argparse
 import json
 import os
 import re
+import shlex
+import socket
 import subprocess
 import sys
 import tempfile
@@ -33,6 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from offboard.errors import OffboardError  # noqa: E402
+from offboard.flight.session import SimChild, sim_command  # noqa: E402
 from offboard.px4sitl import Px4Sitl, find_sitl, free_instance  # noqa: E402
 from offboard.recording.reader import read_log  # noqa: E402
 from offboard.review import metrics as M  # noqa: E402
@@ -70,17 +76,52 @@ def track_errors(log: Path) -> dict[str, Any]:
         "est": M.axis_stats(e)["rms"],
         "truth": tr["position_error"]["rms"] if tr else nan3,
         "est_truth": tr["estimate_error"]["rms"] if tr else nan3,
+        "drift": tr["estimate_drift"]["rms"] if tr else nan3,
         "truth_coverage": tr["coverage"] if tr else 0.0,
     }
 
 
-def fly_once(root: Path | None, instance: int, plan: Path, log: Path, seed: int = 0) -> dict[str, Any]:
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def fly_sim_airframe(
+    airframe: str, plan: Path, log: Path, seed: int, env: dict[str, str], extra: list[str]
+) -> Any:
+    """sim_bridge with ``airframe`` (and the sim_bridge options ``extra``) as a child process, no
+    disturbance, flown by ``offboard fly --truth``."""
+    api, truth = _free_port(), _free_port()
+    argv = [*sim_command(api, 1.0, "none", seed, truth), "--airframe", airframe, *extra]
+    child = SimChild(argv)
+    try:
+        child.wait_ready(120.0)
+        fly = [sys.executable, "-m", "offboard", "fly", str(plan), "--connect", f"udpin://127.0.0.1:{api}"]
+        fly += ["--truth", f"udpin://127.0.0.1:{truth}", "--log", str(log), "--json"]
+        return subprocess.run(fly, capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+    finally:
+        child.stop()
+
+
+def fly_once(
+    root: Path | None,
+    instance: int,
+    plan: Path,
+    log: Path,
+    seed: int = 0,
+    airframe: str | None = None,
+    sim_args: tuple[str, ...] = (),
+) -> dict[str, Any]:
     """One flight: on a fresh PX4 SITL instance (``offboard fly --truth``), or with ``root`` None on the
-    built-in sim_bridge (``offboard demo``, no disturbance, which records its ground truth too)."""
+    built-in sim_bridge (``offboard demo``, no disturbance, which records its ground truth too; with
+    ``airframe``: sim_bridge with that airframe, see fly_sim_airframe)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     boot_s = 0.0
     t0 = time.monotonic()
-    if root is None:
+    if root is None and airframe is not None:
+        r = fly_sim_airframe(airframe, plan, log, seed, env, list(sim_args))
+    elif root is None:
         argv = [sys.executable, "-m", "offboard", "demo", str(plan), "--disturbance", "none"]
         argv += ["--seed", str(seed), "--log", str(log), "--json"]
         r = subprocess.run(argv, capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
@@ -110,6 +151,14 @@ def main() -> int:
     ap.add_argument("--px4", default=os.environ.get("OFFBOARD_PX4_SITL") or str(DEFAULT_ARCHIVE))
     ap.add_argument(
         "--vehicle", choices=("px4", "sim"), default="px4", help="PX4 SITL (SIH), or the built-in sim_bridge"
+    )
+    ap.add_argument(
+        "--airframe", default=None, help="with --vehicle sim: sim_bridge's airframe (e.g. sihsim_quadx)"
+    )
+    ap.add_argument(
+        "--sim-args",
+        default="",
+        help="with --airframe: more sim_bridge options, one string (e.g. '--position-noise 0.002')",
     )
     ap.add_argument("--runs", type=int, default=2)
     ap.add_argument("--variants", default="ppc,wppc,pid")
@@ -155,7 +204,19 @@ def run(args: argparse.Namespace) -> int:
         plan = plan_with_variant(args.plan, variant, logs, args.profile)
         for run in range(1, args.runs + 1):
             log = logs / f"{args.plan.stem}_{variant}_{run}.mcap"
-            res = from_log(log) if args.review_only else fly_once(root, instance, plan, log, seed=run)
+            res = (
+                from_log(log)
+                if args.review_only
+                else fly_once(
+                    root,
+                    instance,
+                    plan,
+                    log,
+                    seed=run,
+                    airframe=args.airframe if sim else None,
+                    sim_args=tuple(shlex.split(args.sim_args)),
+                )
+            )
             rows.append({"variant": variant, "run": run, **res})
             if not args.json:
                 s = res["summary"]
@@ -166,18 +227,25 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({"plan": str(args.plan), "px4": str(root), "rows": rows}, default=float))
         return 0
-    where = "the built-in sim_bridge" if sim else f"PX4 SITL (SIH) {root}, instance {instance}"
+    where = (
+        f"sim_bridge ({args.airframe or 'its default airframe'})"
+        if sim
+        else f"PX4 SITL (SIH) {root}, instance {instance}"
+    )
     print(f"plan {args.plan} on {where}, logs in {logs}")
     print("rms position error over the track phase [m]; viol = control steps outside the envelope")
     head = "variant  run  outcome    est x  est y  est z  truth x truth y truth z  est-truth x  y  z     viol"
+    head += "   drift x  y  z"
     print(head)
     print("-" * len(head))
     for r in rows:
         s = r["summary"]
         est, tru, et = r.get("est", [None] * 3), r.get("truth", [None] * 3), r.get("est_truth", [None] * 3)
+        dr = r.get("drift", [None] * 3)
         print(
             f"{r['variant']:<7}  {r['run']:>3}  {s['outcome']:<9}  {' '.join(_f(x) for x in est)} "
             f"{' '.join(_f(x) for x in tru)}  {' '.join(_f(x) for x in et)}  {s['envelope_violations']:>5}"
+            f"  {' '.join(_f(x) for x in dr)}"
         )
     for variant in variants:
         mine = [r for r in rows if r["variant"] == variant and "est" in r]
@@ -185,10 +253,11 @@ def run(args: argparse.Namespace) -> int:
             est = np.mean([r["est"] for r in mine], axis=0)
             tru = np.mean([r["truth"] for r in mine], axis=0)
             et = np.mean([r["est_truth"] for r in mine], axis=0)
+            dr = np.mean([r["drift"] for r in mine], axis=0)
             viol = np.mean([r["summary"]["envelope_violations"] for r in mine])
             print(
                 f"{variant:<7} mean  {'':<9}  {' '.join(_f(x) for x in est)} {' '.join(_f(x) for x in tru)}  "
-                f"{' '.join(_f(x) for x in et)}  {viol:5.0f}"
+                f"{' '.join(_f(x) for x in et)}  {viol:5.0f}  {' '.join(_f(x) for x in dr)}"
             )
     return 0
 

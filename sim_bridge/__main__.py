@@ -261,7 +261,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-noise",
         action="store_true",
         help="no estimator noise, no delay, no boot offset or wander (by default the estimate has PX4 "
-        "SIH's: z offset at boot -0.4..+0.5 m, slow wander of position and velocity, seeded by --seed)",
+        "SIH's: z offset at boot -0.4..+0.5 m, slow wander of position and velocity, seeded by --seed; "
+        "with --airframe sihsim_quadx EKF2's horizontal errors on SIH too)",
     )
     env.add_argument("--seed", type=int, default=0, help="random seed for noise and gusts (default 0)")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging on stderr")
@@ -302,7 +303,7 @@ def _main(argv: Sequence[str] | None) -> int:
             daemon=True,
             name="sim-bridge-parent-watch",
         ).start()
-    from sim_bridge.estimator import PX4_SIH_ESTIMATE_ERROR, EstimateErrorConfig
+    from sim_bridge.estimator import EstimateErrorConfig, estimate_error_for
     from sim_bridge.server import ServerConfig, SimServer
     from sim_bridge.simulation import SimConfig, Simulation
 
@@ -324,7 +325,7 @@ def _main(argv: Sequence[str] | None) -> int:
             position_noise_m=0.0 if args.no_noise else args.position_noise,
             velocity_noise_mps=0.0 if args.no_noise else args.velocity_noise,
             estimator_delay_s=0.0 if args.no_noise else args.estimator_delay,
-            estimate_error=EstimateErrorConfig() if args.no_noise else PX4_SIH_ESTIMATE_ERROR,
+            estimate_error=EstimateErrorConfig() if args.no_noise else estimate_error_for(args.airframe),
             seed=args.seed,
             physics_hz=args.physics_hz,
             home=home,

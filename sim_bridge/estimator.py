@@ -1,17 +1,27 @@
 """PURE estimate error beyond the white noise the compiled estimator adds: what makes PX4's EKF2 output
-differ from the truth on SIH (measured with benchmarks/fidelity.py, docs/benchmarks.md).
+differ from the truth on SIH (measured with benchmarks/fidelity.py and benchmarks/px4_figure8.py against
+SIH's ground truth, docs/benchmarks.md "Real PX4").
 
 * a boot offset of the estimated z, drawn once per boot uniformly from ``z_offset_range_m`` (EKF2's
   height origin from baro/GPS: PX4 SIH reads -0.4..+0.5 m on the ground between boots);
-* a slow wander per axis of the position (PX4 SIH: the height error wanders over +-0.5 m in a minute);
-* in the air only (EKF2 fuses zero velocity at rest): a velocity error of its own per axis and a bias of
-  the vertical velocity (PX4 SIH hovers with an estimated vz of -0.13..-0.25 m/s while the truth is
-  ~0), both faded in and out with ``air_tau_s`` after take-off and touchdown.
+* a wander per axis of the position (PX4 SIH in flight: x, y, z errors of 0.12, 0.26, 0.2 m rms that
+  decorrelate in 2-5 s; they follow SIH's simulated GPS, whose position and velocity noises are separate
+  processes, so EKF2's position and velocity errors are not each other's integral and derivative);
+* in the air only (EKF2 fuses zero velocity at rest): a velocity error of its own per axis (PX4 SIH:
+  0.2, 0.36 m/s rms, decorrelating in 2-3 s; vz 0.08-0.1 m/s in hover), a bias of the vertical
+  velocity (PX4 SIH hovers with an estimated vz of -0.13..-0.25 m/s while the truth is ~0) and a shift
+  of the height (``air_z_shift_m``: in 8 of 9 figure-8 flights on SIH the height error was 0.33-0.44 m
+  more negative in the air than on the ground, i.e. the estimate reads higher than the truth once
+  flying), all faded in and out with ``air_tau_s`` after take-off and touchdown.
 
 The wanders are first-order Gauss-Markov processes (standard deviation ``sigma``, time constant ``tau``)
 discretised exactly at whatever interval they are stepped, so the statistics do not depend on the
 estimator rate: ``b_k+1 = a b_k + sigma sqrt(1 - a^2) n_k``, ``a = exp(-dt / tau)``; they start in their
-stationary distribution.
+stationary distribution. The position's are then low-passed (``position_smooth_s``; PX4 SIH's position
+error changes at 0.08-0.12 m/s rms over 0.2 s, not as a raw Gauss-Markov path sampled at 250 Hz would).
+
+Two configurations: ``PX4_SIH_ESTIMATE_ERROR``, every airframe's default (the height errors only), and
+``SIH_EKF2_ESTIMATE_ERROR``, the ``sihsim_quadx`` airframe's (every axis; ``estimate_error_for``).
 
 Seeded (its own random stream: the white noise and the gusts draw the same numbers with or without it).
 """
@@ -29,10 +39,14 @@ from sim_bridge.frames import Vec3
 class EstimateErrorConfig:
     z_offset_range_m: tuple[float, float] = (0.0, 0.0)  # boot offset of z, uniform in [lo, hi]
     position_sigma_m: Vec3 = (0.0, 0.0, 0.0)  # Gauss-Markov wander of x, y, z (1 sigma)
-    position_tau_s: float = 10.0
+    position_tau_s: Vec3 = (10.0, 10.0, 10.0)
+    # the wander low-passed with this time constant (0: not): EKF2's position error is smooth at short
+    # time scales (its position integrates its velocity between GPS fixes); sigma stays the stationary one
+    position_smooth_s: float = 0.0
     air_velocity_sigma_mps: Vec3 = (0.0, 0.0, 0.0)  # Gauss-Markov error of vx, vy, vz in the air
-    air_velocity_tau_s: float = 0.5
+    air_velocity_tau_s: Vec3 = (0.5, 0.5, 0.5)
     air_vz_bias_mps: float = 0.0  # vertical velocity bias in the air (NED, negative = reads climbing)
+    air_z_shift_m: float = 0.0  # height error in the air minus on the ground (NED, negative = reads high)
     air_tau_s: float = 2.0  # fade-in/out of the in-air errors
 
     def __post_init__(self) -> None:
@@ -43,12 +57,17 @@ class EstimateErrorConfig:
             value = getattr(self, name)
             if len(value) != 3 or not all(math.isfinite(c) and c >= 0.0 for c in value):
                 raise ValueError(f"{name} must be 3 finite numbers >= 0, got {value!r}")
-        for name in ("position_tau_s", "air_velocity_tau_s", "air_tau_s"):
+        for name in ("position_tau_s", "air_velocity_tau_s"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-        if not math.isfinite(self.air_vz_bias_mps):
-            raise ValueError(f"air_vz_bias_mps must be finite, got {self.air_vz_bias_mps!r}")
+            if len(value) != 3 or not all(math.isfinite(c) and c > 0.0 for c in value):
+                raise ValueError(f"{name} must be 3 finite numbers > 0, got {value!r}")
+        if not (math.isfinite(self.air_tau_s) and self.air_tau_s > 0.0):
+            raise ValueError(f"air_tau_s must be finite and > 0, got {self.air_tau_s!r}")
+        if not (math.isfinite(self.position_smooth_s) and self.position_smooth_s >= 0.0):
+            raise ValueError(f"position_smooth_s must be finite and >= 0, got {self.position_smooth_s!r}")
+        for name in ("air_vz_bias_mps", "air_z_shift_m"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
 
     @property
     def active(self) -> bool:
@@ -57,6 +76,7 @@ class EstimateErrorConfig:
             or any(self.position_sigma_m)
             or any(self.air_velocity_sigma_mps)
             or self.air_vz_bias_mps
+            or self.air_z_shift_m
         )
 
 
@@ -69,10 +89,17 @@ class EstimateError:
         self._rng = random.Random(seed * 104729 + 17)
         lo, hi = config.z_offset_range_m
         self.z_offset_m = lo + (hi - lo) * self._rng.random()
-        self._sigma = (*config.position_sigma_m, *config.air_velocity_sigma_mps)
-        self._tau = (config.position_tau_s,) * 3 + (config.air_velocity_tau_s,) * 3
+        self._tau = (*config.position_tau_s, *config.air_velocity_tau_s)
+        # a Gauss-Markov process (sigma1, tau) low-passed with T has the variance sigma1^2 tau / (tau + T):
+        # the position's driving processes get sigma1 = sigma sqrt((tau + T) / tau), so it keeps sigma
+        ts = config.position_smooth_s
+        gain = [math.sqrt((tau + ts) / tau) for tau in config.position_tau_s]
+        self._sigma = (*(s * k for s, k in zip(config.position_sigma_m, gain, strict=True)),)
+        self._sigma += config.air_velocity_sigma_mps
         self._active = tuple(i for i, s in enumerate(self._sigma) if s > 0.0)
         self._b = [s * self._rng.gauss(0.0, 1.0) if s > 0.0 else 0.0 for s in self._sigma]
+        self._p = [self._b[i] / gain[i] for i in range(3)]  # the smoothed position wander
+        self._smooth_a = 0.0
         self._air = 0.0  # 0 on the ground .. 1 in the air
         self._t_s: float | None = None
         self._dt = -1.0
@@ -97,30 +124,57 @@ class EstimateError:
                 a = math.exp(-dt / tau)
                 self._ab.append((a, s * math.sqrt(1.0 - a * a)))
             self._air_a = math.exp(-dt / self.config.air_tau_s)
+            ts = self.config.position_smooth_s
+            self._smooth_a = math.exp(-dt / ts) if ts > 0.0 else 0.0
         g = self._rng.gauss
         b, ab = self._b, self._ab
         for i in self._active:
             a, k = ab[i]
             b[i] = a * b[i] + k * g(0.0, 1.0)
+        sa, p = self._smooth_a, self._p
+        for i in range(3):
+            p[i] = sa * p[i] + (1.0 - sa) * b[i]
         target = 1.0 if in_air else 0.0
         self._air = target + (self._air - target) * self._air_a
         self._publish()
 
     def _publish(self) -> None:
-        b = self._b
+        b, p = self._b, self._p
         f = self._air
-        self.position_m = (b[0], b[1], b[2] + self.z_offset_m)
+        self.position_m = (p[0], p[1], p[2] + self.z_offset_m + f * self.config.air_z_shift_m)
         self.velocity_mps = (f * b[3], f * b[4], f * (b[5] + self.config.air_vz_bias_mps))
 
 
-# PX4 v1.16 SIH (sihsim_quadx), EKF2 defaults, as benchmarks/fidelity.py measures it (horizontal errors
-# were not measured: only the white noise of SimConfig acts there)
+# The default of every airframe: PX4 v1.16 SIH's height errors as benchmarks/fidelity.py first measured
+# them (a boot offset, a slow height wander, the in-air vz bias); horizontally only SimConfig's white noise.
 PX4_SIH_ESTIMATE_ERROR = EstimateErrorConfig(
     z_offset_range_m=(-0.4, 0.5),
     position_sigma_m=(0.0, 0.0, 0.17),
-    position_tau_s=10.0,
+    position_tau_s=(10.0, 10.0, 10.0),
     air_velocity_sigma_mps=(0.0, 0.0, 0.05),
-    air_velocity_tau_s=0.5,
+    air_velocity_tau_s=(0.5, 0.5, 0.5),
     air_vz_bias_mps=-0.2,
     air_tau_s=2.0,
 )
+
+# The sihsim_quadx airframe's: EKF2 on SIH in every axis, as measured against SIH's ground truth with
+# benchmarks/px4_figure8.py (figure-8, 9 flights, and hover; the per-axis values are one noise
+# realisation: lockstep SIH seeds its sensor noise the same at every boot) and benchmarks/fidelity.py,
+# docs/benchmarks.md "Real PX4". Not the default of the other airframes: flown with the default gains on
+# quad_x_2kg, hover then leaves 0.3 m of error against the estimate (0.12 m on PX4 SIH with its profile).
+SIH_EKF2_ESTIMATE_ERROR = EstimateErrorConfig(
+    z_offset_range_m=(-0.4, 0.5),
+    position_sigma_m=(0.12, 0.26, 0.17),
+    position_tau_s=(2.0, 4.0, 4.0),
+    position_smooth_s=2.0,
+    air_velocity_sigma_mps=(0.2, 0.38, 0.08),
+    air_velocity_tau_s=(2.0, 3.0, 0.5),
+    air_vz_bias_mps=-0.2,
+    air_z_shift_m=-0.35,
+    air_tau_s=2.0,
+)
+
+
+def estimate_error_for(airframe: str) -> EstimateErrorConfig:
+    """The estimate error a sim_bridge with this airframe gets by default."""
+    return SIH_EKF2_ESTIMATE_ERROR if airframe == "sihsim_quadx" else PX4_SIH_ESTIMATE_ERROR
