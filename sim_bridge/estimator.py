@@ -18,7 +18,8 @@ The wanders are first-order Gauss-Markov processes (standard deviation ``sigma``
 discretised exactly at whatever interval they are stepped, so the statistics do not depend on the
 estimator rate: ``b_k+1 = a b_k + sigma sqrt(1 - a^2) n_k``, ``a = exp(-dt / tau)``; they start in their
 stationary distribution. The position's are then low-passed (``position_smooth_s``; PX4 SIH's position
-error changes at 0.08-0.12 m/s rms over 0.2 s, not as a raw Gauss-Markov path sampled at 250 Hz would).
+error changes at 0.08-0.10 m/s rms over 0.2 s in x and y and 0.10-0.13 m/s in z, not as a raw
+Gauss-Markov path sampled at 250 Hz would; a low-passed one changes at sigma / sqrt(T tau)).
 
 Two configurations: ``PX4_SIH_ESTIMATE_ERROR``, every airframe's default (the height errors only), and
 ``SIH_EKF2_ESTIMATE_ERROR``, the ``sihsim_quadx`` airframe's (every axis; ``estimate_error_for``).
@@ -42,7 +43,7 @@ class EstimateErrorConfig:
     position_tau_s: Vec3 = (10.0, 10.0, 10.0)
     # the wander low-passed with this time constant (0: not): EKF2's position error is smooth at short
     # time scales (its position integrates its velocity between GPS fixes); sigma stays the stationary one
-    position_smooth_s: float = 0.0
+    position_smooth_s: Vec3 = (0.0, 0.0, 0.0)
     air_velocity_sigma_mps: Vec3 = (0.0, 0.0, 0.0)  # Gauss-Markov error of vx, vy, vz in the air
     air_velocity_tau_s: Vec3 = (0.5, 0.5, 0.5)
     air_vz_bias_mps: float = 0.0  # vertical velocity bias in the air (NED, negative = reads climbing)
@@ -63,8 +64,9 @@ class EstimateErrorConfig:
                 raise ValueError(f"{name} must be 3 finite numbers > 0, got {value!r}")
         if not (math.isfinite(self.air_tau_s) and self.air_tau_s > 0.0):
             raise ValueError(f"air_tau_s must be finite and > 0, got {self.air_tau_s!r}")
-        if not (math.isfinite(self.position_smooth_s) and self.position_smooth_s >= 0.0):
-            raise ValueError(f"position_smooth_s must be finite and >= 0, got {self.position_smooth_s!r}")
+        ts = self.position_smooth_s
+        if len(ts) != 3 or not all(math.isfinite(c) and c >= 0.0 for c in ts):
+            raise ValueError(f"position_smooth_s must be 3 finite numbers >= 0, got {ts!r}")
         for name in ("air_vz_bias_mps", "air_z_shift_m"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
@@ -92,14 +94,16 @@ class EstimateError:
         self._tau = (*config.position_tau_s, *config.air_velocity_tau_s)
         # a Gauss-Markov process (sigma1, tau) low-passed with T has the variance sigma1^2 tau / (tau + T):
         # the position's driving processes get sigma1 = sigma sqrt((tau + T) / tau), so it keeps sigma
-        ts = config.position_smooth_s
-        gain = [math.sqrt((tau + ts) / tau) for tau in config.position_tau_s]
+        gain = [
+            math.sqrt((tau + ts) / tau)
+            for tau, ts in zip(config.position_tau_s, config.position_smooth_s, strict=True)
+        ]
         self._sigma = (*(s * k for s, k in zip(config.position_sigma_m, gain, strict=True)),)
         self._sigma += config.air_velocity_sigma_mps
         self._active = tuple(i for i, s in enumerate(self._sigma) if s > 0.0)
         self._b = [s * self._rng.gauss(0.0, 1.0) if s > 0.0 else 0.0 for s in self._sigma]
         self._p = [self._b[i] / gain[i] for i in range(3)]  # the smoothed position wander
-        self._smooth_a = 0.0
+        self._smooth_a = [0.0, 0.0, 0.0]
         self._air = 0.0  # 0 on the ground .. 1 in the air
         self._t_s: float | None = None
         self._dt = -1.0
@@ -124,8 +128,7 @@ class EstimateError:
                 a = math.exp(-dt / tau)
                 self._ab.append((a, s * math.sqrt(1.0 - a * a)))
             self._air_a = math.exp(-dt / self.config.air_tau_s)
-            ts = self.config.position_smooth_s
-            self._smooth_a = math.exp(-dt / ts) if ts > 0.0 else 0.0
+            self._smooth_a = [math.exp(-dt / ts) if ts > 0.0 else 0.0 for ts in self.config.position_smooth_s]
         g = self._rng.gauss
         b, ab = self._b, self._ab
         for i in self._active:
@@ -133,7 +136,7 @@ class EstimateError:
             b[i] = a * b[i] + k * g(0.0, 1.0)
         sa, p = self._smooth_a, self._p
         for i in range(3):
-            p[i] = sa * p[i] + (1.0 - sa) * b[i]
+            p[i] = sa[i] * p[i] + (1.0 - sa[i]) * b[i]
         target = 1.0 if in_air else 0.0
         self._air = target + (self._air - target) * self._air_a
         self._publish()
@@ -166,7 +169,7 @@ SIH_EKF2_ESTIMATE_ERROR = EstimateErrorConfig(
     z_offset_range_m=(-0.4, 0.5),
     position_sigma_m=(0.12, 0.26, 0.17),
     position_tau_s=(2.0, 4.0, 4.0),
-    position_smooth_s=2.0,
+    position_smooth_s=(2.0, 2.0, 0.5),
     air_velocity_sigma_mps=(0.2, 0.38, 0.08),
     air_velocity_tau_s=(2.0, 3.0, 0.5),
     air_vz_bias_mps=-0.2,

@@ -40,7 +40,7 @@ def test_the_horizontal_errors_have_their_stationary_sigma_smoothed_or_not() -> 
     long series of 3 seeds (stepped at 50 Hz: the statistics do not depend on the step): the sample std
     within 25 %."""
     cfg = SIH_EKF2_ESTIMATE_ERROR
-    rough = dataclasses.replace(cfg, position_smooth_s=0.0)
+    rough = dataclasses.replace(cfg, position_smooth_s=(0.0, 0.0, 0.0))
     for c in (cfg, rough):
         for axis in (0, 1):
             stds = [statistics.pstdev(r[axis] for r in _series(c, seed, 250.0, 0.02)) for seed in range(3)]
@@ -53,7 +53,7 @@ def test_smoothing_takes_the_roughness_out_of_the_position_error() -> None:
     """PX4 SIH's position error changes at 0.08-0.12 m/s rms over 0.2 s; a raw Gauss-Markov path of the
     same sigma sampled at 250 Hz jumps about sigma sqrt(2 dt / tau) per sample (over 0.6 m/s in y)."""
     cfg = SIH_EKF2_ESTIMATE_ERROR
-    rough = dataclasses.replace(cfg, position_smooth_s=0.0)
+    rough = dataclasses.replace(cfg, position_smooth_s=(0.0, 0.0, 0.0))
     n = round(0.2 / DT_S)
 
     def rate_rms(c: EstimateErrorConfig) -> float:
@@ -89,7 +89,7 @@ def test_the_height_shifts_in_the_air_and_back_on_the_ground() -> None:
 
 def test_bad_settings_are_refused_by_name() -> None:
     with pytest.raises(ValueError, match="position_smooth_s"):
-        EstimateErrorConfig(position_smooth_s=-1.0)
+        EstimateErrorConfig(position_smooth_s=(1.0, -1.0, 0.0))
     with pytest.raises(ValueError, match="position_tau_s"):
         EstimateErrorConfig(position_tau_s=(1.0, 0.0, 1.0))
     with pytest.raises(ValueError, match="air_z_shift_m"):
