@@ -178,3 +178,42 @@ def test_added_loop_delay_delivers_each_setpoint_late_in_simulated_time() -> Non
     late.step(0.03)
     assert sim.autopilot._ocm_t_s == pytest.approx(t_sent + 0.05, abs=1e-3)
     assert sim.time_s == pytest.approx(0.07, abs=1e-3)  # the simulation went on to where it was asked
+
+
+def test_ctrl_c_keeps_the_finished_runs_and_the_next_invocation_resumes(tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    spec, out = _spec(tmp_path), tmp_path / "out"
+    spec.write_text(spec.read_text().replace("runs = 2", "runs = 6"))
+    argv = [sys.executable, "-m", "offboard.cli", "campaign", str(spec), "--workers", "1", "--out", str(out)]
+    env = {**os.environ, "PYTHONPATH": str(FLIGHTS.parent)}
+    proc = subprocess.Popen(
+        [*argv, "--logs", "none"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (out / "runs.jsonl").exists() and len(_rows(out)) >= 2:
+                break
+            time.sleep(0.1)
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    kept = len(_rows(out))
+    assert 2 <= kept < 12
+    done = subprocess.run(
+        [*argv, "--logs", "none", "--json"], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr
+    assert f"resuming: {kept} of 12 runs" in done.stderr
+    rows = _rows(out)
+    assert len(rows) == 12 and len({(r["variant"], r["run"]) for r in rows}) == 12
