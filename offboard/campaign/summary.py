@@ -107,21 +107,23 @@ def _f(v: Any, nd: int = 3) -> str:
 
 def render_table(stats: Mapping[str, Mapping[str, Any]]) -> str:
     head = (
-        f"{'variant':<8} {'runs':>5} {'viol.rate':>9} {'rms p50 m':>10} {'rms p95 m':>10} "
+        f"{'variant':<8} {'runs':>5} {'viol.rate':>9} {'rms p50 m':>10} {'rms p95 m':>10} {'est p50 m':>10} "
         f"{'J_common':>9} {'effort':>9} {'aborted':>7} {'win vs px4':>10}"
     )
     lines = [head, "-" * len(head)]
     for v, s in stats.items():
         lines.append(
             f"{v:<8} {s['runs']:>5} {_f(s['violation_rate'], 2):>9} {_f(s['rms_position_m_p50']):>10} "
-            f"{_f(s['rms_position_m_p95']):>10} {_f(s['J_common_mean'], 2):>9} {_f(s['effort_mean'], 1):>9} "
+            f"{_f(s['rms_position_m_p95']):>10} {_f(s['rms_est_m_p50']):>10} "
+            f"{_f(s['J_common_mean'], 2):>9} {_f(s['effort_mean'], 1):>9} "
             f"{s['aborted']:>7} {_f(s['win_rate_vs_px4'], 2):>10}"
         )
     srcs = {s["position_source"] for s in stats.values() if s["position_source"]}
     lines.append(
         "rms: 3-D RMS of position - reference while tracking, against "
         + (", ".join(sorted(srcs)) if srcs else "-")
-        + "; effort: integral of |a_sp|^2 sent (px4: the reference's feed-forward only)"
+        + "; est: the same against the estimate (what the controller sees)"
+        + "\neffort: integral of |a_sp|^2 sent (px4: the reference's feed-forward only)"
     )
     return "\n".join(lines)
 
