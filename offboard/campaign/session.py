@@ -227,9 +227,9 @@ def campaign_session(
         print(f"rows: {csv_path}")
         for p in plots:
             print(f"plot: {p}")
-        for r in rows:
-            if r.get("log") and logs == "worst":
-                print(f"worst {r['variant']}: run {r['run']} ({r['plan_name']}): {r['log']}")
+        if logs == "worst":
+            for r in worst_runs(rows, spec.variants):
+                print(f"worst {r['variant']}: run {r['run']} ({r['plan_name']}): {r.get('log') or '-'}")
     return 1 if errors else 0
 
 
@@ -241,7 +241,8 @@ def _worst_logs(
     veh: str,
 ) -> list[dict[str, Any]]:
     """--logs worst: on sim_bridge, fly each variant's worst run again with a log (a seeded in-process run
-    is deterministic: the same flight); on PX4 every run logged, so delete all logs but the worst's."""
+    is deterministic: the same flight); on PX4 every run is logged. Every other run's log is deleted
+    (a resumed campaign's worst run may be another one)."""
     from offboard.campaign.execute import run_task
 
     worst = {run_key(r) for r in worst_runs(rows, spec.variants)}
@@ -249,11 +250,11 @@ def _worst_logs(
     out = []
     for r in rows:
         k = run_key(r)
-        if veh == "px4":
-            if k not in worst and r.get("log"):
-                Path(r["log"]).unlink(missing_ok=True)
-                r = {**r, "log": None}
-        elif k in worst and not (r.get("log") and Path(r["log"]).exists()):
+        if k not in worst and r.get("log"):  # a PX4 run's log, or an earlier worst run's
+            Path(r["log"]).unlink(missing_ok=True)
+            r = {**r, "log": None}
+            results.append(r)
+        elif veh == "sim" and k in worst and not (r.get("log") and Path(r["log"]).exists()):
             t = dict(by_key[k])
             t["log"] = str(results.out / "logs" / f"{t['plan_name']}_{t['variant']}_{t['run']:04d}.mcap")
             r = run_task(t)
