@@ -15,7 +15,8 @@ target: 1000 in-process 30-s flights in under 3 minutes on 2 cores). With --px4:
 a fresh PX4, flies figure-8 with ``ppc``, stops it) with 1 and 2 workers (target: 2 instances >= 1.6x one).
 The machine's load average is printed before and after; a busy machine lowers every number alike.
 
-    python benchmarks/campaign_scaling.py [--flights 40] [--no-dask] [--px4 DIR_OR_ARCHIVE --px4-flights 4]
+    python benchmarks/campaign_scaling.py [--flights 40] [--configs pool1,pool2,dask] [--no-dask]
+        [--px4 DIR_OR_ARCHIVE --px4-flights 4]
 """
 
 from __future__ import annotations
@@ -83,6 +84,11 @@ def main() -> int:
     ap.add_argument("--flights", type=int, default=40, help="in-process flights per configuration (0: none)")
     ap.add_argument("--no-dask", action="store_true", help="skip the Dask LocalCluster row")
     ap.add_argument(
+        "--configs",
+        default="pool1,pool2,dask",
+        help="which rows, comma-separated among pool1, pool2, dask (e.g. pool2 with --flights 1000)",
+    )
+    ap.add_argument(
         "--px4", default=None, help="PX4 SITL build or archive: also measure SIH 1 vs 2 instances"
     )
     ap.add_argument("--px4-flights", type=int, default=4, help="PX4 flights per configuration")
@@ -93,9 +99,12 @@ def main() -> int:
     out: list[dict] = []
     if args.flights > 0:  # 0: only the PX4 rows
         tasks = _tasks(args.flights, "sim", None)
-        out.append(_time("local pool, 1 worker", execute.run_local(tasks, 1)))
-        out.append(_time("local pool, 2 workers", execute.run_local(tasks, 2)))
-        if not args.no_dask:
+        configs = args.configs.split(",")
+        if "pool1" in configs:
+            out.append(_time("local pool, 1 worker", execute.run_local(tasks, 1)))
+        if "pool2" in configs:
+            out.append(_time("local pool, 2 workers", execute.run_local(tasks, 2)))
+        if "dask" in configs and not args.no_dask:
             out.append(_time("dask LocalCluster, 2 workers", execute.run_dask(tasks, "local", 2)))
         load1 = os.getloadavg()
         print(

@@ -150,10 +150,11 @@ def run_dask(tasks: Sequence[Mapping[str, Any]], address: str, workers: int) -> 
             client = Client(cluster)
         else:
             client = Client(address, timeout="10s")
-    except (OSError, TimeoutError) as exc:
+    except Exception as exc:  # OSError, TimeoutError, distributed's RuntimeError("... failed to start")
         if cluster is not None:
             cluster.close()
-        raise OffboardError(f"--dask {address}: cannot connect to the scheduler ({exc})") from None
+        what = "cannot start a LocalCluster" if address == "local" else "cannot connect to the scheduler"
+        raise OffboardError(f"--dask {address}: {what} ({type(exc).__name__}: {exc})") from None
     try:
         client.run(_warm)
         futures = {}
