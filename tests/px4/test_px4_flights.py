@@ -192,11 +192,14 @@ def test_px4_refused_arm_exits_1_with_px4s_reason(px4_sitl: Any) -> None:
     assert r.returncode == 1, r.stderr
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     assert summary["outcome"] == "aborted" and summary["samples"] == 0
-    # PX4's own words, whole (its STATUSTEXT comes in two chunks)
-    reason = "arm refused: TEMPORARILY_REJECTED (Arming denied: Resolve system health failures first)"
-    assert summary["reason"] == reason
+    # PX4's own words, whole (a STATUSTEXT in two chunks). PX4 sends "Preflight Fail: ..." and then
+    # "Arming denied: ..." (docs/px4.md); which one is the newest when the ACK comes depends on timing.
+    texts = ("Preflight Fail: ESC telemetry missing", "Arming denied: Resolve system health failures first")
+    reason = summary["reason"]
+    assert reason in [f"arm refused: TEMPORARILY_REJECTED ({t})" for t in texts], reason
+    assert summary["vehicle_left"] == "landed, disarmed"
     err = [ln for ln in r.stderr.splitlines() if ln.strip()]
-    assert err == [f"offboard fly: aborted: {reason}"], r.stderr
+    assert err == [f"offboard fly: aborted: {reason} (left: landed, disarmed)"], r.stderr
     assert "Disarmed" in px4.shell("commander", "status")
 
 
