@@ -198,7 +198,9 @@ class Recorder:
         self._counts: collections.Counter[str] = collections.Counter()
         self._bad_topics: set[str] = set()
         self._finish_lock = threading.Lock()
-        self._finished = False
+        self._finished = False  # finish() has begun
+        self._closed = False  # finish() has drained the queue: later messages come after the log's end
+        self.after_close = 0  # messages given after that (e.g. a reader thread's last frames): not drops
         self._stop = threading.Event()
         self._dropped_reported = 0
         # flight-time mapping: the latest (log_time_ns, t_s) pair seen in a message
@@ -246,14 +248,20 @@ class Recorder:
     # --- caller side: never blocks ----------------------------------------------------------------------
 
     def _put(self, item: tuple[Any, ...]) -> None:
-        if self._finished or len(self._queue) >= self._queue_size:
+        if self._closed:
+            self.after_close += 1
+            return
+        if len(self._queue) >= self._queue_size:
             self.dropped += 1
             return
         self._queue.append(item)
 
     def write(self, topic: str, log_time_ns: int, msg: dict[str, Any]) -> None:
         """Queue one message on ``topic`` (a dict matching the topic's schema, including ``t_s``)."""
-        if self._finished or len(self._queue) >= self._queue_size:
+        if self._closed:
+            self.after_close += 1
+            return
+        if len(self._queue) >= self._queue_size:
             self.dropped += 1
             return
         ndarray = np.ndarray
@@ -330,6 +338,8 @@ class Recorder:
                 self._thread.join()
             try:
                 self._drain()  # anything the thread had not taken (or if it died)
+                self._closed = True
+                self._drain()  # what other threads queued while the first drain ran
                 self._report_drops()
                 record = {
                     "messages_written": self.written,

@@ -216,7 +216,7 @@ def test_drops_are_counted_when_the_queue_is_full(tmp_path: Path) -> None:
     assert sum(int(w.split("dropped ")[1].split()[0]) for w in warnings) == rec.dropped
 
 
-def test_finish_is_idempotent_and_thread_safe_and_later_writes_are_dropped(tmp_path: Path) -> None:
+def test_finish_is_idempotent_and_thread_safe_and_later_writes_are_not_logged(tmp_path: Path) -> None:
     rec = Recorder(tmp_path / "fin.mcap", {}, None)
     rec.event(T0, "info", "x")
     results: list[Path] = []
@@ -230,9 +230,13 @@ def test_finish_is_idempotent_and_thread_safe_and_later_writes_are_dropped(tmp_p
     assert results == [tmp_path / "fin.mcap"] * 4
     assert rec.finish({"by": "again"}) == tmp_path / "fin.mcap"
     rec.event(T0 + 1, "info", "after")
-    assert rec.dropped == 1
+    rec.write("/loop/timing", T0 + 2, {"t_s": 0.0})
+    # after the log's end: counted apart, not as queue-full drops (no "dropped" warning at the end)
+    assert rec.after_close == 2 and rec.dropped == 0
     log = read_log(tmp_path / "fin.mcap")
     assert log.finished and log.metadata["summary"]["by"] == "thread"
+    events = log.topics["/events"].messages or []
+    assert [e["message"] for e in events] == ["x"]
 
 
 def test_unfinished_recorder_is_finished_at_interpreter_exit(tmp_path: Path) -> None:
