@@ -12,6 +12,7 @@ import threading
 from collections.abc import Sequence
 
 from sim_bridge import __version__
+from sim_bridge.faults import FAULT_KINDS, FaultSpecError, parse_faults
 from sim_bridge.params import AIRFRAMES, SPEC_BY_NAME, HomeConfig
 from sim_bridge.wind import DISTURBANCES, parse_disturbance
 
@@ -92,6 +93,14 @@ def _disturbance(text: str) -> tuple[str, ...]:
         return parse_disturbance(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _fault(text: str) -> str:
+    try:
+        parse_faults([text])
+    except FaultSpecError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -263,7 +272,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="no estimator noise, no delay, no boot offset or wander (by default the estimate has PX4 "
         "SIH's: z offset at boot -0.4..+0.5 m, slow wander of position and velocity, seeded by --seed)",
     )
-    env.add_argument("--seed", type=int, default=0, help="random seed for noise and gusts (default 0)")
+    env.add_argument(
+        "--seed", type=int, default=0, help="random seed for noise, gusts and faults (default 0)"
+    )
+    flt = p.add_argument_group(
+        "faults (docs/faults.md; times in simulated seconds from the first arming, seeded by --seed)"
+    )
+    flt.add_argument(
+        "--fault",
+        type=_fault,
+        action="append",
+        default=[],
+        metavar="KIND=VALUE",
+        help="inject a fault (repeatable, composable): "
+        + "; ".join(f"{k}={syntax}: {text}" for k, (syntax, text) in FAULT_KINDS.items()),
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging on stderr")
     return p
 
@@ -314,8 +337,10 @@ def _main(argv: Sequence[str] | None) -> int:
         if args.home is None
         else HomeConfig(lat_deg=args.home[0], lon_deg=args.home[1], alt_amsl_m=args.home[2])
     )
+    faults = parse_faults(args.fault)
     try:
         cfg = SimConfig(
+            faults=faults,
             airframe=args.airframe,
             disturbance=disturbance,
             wind_ned_mps=args.wind,
@@ -348,6 +373,8 @@ def _main(argv: Sequence[str] | None) -> int:
             truth_bind_port=args.truth_bind_port,
             speed=args.speed,
             sysid=args.sysid,
+            faults=faults,
+            fault_seed=args.seed,
         ),
     )
     stop = threading.Event()
@@ -376,6 +403,8 @@ def _main(argv: Sequence[str] | None) -> int:
             f"  GCS link: listening on {info['gcs_listen']}, sending to {info['gcs_remote']} "
             f"(QGroundControl: UDP {args.gcs_remote_port})"
         )
+    if faults:
+        print(f"  faults: {faults.describe()} (from the first arming, seed {args.seed})")
     if "truth_port" in info:
         print(f"  truth link: listening on {info['truth_listen']}, sending to {info['truth_remote']}")
     print("SIM_BRIDGE_READY " + json.dumps(info, sort_keys=True), flush=True)

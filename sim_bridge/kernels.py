@@ -49,7 +49,8 @@ PP_GZ = 15  # ground plane z NED [m]
 PP_TAU_UP = 16  # motor spin-up time constant [s]
 PP_TAU_DN = 17  # motor spin-down time constant [s]
 PP_WMAX = 18  # top rotor speed [rad/s]
-PP_SIZE = 19
+PP_HEALTH = 19  # per-motor health 0..1 (1 = working, 0 = failed: docs/faults.md motor=T:INDEX), 4
+PP_SIZE = 23
 
 # ---------------------------------------------------------------- inner-loop controller c (float64)
 # inputs, written by Autopilot.sync_inner() before each kernel call
@@ -241,10 +242,10 @@ def _rotor_command(wmax: float, u: float) -> float:
 )
 def set_motor_commands(x: np.ndarray, pp: np.ndarray, u1: float, u2: float, u3: float, u4: float) -> None:
     wmax = pp[PP_WMAX]
-    x[X_CMD] = _rotor_command(wmax, u1)
-    x[X_CMD + 1] = _rotor_command(wmax, u2)
-    x[X_CMD + 2] = _rotor_command(wmax, u3)
-    x[X_CMD + 3] = _rotor_command(wmax, u4)
+    x[X_CMD] = _rotor_command(wmax, u1) * pp[PP_HEALTH]
+    x[X_CMD + 1] = _rotor_command(wmax, u2) * pp[PP_HEALTH + 1]
+    x[X_CMD + 2] = _rotor_command(wmax, u3) * pp[PP_HEALTH + 2]
+    x[X_CMD + 3] = _rotor_command(wmax, u4) * pp[PP_HEALTH + 3]
 
 
 # ---------------------------------------------------------------- attitude loop

@@ -1,16 +1,22 @@
 """A MAVLink/UDP link's configuration, default stream rates and state (PX4 ``px4-rc.mavlink``): ports,
-stream schedule, the latched partner, the sender's sequence numbers; and the server's configuration."""
+stream schedule, the latched partner, the sender's sequence numbers; the server's configuration; and
+:class:`FaultySocket`, the link-fault hook on a link's socket (docs/faults.md)."""
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import logging
 import math
 import socket
 import threading
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 from sim_bridge import autopilot as ap
+from sim_bridge.faults import FaultSpec, LinkFaults
 
 log = logging.getLogger("sim_bridge.server")
 
@@ -93,6 +99,8 @@ class ServerConfig:
     sysid: int = 1
     compid: int = 1
     tick_s: float = 0.002  # wall-clock period of the simulation thread
+    faults: FaultSpec = field(default_factory=FaultSpec)  # link faults on every link (docs/faults.md)
+    fault_seed: int = 0
 
     def links(self) -> list[LinkConfig]:
         out = [
@@ -189,3 +197,79 @@ class Link:
         self.intervals_s[mid] = max(interval_us * 1e-6, 1e-4)
         self.next_due_s[mid] = now_s
         return ap.ACCEPTED
+
+
+FaultClock = Callable[[], tuple[float, "float | None"]]  # () -> (simulated time s, fault clock s or None)
+
+
+class FaultySocket:
+    """A link's UDP socket with the link faults of docs/faults.md between it and the link, both ways.
+
+    ``sendto`` passes each datagram through the outgoing model and sends what is due (delayed ones wait in
+    a queue, sent by a later ``sendto`` or ``flush`` once their simulated time has come); ``recvfrom``
+    returns the next due datagram of the incoming model, so the reader thread sees loss, delay, duplicates,
+    reordering and corruption exactly as from a bad network. Everything else is the socket's own."""
+
+    def __init__(self, sock: socket.socket, spec: FaultSpec, seed: int, name: str, clock: FaultClock) -> None:
+        self._sock = sock
+        self._clock = clock
+        self.out: LinkFaults[bytes] = LinkFaults(spec.down, seed, f"{name}/down")
+        self.inb: LinkFaults[bytes] = LinkFaults(spec.up, seed, f"{name}/up")
+        self._out_q: list[tuple[float, int, bytes, Any]] = []
+        self._in_q: list[tuple[float, int, bytes, Any]] = []
+        self._n = itertools.count()
+        self._timeout_s: float | None = None
+        self._out_lock = threading.Lock()
+
+    def __getattr__(self, name: str) -> Any:  # getsockname, close, fileno, ...
+        return getattr(self._sock, name)
+
+    def settimeout(self, timeout_s: float | None) -> None:
+        self._timeout_s = timeout_s
+        self._sock.settimeout(timeout_s)
+
+    def sendto(self, data: bytes, addr: Any) -> int:
+        now_s, clock_s = self._clock()
+        with self._out_lock:
+            for t, d in self.out.apply(bytes(data), now_s, clock_s):
+                heapq.heappush(self._out_q, (t, next(self._n), d, addr))
+            self._flush(now_s)
+        return len(data)
+
+    def flush(self) -> None:
+        """Send the delayed datagrams whose time has come."""
+        now_s, _ = self._clock()
+        with self._out_lock:
+            self._flush(now_s)
+
+    def _flush(self, now_s: float) -> None:
+        q = self._out_q
+        while q and q[0][0] <= now_s:
+            _, _, d, addr = heapq.heappop(q)
+            try:
+                self._sock.sendto(d, addr)
+            except OSError as exc:
+                log.debug("send to %s failed: %s", addr, exc)
+
+    def recvfrom(self, bufsize: int) -> tuple[bytes, Any]:
+        deadline = None if self._timeout_s is None else time.monotonic() + self._timeout_s
+        q = self._in_q
+        while True:
+            now_s, clock_s = self._clock()
+            if q and q[0][0] <= now_s:
+                _, _, d, addr = heapq.heappop(q)
+                return d, addr
+            wait = self._timeout_s
+            if deadline is not None:
+                wait = max(0.0, deadline - time.monotonic())
+            if q:  # a delayed datagram is pending: look again soon
+                wait = 0.002 if wait is None else min(wait, 0.002)
+            self._sock.settimeout(None if wait is None else max(wait, 1e-4))
+            try:
+                data, addr = self._sock.recvfrom(bufsize)
+            except TimeoutError:
+                if deadline is not None and time.monotonic() >= deadline and not (q and q[0][0] <= now_s):
+                    raise
+                continue
+            for t, d in self.inb.apply(data, now_s, clock_s):
+                heapq.heappush(q, (t, next(self._n), d, addr))

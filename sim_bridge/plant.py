@@ -98,6 +98,7 @@ class Plant:
         pp[K.PP_GZ] = af.ground_z_ned_m
         pp[K.PP_TAU_UP], pp[K.PP_TAU_DN] = af.motor_tau_up_s, af.motor_tau_down_s
         pp[K.PP_WMAX] = af.rotor_speed_max_radps
+        pp[K.PP_HEALTH : K.PP_HEALTH + 4] = 1.0  # all motors working (fail_motor stops one)
         self.pp = pp
         # state (rotor speeds, commanded rotor speeds, wind and disturbance start at zero)
         self.x = np.zeros(K.X_SIZE)
@@ -119,6 +120,12 @@ class Plant:
     def set_motor_commands(self, u1: float, u2: float, u3: float, u4: float) -> None:
         """Normalised rotor thrust commands 0..1 (clamped; NaN counts as 0)."""
         K.set_motor_commands(self.x, self.pp, u1, u2, u3, u4)
+
+    def fail_motor(self, index: int) -> None:
+        """Motor ``index`` (1-4, PX4's numbering) stops: its rotor spins down with the motor lag and gives
+        no more thrust whatever it is commanded (docs/faults.md)."""
+        self.pp[K.PP_HEALTH + index - 1] = 0.0
+        self.x[K.X_CMD + index - 1] = 0.0
 
     def set_wind(
         self, wind_ned_mps: tuple[float, float, float], dist_ned_mps2: tuple[float, float, float]

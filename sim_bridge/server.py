@@ -24,11 +24,11 @@ import socket
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 from pymavlink.dialects.v20 import development as mavlink
 
-from sim_bridge.links import STREAMABLE, Link, LinkConfig, ServerConfig
+from sim_bridge.links import STREAMABLE, FaultySocket, Link, LinkConfig, ServerConfig
 from sim_bridge.params import SPEED_SCALED_PARAMS
 from sim_bridge.receiver import Receiver
 from sim_bridge.simulation import Simulation
@@ -85,6 +85,10 @@ class SimServer:
                     f"sim-bridge: cannot bind {lc.name} link to {lc.bind_host}:{lc.bind_port}: "
                     f"{exc.strerror or exc}"
                 ) from None
+            if cfg.faults.link_active:  # docs/faults.md: the link faults sit on the socket
+                sock = cast(
+                    socket.socket, FaultySocket(sock, cfg.faults, cfg.fault_seed, lc.name, self._fault_clock)
+                )
             sock.settimeout(0.1)
             tx = mavlink.MAVLink(None, srcSystem=cfg.sysid, srcComponent=cfg.compid)
             link = Link(lc, sock, tx, (lc.remote_host, lc.remote_port))
@@ -100,6 +104,9 @@ class SimServer:
         self._threads.append(threading.Thread(target=self._sim_loop, name="sim-bridge-sim", daemon=True))
         for t in self._threads:
             t.start()
+
+    def _fault_clock(self) -> tuple[float, float | None]:
+        return self.sim.time_s, self.sim.fault_clock_s
 
     def stop(self, timeout_s: float = 2.0) -> None:
         self._stop.set()

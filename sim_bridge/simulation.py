@@ -34,6 +34,7 @@ from sim_bridge import autopilot as ap
 from sim_bridge import kernels as K
 from sim_bridge.autopilot import Autopilot, Estimate
 from sim_bridge.estimator import PX4_SIH_ESTIMATE_ERROR, EstimateError, EstimateErrorConfig
+from sim_bridge.faults import FaultSpec
 from sim_bridge.params import (
     SPEED_SCALED_PARAMS,
     Airframe,
@@ -73,6 +74,7 @@ class SimConfig:
     params: dict[str, float] = field(default_factory=dict)  # PX4 parameter overrides
     home: HomeConfig = field(default_factory=HomeConfig)
     speed_factor: float = 1.0  # scales COM_OF_LOSS_T like PX4_SIM_SPEED_FACTOR
+    faults: FaultSpec = field(default_factory=FaultSpec)  # vehicle faults run here (docs/faults.md)
 
     def __post_init__(self) -> None:
         for name in ("physics_hz", "attitude_hz", "rate_hz", "sensor_rate_hz", "position_hz", "speed_factor"):
@@ -216,18 +218,70 @@ class Simulation:
         self._statustexts: list[tuple[int, str]] = []
         self.wind_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.disturbance_ned_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        # vehicle faults (docs/faults.md): scheduled on the fault clock, which starts at the first arming
+        self._faults = cfg.faults
+        self._events = cfg.faults.vehicle_events()
+        self._first_arm_s: float | None = None
+        self._boot_s = 0.0  # simulated time of the last (re)boot: time_boot_ms counts from it
+        self._frozen: LocalPosition | None = None
+        self.fault_log: list[tuple[float, str]] = []  # (simulated time, what happened)
         # the first control pass at t = 0
         self._advance(0, 2)
 
     # ------------------------------------------------------------------ stepping
     @property
     def time_boot_ms(self) -> int:
-        return int(self.time_s * 1000.0 + 1e-6)
+        return int((self.time_s - self._boot_s) * 1000.0 + 1e-6)
+
+    @property
+    def fault_clock_s(self) -> float | None:
+        """Simulated seconds since the vehicle first armed (None before): the clock of docs/faults.md."""
+        return None if self._first_arm_s is None else self.time_s - self._first_arm_s
 
     def step(self, dt_s: float) -> int:
         """Advance by dt_s (whole physics steps; the fraction carries over). Returns steps taken."""
         if not math.isfinite(dt_s) or dt_s <= 0.0:
             return 0
+        if self._events and self._first_arm_s is not None:
+            return self._step_to_faults(self._t_target_s + dt_s)
+        return self._step(dt_s)
+
+    def _step_to_faults(self, target_s: float) -> int:
+        """Step to target_s, stopping at each scheduled vehicle fault on the way to run it."""
+        n = 0
+        while self._events and self._first_arm_s is not None:
+            t_ev = self._first_arm_s + self._events[0][0]
+            if t_ev > target_s:
+                break
+            if t_ev > self._t_target_s:
+                n += self._step(t_ev - self._t_target_s)
+            _, kind, arg = self._events.pop(0)
+            self._run_fault(kind, arg)
+        if target_s > self._t_target_s:
+            n += self._step(target_s - self._t_target_s)
+        return n
+
+    def _run_fault(self, kind: str, arg: object) -> None:
+        """One scheduled vehicle fault, as PX4 would meet it (docs/faults.md, docs/px4.md §6)."""
+        apl = self.autopilot
+        apl.t_s = self.time_s
+        self._collect_texts()
+        if kind == "reboot":  # a power cycle: a new autopilot, disarmed in its boot mode, the clock from 0
+            self._boot_s = self.time_s
+            self.autopilot = Autopilot(self.params, self.airframe, self.home)
+            self.autopilot.est = self._est
+            self.autopilot.t_s = self.time_s
+            self._statustexts.append((ap.SEV_INFO, "[sim_bridge] fault: autopilot rebooted"))
+        elif kind == "mode":  # a pilot's switch (RC): user takeover, always accepted
+            apl._set_user_mode(str(arg))
+        elif kind == "motor":
+            self.plant.fail_motor(int(arg))  # type: ignore[call-overload]
+        elif kind == "battery":
+            apl.battery_critical()
+        self._collect_texts()
+        self.fault_log.append((self.time_s, f"{kind}{'' if arg is None else ' ' + str(arg)}"))
+
+    def _step(self, dt_s: float) -> int:
         self._t_target_s += dt_s
         n = int((self._t_target_s - self._step_index * self.dt_s) * self.physics_hz + 1e-9)
         if n > 0:
@@ -343,6 +397,8 @@ class Simulation:
         ):
             return CommandResult(ap.ACCEPTED, [])
         result = apl.command(int(command), p[:7])
+        if self._first_arm_s is None and apl.armed:
+            self._first_arm_s = self.time_s  # the fault clock starts (docs/faults.md)
         texts = apl.drain_texts()
         self._statustexts.extend(texts)
         return CommandResult(result, [t for _, t in texts])
@@ -402,7 +458,16 @@ class Simulation:
     # ------------------------------------------------------------------ outputs
     def local_position(self) -> LocalPosition:
         e = self._est
-        return LocalPosition(int(e.t_s * 1000.0 + 1e-6), e.x, e.y, e.z, e.vx, e.vy, e.vz)
+        tb = max(0, int((e.t_s - self._boot_s) * 1000.0 + 1e-6))
+        if self._faults.freezes and self._faults.in_freeze(self.fault_clock_s):
+            # freeze (docs/faults.md): the estimate goes on being sent with new timestamps, but its
+            # position and velocity stay what they were when the freeze began
+            f = self._frozen
+            if f is None:
+                f = self._frozen = LocalPosition(tb, e.x, e.y, e.z, e.vx, e.vy, e.vz)
+            return LocalPosition(tb, f.x, f.y, f.z, f.vx, f.vy, f.vz)
+        self._frozen = None
+        return LocalPosition(tb, e.x, e.y, e.z, e.vx, e.vy, e.vz)
 
     def attitude(self) -> tuple[int, tuple[float, float, float, float], tuple[float, float, float]]:
         p = self.plant
@@ -431,8 +496,8 @@ class Simulation:
 
     def global_position(self) -> tuple[float, float, float, float]:
         """(lat_deg, lon_deg, alt_amsl_m, relative_alt_m) of the estimate (flat earth around home)."""
-        e = self._est
-        return self.global_of(e.x, e.y, e.z)
+        lp = self.local_position()
+        return self.global_of(lp.x, lp.y, lp.z)
 
     def global_of(self, x: float, y: float, z: float) -> tuple[float, float, float, float]:
         """(lat_deg, lon_deg, alt_amsl_m, relative_alt_m) of a local NED point (flat earth around home)."""

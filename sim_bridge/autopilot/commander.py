@@ -48,8 +48,26 @@ from sim_bridge.autopilot.defs import (
 )
 from sim_bridge.autopilot.navigator import Navigator
 
+# Low-battery failsafe (docs/faults.md): PX4 SITL sets COM_LOW_BAT_ACT = 3 (Return at the critical level,
+# Land at the emergency level); a failsafe action waits COM_FAIL_ACT_T = 5 s in Hold first (docs/px4.md §6).
+COM_FAIL_ACT_T_S = 5.0
+
 
 class Commander(Navigator):
+    def battery_critical(self) -> None:
+        """The battery reached its critical level (BAT_CRIT_THR): Hold for COM_FAIL_ACT_T, then Return,
+        unless the user switches mode (a takeover ends the failsafe)."""
+        if self._bat_fs_s is None:
+            self._bat_fs_s = self.t_s
+            self._bat_fs_mode = self.user_mode
+            self._say(SEV_CRITICAL, "Critical battery level!")
+        self._update_nav()
+
+    def _battery_nav(self) -> str | None:
+        if self._bat_fs_s is None or not self.armed or self.user_mode != self._bat_fs_mode:
+            return None
+        return "AUTO.LOITER" if self.t_s - self._bat_fs_s < COM_FAIL_ACT_T_S else "AUTO.RTL"
+
     def offboard_signal(self) -> bool:
         return self._ocm_t_s is not None and self.t_s - self._ocm_t_s <= self.p_of_loss_s
 
@@ -277,6 +295,10 @@ class Commander(Navigator):
         if self.armed and self.user_mode == "OFFBOARD" and not self.offboard_signal():
             failsafe = True
             nav = self._offboard_fallback()
+        bat = self._battery_nav()
+        if bat is not None:  # the more severe action wins (failsafe framework)
+            failsafe = True
+            nav = bat
         if failsafe and not self.failsafe:
             # failsafe/framework.cpp notifyUser: the STATUSTEXT part (the detail goes out as an EVENT)
             self._say(SEV_CRITICAL, "Failsafe activated" + EVENT)

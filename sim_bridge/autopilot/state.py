@@ -58,6 +58,10 @@ class AutopilotState(ParameterCache):
         self._rtl_climb_z = 0.0
         self._rtl_xy = (0.0, 0.0)
         self._prev_nav = ""
+        # low-battery failsafe (docs/faults.md battery=T): when the battery went critical, and the mode
+        # the user had chosen then (a mode change after it is a user takeover)
+        self._bat_fs_s: float | None = None
+        self._bat_fs_mode = ""
         # controller state; the attitude and rate loops' inputs, gains and state live in the float64 array
         # _c (layout kernels.C_*) that the compiled kernels run on (sync_inner() writes the inputs)
         self._c = np.zeros(K.C_SIZE)
