@@ -240,8 +240,8 @@ def parse_faults(tokens: Sequence[str]) -> FaultSpec:
 
 def corrupt_bytes(data: bytes, rng: random.Random) -> bytes:
     """Flip one byte of a MAVLink frame after the start marker and before the checksum, so that the
-    frame's CRC (or its framing) fails and a receiver drops it (a frame too short to hold a CRC is
-    garbled whole)."""
+    frame's CRC (or its framing) fails and a receiver drops it, or its message id becomes one the receiver
+    does not know (a frame too short to hold a CRC is garbled whole)."""
     if len(data) < 4:
         return bytes(b ^ 0xFF for b in data)
     i = rng.randrange(1, len(data) - 2)
