@@ -20,6 +20,7 @@ PURE = [
     "sim_bridge/frames.py",
     "sim_bridge/wind.py",
     "sim_bridge/kernels.py",
+    "sim_bridge/faults.py",
 ]
 FORBIDDEN_IN_PURE = {"socket", "threading", "asyncio", "time", "pymavlink", "mcap", "subprocess", "selectors"}
 
