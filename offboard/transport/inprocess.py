@@ -5,10 +5,18 @@ Simulated time advances only when the flight asks for the next LOCAL_POSITION_NE
 steps the simulation by one telemetry period), so a flight runs as fast as the CPU allows and is
 deterministic for a seeded simulation. This module is composition-level: it may import sim_bridge;
 ``offboard.control`` never does.
+
+Link faults (docs/faults.md): given a ``FaultSpec``, positions pass through the downlink model and
+setpoints through the uplink model of ``sim_bridge.faults`` (the one pure model the UDP links use), on the
+simulation's clock. A delayed message is delivered at the first telemetry step at or after its time; a
+corrupted one is dropped (as a CRC check would); commands and heartbeats are not faulted, except that no
+heartbeat gets through a downlink outage.
 """
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import math
 import time
 from collections.abc import Sequence
@@ -32,6 +40,7 @@ from offboard.transport.link import (
     Telemetry,
     TextHook,
 )
+from sim_bridge.faults import FaultSpec, LinkFaults
 
 SRC = (246, 191)
 NAN3 = (math.nan, math.nan, math.nan)
@@ -41,7 +50,13 @@ class InProcessLink:
     """``VehicleLink`` on a Simulation object. ``sim`` is anything with Contract 3's methods."""
 
     def __init__(
-        self, sim: Any, *, position_rate_hz: float = 50.0, url: str = "inprocess://sim_bridge"
+        self,
+        sim: Any,
+        *,
+        position_rate_hz: float = 50.0,
+        url: str = "inprocess://sim_bridge",
+        faults: FaultSpec | None = None,
+        fault_seed: int = 0,
     ) -> None:
         self.sim = sim
         self.url = url
@@ -52,6 +67,14 @@ class InProcessLink:
         self._last_boot_ms: int | None = None
         self.setpoints_sent = 0
         self.closed = False
+        on = faults is not None and faults.link_active
+        self._up: LinkFaults[Any] | None = LinkFaults(faults.up, fault_seed, "inprocess/up") if on else None  # type: ignore[union-attr]
+        self._down: LinkFaults[Any] | None = (
+            LinkFaults(faults.down, fault_seed, "inprocess/down") if on else None  # type: ignore[union-attr]
+        )
+        self._up_q: list[tuple[float, int, Any]] = []
+        self._down_q: list[tuple[float, int, Any]] = []
+        self._n = itertools.count()
 
     # --- lifecycle -------------------------------------------------------------------------------------
 
@@ -66,8 +89,15 @@ class InProcessLink:
 
     # --- telemetry -------------------------------------------------------------------------------------
 
+    def _clocks(self) -> tuple[float, float | None]:
+        return float(self.sim.time_s), getattr(self.sim, "fault_clock_s", None)
+
     def _poll(self, new_position: bool) -> None:
         sim = self.sim
+        down = self._down
+        if down is not None and down.spec.in_outage(self._clocks()[1]):
+            sim.drain_statustexts()  # lost with everything else
+            return
         base_mode, custom_mode, system_status = sim.heartbeat()
         now = time.monotonic()
         tel = replace(
@@ -86,16 +116,26 @@ class InProcessLink:
         tel = replace(tel, q_ned_frd=np.asarray(att[1], dtype=float))
         if new_position:
             lp = sim.local_position()
-            if lp.time_boot_ms != self._last_boot_ms:
-                self._last_boot_ms = lp.time_boot_ms
-                tel = replace(
-                    tel,
-                    position_seq=tel.position_seq + 1,
-                    time_boot_ms=int(lp.time_boot_ms),
-                    position_ned_m=np.array([lp.x, lp.y, lp.z], dtype=float),
-                    velocity_ned_mps=np.array([lp.vx, lp.vy, lp.vz], dtype=float),
-                    position_mono_s=now,
-                )
+            if down is None:
+                received = [lp]
+            else:
+                now_s, clock_s = self._clocks()
+                for t, item in down.apply(lp, now_s, clock_s, corruptible=False):
+                    heapq.heappush(self._down_q, (t, next(self._n), item))
+                received = []
+                while self._down_q and self._down_q[0][0] <= now_s + 1e-9:
+                    received.append(heapq.heappop(self._down_q)[2])
+            for lp in received:
+                if lp.time_boot_ms != self._last_boot_ms:
+                    self._last_boot_ms = lp.time_boot_ms
+                    tel = replace(
+                        tel,
+                        position_seq=tel.position_seq + 1,
+                        time_boot_ms=int(lp.time_boot_ms),
+                        position_ned_m=np.array([lp.x, lp.y, lp.z], dtype=float),
+                        velocity_ned_mps=np.array([lp.vx, lp.vy, lp.vz], dtype=float),
+                        position_mono_s=now,
+                    )
         self._tel = tel
         th = self.text_hook
         for severity, text in sim.drain_statustexts():
@@ -108,6 +148,7 @@ class InProcessLink:
     def wait_position(self, after_seq: int, timeout_s: float) -> Telemetry:
         if self._tel.position_seq <= after_seq and not self.closed:
             self.sim.step(1.0 / self._rate_hz)
+            self._deliver_setpoints()
             self._poll(new_position=True)
         return self._tel
 
@@ -134,7 +175,7 @@ class InProcessLink:
         accel_ned_mps2: np.ndarray,
     ) -> None:
         a = accel_ned_mps2
-        self.sim.set_position_target_local_ned(
+        msg = (
             MAV_FRAME_LOCAL_NED,
             type_mask,
             pos,
@@ -144,6 +185,20 @@ class InProcessLink:
             math.nan,
         )
         self.setpoints_sent += 1
+        up = self._up
+        if up is None:
+            self.sim.set_position_target_local_ned(*msg)
+            return
+        now_s, clock_s = self._clocks()
+        for t, item in up.apply(msg, now_s, clock_s, corruptible=False):
+            heapq.heappush(self._up_q, (t, next(self._n), item))
+        self._deliver_setpoints()
+
+    def _deliver_setpoints(self) -> None:
+        q = self._up_q
+        now_s = float(self.sim.time_s)
+        while q and q[0][0] <= now_s + 1e-9:
+            self.sim.set_position_target_local_ned(*heapq.heappop(q)[2])
 
     def command(self, command: int, params: Sequence[float]) -> CommandResult:
         p = [float(x) for x in params] + [math.nan] * (7 - len(params))
