@@ -284,7 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="KIND=VALUE",
-        help="inject a fault (repeatable, composable): "
+        help="inject a fault (repeatable, composable; comma-separated KIND=VALUE pairs too; the link "
+        "faults loss..outage act both ways unless VALUE ends in @up (to the vehicle) or @down): "
         + "; ".join(f"{k}={syntax}: {text}" for k, (syntax, text) in FAULT_KINDS.items()),
     )
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging on stderr")
