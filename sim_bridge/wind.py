@@ -116,6 +116,8 @@ class Gusts(Disturbance):
         self._value: Vec3 = (self._x[0], self._x[1], self._x[2])
 
     def sample(self, t_s: float) -> tuple[Vec3, Vec3]:
+        if t_s < self._t_next:  # held between updates (most calls)
+            return self._value, ZERO3
         if t_s >= self._t_next:
             n = 0
             while t_s >= self._t_next and n < 1000:
@@ -159,10 +161,11 @@ class PaperDisturbance(Disturbance):
         k = self.scale
         s = math.sin
         c = math.cos
+        c1, c2 = c(t), c(2 * t)  # each computed once (the same numbers as computing them twice)
         return ZERO3, (
-            k * (s(4 * t) + c(2 * t) - s(t)),
-            k * (c(4 * t) + s(2 * t) - c(t)),
-            k * (s(3 * t) * c(2 * t) - c(t)),
+            k * (s(4 * t) + c2 - s(t)),
+            k * (c(4 * t) + s(2 * t) - c1),
+            k * (s(3 * t) * c2 - c1),
         )
 
 
@@ -173,20 +176,33 @@ register(
 )
 
 
+WIND_ONLY = (ConstantWind, Gusts)  # models whose acceleration is always zero
+ACCEL_ONLY = (PaperDisturbance,)  # models whose air velocity is always zero
+
+
 class Combined(Disturbance):
+    """The sum of ``parts``. The built-in models that give only a wind or only an acceleration add only
+    that (adding their zeros would not change a sum that starts at 0.0: the same numbers, fewer steps)."""
+
     def __init__(self, parts: list[Disturbance]) -> None:
         self.parts = parts
+        # (sample, 1: add its wind, 2: add its acceleration), in the parts' order (the sums' order)
+        self._parts = [
+            (p.sample, 1 if type(p) in WIND_ONLY else 2 if type(p) in ACCEL_ONLY else 3) for p in parts
+        ]
 
     def sample(self, t_s: float) -> tuple[Vec3, Vec3]:
         wn = we = wd = an = ae = ad = 0.0
-        for part in self.parts:
-            (a, b, c), (d, e, f) = part.sample(t_s)
-            wn += a
-            we += b
-            wd += c
-            an += d
-            ae += e
-            ad += f
+        for sample, kind in self._parts:
+            w, acc = sample(t_s)
+            if kind & 1:
+                wn += w[0]
+                we += w[1]
+                wd += w[2]
+            if kind & 2:
+                an += acc[0]
+                ae += acc[1]
+                ad += acc[2]
         return (wn, we, wd), (an, ae, ad)
 
 

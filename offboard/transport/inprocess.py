@@ -20,7 +20,6 @@ import itertools
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -40,6 +39,7 @@ from offboard.transport.link import (
     RawHook,
     Telemetry,
     TextHook,
+    evolve,
 )
 from sim_bridge.faults import FaultSpec, LinkFaults
 
@@ -101,20 +101,19 @@ class InProcessLink:
             return
         base_mode, custom_mode, system_status = sim.heartbeat()
         now = time.monotonic()
-        tel = replace(
-            self._tel,
-            heartbeat_count=self._tel.heartbeat_count + 1,
-            autopilot=MAV_AUTOPILOT_PX4,
-            vehicle_type=2,
-            sysid=1,
-            base_mode=int(base_mode),
-            custom_mode=int(custom_mode),
-            system_status=int(system_status),
-            heartbeat_mono_s=now,
-            landed_state=int(sim.landed_state),
-        )
-        att = sim.attitude()
-        tel = replace(tel, q_ned_frd=np.asarray(att[1], dtype=float))
+        old = self._tel
+        changes: dict[str, Any] = {
+            "heartbeat_count": old.heartbeat_count + 1,
+            "autopilot": MAV_AUTOPILOT_PX4,
+            "vehicle_type": 2,
+            "sysid": 1,
+            "base_mode": int(base_mode),
+            "custom_mode": int(custom_mode),
+            "system_status": int(system_status),
+            "heartbeat_mono_s": now,
+            "landed_state": int(sim.landed_state),
+            "q_ned_frd": np.asarray(sim.attitude()[1], dtype=float),
+        }
         if new_position:
             lp = sim.local_position()
             if down is None:
@@ -126,17 +125,18 @@ class InProcessLink:
                 received = []
                 while self._down_q and self._down_q[0][0] <= now_s + 1e-9:
                     received.append(heapq.heappop(self._down_q)[2])
+            seq = old.position_seq
             for lp in received:
                 if lp.time_boot_ms != self._last_boot_ms:
                     self._last_boot_ms = lp.time_boot_ms
-                    tel = replace(
-                        tel,
-                        position_seq=tel.position_seq + 1,
-                        time_boot_ms=int(lp.time_boot_ms),
-                        position_ned_m=np.array([lp.x, lp.y, lp.z], dtype=float),
-                        velocity_ned_mps=np.array([lp.vx, lp.vy, lp.vz], dtype=float),
-                        position_mono_s=now,
-                    )
+                    seq += 1
+                    changes["position_seq"] = seq
+                    changes["time_boot_ms"] = int(lp.time_boot_ms)
+                    changes["position_ned_m"] = np.array([lp.x, lp.y, lp.z], dtype=float)
+                    changes["velocity_ned_mps"] = np.array([lp.vx, lp.vy, lp.vz], dtype=float)
+                    changes["position_mono_s"] = now
+        # one copy per poll (evolve: no dataclasses.replace on the hot path)
+        tel = evolve(old, **changes)
         self._tel = tel
         th = self.text_hook
         for severity, text in sim.drain_statustexts():
