@@ -9,7 +9,7 @@ constants scaled; PX4's hover thrust (MPC_THR_HOVER) = the true hover thrust x `
 (sim_bridge models PX4's hover-thrust estimator as converged, so 1 means no error); the paper's d_v, a
 constant wind and gusts; estimate noise; the start position and heading; the added loop delay by
 :class:`DelayedSim` (every setpoint reaches the autopilot ``loop_delay_s`` of simulated time after it was
-sent). Link faults: see ``apply_link_faults``.
+sent); the link faults by the in-process link's fault model (``link_fault_spec``).
 
 Ground truth: at every control step the plant's true position minus the reference, with the estimate's
 offset at the start (where the references were anchored) removed, as ``offboard review`` does with PX4
@@ -22,7 +22,7 @@ import dataclasses
 import math
 import tomllib
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -90,19 +90,18 @@ class DelayedSim:
         return n
 
 
-def apply_link_faults(link: Any, faults: Mapping[str, Any]) -> None:
-    """The hook for link faults (docs/campaigns.md "Link faults"): a spec's ``[link.faults]`` table is
-    handed to the link's ``inject_faults(**faults)`` when the link offers one (the fault-injection work
-    adds it); until then a spec that asks for faults is refused, never silently flown without them."""
-    if not faults:
-        return
-    inject: Callable[..., None] | None = getattr(link, "inject_faults", None)
-    if inject is None:
-        raise ConfigError(
-            f"[link] faults {dict(faults)}: this vehicle link offers no fault injection yet "
-            "(InProcessLink has no inject_faults); remove [link.faults]"
-        )
-    inject(**faults)
+def link_fault_spec(tokens: Sequence[str], where: str = "") -> Any:
+    """The run's link faults (docs/campaigns.md "Link faults"): its sim_bridge ``--fault`` tokens (sampled
+    by sampling.py ``fault_tokens``) as a ``sim_bridge.faults.FaultSpec`` for ``InProcessLink``, or None
+    without faults. A bad token is a ConfigError naming it (after ``where``, e.g. the spec's path)."""
+    if not tokens:
+        return None
+    from sim_bridge.faults import FaultSpecError, parse_faults
+
+    try:
+        return parse_faults(list(tokens))
+    except FaultSpecError as exc:
+        raise ConfigError(f"{where}[link.faults]: {exc}") from None
 
 
 def _scaled(v: tuple[float, float, float], k: float) -> tuple[float, float, float]:
@@ -244,8 +243,10 @@ def fly_sim(task: Mapping[str, Any]) -> dict[str, Any]:
     plant = sim.plant
     delay = float(c["link.loop_delay_s"])
     vehicle: Any = DelayedSim(sim, delay) if delay > 0.0 else sim
-    link = InProcessLink(vehicle, position_rate_hz=plan.controller.rate_hz)
-    apply_link_faults(link, task.get("faults") or {})
+    faults = link_fault_spec(task.get("faults") or ())
+    link = InProcessLink(
+        vehicle, position_rate_hz=plan.controller.rate_hz, faults=faults, fault_seed=int(c["sim_seed"])
+    )
     metrics = StepMetrics(lambda: (plant.px, plant.py, plant.pz), anchor_steps=1)
     lp = sim.local_position()  # on the ground before the flight: where the references are anchored
     metrics.anchor.append(np.array([lp.x - plant.px, lp.y - plant.py, lp.z - plant.pz]))
@@ -256,4 +257,7 @@ def fly_sim(task: Mapping[str, Any]) -> dict[str, Any]:
             log.unlink()  # a re-flown run (resume, --logs worst) replaces its old log
     runner = FlightRunner(plan, link, log_path=log, record_raw=False, on_step=metrics)
     res = runner.run()
-    return result_row(res, metrics, time.perf_counter() - t0, float(sim.time_s))
+    row = result_row(res, metrics, time.perf_counter() - t0, float(sim.time_s))
+    if faults is not None:
+        row["faults"] = faults.describe()
+    return row

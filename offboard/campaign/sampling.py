@@ -51,7 +51,23 @@ def sample_conditions(spec: CampaignSpec, run: int) -> dict[str, float]:
     out["wind_dir_rad"] = float(_rng(spec.seed, run, "wind_dir_rad").uniform(-math.pi, math.pi))
     out["offset_dir_rad"] = float(_rng(spec.seed, run, "offset_dir_rad").uniform(-math.pi, math.pi))
     out["sim_seed"] = float(_rng(spec.seed, run, "sim_seed").integers(0, 2**31 - 1))
+    for key, value in spec.link_faults.items():  # the sampled link faults, each with its own stream
+        if isinstance(value, Dist):
+            name = f"link.faults.{key}"
+            out[name] = draw(value, _rng(spec.seed, run, name))
     return out
+
+
+def fault_tokens(link_faults: Mapping[str, Dist | tuple[str, ...]], c: Mapping[str, float]) -> list[str]:
+    """sim_bridge ``--fault`` tokens of one run: the sampled kinds at this run's values (from
+    ``sample_conditions``), the others as written."""
+    tokens: list[str] = []
+    for key, value in link_faults.items():
+        if isinstance(value, Dist):
+            tokens.append(f"{key}={c[f'link.faults.{key}']!r}")
+        else:
+            tokens += [f"{key}={text}" for text in value]
+    return tokens
 
 
 def wind_ned_mps(c: Mapping[str, float]) -> tuple[float, float, float]:

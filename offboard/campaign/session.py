@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from offboard.campaign.results import ResultsDir, run_key
-from offboard.campaign.sampling import sample_conditions
+from offboard.campaign.sampling import fault_tokens, sample_conditions
 from offboard.campaign.spec import CampaignSpec, load_spec
 from offboard.campaign.summary import render_table, to_json_obj, variant_stats, worst_runs
 from offboard.errors import OffboardError
@@ -99,7 +99,7 @@ def make_tasks(
                         "profile": profile,
                         "conditions": cond,
                         "airframe": spec.airframe,
-                        "faults": dict(spec.link_faults),
+                        "faults": fault_tokens(spec.link_faults, cond),
                         "log": str(log) if keep else None,
                         "px4": px4,
                         "px4_speed": spec.px4_speed,
@@ -111,18 +111,17 @@ def make_tasks(
 def _check_first(spec: CampaignSpec, tasks: Sequence[Mapping[str, Any]], vehicle: str) -> None:
     """What would fail every run fails once, here: the plans with each variant and the profile, the
     link-fault hook, the conditions' airframe."""
-    from offboard.campaign.flight import apply_link_faults, build_plan, sim_config
+    from offboard.campaign.flight import build_plan, link_fault_spec, sim_config
     from offboard.flight.setup import controller_config
 
     for t in tasks[: len(spec.plans) * len(spec.variants)]:
         controller_config(build_plan(t["plan"], t["variant"], t["profile"]))
     if vehicle == "sim" and tasks:
-        from offboard.transport.inprocess import InProcessLink
         from sim_bridge.simulation import Simulation
 
-        apply_link_faults(
-            InProcessLink(Simulation(sim_config(tasks[0]["conditions"], spec.airframe))), spec.link_faults
-        )
+        Simulation(sim_config(tasks[0]["conditions"], spec.airframe))
+        for t in tasks[:: len(spec.plans) * len(spec.variants)]:
+            link_fault_spec(t["faults"], f"{spec.path}: ")
     elif spec.link_faults:
         raise OffboardError(
             f"{spec.path}: [link.faults]: not available with --vehicle px4 (remove the table)"

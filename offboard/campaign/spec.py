@@ -68,6 +68,20 @@ CONDITION_KEYS: dict[str, dict[str, tuple[Dist, tuple[float, float], str]]] = {
 }
 
 
+# [link.faults] keys that take a number or a distribution (sampled per run) -> the range of their values;
+# every link fault kind (these and outage) also takes sim_bridge's VALUE text or a list of them
+# (docs/faults.md: "0.05@up", "10:2", ["6:8@up", "20:1"]), flown as given.
+LINK_FAULT_SAMPLED: dict[str, tuple[float, float]] = {
+    "loss": (0.0, 1.0),
+    "duplicate": (0.0, 1.0),
+    "reorder": (0.0, 1.0),
+    "corrupt": (0.0, 1.0),
+    "latency": (0.0, 10000.0),  # ms
+    "jitter": (0.0, 10000.0),  # ms
+}
+LINK_FAULT_KEYS = (*LINK_FAULT_SAMPLED, "outage")
+
+
 @dataclass(frozen=True)
 class CampaignSpec:
     name: str
@@ -82,7 +96,8 @@ class CampaignSpec:
     airframe: str  # sim_bridge airframe the scales apply to
     px4_speed: float  # PX4 SITL speed factor (--vehicle px4)
     conditions: Mapping[str, Mapping[str, Dist]] = field(default_factory=dict)
-    link_faults: Mapping[str, Any] = field(default_factory=dict)  # hook: docs/campaigns.md "Link faults"
+    # [link.faults]: kind -> Dist (sampled per run) or VALUE texts (docs/campaigns.md "Link faults")
+    link_faults: Mapping[str, Dist | tuple[str, ...]] = field(default_factory=dict)
     digest: str = ""  # of the spec file's bytes: a results directory belongs to one spec
 
     def dist(self, table: str, key: str) -> Dist:
@@ -151,6 +166,24 @@ def parse_dist(path: Path, table: str, key: str, v: object, bounds: tuple[float,
         for a in fargs:
             inside(a)
     return Dist(kind, fargs, clip)
+
+
+def parse_link_faults(path: Path, table: Mapping[str, Any]) -> dict[str, Dist | tuple[str, ...]]:
+    """``[link.faults]``: each key a link fault kind; a number or distribution (sampled kinds), or
+    sim_bridge's VALUE text or a list of texts (their syntax is sim_bridge's: flight.py ``link_fault_spec``
+    checks it before anything flies; this module stays free of sim_bridge)."""
+    out: dict[str, Dist | tuple[str, ...]] = {}
+    for k, v in table.items():
+        if k not in LINK_FAULT_KEYS:
+            raise _fail(path, "link.faults", k, f"unknown link fault (allowed: {', '.join(LINK_FAULT_KEYS)})")
+        texts = [v] if isinstance(v, str) else v if isinstance(v, list) and v else None
+        if texts is not None and all(isinstance(t, str) and t.strip() for t in texts):
+            out[k] = tuple(t.strip() for t in texts)
+        elif k in LINK_FAULT_SAMPLED:
+            out[k] = parse_dist(path, "link.faults", k, v, LINK_FAULT_SAMPLED[k])
+        else:
+            raise _fail(path, "link.faults", k, 'expected "START:DURATION[@up|@down]" or a list of them')
+    return out
 
 
 _CAMPAIGN_KEYS = {
@@ -230,7 +263,7 @@ def parse_spec(data: Mapping[str, Any], path: Path, digest: str = "") -> Campaig
     if not 0.1 <= float(px4_speed) <= 10.0:
         raise _fail(path, "campaign", "px4_speed", f"must be in [0.1, 10], got {px4_speed}")
     conditions: dict[str, dict[str, Dist]] = {}
-    faults: dict[str, Any] = {}
+    faults: dict[str, Dist | tuple[str, ...]] = {}
     for table, keys in CONDITION_KEYS.items():
         tbl = data.get(table, {})
         if not isinstance(tbl, dict):
@@ -240,7 +273,7 @@ def parse_spec(data: Mapping[str, Any], path: Path, digest: str = "") -> Campaig
             if table == "link" and k == "faults":
                 if not isinstance(v, dict):
                     raise _fail(path, table, k, "expected a table of fault settings")
-                faults = dict(v)
+                faults = parse_link_faults(path, v)
                 continue
             if k not in keys:
                 allowed = ", ".join([*keys, *(["faults"] if table == "link" else [])])

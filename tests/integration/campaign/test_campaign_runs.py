@@ -145,7 +145,7 @@ def test_user_mistakes_are_one_line_without_a_traceback(
 ) -> None:
     spec = _spec(tmp_path, extra="[link.faults]\ndrop_rate = 0.1\n")
     code, _, err = _run(capsys, str(spec), "--out", str(tmp_path / "o"))
-    assert code == 2 and "offers no fault injection" in err and "Traceback" not in err
+    assert code == 2 and "[link.faults] drop_rate: unknown link fault" in err and "Traceback" not in err
     assert err.count("\n") == 1
     spec = _spec(tmp_path)
     for argv, message in (
@@ -164,6 +164,35 @@ def test_user_mistakes_are_one_line_without_a_traceback(
     finally:
         os.environ.clear()
         os.environ.update(env)
+
+
+def test_link_faults_are_sampled_per_run_and_flown_by_the_in_process_link(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """[link.faults]: a sampled loss probability (per run, the same for both variants) and a fixed uplink
+    outage reach the in-process link: the runs receive fewer positions than the same runs without faults,
+    by about the loss drawn."""
+    rows = {}
+    for name, extra in (
+        ("clean", ""),
+        ("faulty", '[link.faults]\nloss = { uniform = [0.2, 0.4] }\noutage = ["1:0.2@up"]\n'),
+    ):
+        out = tmp_path / name
+        code, _, err = _run(capsys, str(_spec(tmp_path, extra)), "--workers", "1", "--out", str(out))
+        assert code == 0, err
+        rows[name] = {(r["variant"], r["run"]): r for r in _rows(out)}
+    assert len(rows["faulty"]) == 4
+    for key, r in rows["faulty"].items():
+        clean = rows["clean"][key]
+        loss = r["c.link.faults.loss"]
+        assert 0.2 <= loss <= 0.4 and loss == rows["faulty"][("px4", key[1])]["c.link.faults.loss"]
+        assert r["faults"] == f"loss={loss!r} outage=1:0.2@up" and "faults" not in clean
+        assert "c.link.faults.loss" not in clean and r["c.sim_seed"] == clean["c.sim_seed"]
+        ratio = r["samples"] / clean["samples"]
+        assert 1.0 - loss - 0.1 < ratio < 1.0 - loss + 0.1, (key, loss, ratio)
+    assert (
+        rows["faulty"][("ppc", 0)]["c.link.faults.loss"] != rows["faulty"][("ppc", 1)]["c.link.faults.loss"]
+    )
 
 
 def test_added_loop_delay_delivers_each_setpoint_late_in_simulated_time() -> None:

@@ -62,6 +62,9 @@ def test_the_shipped_specs_parse() -> None:
         ({"sensor": {"position_noise_m": "high"}}, "[sensor] position_noise_m: expected a number or"),
         ({"wind": {}}, "[wind]: unknown table"),
         ({"link": {"faults": 3}}, "[link] faults: expected a table"),
+        ({"link": {"faults": {"drop": 0.1}}}, "[link.faults] drop: unknown link fault (allowed: loss,"),
+        ({"link": {"faults": {"loss": 1.5}}}, "[link.faults] loss: 1.5 is outside [0, 1]"),
+        ({"link": {"faults": {"outage": 3}}}, '[link.faults] outage: expected "START:DURATION'),
     ],
 )
 def test_a_bad_spec_is_one_line_naming_file_table_and_key(tables: dict[str, object], message: str) -> None:
@@ -131,3 +134,40 @@ def test_the_campaigns_pure_modules_import_no_io_or_concurrency() -> None:
         path = ROOT / "offboard" / "campaign" / name
         bad = {n for n in _imports(path) if n.split(".")[0] in FORBIDDEN_IN_PURE | {"sim_bridge"}}
         assert not bad, f"{name} imports {bad}"
+
+
+def test_link_faults_sampled_per_run_and_written_as_sim_bridge_tokens() -> None:
+    from offboard.campaign.sampling import fault_tokens
+    from sim_bridge.faults import parse_faults
+
+    spec = _spec(
+        link={"faults": {"loss": {"uniform": [0.0, 0.2]}, "latency": 40, "outage": ["5:1@up", "9:1"]}}
+    )
+    assert spec.link_faults["outage"] == ("5:1@up", "9:1")  # type: ignore[attr-defined]
+    draws = []
+    for run in range(3):
+        c = sample_conditions(spec, run)  # type: ignore[arg-type]
+        assert c == sample_conditions(spec, run)  # type: ignore[arg-type]
+        tokens = fault_tokens(spec.link_faults, c)  # type: ignore[attr-defined]
+        assert tokens[1:] == ["latency=40.0", "outage=5:1@up", "outage=9:1"]
+        f = parse_faults(tokens)
+        assert f.up.loss == f.down.loss == c["link.faults.loss"] and 0.0 <= f.up.loss <= 0.2
+        assert f.up.outages == ((5.0, 1.0), (9.0, 1.0)) and f.down.outages == ((9.0, 1.0),)
+        draws.append(f.up.loss)
+    assert len(set(draws)) == 3
+    plain = sample_conditions(_spec(), 0)  # type: ignore[arg-type]
+    assert {k: v for k, v in sample_conditions(spec, 0).items() if not k.startswith("link.faults")} == plain  # type: ignore[arg-type]
+
+
+def test_a_bad_link_fault_text_is_one_line_naming_the_spec_and_the_fault() -> None:
+    from offboard.campaign.flight import link_fault_spec
+
+    assert link_fault_spec([]) is None
+    for tokens, message in (
+        (["loss=0.1@sideways"], "'loss=0.1@sideways'"),
+        (["outage=10"], "START:DURATION"),
+    ):
+        with pytest.raises(ConfigError) as info:
+            link_fault_spec(tokens, "/somewhere/spec.toml: ")
+        text = str(info.value)
+        assert text.startswith("/somewhere/spec.toml: [link.faults]: fault") and message in text, text
