@@ -444,8 +444,28 @@ def _add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         default=None,
         help="PX4 SITL instance number 0..9 (default: the first free one)",
     )
+    p.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="KIND=VALUE",
+        help="a sim_bridge fault (repeatable; docs/faults.md), passed to its --fault and seeded by --seed: "
+        "e.g. loss=0.05, latency=40, outage=10:2@up, mode=20:POSCTL (not with --px4)",
+    )
     _add_fly_common(p)
     p.set_defaults(handler=_cmd_demo)
+
+
+def _demo_faults(tokens: Sequence[str]) -> list[str]:
+    """``--fault`` tokens, checked here by sim_bridge's own parser (one line naming the bad one)."""
+    from sim_bridge.faults import FaultSpecError, parse_faults
+
+    for t in tokens:
+        try:
+            parse_faults([t])
+        except FaultSpecError as exc:
+            raise OffboardError(f"--fault {t}: {exc}") from None
+    return list(tokens)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -456,6 +476,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     key = _signing_key(args)
     if args.px4 is not None and key is not None:
         raise OffboardError("--signing-key: not with --px4 (the PX4 SITL build here, 1.16, does not sign)")
+    faults = _demo_faults(args.fault)
+    if args.px4 is not None and faults:
+        raise OffboardError(f"--fault {faults[0]}: not with --px4 (faults are sim_bridge's; drop --px4)")
     if args.px4 is not None:
         if args.disturbance not in (None, "none"):
             raise OffboardError(f"--disturbance {args.disturbance}: PX4 SITL (SIH) has none (drop it)")
@@ -486,6 +509,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
             signing_key=key,
             signing_key_file=None if key is None else Path(args.signing_key).resolve(),
             live=live,
+            faults=faults,
         )
 
 

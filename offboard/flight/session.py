@@ -11,7 +11,7 @@ import signal
 import subprocess
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
@@ -274,11 +274,13 @@ def sim_command(
     seed: int,
     truth_port: int | None = None,
     signing_key_file: Path | None = None,
+    faults: Sequence[str] = (),
 ) -> list[str]:
     """sim_bridge on free loopback ports: its API link binds port 0 on 127.0.0.1 and sends to our port
     (PX4 SITL layout: the vehicle speaks first, we learn its address from that). No GCS link; the
     child exits with us even if we are killed (--exit-with-parent). ``truth_port``: its ground-truth link
-    (HIL_STATE_QUATERNION, as PX4 SIH's display link) sends there."""
+    (HIL_STATE_QUATERNION, as PX4 SIH's display link) sends there. ``faults``: sim_bridge ``--fault``
+    tokens (docs/faults.md), each passed as one ``--fault``, seeded by ``seed``."""
     truth = [] if truth_port is None else ["--truth-port", str(truth_port)]
     if signing_key_file is not None:  # the child signs with the same key (docs/signing.md)
         truth += ["--signing-key", str(signing_key_file)]
@@ -303,6 +305,7 @@ def sim_command(
         "--seed",
         str(seed),
         *truth,
+        *(a for f in faults for a in ("--fault", f)),
     ]
 
 
@@ -407,6 +410,7 @@ def demo_session(
     signing_key: bytes | None = None,
     signing_key_file: Path | None = None,
     live: LiveServer | None = None,
+    faults: Sequence[str] = (),
 ) -> int:
     link, cfg = _bound_link(
         plan, "udpin://127.0.0.1:0", speed=speed, command="demo", realtime=realtime, signing_key=signing_key
@@ -415,7 +419,8 @@ def demo_session(
     # the ground truth (sim_bridge's display link, as PX4 SIH's) goes into the log beside the estimate
     gt = None if no_log else _bound_truth("udpin://127.0.0.1:0", no_log)
     truth_port = None if gt is None else gt.local_port
-    child = SimChild(sim_command(port, speed, disturbance, seed, truth_port, signing_key_file))
+    child = SimChild(sim_command(port, speed, disturbance, seed, truth_port, signing_key_file, faults))
+    with_faults = f", faults {' '.join(faults)}" if faults else ""
     url = f"udpin://127.0.0.1:{port}"
     try:
         try:
@@ -431,7 +436,7 @@ def demo_session(
             controller_cfg=cfg,
             log_path=_log_path(plan, log, no_log),
             speed=speed,
-            connection=f"{url} (sim_bridge child, speed {speed:g}, disturbance {disturbance})",
+            connection=f"{url} (sim_bridge child, speed {speed:g}, disturbance {disturbance}{with_faults})",
             json_out=json_out,
             command="demo",
             truth=gt,
