@@ -46,14 +46,16 @@ class FlightLogging:
     def _record_setpoint(
         self, t_s: float, accel: np.ndarray, pos_vel: tuple[np.ndarray, np.ndarray] | None
     ) -> None:
-        self._write("/setpoint", records.setpoint_msg(t_s, accel, pos_vel))
+        if self._rec is not None:  # no message built for no log (campaign runs)
+            self._write("/setpoint", records.setpoint_msg(t_s, accel, pos_vel))
 
     def _record_status(self, loop: Any, tel: Telemetry, t_s: float | None) -> None:
         """``/vehicle/status`` once per new heartbeat."""
         if tel.heartbeat_count == loop.last_hb:
             return
         loop.last_hb = tel.heartbeat_count
-        self._write("/vehicle/status", records.status_msg(tel, t_s))
+        if self._rec is not None:
+            self._write("/vehicle/status", records.status_msg(tel, t_s))
 
     def _note_validity(
         self, valid: bool, t_s: float, p: np.ndarray, v: np.ndarray, accel: np.ndarray
