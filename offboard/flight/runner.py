@@ -568,10 +568,11 @@ class FlightRunner(FlightLogging):
             if missed:
                 self._stats["missed"] += 1
             loop.last_t = t_s
-            self._write(
-                "/loop/timing",
-                {"t_s": t_s, "dt_s": dt, "compute_s": t_out - t_in, "missed": missed},
-            )
+            if self._rec is not None:  # (no message built for no log)
+                self._write(
+                    "/loop/timing",
+                    {"t_s": t_s, "dt_s": dt, "compute_s": t_out - t_in, "missed": missed},
+                )
         elif d.stream and not new and t_s is not None:
             # telemetry stalled: re-send
             self._send_setpoint(link, loop.last_accel, loop.last_pos_vel, tel.time_boot_ms)
