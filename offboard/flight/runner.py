@@ -47,10 +47,21 @@ from offboard.control import (
 from offboard.control.velocity import VelocityConsistency
 from offboard.errors import NoVehicle, OffboardError
 from offboard.flight import records
-from offboard.flight.machine import Cmd, CommandReport, FlightMachine, MachineConfig, Observation, Phase
-from offboard.flight.records import FlightResult, Recorder, vec
+from offboard.flight.failsafe import implausible
+from offboard.flight.flight_log import FlightLogging, StepHook
+from offboard.flight.machine import (
+    CMD_MODE,
+    Cmd,
+    CommandReport,
+    FlightMachine,
+    MachineConfig,
+    Observation,
+    Phase,
+)
+from offboard.flight.records import ErrorStats, FlightResult, Recorder
 from offboard.flight.reference import FlightReferences, references_at, track_duration_s
 from offboard.flight.setup import controller_config
+from offboard.flight.watch import VehicleWatch
 from offboard.trajectory import RefSample
 from offboard.transport.link import (
     MAV_CMD_COMPONENT_ARM_DISARM,
@@ -70,13 +81,13 @@ from offboard.transport.link import (
 
 log = logging.getLogger(__name__)
 
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_STATE_CRITICAL = 5  # HEARTBEAT system_status while a failsafe is active (docs/px4.md §6)
+AIRBORNE = frozenset({Phase.TAKEOFF, Phase.TRACK, Phase.LINK_LOST, Phase.RESUME})
 SWITCH_INTERVAL_S = 2e-4  # the interpreter's thread switch interval while flying (default 5 ms)
 RECORDER_WINDOW = 0.5  # of a telemetry period after each position: the recorder writes in it (pace())
 
 ProgressFn = Callable[[str, float, float, float], None]  # (phase, t_s, |e_p| m, margin)
-StepHook = Callable[[float, Phase, RefSample, StepOutput], None]
-"""(t_s, phase, reference, controller output) after every control step; the output's arrays may be views
-the next step overwrites (copy what you keep)."""
 
 
 # --- the runner -----------------------------------------------------------------------------------------
@@ -113,9 +124,11 @@ class _Loop:
     final: tuple[Cmd, bool] | None = None  # the abort's command, sent synchronously after the loop
     error: BaseException | None = None  # raised in a pass on the link's reader thread
     input_pending: Callable[[], bool] | None = None  # the link's "bytes are waiting" poll, if it has one
+    valid_now: bool = False  # the last position received was valid
+    bad_run: int = 0  # invalid positions since the last valid one
 
 
-class FlightRunner:
+class FlightRunner(FlightLogging):
     def __init__(
         self,
         plan: FlightPlan,
@@ -151,6 +164,7 @@ class FlightRunner:
         self._lock = threading.Lock()
         self._step_lock = threading.Lock()  # one loop pass at a time (reader thread or this one)
         self._loop: _Loop | None = None
+        self._watch = VehicleWatch(link, self.speed)  # telemetry ages (link loss), the state left in
 
     # called from signal handlers or other threads
     def interrupt(self) -> None:
@@ -167,18 +181,6 @@ class FlightRunner:
     def interrupts(self) -> int:
         with self._lock:
             return self._interrupts
-
-    # --- recording helpers -----------------------------------------------------------------------------
-
-    def _event(self, level: str, text: str, t_s: float | None = None) -> None:
-        # For people running with -v; the CLI prints the outcome itself, so nothing here goes above INFO.
-        log.log(10 if level == "debug" else 20, "%s: %s", level, text)
-        if self._rec is not None:
-            self._rec.event(time.time_ns(), level, text, t_s=t_s)
-
-    def _write(self, topic: str, msg: dict[str, Any]) -> None:
-        if self._rec is not None:
-            self._rec.write(topic, time.time_ns(), msg)
 
     def _open_recorder(self) -> None:
         if self.log_path is None:
@@ -227,8 +229,10 @@ class FlightRunner:
     def _run(self) -> FlightResult:
         t_wall0 = time.monotonic()
         self._stats: dict[str, Any] = {
-            "err": [],
+            "err": ErrorStats(),
             "viol": 0,
+            "track_viol": 0,
+            "bad_telemetry": 0,
             "first_t": None,
             "last_t": None,
             "missed": 0,
@@ -242,22 +246,37 @@ class FlightRunner:
             self._fly(t_wall0)
             m = self._machine
             assert m is not None
-            outcome = "completed" if m.completed else "aborted"
+            outcome = m.outcome
+            if m.completed:  # the violations the log shows while tracking decide, not the machine's count
+                outcome = "completed_with_breach" if self._stats["track_viol"] else "completed"
             reason = m.reason
         except OffboardError as exc:
             reason = str(exc)
             self._event("error", reason)
+            self._hold_if_ours()
         except BaseException as exc:
             reason = f"internal error: {type(exc).__name__}: {exc}"
             self._event("fatal", reason)
+            self._hold_if_ours()
             self._finish(outcome, reason)
             raise
         return self._finish(outcome, reason)
+
+    def _hold_if_ours(self) -> None:
+        loop = self._loop
+        if loop is not None and loop.phase in AIRBORNE:
+            self._watch.hold_if_offboard(self._command_args(Cmd.HOLD, True), loop.rate_hz, self._event)
 
     def _finish(self, outcome: str, reason: str) -> FlightResult:
         st = self._stats
         path: str | None = None
         result = records.result_of(outcome, reason, st)
+        result.vehicle_left = self._watch.left()
+        if outcome == "aborted":
+            self._event("error", f"aborted: {reason}; left: {result.vehicle_left}")
+        elif outcome == "completed_with_breach":
+            n = result.tracking_violations
+            self._event("warning", f"envelope not kept: {n} violations while tracking")
         try:
             self.link.close()
         except Exception:  # closing must never lose the log
@@ -300,6 +319,9 @@ class FlightRunner:
             land_timeout_s=fs.land_timeout_s,
             on_breach=fs.on_breach,
             url=self.connection,
+            link_loss_timeout_s=fs.link_loss_timeout_s,
+            resume_on_link=fs.resume_on_link,
+            link_loss_action=fs.link_loss_action,
         )
         machine = self._machine = FlightMachine(mcfg)
         cfg = self.controller_cfg if self.controller_cfg is not None else controller_config(plan)
@@ -388,6 +410,8 @@ class FlightRunner:
                 f"{cmd.value}: {'accepted' if r.accepted else r.reason}",
                 loop.t_s,
             )
+            if r.accepted and not self._watch.await_mode(CMD_MODE[cmd], loop.rate_hz):
+                self._event("warning", f"{cmd.value} accepted but the vehicle does not show {CMD_MODE[cmd]}")
 
     def _on_position(self, tel: Telemetry) -> None:
         """The link's position handler: one control step on the link's reader thread."""
@@ -417,8 +441,20 @@ class FlightRunner:
         now = time.monotonic()
         t_s = loop.t_s
         recorded: tuple[RefSample, StepOutput] | None = None
+        watch = self._watch
+        watch.heartbeat(tel)
         if new:
             loop.last_seq = tel.position_seq
+            bad = implausible(tel.position_ned_m.tolist(), tel.velocity_ned_mps.tolist())
+            watch.position(tel, not bad)
+            loop.valid_now = not bad
+            if bad:  # not a position: never the controller's input; its age grows as in silence (link loss)
+                new = False
+                self._note_bad_telemetry(loop, bad, tel)
+        if new:
+            if loop.bad_run:
+                self._event("info", f"valid telemetry again after {loop.bad_run} invalid position(s)", t_s)
+                loop.bad_run = 0
             t_s = loop.t_s = loop.vclock.update_ms(tel.time_boot_ms)
             loop.p = tel.position_ned_m
             vc = loop.velocity_filter
@@ -431,7 +467,7 @@ class FlightRunner:
                 self._stats["first_t"] = t_s
             self._stats["last_t"] = t_s
         p, v = loop.p, loop.v
-        age = (now - tel.position_mono_s) * self.speed if tel.position_seq else 0.0
+        age = watch.valid_age_s()
         report: CommandReport | None = None
         pending = loop.pending
         if pending is not None and pending.done():
@@ -449,7 +485,7 @@ class FlightRunner:
             wall_s=now - loop.t_wall0,
             t_s=t_s,
             heartbeat=tel.heartbeat_count > 0,
-            position_valid=tel.position_valid,
+            position_valid=loop.valid_now,
             telemetry_age_s=age,
             mode=tel.mode,
             armed=tel.armed,
@@ -458,6 +494,7 @@ class FlightRunner:
             interrupts=self.interrupts,
             command=report,
             rebooted=loop.vclock.rebooted,
+            failsafe=tel.armed and tel.system_status == MAV_STATE_CRITICAL,
         )
         d = machine.decide(obs)
         loop.phase, loop.control = d.phase, d.control
@@ -551,39 +588,9 @@ class FlightRunner:
         else:
             link.send_position_target_ned(pos_vel[0], pos_vel[1], accel, time_boot_ms)
 
-    def _record_setpoint(
-        self, t_s: float, accel: np.ndarray, pos_vel: tuple[np.ndarray, np.ndarray] | None
-    ) -> None:
-        self._write("/setpoint", records.setpoint_msg(t_s, accel, pos_vel))
-
-    def _record_status(self, loop: _Loop, tel: Telemetry, t_s: float | None) -> None:
-        """``/vehicle/status`` once per new heartbeat."""
-        if tel.heartbeat_count == loop.last_hb:
-            return
-        loop.last_hb = tel.heartbeat_count
-        self._write("/vehicle/status", records.status_msg(tel, t_s))
-
-    def _note_validity(
-        self, valid: bool, t_s: float, p: np.ndarray, v: np.ndarray, accel: np.ndarray
-    ) -> None:
-        """An event when the controller's input turns non-finite (it then holds its last setpoint, or
-        hover) and one when it is finite again; not one per step."""
-        st = self._stats
-        if not valid:
-            st["invalid"] += 1
-            self._invalid_run += 1
-            if self._invalid_run == 1:
-                self._event(
-                    "warning",
-                    f"non-finite controller input (position {np.asarray(p).tolist()}, velocity "
-                    f"{np.asarray(v).tolist()} or the reference): holding setpoint {vec(accel)}",
-                    t_s,
-                )
-        elif self._invalid_run:
-            self._event("info", f"controller input finite again after {self._invalid_run} step(s)", t_s)
-            self._invalid_run = 0
-
     def _command_args(self, cmd: Cmd, armed: bool) -> tuple[int, list[float]]:
+        if cmd is Cmd.RETURN:
+            return MAV_CMD_NAV_RETURN_TO_LAUNCH, [math.nan] * 7
         if cmd is Cmd.HOLD:
             return MAV_CMD_DO_SET_MODE, set_mode_params(*MODE_HOLD, armed)
         if cmd is Cmd.LAND:
@@ -597,31 +604,3 @@ class FlightRunner:
         if which in ("takeoff", "settle"):
             return refs.takeoff.sample(t_s - st.takeoff_t_s)
         return refs.track.sample(t_s - st.track_t_s)
-
-    def _phase_event(self, phase: Phase, reason: str, t_s: float | None) -> None:
-        self._write("/flight/phase", {"t_s": t_s if t_s is not None else 0.0, "phase": phase.value})
-        level = "error" if phase is Phase.ABORTED else "info"
-        self._event(level, f"phase {phase.value}" + (f": {reason}" if reason else ""), t_s)
-
-    def _record_telemetry(self, tel: Telemetry, t_s: float) -> None:
-        if self._rec is None:
-            return
-        msg = records.local_position_msg(tel, t_s)
-        p, q = msg["position_ned_m"], vec(tel.q_ned_frd)
-        self._write("/vehicle/local_position", msg)
-        self._write("/vehicle/attitude", {"t_s": t_s, "q_ned_frd": q})
-        self._rec.pose(time.time_ns(), p, q, t_s=t_s)
-
-    def _record_control(self, t_s: float, ref: RefSample, out: StepOutput, phase: Phase) -> None:
-        st = self._stats
-        valid = bool(out.valid)  # a held output (non-finite input) has no error to count
-        if valid and not out.inside:
-            st["viol"] += 1
-        if valid and phase is Phase.TRACK:
-            st["err"].append(np.asarray(out.e_p_m, dtype=float).copy())
-        if self.on_step is not None:
-            self.on_step(t_s, phase, ref, out)
-        if self._rec is None:
-            return
-        for topic, msg in records.control_msgs(t_s, ref, out):
-            self._write(topic, msg)

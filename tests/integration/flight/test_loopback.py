@@ -114,7 +114,7 @@ def test_loopback_flight_lands_disarmed_with_zero_violations(
 
 
 def test_stale_telemetry_stops_the_controller_and_aborts(vehicle: Vehicle) -> None:
-    plan = _short(load_plan(FLIGHTS / "hover.toml"), 30.0, command_retries=0)
+    plan = _short(load_plan(FLIGHTS / "hover.toml"), 30.0, command_retries=0, link_loss_timeout_s=1.0)
     orig = vehicle.link.wait_position
     stopped = []
 
@@ -133,7 +133,10 @@ def test_stale_telemetry_stops_the_controller_and_aborts(vehicle: Vehicle) -> No
             os.kill(vehicle.child.proc.pid, signal.SIGCONT)
     assert stopped, "never got airborne"
     assert res.outcome == "aborted"
-    assert res.reason.startswith("telemetry stale: no LOCAL_POSITION_NED"), res.reason
+    # the link-loss policy (docs/safety.md): Hold, no telemetry within link_loss_timeout_s, then land
+    assert res.reason.startswith("no valid position from the vehicle for 1.0 s (link_loss_timeout_s = 1)")
+    assert res.reason.endswith("asked the vehicle to land"), res.reason
+    assert res.vehicle_left.startswith("unknown (no telemetry for"), res.vehicle_left
 
 
 def test_vehicle_leaving_offboard_is_not_fought(vehicle: Vehicle, tmp_path: Path) -> None:
@@ -299,7 +302,7 @@ def test_position_handler_runs_on_the_reader_thread_for_every_position_in_order(
 
 
 def test_runner_steps_on_the_reader_thread_and_re_sends_from_its_own(vehicle: Vehicle) -> None:
-    plan = _short(load_plan(FLIGHTS / "hover.toml"), 30.0, command_retries=0)
+    plan = _short(load_plan(FLIGHTS / "hover.toml"), 30.0, command_retries=0, link_loss_timeout_s=1.0)
     link = vehicle.link
     orig_send, orig_wait = link.send_accel_ned, link.wait_position
     sent: list[tuple[int, str]] = []
@@ -323,7 +326,8 @@ def test_runner_steps_on_the_reader_thread_and_re_sends_from_its_own(vehicle: Ve
     finally:
         if stopped:
             os.kill(vehicle.child.proc.pid, signal.SIGCONT)
-    assert res.outcome == "aborted" and res.reason.startswith("telemetry stale"), res.reason
+    assert res.outcome == "aborted", res.reason
+    assert res.reason.startswith("no valid position from the vehicle"), res.reason
     first = {}
     for boot, name in sent:
         first.setdefault(boot, name)
@@ -379,3 +383,29 @@ def test_a_refused_priority_leaves_the_control_thread_normal_and_says_why() -> N
         assert all(t.is_alive() for t in link._threads)  # its reader (and heartbeat) still run
     finally:
         link.close()
+
+
+def test_a_short_silence_in_the_air_holds_then_resumes_over_mavlink(vehicle: Vehicle, tmp_path: Path) -> None:
+    """The link-loss policy over the wire (docs/safety.md): the vehicle goes silent for 1 s of wall time in
+    the air (SIGSTOP), we stop and ask for Hold; when it speaks again we stream, switch back to OFFBOARD
+    and finish the plan."""
+    plan = _short(load_plan(FLIGHTS / "hover.toml"), 6.0)
+    orig = vehicle.link.wait_position
+    stopped: list[float] = []
+
+    def wait(after_seq: int, timeout_s: float) -> Any:
+        tel = orig(after_seq, timeout_s)
+        if not stopped and tel.armed and tel.position_ned_m[2] < -1.0:
+            os.kill(vehicle.child.proc.pid, signal.SIGSTOP)
+            stopped.append(time.monotonic())
+            threading.Timer(1.0, os.kill, (vehicle.child.proc.pid, signal.SIGCONT)).start()
+        return tel
+
+    vehicle.link.wait_position = wait  # type: ignore[method-assign]
+    log = tmp_path / "silence.mcap"
+    _, res = _run(plan, vehicle, log)
+    assert stopped, "never got airborne"
+    texts = [m["message"] for m in read_log(log).messages("/events")]
+    assert res.flown, (res.reason, texts)
+    assert any("phase link_lost" in t for t in texts) and any("resuming" in t for t in texts), texts
+    assert res.vehicle_left == "landed, disarmed"
