@@ -38,7 +38,7 @@ MAV_MODE_FLAG_SAFETY_ARMED = 128
 
 # Set when the `safety` branch (outcome completed_with_breach = exit 3, the [failsafe] link-loss policy)
 # is merged: the EXPECTS_SAFETY rows then assert their full expectation.
-SAFETY_MERGED = False
+SAFETY_MERGED = True
 
 
 @dataclass(frozen=True)
@@ -49,6 +49,7 @@ class Case:
     flown: bool  # the plan was flown to the end: landed and disarmed
     on_main: tuple[tuple[str, int], ...] = ()  # (outcome, exit code)s possible without the safety branch
     reason: str = ""  # the start of the reason, when the outcome is aborted
+    main_reason: str = ""  # the same without the safety branch, where it differs
 
 
 # Fault times count in simulated seconds from the first arming (docs/faults.md): the plan below arms at
@@ -73,9 +74,9 @@ MATRIX: dict[str, Case] = {
         (0, 3),
         True,
         on_main=(("aborted", 1),),
-        reason="telemetry stale",
+        main_reason="telemetry stale",
     ),
-    "outage_10s": Case(("outage=6:10",), ("aborted",), (1,), False, reason=""),
+    "outage_10s": Case(("outage=6:10",), ("aborted",), (1,), False),
     "offboard_loss": Case(
         ("outage=6:8@up",), ("aborted",), (1,), False, reason="vehicle left OFFBOARD (now POSCTL)"
     ),
@@ -209,8 +210,9 @@ def test_fault_matrix(tmp_path: Path, name: str) -> None:
         if res["outcome"] == "completed" and case.outcomes != ("completed",):
             # what the safety branch will turn into completed_with_breach: the envelope was not kept
             assert res["envelope_violations"] > 0, summary
-        if case.reason and res["outcome"] == "aborted":
-            assert res["reason"].startswith(case.reason), summary
+        reason = case.main_reason or case.reason
+        if reason and res["outcome"] == "aborted":
+            assert res["reason"].startswith(reason), summary
         return  # the left-in-OFFBOARD check below needs the safety branch for these rows
     assert res["outcome"] in case.outcomes, summary
     assert rc in case.exit_codes, summary
