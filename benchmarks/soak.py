@@ -110,6 +110,9 @@ def main() -> int:
     ap.add_argument("--fault", action="append", default=None, help="sim-bridge --fault (default: see top)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--no-tracemalloc", action="store_true", help="RSS only (tracemalloc slows the loop)")
+    ap.add_argument(
+        "--top", type=int, default=0, help="print the N source lines whose traced memory grew most"
+    )
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     faults = DEFAULT_FAULTS if args.fault is None else args.fault
@@ -137,6 +140,7 @@ def main() -> int:
     child.wait_ready(120.0)
     runner = FlightRunner(plan, link, log_path=log_path, speed=args.speed, connection=link.url)
     samples: list[tuple[float, str, int, int]] = []  # (wall, phase, rss, traced)
+    snaps: list[tracemalloc.Snapshot] = []  # --top: the first and the latest while tracking
     stop = threading.Event()
 
     def sample() -> None:
@@ -149,6 +153,12 @@ def main() -> int:
                 tracemalloc.start()
             traced = tracemalloc.get_traced_memory()[0] if tracemalloc.is_tracing() else 0
             samples.append((time.monotonic(), phase, rss_bytes(), traced))
+            if args.top and phase == "track" and tracemalloc.is_tracing():
+                snap = tracemalloc.take_snapshot()
+                if len(snaps) < 2:
+                    snaps.append(snap)
+                else:
+                    snaps[1] = snap
 
     sampler = threading.Thread(target=sample, daemon=True)
     sampler.start()
@@ -219,6 +229,10 @@ def main() -> int:
             print(f"{t:22}{g:>12}{h:>12}{g - h:>12}")
         print(f"log: {out['log_mib']} MiB, {out['log_dropped']} missing; recorder drop counter: "
               f"{out['recorder_dropped']}")  # fmt: skip
+    if args.top and len(snaps) == 2:
+        print(f"traced growth by source line (top {args.top}):")
+        for st in snaps[1].compare_to(snaps[0], "lineno")[: args.top]:
+            print(f"  {st.size_diff / 1024:+9.1f} KiB {st.count_diff:+8d} blocks  {st.traceback[0]}")
     return 0
 
 
