@@ -252,16 +252,16 @@ def build_parser() -> argparse.ArgumentParser:
     env.add_argument(
         "--position-noise",
         type=_nonneg,
-        default=0.01,
+        default=None,
         metavar="M",
-        help="estimator position noise, 1 sigma in m (default 0.01)",
+        help="estimator position noise, 1 sigma in m (default 0.01; sihsim_quadx 0.0015, EKF2's)",
     )
     env.add_argument(
         "--velocity-noise",
         type=_nonneg,
-        default=0.02,
+        default=None,
         metavar="MPS",
-        help="estimator velocity noise, 1 sigma in m/s (default 0.02)",
+        help="estimator velocity noise, 1 sigma in m/s (default 0.02; sihsim_quadx 0.006, EKF2's)",
     )
     env.add_argument(
         "--estimator-delay",
@@ -280,6 +280,10 @@ def build_parser() -> argparse.ArgumentParser:
     env.add_argument("--seed", type=int, default=0, help="random seed for noise and gusts (default 0)")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging on stderr")
     return p
+
+
+def _or(value: float | None, default: float) -> float:
+    return default if value is None else value
 
 
 def _is_loopback(host: str) -> bool:
@@ -337,7 +341,7 @@ def _main(argv: Sequence[str] | None) -> int:
     params = {**dict(args.param), "MAV_SYS_ID": args.sysid}
     if key is not None:
         params.setdefault("MAV_SIGN_CFG", 2.0)  # a key given at start is meant to be required
-    from sim_bridge.estimator import EstimateErrorConfig, estimate_error_for
+    from sim_bridge.estimator import EstimateErrorConfig, estimate_error_for, white_noise_for
     from sim_bridge.server import ServerConfig, SimServer
     from sim_bridge.simulation import SimConfig, Simulation
 
@@ -349,6 +353,7 @@ def _main(argv: Sequence[str] | None) -> int:
         if args.home is None
         else HomeConfig(lat_deg=args.home[0], lon_deg=args.home[1], alt_amsl_m=args.home[2])
     )
+    white_noise = white_noise_for(args.airframe)
     try:
         cfg = SimConfig(
             airframe=args.airframe,
@@ -356,8 +361,8 @@ def _main(argv: Sequence[str] | None) -> int:
             wind_ned_mps=args.wind,
             gust_sigma_mps=args.gust_sigma,
             paper_scale=args.paper_scale,
-            position_noise_m=0.0 if args.no_noise else args.position_noise,
-            velocity_noise_mps=0.0 if args.no_noise else args.velocity_noise,
+            position_noise_m=0.0 if args.no_noise else _or(args.position_noise, white_noise[0]),
+            velocity_noise_mps=0.0 if args.no_noise else _or(args.velocity_noise, white_noise[1]),
             estimator_delay_s=0.0 if args.no_noise else args.estimator_delay,
             estimate_error=EstimateErrorConfig() if args.no_noise else estimate_error_for(args.airframe),
             seed=args.seed,

@@ -71,3 +71,25 @@ def rotate_yaw(yaw_rad: float, v: Vec3) -> Vec3:
     """v rotated about the down axis by yaw_rad (a heading-frame vector into NED)."""
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     return c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]
+
+
+def qmul(a: Quat, b: Quat) -> Quat:
+    """Hamilton product a * b (rotate by b, then by a)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
+
+
+def quat_of_rotvec(v: Vec3) -> Quat:
+    """The rotation by |v| [rad] about the axis v (here: a NED vector)."""
+    vx, vy, vz = v
+    angle = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if angle < 1e-12:
+        return 1.0, 0.0, 0.0, 0.0
+    s = math.sin(0.5 * angle) / angle
+    return math.cos(0.5 * angle), vx * s, vy * s, vz * s

@@ -34,6 +34,7 @@ from sim_bridge import autopilot as ap
 from sim_bridge import kernels as K
 from sim_bridge.autopilot import Autopilot, Estimate
 from sim_bridge.estimator import PX4_SIH_ESTIMATE_ERROR, EstimateError, EstimateErrorConfig
+from sim_bridge.frames import Quat, qmul
 from sim_bridge.params import (
     SPEED_SCALED_PARAMS,
     Airframe,
@@ -210,6 +211,9 @@ class Simulation:
         self._distm = self._dist.data.cast("B").cast("d")
         p = self.plant
         self._err = EstimateError(cfg.estimate_error, cfg.seed) if cfg.estimate_error.active else None
+        # the attitude estimate's error (None: the autopilot knows its attitude exactly)
+        self._q_err: Quat | None = None
+        self._att_err = self._err is not None and any(cfg.estimate_error.air_attitude_sigma_rad)
         self._ground_z = self.airframe.ground_z_ned_m
         self._est = self._estimate(0.0, p.px, p.py, p.pz, 0.0, 0.0, 0.0)
         self.autopilot.est = self._est
@@ -277,6 +281,7 @@ class Simulation:
                 self._est,
                 (plant.qw, plant.qx, plant.qy, plant.qz),
                 plant.on_ground,
+                self._q_err,
             )
             if apl.texts:
                 self._statustexts.extend(apl.drain_texts())
@@ -290,6 +295,8 @@ class Simulation:
         if err is None:
             return Estimate(t, x, y, z, vx, vy, vz, True, agl)
         err.step(t, agl > 0.05)
+        if self._att_err:
+            self._q_err = err.attitude_q
         (bx, by, bz), (bvx, bvy, bvz) = err.position_m, err.velocity_mps
         return Estimate(t, x + bx, y + by, z + bz, vx + bvx, vy + bvy, vz + bvz, True, agl)
 
@@ -406,7 +413,10 @@ class Simulation:
 
     def attitude(self) -> tuple[int, tuple[float, float, float, float], tuple[float, float, float]]:
         p = self.plant
-        return self.time_boot_ms, (p.qw, p.qx, p.qy, p.qz), (p.wx, p.wy, p.wz)
+        q = (p.qw, p.qx, p.qy, p.qz)
+        if self._q_err is not None:
+            q = qmul(self._q_err, q)  # the estimate, as PX4 streams it
+        return self.time_boot_ms, q, (p.wx, p.wy, p.wz)
 
     def heartbeat(self) -> tuple[int, int, int]:
         a = self.autopilot

@@ -60,7 +60,7 @@ from sim_bridge.autopilot.defs import (
 )
 from sim_bridge.autopilot.position_control import PositionControl
 from sim_bridge.autopilot.setpoints import SetpointReceiver
-from sim_bridge.frames import Quat, quat_of_yaw
+from sim_bridge.frames import Quat, qconj, qmul, quat_of_yaw
 from sim_bridge.params import Airframe, HomeConfig, Px4Params
 
 __all__ = [
@@ -92,8 +92,20 @@ class Autopilot(Commander, PositionControl, AttitudeRateControl, SetpointReceive
         self._read_params()
         self._enter_nav("AUTO.LOITER")
 
-    def position_step(self, t_s: float, dt: float, est: Estimate, q: Quat, ground_contact: bool) -> None:
-        """Commander + position control at the estimator rate."""
+    def position_step(
+        self, t_s: float, dt: float, est: Estimate, q: Quat, ground_contact: bool, q_err: Quat | None = None
+    ) -> None:
+        """Commander + position control at the estimator rate. ``q`` is the true attitude; ``q_err`` the
+        attitude estimate's error (estimate = q_err * q), if any: PX4 controls its estimated attitude, so
+        the attitude setpoint it reaches in truth is q_err^-1 * q_sp (sim_bridge/estimator.py)."""
+        if q_err is None:
+            self._position_tick(t_s, dt, est, q, ground_contact)
+            return
+        self._position_tick(t_s, dt, est, qmul(q_err, q), ground_contact)
+        self.q_sp = qmul(qconj(q_err), self.q_sp)
+        self.q = q  # the compiled attitude loop compares the true attitude with that setpoint
+
+    def _position_tick(self, t_s: float, dt: float, est: Estimate, q: Quat, ground_contact: bool) -> None:
         self.t_s = t_s
         self.est = est
         self.q = q
