@@ -208,7 +208,7 @@ def result_row(res: Any, metrics: StepMetrics, wall_s: float, sim_s: float) -> d
     row: dict[str, Any] = {
         "outcome": res.outcome,
         "reason": res.reason,
-        "aborted": res.outcome != "completed",
+        "aborted": res.outcome == "aborted",  # completed_with_breach flew the plan: its violations count
         "violations": int(res.envelope_violations),
         "violated": int(res.envelope_violations) > 0,
         "rms_est_m": float(math.sqrt(sum(x * x for x in est))) if res.samples else None,

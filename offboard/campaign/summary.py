@@ -5,7 +5,7 @@ Definitions in docs/campaigns.md ("The table").
 - RMS position error p50/p95 over runs, each run's 3-D RMS of truth - reference while tracking (the
   estimate - reference where the vehicle gives no truth);
 - mean J_common and mean effort over the runs that have them;
-- aborted: runs that did not complete;
+- aborted: runs that aborted (a `completed_with_breach` run flew the plan and counts as flown);
 - win rate vs px4: over the paired runs (same plan, same run index), the fraction where the variant's
   RMS error is lower than px4's (a tie counts one half; an aborted run loses to a completed one, two
   aborted runs tie). None for px4 itself or without px4 in the campaign.
