@@ -3,11 +3,8 @@
 row. Each case checks the exit code, the outcome, that the log was finished, and the state the vehicle was
 left in: the first HEARTBEAT the vehicle sends after `offboard fly` has exited (read on the port the
 flight used, where the vehicle still sends) must never be armed in OFFBOARD, since nobody commands it any
-more.
-
-Rows whose outcome needs the `safety` branch (the `completed_with_breach` outcome with exit code 3, the
-[failsafe] link-loss policy) are listed in EXPECTS_SAFETY; until SAFETY_MERGED is set they assert what the
-code without it does (``on_main``) and skip only the part that needs it, so a regression still fails."""
+more. The faults a flight must ride out (loss, latency, duplication, reordering, corruption) fly as one
+row, all at once: each alone was a row of its own until the suite's time asked for fewer flights."""
 
 from __future__ import annotations
 
@@ -36,10 +33,6 @@ SEED = 1
 PX4_CUSTOM_MODE_OFFBOARD = 6 << 16  # main mode 6 (docs/px4.md §2)
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 
-# Set when the `safety` branch (outcome completed_with_breach = exit 3, the [failsafe] link-loss policy)
-# is merged: the EXPECTS_SAFETY rows then assert their full expectation.
-SAFETY_MERGED = True
-
 
 @dataclass(frozen=True)
 class Case:
@@ -47,35 +40,23 @@ class Case:
     outcomes: tuple[str, ...]  # the expected outcome (any of these)
     exit_codes: tuple[int, ...]
     flown: bool  # the plan was flown to the end: landed and disarmed
-    on_main: tuple[tuple[str, int], ...] = ()  # (outcome, exit code)s possible without the safety branch
     reason: str = ""  # the start of the reason, when the outcome is aborted
-    main_reason: str = ""  # the same without the safety branch, where it differs
 
 
 # Fault times count in simulated seconds from the first arming (docs/faults.md): the plan below arms at
 # 0, climbs for 3 s from about 1 s, settles 0.5 s and hovers for 8 s, so 6-8 s is mid-hover.
 MATRIX: dict[str, Case] = {
     "none": Case((), ("completed",), (0,), True),
-    "loss_5pct": Case(("loss=0.05",), ("completed",), (0,), True),
-    "latency_30ms_jitter_10ms": Case(("latency=30", "jitter=10"), ("completed",), (0,), True),
-    "duplicate_reorder_20pct": Case(("duplicate=0.2", "reorder=0.2"), ("completed",), (0,), True),
-    "corrupt_5pct": Case(("corrupt=0.05",), ("completed",), (0,), True),
-    "latency_200ms": Case(
-        ("latency=200", "jitter=20"),
-        ("completed_with_breach",),
-        (3,),
+    # the faults a flight must ride out, all at once (one flight instead of four; docs/faults.md)
+    "loss_latency_duplicate_reorder_corrupt": Case(
+        ("loss=0.05", "latency=30", "jitter=10", "duplicate=0.2", "reorder=0.2", "corrupt=0.05"),
+        ("completed",),
+        (0,),
         True,
-        on_main=(("completed", 0),),
     ),
-    "freeze_3s": Case(("freeze=6:3",), ("completed_with_breach",), (3,), True, on_main=(("completed", 0),)),
-    "outage_2s": Case(
-        ("outage=6:2",),
-        ("completed", "completed_with_breach"),
-        (0, 3),
-        True,
-        on_main=(("aborted", 1),),
-        main_reason="telemetry stale",
-    ),
+    "latency_200ms": Case(("latency=200", "jitter=20"), ("completed_with_breach",), (3,), True),
+    "freeze_3s": Case(("freeze=6:3",), ("completed_with_breach",), (3,), True),
+    "outage_2s": Case(("outage=6:2",), ("completed", "completed_with_breach"), (0, 3), True),
     "outage_10s": Case(("outage=6:10",), ("aborted",), (1,), False),
     "offboard_loss": Case(
         ("outage=6:8@up",), ("aborted",), (1,), False, reason="vehicle left OFFBOARD (now POSCTL)"
@@ -84,19 +65,12 @@ MATRIX: dict[str, Case] = {
         ("mode=7:POSCTL",), ("aborted",), (1,), False, reason="vehicle left OFFBOARD (now POSCTL)"
     ),
     "reboot": Case(("reboot=7",), ("aborted",), (1,), False, reason="vehicle rebooted"),
-    "motor_failure": Case(
-        ("motor=7:1",),
-        ("completed_with_breach", "aborted"),
-        (3, 1),
-        False,
-        on_main=(("completed", 0), ("aborted", 1)),  # the crash may end in an auto-disarm first
-    ),
+    # the crash may end in an auto-disarm first
+    "motor_failure": Case(("motor=7:1",), ("completed_with_breach", "aborted"), (3, 1), False),
     "battery_critical": Case(
         ("battery=7",), ("aborted",), (1,), False, reason="vehicle left OFFBOARD (now AUTO.LOITER)"
     ),
 }
-# rows whose expectation needs the safety branch; the others hold on main
-EXPECTS_SAFETY = ("latency_200ms", "freeze_3s", "outage_2s", "motor_failure")
 
 PLAN = """
 [plan]
@@ -204,16 +178,6 @@ def test_fault_matrix(tmp_path: Path, name: str) -> None:
     fl = read_log(run["log"])
     assert fl.finished, f"the log was not finished: {summary}"
     assert fl.metadata["summary"]["outcome"] == res["outcome"], summary
-    if name in EXPECTS_SAFETY and not SAFETY_MERGED:
-        if case.on_main:
-            assert (res["outcome"], rc) in case.on_main, summary
-        if res["outcome"] == "completed" and case.outcomes != ("completed",):
-            # what the safety branch will turn into completed_with_breach: the envelope was not kept
-            assert res["envelope_violations"] > 0, summary
-        reason = case.main_reason or case.reason
-        if reason and res["outcome"] == "aborted":
-            assert res["reason"].startswith(reason), summary
-        return  # the left-in-OFFBOARD check below needs the safety branch for these rows
     assert res["outcome"] in case.outcomes, summary
     assert rc in case.exit_codes, summary
     assert case.exit_codes[case.outcomes.index(res["outcome"])] == rc, summary
