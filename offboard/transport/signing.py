@@ -16,8 +16,6 @@ A key file holds one line: 64 hex digits (the 32 key bytes) or a passphrase, who
 
 from __future__ import annotations
 
-import hashlib
-import string
 import threading
 from pathlib import Path
 from typing import Any
@@ -46,19 +44,13 @@ def load_key(path: str | Path) -> bytes:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise SigningError(f"{where}: not text (expected 64 hex digits or a passphrase line)") from None
-    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
-    if not lines:
-        raise SigningError(f"{where}: empty (expected 64 hex digits or a passphrase line)")
-    if len(lines) > 1:
-        raise SigningError(f"{where}: {len(lines)} lines (expected one: 64 hex digits or a passphrase)")
-    line = lines[0]
-    if len(line) == 2 * KEY_LEN and all(c in string.hexdigits for c in line):
-        key = bytes.fromhex(line)
-    else:
-        key = hashlib.sha256(line.encode("utf-8")).digest()
-    if key == bytes(KEY_LEN):
-        raise SigningError(f"{where}: an all-zero key means 'signing off' in MAVLink: use another key")
-    return key
+    # one format for both ends: sim-bridge --signing-key reads the same files (docs/signing.md)
+    from sim_bridge.signing import key_from_text
+
+    try:
+        return key_from_text(text, where)
+    except ValueError as exc:
+        raise SigningError(str(exc)) from None
 
 
 class ClientSigning:
