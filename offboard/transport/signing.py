@@ -22,7 +22,6 @@ from typing import Any
 
 from offboard.errors import OffboardError
 
-KEY_LEN = 32
 # unsigned messages a vehicle's frames may carry and we still read (PX4 1.17's own unsigned-accept list)
 UNSIGNED_ACCEPT = frozenset({109, 246, 247})  # RADIO_STATUS, ADSB_VEHICLE, COLLISION
 MSG_HEARTBEAT = 0
