@@ -12,28 +12,9 @@ import pytest
 
 from sim_bridge.server import ServerConfig, SimServer
 from sim_bridge.simulation import SimConfig, Simulation
-from tests.integration.sim_bridge.test_sim_wire import Client
+from tests.helpers.sim_client import Client
 
 MAV_MISSION_UNSUPPORTED, MAV_MISSION_ACCEPTED = 3, 0
-
-
-@pytest.fixture
-def bridge() -> Iterator[tuple[SimServer, Client]]:
-    client = Client()
-    sim = Simulation(SimConfig.ideal())
-    server = SimServer(
-        sim,
-        ServerConfig(
-            bind_host="127.0.0.1", api_port=0, api_remote_port=client.port, gcs_port=None, speed=2.0
-        ),
-    )
-    server.start()
-    client.server = ("127.0.0.1", server.api_port)
-    try:
-        yield server, client
-    finally:
-        server.stop()
-        client.close()
 
 
 def _ack(client: Client, timeout_s: float = 0.5) -> Any:
