@@ -42,6 +42,17 @@ def free_udp_port() -> int:
     return _free_udp_port()
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under pytest-xdist (``-n 2``, ``--dist loadgroup``) every test that boots real PX4 runs on one
+    worker, one after another: PX4 SIH runs in real time, and two at once beside the other flights would
+    share the two cores (each test still has its own instance), and tests/px4/test_px4sitl.py's stand-ins
+    take instance 8's lock as the demo test's PX4 does. The rest spreads over the workers."""
+    px4_dir = Path(__file__).parent / "px4"
+    for item in items:
+        if "px4_sitl_root" in getattr(item, "fixturenames", ()) or px4_dir in item.path.parents:
+            item.add_marker(pytest.mark.xdist_group("px4"))
+
+
 def _no_px4(reason: str) -> None:
     if os.environ.get("CI", "").lower() == "true":
         pytest.fail(f"CI: PX4 SITL required: {reason}", pytrace=False)

@@ -45,8 +45,9 @@ def test_px4_campaign_flies_each_worker_on_its_own_instance_with_truth(
     stdout, err = capsys.readouterr()
     assert code == 0, err
     result = json.loads(stdout.strip().splitlines()[-1])
-    assert result["variants"]["ppc"]["aborted"] == 0 and result["variants"]["px4"]["aborted"] == 0
     rows = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+    why = [(r["variant"], r["outcome"], r["reason"]) for r in rows]
+    assert result["variants"]["ppc"]["aborted"] == 0 and result["variants"]["px4"]["aborted"] == 0, why
     assert len(rows) == 2
     for r in rows:
         assert r["outcome"] in ("completed", "completed_with_breach"), r["reason"]
