@@ -1,4 +1,4 @@
-"""`offboard` entry point: argument parsing and thin handlers, nothing else.
+"""`offboard` entry point: argument parsing and the error boundary, nothing else.
 
 Every command has --help, exits 0 on success and non-zero with a one-line reason on failure. Handlers
 call into the library; a user mistake (OffboardError) never shows a traceback.
@@ -12,9 +12,9 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
 
 from offboard import __version__
+from offboard import cli_commands as commands
 from offboard.errors import OffboardError
 
 Handler = Callable[[argparse.Namespace], int]
@@ -35,7 +35,8 @@ def _build_parser() -> argparse.ArgumentParser:
 
 
 # --- commands -------------------------------------------------------------------------------------------
-# Each command is one `_add_<name>` (its parser) and one `_cmd_<name>` (its thin handler).
+# Each command is one `_add_<name>` here (its parser) and one `cmd_<name>` in offboard/cli_commands.py
+# (its thin handler).
 
 _COMMANDS: list[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]], None]] = []
 
@@ -54,47 +55,10 @@ def _add_review(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     p.add_argument("--plots", type=Path, metavar="DIR", help="write the review plots (PNG) into DIR")
     p.add_argument("--html", type=Path, metavar="FILE", help="write a self-contained HTML report to FILE")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
-    p.set_defaults(handler=_cmd_review)
-
-
-def _cmd_review(args: argparse.Namespace) -> int:
-    from offboard.review.progress import TerminalProgress
-    from offboard.review.summary import load, render_text, review
-
-    with TerminalProgress(args.log) as progress:
-        log = load(args.log, plots=bool(args.plots or args.html), progress=progress)
-    result = review(log)
-    pngs = []
-    if args.plots:
-        from offboard.review.plots import write_plots
-
-        pngs = write_plots(log, args.plots)
-    outputs = [str(p) for p in pngs]
-    if args.html:
-        from offboard.review.report import write_report
-
-        outputs.append(str(write_report(log, result, args.html, pngs)))
-    return _print_result(args, result, outputs, render_text)
+    p.set_defaults(handler=commands.cmd_review)
 
 
 _COMMANDS.append(_add_review)
-
-
-def _print_result(
-    args: argparse.Namespace, result: dict[str, Any], outputs: list[str], render: Callable[[Any], str]
-) -> int:
-    """Review-style output: one JSON object (--json), or the text tables and the files written."""
-    from offboard.review.summary import to_json
-
-    if args.json:
-        if outputs:
-            result["outputs"] = outputs
-        print(to_json(result))
-    else:
-        print(render(result))
-        for path in outputs:
-            print(f"wrote {path}")
-    return 0
 
 
 def _add_compare(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -108,21 +72,7 @@ def _add_compare(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     p.add_argument("b", type=Path, metavar="B", help="second .mcap log")
     p.add_argument("--plots", type=Path, metavar="DIR", help="write overlay plots (PNG) into DIR")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
-    p.set_defaults(handler=_cmd_compare)
-
-
-def _cmd_compare(args: argparse.Namespace) -> int:
-    from offboard.review.compare import compare, render_text, write_overlays
-    from offboard.review.progress import TerminalProgress
-    from offboard.review.summary import load, review
-
-    with TerminalProgress(args.a) as progress:
-        a = load(args.a, plots=bool(args.plots), progress=progress)
-    with TerminalProgress(args.b) as progress:
-        b = load(args.b, plots=bool(args.plots), progress=progress)
-    result = compare(a, review(a), b, review(b))
-    outputs = [str(p) for p in write_overlays(a, b, args.plots)] if args.plots else []
-    return _print_result(args, result, outputs, render_text)
+    p.set_defaults(handler=commands.cmd_compare)
 
 
 _COMMANDS.append(_add_compare)
@@ -142,31 +92,7 @@ def _add_export(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         "--mavlink", type=Path, metavar="DIR", help="directory for the decoded MAVLink CSV files, per message"
     )
     p.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics (default: all; --csv)")
-    p.set_defaults(handler=_cmd_export)
-
-
-def _cmd_export(args: argparse.Namespace) -> int:
-    from offboard.review.export import export_csv
-    from offboard.review.progress import TerminalProgress
-
-    if args.csv is None and args.mavlink is None:
-        raise OffboardError("export: say where to: --csv DIR, --mavlink DIR, or both")
-    paths = []
-    with TerminalProgress(args.log) as progress:
-        if args.csv is not None:
-            paths += export_csv(
-                args.log, args.csv, args.topics, progress=progress, warn=lambda w: print(w, file=sys.stderr)
-            )
-    if args.mavlink is not None:
-        from offboard.review.mavlink_frames import export_mavlink
-
-        with TerminalProgress(args.log) as progress:
-            paths += export_mavlink(
-                args.log, args.mavlink, progress=progress, warn=lambda w: print(w, file=sys.stderr)
-            )
-    for path in paths:
-        print(path)
-    return 0
+    p.set_defaults(handler=commands.cmd_export)
 
 
 _COMMANDS.append(_add_export)
@@ -180,21 +106,7 @@ def _add_recover(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         "attachment is re-written to <name>.recovered.mcap beside it. The original is never modified.",
     )
     p.add_argument("log", type=Path, help="the .mcap flight log")
-    p.set_defaults(handler=_cmd_recover)
-
-
-def _cmd_recover(args: argparse.Namespace) -> int:
-    from offboard.recording.salvage import salvage
-    from offboard.review.progress import TerminalProgress
-
-    with TerminalProgress(args.log) as progress:
-        r = salvage(args.log, progress=progress)
-    state = "was finished" if r.was_finished else f"was {r.status}: {r.error}"
-    print(
-        f"{r.output}: {r.messages} messages on {r.channels} channels, {r.metadata} metadata records, "
-        f"{r.attachments} attachments recovered ({r.source} {state})"
-    )
-    return 0
+    p.set_defaults(handler=commands.cmd_recover)
 
 
 _COMMANDS.append(_add_recover)
@@ -225,51 +137,7 @@ def _add_paper(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         "(about a minute; needs scipy: pip install 'offboard[paper]')",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
-    p.set_defaults(handler=_cmd_paper)
-
-
-def _cmd_paper(args: argparse.Namespace) -> int:
-    import json
-    from pathlib import Path
-
-    from offboard import paper
-
-    variants: tuple[str, ...] | None = None
-    if args.controllers is not None:
-        variants = tuple(v.strip() for v in args.controllers.split(",") if v.strip())
-        if not variants:
-            raise OffboardError("--controllers: empty list (choose from ppc,paper,wppc,pid)")
-        unknown = [v for v in variants if v not in ("ppc", "paper", "wppc", "pid")]
-        if unknown:
-            raise OffboardError(
-                f"--controllers: unknown variant {unknown[0]!r} (choose from ppc,paper,wppc,pid)"
-            )
-    if args.lower_bound and args.example != "ex2":
-        raise OffboardError("--lower-bound: only for ex2 (Example 2's envelopes)")
-    if args.lower_bound:
-        paper.require_scipy_minimize()  # before the reproduction: a missing scipy is said at once
-    result, traces = paper.reproduce(args.example, variants)
-    bound = paper.ex2_common_cost_lower_bound() if args.lower_bound else None
-    if args.plots:
-        from offboard.paper_plots import write_plots
-
-        try:
-            written = write_plots(traces, Path(args.plots))
-        except OSError as exc:
-            raise OffboardError(f"--plots {args.plots}: cannot write plots ({exc.strerror or exc})") from None
-    if args.json:
-        print(json.dumps(result if bound is None else {**result, "common_cost_lower_bound": bound}))
-    else:
-        print(paper.format_table(result, paper.NAMES[args.example]))
-        if bound is not None:
-            total = sum(bound[a] for a in ("x", "y", "z"))
-            print(
-                f"lower bound on J_common inside the envelopes: {total:.1f} "
-                f"(x {bound['x']:.1f}, y {bound['y']:.1f}, z {bound['z']:.1f})"
-            )
-        if args.plots:
-            print("plots: " + ", ".join(str(p) for p in written))
-    return 0
+    p.set_defaults(handler=commands.cmd_paper)
 
 
 _COMMANDS.append(_add_paper)
@@ -293,30 +161,7 @@ def _add_check(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         default="none",
         help="disturbance the envelope feasibility estimate assumes (paper: d_v(t), what demo flies)",
     )
-    p.set_defaults(handler=_cmd_check)
-
-
-def _cmd_check(args: argparse.Namespace) -> int:
-    import json
-
-    from offboard.config import load_plan
-    from offboard.flight.check import check_plan
-
-    plan = load_plan(args.plan)
-    report = check_plan(plan, disturbance=args.disturbance)
-    if args.json:
-        print(json.dumps({"plan": str(args.plan), "ok": True, "warnings": report.warnings, **report.info}))
-        return 0
-    for w in report.warnings:
-        print(f"warning: {w}")
-    i = report.info
-    print(
-        f"{args.plan}: ok ({plan.trajectory.kind}, {plan.controller.variant} at {i['rate_hz']:g} Hz, "
-        f"{i['track_duration_s']:.1f} s, peak {i['peak_speed_xy_mps']:.2f} m/s, "
-        f"{i['peak_accel_mps2']:.2f} m/s^2; "
-        f"{len(report.warnings)} warning(s))"
-    )
-    return 0
+    p.set_defaults(handler=commands.cmd_check)
 
 
 def _add_fly_common(p: argparse.ArgumentParser) -> None:
@@ -350,15 +195,6 @@ def _add_signing_key(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _signing_key(args: argparse.Namespace) -> bytes | None:
-    """The key from --signing-key FILE (a one-line error naming the file), or None."""
-    if args.signing_key is None:
-        return None
-    from offboard.transport.signing import load_key
-
-    return load_key(args.signing_key)
-
-
 def _add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "fly",
@@ -389,28 +225,7 @@ def _add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "udpin://HOST:19410+N (e.g. udpin://127.0.0.1:19410 for instance 0)",
     )
     _add_fly_common(p)
-    p.set_defaults(handler=_cmd_fly)
-
-
-def _cmd_fly(args: argparse.Namespace) -> int:
-    from offboard.config import load_plan
-    from offboard.flight.session import fly_session, live_view
-
-    plan = load_plan(args.plan)
-    with live_view(args.live, args.no_log, "fly") as live:
-        return fly_session(
-            plan,
-            args.connect,
-            log=args.log,
-            no_log=args.no_log,
-            json_out=args.json,
-            speed=args.speed,
-            command="fly",
-            realtime=not args.no_realtime,
-            truth=args.truth,
-            signing_key=_signing_key(args),
-            live=live,
-        )
+    p.set_defaults(handler=commands.cmd_fly)
 
 
 def _add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -453,64 +268,7 @@ def _add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "e.g. loss=0.05, latency=40, outage=10:2@up, mode=20:POSCTL (not with --px4)",
     )
     _add_fly_common(p)
-    p.set_defaults(handler=_cmd_demo)
-
-
-def _demo_faults(tokens: Sequence[str]) -> list[str]:
-    """``--fault`` tokens, checked here by sim_bridge's own parser (one line naming the bad one)."""
-    from sim_bridge.faults import FaultSpecError, parse_faults
-
-    for t in tokens:
-        try:
-            parse_faults([t])
-        except FaultSpecError as exc:
-            raise OffboardError(f"--fault {t}: {exc}") from None
-    return list(tokens)
-
-
-def _cmd_demo(args: argparse.Namespace) -> int:
-    from offboard.config import load_plan
-    from offboard.flight.session import default_demo_plan, demo_session, live_view, px4_demo_session
-
-    plan = load_plan(args.plan if args.plan else default_demo_plan())
-    key = _signing_key(args)
-    if args.px4 is not None and key is not None:
-        raise OffboardError("--signing-key: not with --px4 (the PX4 SITL build here, 1.16, does not sign)")
-    faults = _demo_faults(args.fault)
-    if args.px4 is not None and faults:
-        raise OffboardError(f"--fault {faults[0]}: not with --px4 (faults are sim_bridge's; drop --px4)")
-    if args.px4 is not None:
-        if args.disturbance not in (None, "none"):
-            raise OffboardError(f"--disturbance {args.disturbance}: PX4 SITL (SIH) has none (drop it)")
-        with live_view(args.live, args.no_log, "demo") as live:
-            return px4_demo_session(
-                plan,
-                args.px4,
-                instance=args.px4_instance,
-                speed=args.speed,
-                log=args.log,
-                no_log=args.no_log,
-                json_out=args.json,
-                realtime=not args.no_realtime,
-                live=live,
-            )
-    if args.px4_instance is not None:
-        raise OffboardError("--px4-instance: only with --px4")
-    with live_view(args.live, args.no_log, "demo") as live:
-        return demo_session(
-            plan,
-            speed=args.speed,
-            disturbance=args.disturbance or "paper",
-            seed=args.seed,
-            log=args.log,
-            no_log=args.no_log,
-            json_out=args.json,
-            realtime=not args.no_realtime,
-            signing_key=key,
-            signing_key_file=None if key is None else Path(args.signing_key).resolve(),
-            live=live,
-            faults=faults,
-        )
+    p.set_defaults(handler=commands.cmd_demo)
 
 
 _COMMANDS += [_add_check, _add_fly, _add_demo]
@@ -551,47 +309,7 @@ def _add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
         help="run the control step at normal priority (default: SCHED_FIFO 10 where permitted)",
     )
     _add_signing_key(p)
-    p.set_defaults(handler=_cmd_identify)
-
-
-def _cmd_identify(args: argparse.Namespace) -> int:
-    from offboard.flight.identify_flight import fit_and_report, identify_session
-
-    given = [
-        f"{flag} {value}"
-        for flag, value in (
-            ("--connect", args.connect),
-            ("--from-log", args.from_log),
-            ("--plan", args.plan),
-            ("--speed", args.speed if args.speed != 1.0 else None),
-            ("--out", args.out),
-        )
-        if value is not None
-    ]
-    command = " ".join(["offboard identify", *given])  # recorded in the profile's header
-    if args.from_log is not None:
-        return fit_and_report(
-            args.from_log,
-            out=args.out,
-            name=args.name,
-            command=command,
-            connection=f"(refit of {args.from_log})",
-            json_out=args.json,
-            description=args.description,
-        )
-    return identify_session(
-        args.connect,
-        plan_path=args.plan,
-        out=args.out,
-        name=args.name,
-        log=args.log,
-        speed=args.speed,
-        json_out=args.json,
-        command=command,
-        description=args.description,
-        realtime=not args.no_realtime,
-        signing_key=_signing_key(args),
-    )
+    p.set_defaults(handler=commands.cmd_identify)
 
 
 _COMMANDS.append(_add_identify)
@@ -642,23 +360,7 @@ def _add_campaign(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
         help="PX4 SITL build or archive for --vehicle px4 (default $OFFBOARD_PX4_SITL)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
-    p.set_defaults(handler=_cmd_campaign)
-
-
-def _cmd_campaign(args: argparse.Namespace) -> int:
-    from offboard.campaign.session import campaign_session
-
-    return campaign_session(
-        args.spec,
-        runs=args.runs,
-        workers=args.workers,
-        vehicle=args.vehicle,
-        dask=args.dask,
-        out=args.out,
-        logs=args.logs,
-        json_out=args.json,
-        px4=args.px4,
-    )
+    p.set_defaults(handler=commands.cmd_campaign)
 
 
 _COMMANDS.append(_add_campaign)
