@@ -42,8 +42,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from offboard.config import load_plan
 from offboard.flight.session import demo_session, live_view
 from offboard.recording import TOPICS, Recorder
+from offboard.recording.encoding import encode_json
 from offboard.recording.reader import read_log
-from offboard.recording.recorder import encode_json
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -27,10 +27,8 @@ KeyboardInterrupt); SIGTERM needs the owner's handler to turn it into an excepti
 from __future__ import annotations
 
 import atexit
-import base64
 import collections
 import contextlib
-import json
 import logging
 import math
 import os
@@ -49,17 +47,21 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 from offboard.errors import LogError
+from offboard.recording.encoding import (
+    as_str_map,
+    encode_json,
+    event_message,
+    mavlink_message,
+    pose_messages,
+    stamp,
+)
 from offboard.recording.topics import (
-    BODY_FRAME,
     GLOBAL_POSITION_INT_ID,
     LOCATION_FIX_INTERVAL_NS,
-    LOG_LEVELS,
     TOPICS,
-    WORLD_FRAME,
     TopicSpec,
     generic_spec,
     location_fix,
-    root_transform,
 )
 
 log = logging.getLogger(__name__)
@@ -108,59 +110,6 @@ def default_log_path(
         path = directory / f"{stamp}_{stem}_{n}.mcap"
         n += 1
     return path
-
-
-def _sanitize(value: Any) -> Any:
-    """Replace non-finite floats by None, recursively (JSON has no NaN)."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _sanitize(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_sanitize(v) for v in value]
-    return value
-
-
-def _json_default(value: Any) -> Any:
-    # numpy arrays and scalars without importing numpy: anything with tolist()/item().
-    tolist = getattr(value, "tolist", None)
-    if tolist is not None:
-        return tolist()
-    item = getattr(value, "item", None)
-    if item is not None:
-        return item()
-    if isinstance(value, bytes):
-        return base64.b64encode(value).decode()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"cannot log a {type(value).__name__}")
-
-
-_ENCODER = json.JSONEncoder(separators=(",", ":"), default=_json_default)
-
-
-def encode_json(msg: Any) -> bytes:
-    """Compact JSON; NaN/inf become null."""
-    text = _ENCODER.encode(msg)
-    if "NaN" in text or "Infinity" in text:
-        text = json.dumps(_sanitize(json.loads(text)), separators=(",", ":"), allow_nan=False)
-    return text.encode()
-
-
-def _as_str_map(values: Mapping[str, Any]) -> dict[str, str]:
-    out: dict[str, str] = {}
-    for key, value in values.items():
-        if isinstance(value, str):
-            out[str(key)] = value
-        elif isinstance(value, bool | int | float) or value is None:
-            out[str(key)] = json.dumps(_sanitize(value))
-        else:
-            out[str(key)] = encode_json(value).decode()
-    return out
-
-
-def _stamp(log_time_ns: int) -> dict[str, int]:
-    return {"sec": max(log_time_ns, 0) // 1_000_000_000, "nsec": max(log_time_ns, 0) % 1_000_000_000}
 
 
 class Recorder:
@@ -234,7 +183,7 @@ class Recorder:
             for spec in TOPICS.values():
                 self._channel(spec)
             for name, record in (metadata or {}).items():
-                self._writer.add_metadata(name, _as_str_map(record))
+                self._writer.add_metadata(name, as_str_map(record))
             if plan_path is not None:
                 self._attach(Path(plan_path))
             self._writer.flush()
@@ -349,7 +298,7 @@ class Recorder:
                 }
                 record.update(summary or {})
                 self._writer.flush()
-                self._writer.add_metadata("summary", _as_str_map(record))
+                self._writer.add_metadata("summary", as_str_map(record))
                 self._writer.finish()
                 self._file.flush()
                 if self._fsync:
@@ -501,75 +450,26 @@ class Recorder:
             self._emit(
                 topic,
                 log_time_ns,
-                {
-                    "timestamp": _stamp(log_time_ns),
-                    "level": LOG_LEVELS.get(str(level).lower(), 0),
-                    "message": text,
-                    "name": "offboard",
-                    "file": "",
-                    "line": 0,
-                    "t_s": self._flight_time(log_time_ns, t_s),
-                },
+                event_message(log_time_ns, level, text, self._flight_time(log_time_ns, t_s)),
             )
         elif kind == _KIND_MAVLINK:
             raw, msgid, sysid, compid, seq, name, t_s = payload
-            self._emit(
-                topic,
-                log_time_ns,
-                {
-                    "t_s": self._flight_time(log_time_ns, t_s),
-                    "msgid": int(msgid),
-                    "name": str(name),
-                    "sysid": int(sysid),
-                    "compid": int(compid),
-                    "seq": int(seq),
-                    "data_b64": base64.b64encode(raw).decode(),
-                },
-            )
+            t = self._flight_time(log_time_ns, t_s)
+            self._emit(topic, log_time_ns, mavlink_message(raw, msgid, sysid, compid, seq, name, t))
             if (  # Foxglove's Map panel, at most every LOCATION_FIX_INTERVAL_NS
                 msgid == GLOBAL_POSITION_INT_ID
                 and topic == "/mavlink/in"
                 and log_time_ns - self._last_fix_ns >= LOCATION_FIX_INTERVAL_NS
             ):
-                fix = location_fix(raw, _stamp(log_time_ns))
+                fix = location_fix(raw, stamp(log_time_ns))
                 if fix is not None:
                     self._last_fix_ns = log_time_ns
-                    self._emit(
-                        "/vehicle/location", log_time_ns, {**fix, "t_s": self._flight_time(log_time_ns, t_s)}
-                    )
+                    self._emit("/vehicle/location", log_time_ns, {**fix, "t_s": t})
         elif kind == _KIND_POSE:
             p, q, t_s = payload
-            t = self._flight_time(log_time_ns, t_s)
-            stamp = _stamp(log_time_ns)
-            position = {"x": p[0], "y": p[1], "z": p[2]}
-            orientation = {"x": q[1], "y": q[2], "z": q[3], "w": q[0]}  # ours is [w, x, y, z]
-            self._emit(
-                "/pose",
-                log_time_ns,
-                {
-                    "timestamp": stamp,
-                    "frame_id": WORLD_FRAME,
-                    "pose": {"position": position, "orientation": orientation},
-                    "t_s": t,
-                },
-            )
-            self._emit(
-                "/tf",
-                log_time_ns,
-                {
-                    "transforms": [
-                        root_transform(stamp),  # the z-up root above "ned" (topics.py)
-                        {
-                            "timestamp": stamp,
-                            "parent_frame_id": WORLD_FRAME,
-                            "child_frame_id": BODY_FRAME,
-                            "translation": position,
-                            "rotation": orientation,
-                        },
-                    ],
-                    "t_s": t,
-                },
-            )
+            pose, tf = pose_messages(p, q, stamp(log_time_ns), self._flight_time(log_time_ns, t_s))
+            self._emit("/pose", log_time_ns, pose)
+            self._emit("/tf", log_time_ns, tf)
 
     def _emit(self, topic: str, log_time_ns: int, msg: Mapping[str, Any]) -> None:
         channel = self._channels.get(topic)

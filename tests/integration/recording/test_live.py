@@ -18,9 +18,9 @@ import pytest
 from offboard.errors import OffboardError
 from offboard.flight.session import live_view
 from offboard.recording import TOPICS, Recorder
+from offboard.recording.encoding import encode_json
 from offboard.recording.live import LiveServer, parse_live_address
 from offboard.recording.reader import read_log
-from offboard.recording.recorder import encode_json
 from tests.helpers.foxglove_ws import LiveClient
 from tests.helpers.interrupt import interrupt_while_tracking
 from tests.helpers.paths import FLIGHTS, ROOT
