@@ -12,7 +12,7 @@ that thread: recv -> decode -> machine -> controller -> encode -> send with no w
 it steps the silence (re-send, stale telemetry), reports progress and sends the abort's synchronous Hold
 (its ACK arrives through the reader thread, which must not wait for it). One pass at a time, under a lock;
 the machine stays pure. With the in-process link (no threads) the runner's thread steps every pass.
-Recording happens after the setpoint is out.
+Recording happens after the setpoint is out. The pass itself is ControlLoop's (loop.py), this class's base.
 
 Landing: AUTO.LAND (MAV_CMD_NAV_LAND) after the trajectory, then wait for the vehicle to disarm itself
 (PX4 auto-disarms COM_DISARM_LAND = 2 s after touchdown). This is what PX4 does best on its own (its
@@ -25,110 +25,40 @@ from __future__ import annotations
 
 import gc
 import logging
-import math
 import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from offboard.clock import VehicleClock
 from offboard.config import FlightPlan
-from offboard.control import (
-    PositionController,
-    PositionControllerConfig,
-    StepOutput,
-    make_position_controller,
-)
+from offboard.control import PositionControllerConfig, make_position_controller
 from offboard.control.velocity import VelocityConsistency
 from offboard.errors import NoVehicle, OffboardError
 from offboard.flight import records
-from offboard.flight.failsafe import implausible
-from offboard.flight.flight_log import FlightLogging, StepHook
-from offboard.flight.machine import (
-    CMD_MODE,
-    Cmd,
-    CommandReport,
-    FlightMachine,
-    MachineConfig,
-    Observation,
-    Phase,
-)
+from offboard.flight.flight_log import StepHook
+from offboard.flight.loop import ControlLoop, LoopState, ProgressFn
+from offboard.flight.machine import CMD_MODE, Cmd, FlightMachine, MachineConfig, Observation, Phase
 from offboard.flight.records import ErrorStats, FlightResult, Recorder
-from offboard.flight.reference import FlightReferences, references_at, track_duration_s
+from offboard.flight.reference import track_duration_s
 from offboard.flight.setup import controller_config
 from offboard.flight.watch import VehicleWatch
-from offboard.trajectory import RefSample
 from offboard.transport.link import (
-    MAV_CMD_COMPONENT_ARM_DISARM,
-    MAV_CMD_DO_SET_MODE,
-    MAV_CMD_NAV_LAND,
     MAV_CMD_REQUEST_MESSAGE,
-    MAV_LANDED_STATE_IN_AIR,
-    MODE_HOLD,
-    MODE_OFFBOARD,
     MSG_LOCAL_POSITION_NED,
-    PendingCommand,
     PositionHandler,
-    Telemetry,
     VehicleLink,
-    set_mode_params,
 )
 
 log = logging.getLogger(__name__)
 
-MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
-MAV_STATE_CRITICAL = 5  # HEARTBEAT system_status while a failsafe is active (docs/px4.md §6)
 AIRBORNE = frozenset({Phase.TAKEOFF, Phase.TRACK, Phase.LINK_LOST, Phase.RESUME})
 SWITCH_INTERVAL_S = 2e-4  # the interpreter's thread switch interval while flying (default 5 ms)
-RECORDER_WINDOW = 0.5  # of a telemetry period after each position: the recorder writes in it (pace())
-
-ProgressFn = Callable[[str, float, float, float], None]  # (phase, t_s, |e_p| m, margin)
 
 
-# --- the runner -----------------------------------------------------------------------------------------
-
-
-@dataclass
-class _Loop:
-    """The control loop's state between passes (one pass at a time, under ``FlightRunner._step_lock``)."""
-
-    machine: FlightMachine
-    controller: PositionController
-    vclock: VehicleClock
-    t_wall0: float
-    rate_hz: float
-    last_seq: int = 0
-    last_hb: int = -1
-    pending: PendingCommand | None = None
-    pending_cmd: Cmd | None = None
-    last_accel: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    # the controller sees the estimate's velocity made consistent with its position (None: as reported)
-    velocity_filter: VelocityConsistency | None = None
-    # the last position/velocity setpoint for PX4's own controller (the px4 variant), None: acceleration only
-    last_pos_vel: tuple[np.ndarray, np.ndarray] | None = None
-    refs: FlightReferences | None = None
-    t_s: float | None = None
-    last_t: float | None = None
-    out: StepOutput | None = None
-    inside: bool = True
-    p: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    v: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    phase: Phase = Phase.CONNECT
-    control: bool = False
-    done: bool = False
-    final: tuple[Cmd, bool] | None = None  # the abort's command, sent synchronously after the loop
-    error: BaseException | None = None  # raised in a pass on the link's reader thread
-    input_pending: Callable[[], bool] | None = None  # the link's "bytes are waiting" poll, if it has one
-    valid_now: bool = False  # the last position received was valid
-    bad_run: int = 0  # invalid positions since the last valid one
-
-
-class FlightRunner(FlightLogging):
+class FlightRunner(ControlLoop):
     def __init__(
         self,
         plan: FlightPlan,
@@ -163,7 +93,7 @@ class FlightRunner(FlightLogging):
         self._machine: FlightMachine | None = None
         self._lock = threading.Lock()
         self._step_lock = threading.Lock()  # one loop pass at a time (reader thread or this one)
-        self._loop: _Loop | None = None
+        self._loop: LoopState | None = None
         self._watch = VehicleWatch(link, self.speed)  # telemetry ages (link loss), the state left in
 
     # called from signal handlers or other threads
@@ -301,9 +231,6 @@ class FlightRunner(FlightLogging):
     def _on_text(self, severity: int, text: str) -> None:
         self._event(records.SEVERITY_LEVEL.get(severity, "info"), f"vehicle: {text}")
 
-    def _issue(self, cmd: Cmd, armed: bool) -> PendingCommand:
-        return self.link.command_async(*self._command_args(cmd, armed))
-
     def _read_parameters(self) -> None:
         """The vehicle's parameters into the log, once (offboard/transport/params.py): a vehicle that does not
         answer costs a few seconds at most and a warning; the flight goes on."""
@@ -368,7 +295,7 @@ class FlightRunner(FlightLogging):
         if not res.accepted:
             self._event("warning", f"SET_MESSAGE_INTERVAL LOCAL_POSITION_NED {rate:g} Hz: {res.reason}")
 
-        loop = self._loop = _Loop(
+        loop = self._loop = LoopState(
             machine=machine,
             controller=controller,
             vclock=vclock,
@@ -424,196 +351,3 @@ class FlightRunner(FlightLogging):
             )
             if r.accepted and not self._watch.await_mode(CMD_MODE[cmd], loop.rate_hz):
                 self._event("warning", f"{cmd.value} accepted but the vehicle does not show {CMD_MODE[cmd]}")
-
-    def _on_position(self, tel: Telemetry) -> None:
-        """The link's position handler: one control step on the link's reader thread."""
-        loop = self._loop
-        if loop is None:
-            return
-        with self._step_lock:
-            if loop.done or tel.position_seq <= loop.last_seq:
-                return
-            try:
-                self._step(loop, tel, True)
-            except BaseException as exc:  # raised again on the runner's thread
-                loop.error = exc
-                loop.done = True
-
-    def _report_progress(self, loop: _Loop) -> None:
-        assert self.progress is not None
-        out, control = loop.out, loop.control
-        e = float(np.linalg.norm(out.e_p_m)) if (out is not None and control) else math.nan
-        mg = float(out.margin) if (out is not None and control) else math.nan
-        self.progress(loop.phase.value, loop.t_s if loop.t_s is not None else 0.0, e, mg)
-
-    def _step(self, loop: _Loop, tel: Telemetry, new: bool) -> None:
-        """One pass of the loop (under ``_step_lock``): a new position (``new``) is one control step and one
-        setpoint; otherwise the last setpoint is re-sent. The machine decides in both cases."""
-        link, machine, controller = self.link, loop.machine, loop.controller
-        now = time.monotonic()
-        t_s = loop.t_s
-        recorded: tuple[RefSample, StepOutput] | None = None
-        watch = self._watch
-        watch.heartbeat(tel)
-        if new:
-            loop.last_seq = tel.position_seq
-            bad = implausible(tel.position_ned_m.tolist(), tel.velocity_ned_mps.tolist())
-            watch.position(tel, not bad)
-            loop.valid_now = not bad
-            if bad:  # not a position: never the controller's input; its age grows as in silence (link loss)
-                new = False
-                self._note_bad_telemetry(loop, bad, tel)
-        if new:
-            if loop.bad_run:
-                self._event("info", f"valid telemetry again after {loop.bad_run} invalid position(s)", t_s)
-                loop.bad_run = 0
-            t_s = loop.t_s = loop.vclock.update_ms(tel.time_boot_ms)
-            loop.p = tel.position_ned_m
-            vc = loop.velocity_filter
-            loop.v = (
-                tel.velocity_ned_mps
-                if vc is None
-                else vc.update(t_s, tel.position_ned_m, tel.velocity_ned_mps)
-            )
-            if self._stats["first_t"] is None:
-                self._stats["first_t"] = t_s
-            self._stats["last_t"] = t_s
-        p, v = loop.p, loop.v
-        age = watch.valid_age_s()
-        report: CommandReport | None = None
-        pending = loop.pending
-        if pending is not None and pending.done():
-            r = pending.result()
-            assert loop.pending_cmd is not None
-            report = CommandReport(loop.pending_cmd, r.accepted, r.reason)
-            self._event(
-                "info" if r.accepted else "error",
-                f"{loop.pending_cmd.value}: {'accepted' if r.accepted else r.reason}",
-                t_s,
-            )
-            loop.pending = None
-            loop.pending_cmd = None
-        obs = Observation(
-            wall_s=now - loop.t_wall0,
-            t_s=t_s,
-            heartbeat=tel.heartbeat_count > 0,
-            position_valid=loop.valid_now,
-            telemetry_age_s=age,
-            mode=tel.mode,
-            armed=tel.armed,
-            landed=tel.landed_state != MAV_LANDED_STATE_IN_AIR,
-            inside=loop.inside,
-            interrupts=self.interrupts,
-            command=report,
-            rebooted=loop.vclock.rebooted,
-            failsafe=tel.armed and tel.system_status == MAV_STATE_CRITICAL,
-        )
-        d = machine.decide(obs)
-        loop.phase, loop.control = d.phase, d.control
-        if d.changed:
-            self._phase_event(d.phase, d.reason, t_s)
-        if d.command is not None:
-            self._event("info", f"command {d.command.value}", t_s)
-            if machine.done:
-                loop.final = (d.command, tel.armed)  # the runner's thread sends it (it waits for the ACK)
-            else:
-                loop.pending = self._issue(d.command, tel.armed)
-                loop.pending_cmd = d.command
-        if machine.done:
-            loop.done = True
-            self._record_status(loop, tel, t_s)
-            return
-        if d.reset_controller and t_s is not None:
-            if loop.refs is None:
-                loop.refs = references_at(self.plan, p)
-                self._event(
-                    "info", f"references relative to the start position {np.round(p, 3).tolist()}", t_s
-                )
-            ref = self._reference(loop.refs, d.reference, t_s, machine)
-            controller.reset(t_s, p, v, ref)
-            loop.last_t = None
-        if d.restart_envelope and t_s is not None:
-            controller.restart_envelope(t_s)
-        if d.stream and new and t_s is not None:
-            t_in = tel.position_mono_s
-            if d.control and loop.refs is not None:
-                ref = self._reference(loop.refs, d.reference, t_s, machine)
-                out = loop.out = controller.step(t_s, p, v, ref)
-                accel = np.asarray(out.accel_sp_ned_mps2, dtype=float)
-                pos_vel = (
-                    None
-                    if out.pos_sp_ned_m is None or out.vel_sp_ned_mps is None
-                    else (out.pos_sp_ned_m, out.vel_sp_ned_mps)
-                )
-                loop.inside = bool(out.inside)
-                recorded = (ref, out)
-                self._note_validity(bool(out.valid), t_s, p, v, accel)
-            else:
-                accel = np.zeros(3)
-                pos_vel = None
-                loop.inside = True
-            if not all(map(math.isfinite, accel.tolist())):  # (numpy's isfinite: ~15 us more in the loop)
-                self._event("error", f"controller produced a non-finite setpoint {accel}; sending hover", t_s)
-                accel = np.zeros(3)
-            self._send_setpoint(link, accel, pos_vel, tel.time_boot_ms)
-            t_out = time.monotonic()
-            loop.last_accel, loop.last_pos_vel = accel, pos_vel
-            # Recording only after the setpoint is out: the loop latency never includes the log.
-            if recorded is not None:
-                self._record_control(t_s, recorded[0], recorded[1], d.phase)
-            self._record_setpoint(t_s, accel, pos_vel)
-            last_t = loop.last_t
-            dt = (t_s - last_t) if last_t is not None else 0.0
-            missed = last_t is not None and dt > 1.5 / loop.rate_hz
-            if missed:
-                self._stats["missed"] += 1
-            loop.last_t = t_s
-            if self._rec is not None:  # (no message built for no log)
-                self._write(
-                    "/loop/timing",
-                    {"t_s": t_s, "dt_s": dt, "compute_s": t_out - t_in, "missed": missed},
-                )
-        elif d.stream and not new and t_s is not None:
-            # telemetry stalled: re-send
-            self._send_setpoint(link, loop.last_accel, loop.last_pos_vel, tel.time_boot_ms)
-            self._record_setpoint(t_s, loop.last_accel, loop.last_pos_vel)
-        self._record_status(loop, tel, t_s)  # (after the setpoint: a new heartbeat is not urgent)
-        if new and t_s is not None:
-            self._record_telemetry(tel, t_s)
-        if new and self._rec is not None:
-            # The loop is idle until the next position, which may come early (telemetry jitters): the
-            # recorder's window to write in ends at a fraction of a period, or when input is waiting.
-            self._rec.pace(
-                tel.position_mono_s + RECORDER_WINDOW / (loop.rate_hz * self.speed), loop.input_pending
-            )
-
-    @staticmethod
-    def _send_setpoint(
-        link: VehicleLink,
-        accel: np.ndarray,
-        pos_vel: tuple[np.ndarray, np.ndarray] | None,
-        time_boot_ms: int,
-    ) -> None:
-        """Acceleration only (our controllers), or position + velocity + acceleration feed-forward (PX4's
-        own position controller flies it: the px4 variant)."""
-        if pos_vel is None:
-            link.send_accel_ned(accel, time_boot_ms)
-        else:
-            link.send_position_target_ned(pos_vel[0], pos_vel[1], accel, time_boot_ms)
-
-    def _command_args(self, cmd: Cmd, armed: bool) -> tuple[int, list[float]]:
-        if cmd is Cmd.RETURN:
-            return MAV_CMD_NAV_RETURN_TO_LAUNCH, [math.nan] * 7
-        if cmd is Cmd.HOLD:
-            return MAV_CMD_DO_SET_MODE, set_mode_params(*MODE_HOLD, armed)
-        if cmd is Cmd.LAND:
-            return MAV_CMD_NAV_LAND, [math.nan] * 7
-        if cmd is Cmd.ARM:
-            return MAV_CMD_COMPONENT_ARM_DISARM, [1.0]
-        return MAV_CMD_DO_SET_MODE, set_mode_params(*MODE_OFFBOARD, armed)
-
-    def _reference(self, refs: FlightReferences, which: str, t_s: float, machine: FlightMachine) -> RefSample:
-        st = machine.state
-        if which in ("takeoff", "settle"):
-            return refs.takeoff.sample(t_s - st.takeoff_t_s)
-        return refs.track.sample(t_s - st.track_t_s)
