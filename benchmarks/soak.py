@@ -208,7 +208,7 @@ def main() -> int:
         "log_given": sum(given.values()),
         "log_held": sum(h for _, _, h in rows),
         "log_dropped": dropped,
-        "recorder_dropped": int(runner._rec.dropped) if runner._rec is not None else None,
+        "recorder_dropped": int(runner.recorder.dropped) if runner.recorder is not None else None,
         "log_mib": round(log_path.stat().st_size / 2**20, 1),
         "per_topic": {t: [g, h] for t, g, h in rows},
     }

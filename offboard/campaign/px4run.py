@@ -156,9 +156,8 @@ def fly_px4(task: Mapping[str, Any]) -> dict[str, Any]:
                 on_step=steps,
             )
             runner.open_log()
-            # the truth goes into the flight's log too (the runner keeps its recorder in _rec, as
-            # offboard/flight/session.py run_flight uses it)
-            sink = _TruthSink(runner._rec)
+            # the truth goes into the flight's log too, as in offboard/flight/session.py
+            sink = _TruthSink(runner.recorder)
             truth.start(sink)
             res = runner.run()
         except OffboardError as exc:

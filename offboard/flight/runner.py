@@ -112,6 +112,13 @@ class FlightRunner(ControlLoop):
         with self._lock:
             return self._interrupts
 
+    @property
+    def recorder(self) -> Recorder | None:
+        """The flight's log once it is open (``open_log``, or ``run`` itself), None before that or without
+        one. Other threads may write to it while the flight runs (the ground truth does: its ``write`` only
+        enqueues); finishing it is the runner's."""
+        return self._rec
+
     def _open_recorder(self) -> None:
         if self.log_path is None:
             return

@@ -157,8 +157,8 @@ def run_flight(
         _tap_live(runner, live)
     if truth is not None:
         # The ground truth goes into the flight's log from its own thread (the recorder's write is
-        # thread-safe); the runner keeps its recorder in ``_rec`` once the log is open.
-        truth.start(runner._rec)
+        # thread-safe); the log is open by now.
+        truth.start(runner.recorder)
     try:
         with interrupts_to(runner):
             result = runner.run()
@@ -565,5 +565,6 @@ def _tap_live(runner: FlightRunner, live: LiveServer) -> None:
     """Every message the runner's recorder logs goes to the live view too, from the writer thread."""
     from offboard.recording.recorder import Recorder
 
-    if isinstance(runner._rec, Recorder):
-        runner._rec.tap = live.publish
+    rec = runner.recorder
+    if isinstance(rec, Recorder):
+        rec.tap = live.publish
