@@ -25,7 +25,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -36,6 +36,7 @@ from pymavlink import mavutil
 
 from offboard.errors import NoVehicle, OffboardError
 from offboard.transport import params as vehicle_params
+from offboard.transport.commands import FutureCommand, PendingAck, StatusTextJoiner, send_until_acked
 from offboard.transport.link import (
     MAV_AUTOPILOT_PX4,
     MAV_CMD_SET_MESSAGE_INTERVAL,
@@ -60,27 +61,7 @@ MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
 MAV_STATE_ACTIVE = 4
 NAN3 = (math.nan, math.nan, math.nan)
-STATUSTEXT_LEN = 50  # characters in one STATUSTEXT
 CATCH_UP = 3  # at most this many positions behind are each answered; further behind skips to the newest
-
-
-class _Pending:
-    def __init__(self, command: int) -> None:
-        self.command = command
-        self.event = threading.Event()
-        self.result: int | None = None
-        self.in_progress = False
-
-
-class _FutureCommand:
-    def __init__(self, fut: Future[CommandResult]) -> None:
-        self._fut = fut
-
-    def done(self) -> bool:
-        return self._fut.done()
-
-    def result(self) -> CommandResult:
-        return self._fut.result()
 
 
 class MavlinkLink:
@@ -118,9 +99,9 @@ class MavlinkLink:
         self._send_lock = threading.Lock()
         self._tel = Telemetry()
         self._target: tuple[int, int] = (1, 1)
-        self._pending: dict[int, _Pending] = {}
+        self._pending: dict[int, PendingAck] = {}
         self._texts: deque[tuple[float, int, str]] = deque(maxlen=64)
-        self._chunks: dict[int, list[str]] = {}  # STATUSTEXT id -> its chunks so far
+        self._statustexts = StatusTextJoiner()
         self._stop = threading.Event()
         self._hb_wake = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -404,7 +385,7 @@ class MavlinkLink:
                         p.event.set()
             elif mtype == "STATUSTEXT":
                 text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
-                whole = self._whole_text(getattr(msg, "id", 0), text.rstrip("\x00"))
+                whole = self._statustexts.join(getattr(msg, "id", 0), text.rstrip("\x00"))
                 if whole is None:
                     return None  # a chunk of a longer text: the rest follows
                 text = whole.strip()
@@ -416,20 +397,6 @@ class MavlinkLink:
                     except Exception:
                         log.exception("text hook failed")
         return None
-
-    def _whole_text(self, text_id: int, chunk: str) -> str | None:
-        """STATUSTEXT chunks (MAVLink 2 ``id`` != 0: PX4 splits texts longer than 50 characters, one
-        ``chunk_seq`` each) joined into the whole text, returned with its last chunk (one shorter than 50
-        characters); None while more are to come. ``id`` 0 is a text of its own."""
-        if not text_id:
-            return chunk
-        parts = self._chunks.setdefault(text_id, [])
-        parts.append(chunk)
-        if len(chunk) >= STATUSTEXT_LEN:
-            if len(self._chunks) > 8:  # a text whose last chunk was lost: never kept for ever
-                self._chunks.pop(next(iter(self._chunks)))
-            return None
-        return "".join(self._chunks.pop(text_id))
 
     # --- telemetry ---------------------------------------------------------------------------------------
 
@@ -537,28 +504,18 @@ class MavlinkLink:
 
     def command(self, command: int, params: Sequence[float]) -> CommandResult:
         p = list(params) + [math.nan] * (7 - len(params))
-        pend = _Pending(command)
+        pend = PendingAck(command)
         t0 = time.monotonic()
         with self._lock:
             self._pending[command] = pend
-        tries = 0
+
+        def send_try(confirmation: int) -> None:
+            sysid, compid = self._target
+            msg = self._conn.mav.command_long_encode(sysid, compid, command, min(confirmation, 255), *p[:7])
+            self._send(msg)
+
         try:
-            while True:
-                sysid, compid = self._target
-                msg = self._conn.mav.command_long_encode(sysid, compid, command, min(tries, 255), *p[:7])
-                self._send(msg)
-                tries += 1
-                timeout = self._cmd_timeout_s
-                in_progress_deadline = time.monotonic() + 30.0  # a vehicle stuck IN_PROGRESS never hangs us
-                while not pend.event.wait(timeout):
-                    if pend.in_progress and time.monotonic() < in_progress_deadline:
-                        # IN_PROGRESS re-arms a 3 s timeout (MAVSDK)
-                        pend.in_progress = False
-                        timeout = 3.0
-                        continue
-                    break
-                if pend.event.is_set() or tries > self._cmd_retries or self._stop.is_set():
-                    break
+            tries = send_until_acked(send_try, pend, self._cmd_timeout_s, self._cmd_retries, self._stop)
         finally:
             with self._lock:
                 self._pending.pop(command, None)
@@ -576,9 +533,9 @@ class MavlinkLink:
         with self._lock:
             return tuple(text for (t, sev, text) in self._texts if t >= t0 - 0.05 and sev <= 4)
 
-    def command_async(self, command: int, params: Sequence[float]) -> _FutureCommand:
+    def command_async(self, command: int, params: Sequence[float]) -> FutureCommand:
         assert self._executor is not None, "open() first"
-        return _FutureCommand(self._executor.submit(self.command, command, params))
+        return FutureCommand(self._executor.submit(self.command, command, params))
 
     def read_parameters(
         self, timeout_s: float = vehicle_params.TIMEOUT_S, cancel: Callable[[], bool] | None = None
