@@ -328,23 +328,14 @@ def identify_session(
 ) -> int:
     """``offboard identify --connect URL``: fly, then fit the flight's log. The control step runs at the
     priority ``offboard fly`` gives it (``realtime``): a late step is a longer dead time in the fit."""
-    from offboard.flight.session import CONTROL_PRIORITY, print_result
+    from offboard.flight.session import check_speed, plan_link, print_result
     from offboard.recording import default_log_path
-    from offboard.transport.mavlink import MavlinkLink
 
     plan = load_plan(plan_path or IDENTIFY_PLAN)
     identification_plan(plan, Manoeuvre())  # a plan that is not a hover plan fails before anything flies
-    if not 0.1 <= speed <= 100.0:
-        raise OffboardError(f"--speed {speed:g}: must be in [0.1, 100]")
+    check_speed(speed)
     log_path = Path(log) if log else Path(default_log_path("identify"))
-    link = MavlinkLink(
-        url,
-        command_timeout_s=plan.failsafe.command_timeout_s,
-        command_retries=plan.failsafe.command_retries,
-        control_priority=CONTROL_PRIORITY if realtime else 0,
-        signing_key=signing_key,
-    )
-    link.bind()
+    link = plan_link(plan, url, realtime=realtime, signing_key=signing_key)
     try:
         result = fly_identification(plan, link, log_path=log_path, speed=speed, connection=url)
     except OffboardError:

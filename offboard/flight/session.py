@@ -188,6 +188,37 @@ def _bound_truth(url: str | None, no_log: bool) -> GroundTruth | None:
 CONTROL_PRIORITY = 10
 
 
+def check_speed(speed: float) -> None:
+    """``--speed`` (the vehicle's simulation speed factor) in [0.1, 100], or a one-line error."""
+    if not 0.1 <= speed <= 100.0:
+        raise OffboardError(f"--speed {speed:g}: must be in [0.1, 100]")
+
+
+def plan_link(
+    plan: FlightPlan,
+    url: str,
+    *,
+    realtime: bool,
+    sysid: int | None = None,
+    signing_key: bytes | None = None,
+) -> MavlinkLink:
+    """The MAVLink link a plan flies on (its command timeout and re-sends; SCHED_FIFO at CONTROL_PRIORITY for
+    the control step where permitted, unless not ``realtime``), bound: a bad URL, an address that cannot be
+    bound or a device that cannot be opened raises here, as the user's error."""
+    from offboard.transport.mavlink import MavlinkLink
+
+    link = MavlinkLink(
+        url,
+        command_timeout_s=plan.failsafe.command_timeout_s,
+        command_retries=plan.failsafe.command_retries,
+        control_priority=CONTROL_PRIORITY if realtime else 0,
+        vehicle_sysid=sysid,
+        signing_key=signing_key,
+    )
+    link.bind()
+    return link
+
+
 def _bound_link(
     plan: FlightPlan,
     url: str,
@@ -203,23 +234,11 @@ def _bound_link(
     warnings on stderr), then their MAVLink link, bound: a bad URL, an address that cannot be bound or a
     device that cannot be opened raises here, as the user's error. Returns the link and the controller
     config the flight then uses (built once: here, unless the caller built it already and passes ``cfg``)."""
-    from offboard.transport.mavlink import MavlinkLink
-
     if cfg is None:
         cfg = controller_config(plan)  # a bad gain is a ConfigError before anything starts
-    if not 0.1 <= speed <= 100.0:
-        raise OffboardError(f"--speed {speed:g}: must be in [0.1, 100]")
+    check_speed(speed)
     warn_plan(plan, cfg, command)
-    link = MavlinkLink(
-        url,
-        command_timeout_s=plan.failsafe.command_timeout_s,
-        command_retries=plan.failsafe.command_retries,
-        control_priority=CONTROL_PRIORITY if realtime else 0,
-        vehicle_sysid=sysid,
-        signing_key=signing_key,
-    )
-    link.bind()
-    return link, cfg
+    return plan_link(plan, url, realtime=realtime, sysid=sysid, signing_key=signing_key), cfg
 
 
 def fly_session(
@@ -476,8 +495,7 @@ def px4_demo_session(
     from offboard.px4sitl import Px4Sitl, find_sitl, free_instance
 
     cfg = controller_config(plan)  # the plan's and --speed's errors before PX4 boots
-    if not 0.1 <= speed <= 100.0:
-        raise OffboardError(f"--speed {speed:g}: must be in [0.1, 100]")
+    check_speed(speed)
     root = find_sitl(px4)
     inst = free_instance() if instance is None else instance
     with Px4Sitl(root, inst, speed_factor=speed) as sitl:
