@@ -3,14 +3,17 @@ a link outage (both directions: no telemetry, no heartbeat, commands and setpoin
 replaced from a time on (NaN, 1e38), telemetry delayed by whole samples (latency), and the vehicle's
 ``time_boot_ms`` shifted or restarted (the 32-bit wrap, a reboot).
 
-The smallest local means, not general fault injection (that lives with sim_bridge): a subclass of
-InProcessLink that only uses its public methods. ``vehicle_clock_s`` gives the runner the simulation's
-clock, so telemetry ages (link loss) are measured in simulated seconds however fast the flight runs."""
+Latency is sim_bridge's own link-fault model (``sim_bridge.faults``, docs/faults.md), which InProcessLink
+runs on its positions; outage windows are its ``LinkSpec`` too, but on simulated time from boot and over
+commands as well (sim_bridge's count from the first arming and leave commands alone: these tests need our
+Hold lost in an outage). Replaced positions and the shifted clock have no counterpart there (its
+``corrupt`` fails a frame's CRC; its ``reboot`` really restarts the vehicle). A subclass of InProcessLink
+that only uses its public methods. ``vehicle_clock_s`` gives the runner the simulation's clock, so
+telemetry ages (link loss) are measured in simulated seconds however fast the flight runs."""
 
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import Any
@@ -19,6 +22,7 @@ import numpy as np
 
 from offboard.transport.inprocess import InProcessLink
 from offboard.transport.link import CommandResult, DoneCommand, MavResult, Telemetry
+from sim_bridge.faults import FaultSpec, LinkSpec
 
 PositionFault = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
@@ -38,13 +42,12 @@ class FaultyInProcessLink(InProcessLink):
         """``outages``: (start_s, duration_s) in simulated time; ``corrupt``: replaces (p, v) of every
         position from ``corrupt_from_s`` on; ``delay_samples``: telemetry arrives this many samples late;
         ``boot_ms(sim_time_s, time_boot_ms)``: the stamp the vehicle reports instead."""
-        super().__init__(sim, position_rate_hz=position_rate_hz)
-        self.outages = list(outages)
+        latency = FaultSpec(down=LinkSpec(latency_s=delay_samples / position_rate_hz))
+        super().__init__(sim, position_rate_hz=position_rate_hz, faults=latency if delay_samples else None)
+        self.outage = LinkSpec(outages=tuple(outages))  # on simulated time, not sim_bridge's fault clock
         self.corrupt = corrupt
         self.corrupt_from_s = corrupt_from_s
         self.boot_ms = boot_ms
-        self._delay: deque[tuple[int, np.ndarray, np.ndarray]] = deque()
-        self._delay_n = delay_samples
         self._seen: Telemetry | None = None
         self.lost_commands = 0
         self.lost_setpoints = 0
@@ -53,8 +56,7 @@ class FaultyInProcessLink(InProcessLink):
         return float(self.sim.time_s)
 
     def down(self) -> bool:
-        t = float(self.sim.time_s)
-        return any(a <= t < a + d for a, d in self.outages)
+        return self.outage.in_outage(float(self.sim.time_s))
 
     def _view(self, tel: Telemetry) -> Telemetry:
         """What the vehicle's new telemetry looks like through the faults."""
@@ -66,11 +68,6 @@ class FaultyInProcessLink(InProcessLink):
                 velocity_ned_mps=self._seen.velocity_ned_mps,
             )
         ms, p, v = tel.time_boot_ms, tel.position_ned_m, tel.velocity_ned_mps
-        if self._delay_n:
-            self._delay.append((ms, p, v))
-            ms, p, v = self._delay[0]
-            if len(self._delay) > self._delay_n:
-                self._delay.popleft()
         if self.corrupt is not None and self.sim.time_s >= self.corrupt_from_s:
             p, v = self.corrupt(p, v)
         if self.boot_ms is not None:
