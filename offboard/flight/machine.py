@@ -137,6 +137,7 @@ class MachineState:
     since_wall_s: float = 0.0
     pending: Cmd | None = None
     granted: bool = False  # the pending phase's command was accepted (waiting for the heartbeat)
+    granted_t_s: float = math.nan  # vehicle time when that acceptance arrived
     takeoff_t_s: float = math.nan
     track_t_s: float = math.nan
     airborne: bool = False  # we armed the vehicle and have been commanding it
@@ -198,7 +199,14 @@ class FlightMachine:
     def _go(self, obs: Observation, phase: Phase, reason: str = "", **kw: Any) -> None:
         t = obs.t_s if obs.t_s is not None else math.nan
         self.state = replace(
-            self.state, phase=phase, since_t_s=t, since_wall_s=obs.wall_s, pending=None, granted=False, **kw
+            self.state,
+            phase=phase,
+            since_t_s=t,
+            since_wall_s=obs.wall_s,
+            pending=None,
+            granted=False,
+            granted_t_s=math.nan,
+            **kw,
         )
         self._changed = True
         self._reason = reason
@@ -213,6 +221,17 @@ class FlightMachine:
         if obs.t_s is None or math.isnan(self.state.since_t_s):
             return 0.0
         return obs.t_s - self.state.since_t_s
+
+    def _now(self, obs: Observation) -> float:
+        return math.nan if obs.t_s is None else obs.t_s
+
+    def _since_grant(self, obs: Observation) -> float:
+        """Vehicle seconds since the pending command was accepted: the heartbeat's 1 Hz confirmation is
+        waited for from the ACK, not from the phase's start, since the ACK may itself come late (lost
+        and re-sent, docs/px4.md §4)."""
+        if math.isnan(self.state.granted_t_s):  # accepted before any vehicle time: from the phase's start
+            return self._elapsed(obs)
+        return 0.0 if obs.t_s is None else obs.t_s - self.state.granted_t_s
 
     def _link_lost(self, obs: Observation) -> None:
         """Telemetry stopped in the air: no controller, no setpoints, Hold (docs/safety.md)."""
@@ -254,7 +273,7 @@ class FlightMachine:
         if rep is not None and st.pending is not None and rep.cmd is st.pending:
             if rep.accepted:
                 keep = None if rep.cmd is Cmd.HOLD else st.pending
-                self.state = st = replace(st, granted=True, pending=keep)
+                self.state = st = replace(st, granted=True, granted_t_s=self._now(obs), pending=keep)
             elif rep.cmd is Cmd.OFFBOARD:
                 why = f": {rep.reason}" if rep.reason else ""
                 self._abort(obs, f"telemetry returned but OFFBOARD was refused{why}", hold=True)
@@ -319,7 +338,7 @@ class FlightMachine:
             )
             self.state = replace(self.state, since_t_s=st.lost_since_t_s + pause, lost_since_t_s=math.nan)
             self._reset = True
-        elif st.granted and self._elapsed(obs) > cfg.prestream_s + cfg.mode_confirm_s:
+        elif st.granted and self._since_grant(obs) > cfg.mode_confirm_s:
             self._abort(obs, f"OFFBOARD accepted but the vehicle still reports {obs.mode}", hold=True)
 
     def _land(self, obs: Observation, why: str) -> None:
@@ -417,7 +436,7 @@ class FlightMachine:
         if ph is Phase.LAND and st.pending is Cmd.LAND and obs.mode == "AUTO.LAND" and not st.granted:
             # The vehicle already shows AUTO.LAND: the landing is happening whatever became of the ACK
             # (never cancel a landing with Hold because an ACK was lost).
-            self.state = st = replace(st, granted=True)
+            self.state = st = replace(st, granted=True, granted_t_s=self._now(obs))
             rep = None
         if rep is not None and st.pending is not None and rep.cmd is st.pending:
             if not rep.accepted:
@@ -427,7 +446,7 @@ class FlightMachine:
                 else:
                     self._abort(obs, why)
                 return
-            self.state = st = replace(st, granted=True)
+            self.state = st = replace(st, granted=True, granted_t_s=self._now(obs))
 
         if ph is Phase.CONNECT:
             if obs.heartbeat:
@@ -458,7 +477,7 @@ class FlightMachine:
                 self._go(obs, Phase.ARM, "in OFFBOARD")
                 self._command = Cmd.ARM
                 self.state = replace(self.state, pending=Cmd.ARM)
-            elif st.granted and self._elapsed(obs) > cfg.mode_confirm_s:
+            elif st.granted and self._since_grant(obs) > cfg.mode_confirm_s:
                 self._abort(obs, f"OFFBOARD accepted but the vehicle still reports {obs.mode or 'no mode'}")
             return
 
@@ -469,7 +488,7 @@ class FlightMachine:
                     obs, Phase.TAKEOFF, "armed", takeoff_t_s=obs.t_s if obs.t_s is not None else math.nan
                 )
                 self._reset = True
-            elif st.granted and self._elapsed(obs) > cfg.mode_confirm_s:
+            elif st.granted and self._since_grant(obs) > cfg.mode_confirm_s:
                 self._abort(obs, "arming accepted but the vehicle does not report armed")
             elif obs.mode and obs.mode != "OFFBOARD":
                 self._abort(obs, f"vehicle left OFFBOARD before arming (now {obs.mode})")

@@ -466,3 +466,34 @@ def test_outcome_completed_with_breach_when_the_envelope_was_not_kept() -> None:
     drv.step(armed=False, landed=True)
     assert drv.m.completed and drv.m.breaches == 1
     assert drv.m.outcome == "completed_with_breach"
+
+
+def test_a_late_offboard_ack_still_gets_its_full_wait_for_the_heartbeat() -> None:
+    """The ACK came 2.8 s after the command (lost and re-sent), the heartbeat showed OFFBOARD 1 s after
+    that: within mode_confirm_s of the ACK, so the flight goes on (it used to count from the phase's start
+    and abort at 3 s: "OFFBOARD accepted but the vehicle still reports AUTO.LOITER")."""
+    drv = Driver()
+    drv.run_until(Phase.OFFBOARD)
+    ack, drv.pending = drv.pending, None
+    drv.obs = replace(drv.obs, mode="AUTO.LOITER")  # the vehicle has not switched yet
+    for _ in range(140):  # 2.8 s without an answer
+        assert drv.step().phase is Phase.OFFBOARD
+    drv.pending = ack
+    for _ in range(50):  # accepted; the heartbeat still shows the old mode for 1 s
+        assert drv.step().phase is Phase.OFFBOARD
+    assert drv.step(mode="OFFBOARD").phase is Phase.ARM
+
+
+def test_an_accepted_offboard_never_shown_aborts_mode_confirm_s_after_the_ack() -> None:
+    drv = Driver()
+    drv.run_until(Phase.OFFBOARD)
+    ack, drv.pending = drv.pending, None
+    drv.obs = replace(drv.obs, mode="AUTO.LOITER")
+    for _ in range(100):
+        drv.step()
+    drv.pending = ack
+    t_ack = drv.obs.t_s
+    d = drv.run_until(Phase.ARM)
+    assert d.phase is Phase.ABORTED and "still reports AUTO.LOITER" in drv.m.reason
+    assert drv.obs.t_s is not None and t_ack is not None
+    assert CFG.mode_confirm_s < drv.obs.t_s - t_ack <= CFG.mode_confirm_s + 2 * DT
