@@ -28,6 +28,7 @@ import contextlib
 import json
 import math
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -525,6 +526,7 @@ def main() -> int:
         "--airframe", default="sihsim_quadx", help="sim_bridge airframe (default sihsim_quadx, SIH's)"
     )
     ap.add_argument("--json", action="store_true", help="print the raw results as JSON too")
+    ap.add_argument("--px4-log", default=None, help="copy PX4's ULog files (log/**/*.ulg) into this dir")
     args = ap.parse_args()
     if not 0 <= args.instance <= 200:
         raise SystemExit(f"fidelity: --instance {args.instance}: must be 0..200")
@@ -583,6 +585,8 @@ def main() -> int:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 sim.wait(5)
             subprocess.run([str(px4 / "run-px4-sih.sh"), "stop", str(work)], capture_output=True, check=False)
+            if args.px4_log:
+                _keep_ulogs(work, Path(args.px4_log))
     print_table(results["PX4"], results["sim"])
     if args.json:
         print(
@@ -591,6 +595,15 @@ def main() -> int:
             )
         )
     return 0 if not (results["PX4"].error or results["sim"].error) else 1
+
+
+def _keep_ulogs(work: Path, dest: Path) -> None:
+    """Copy PX4's flight logs (ULog, every uORB topic the default logger profile records) out of the
+    instance directory before it is deleted."""
+    dest.mkdir(parents=True, exist_ok=True)
+    for ulg in sorted(work.glob("log/**/*.ulg")):
+        shutil.copy2(ulg, dest / ulg.name)
+        print(f"fidelity: PX4 log kept: {dest / ulg.name}", file=sys.stderr)
 
 
 def _fmt(x: Any) -> str:

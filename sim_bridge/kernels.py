@@ -79,7 +79,9 @@ C_MOTORS = 44  # motor commands 0..1, 4
 C_RATE_INT = 48  # 3
 C_ANGACC = 51  # filtered angular acceleration, 3
 C_PREV_RATES = 54  # 3
-C_SIZE = 57
+# the collective thrust the attitude loop passed on to the rate loop (PX4: vehicle_rates_setpoint.thrust_body)
+C_THRUST_RATE = 57
+C_SIZE = 58
 
 # ---------------------------------------------------------------- simulation ints si (int64)
 SI_I = 0  # physics step index
@@ -104,6 +106,9 @@ SF_SIZE = 4
 S_SNAP, S_EST, S_POS, S_ATT, S_RATE = 0, 1, 2, 3, 4
 
 INV_RATE_I_SQ = 1.0 / math.radians(400.0) ** 2  # PX4 RateControl i_factor: error scale 400 deg/s
+# PX4's control allocator for a quadrotor X (ControlAllocationPseudoInverse, normalised roll/pitch): a unit
+# roll or pitch torque command moves each motor by 1/sqrt(2) (PX4 SIH's log: 0.707, docs/benchmarks.md)
+MIX_RP = math.sqrt(0.5)
 
 _jit = numba.njit(cache=True, error_model="numpy")
 _F1 = numba.float64[::1]
@@ -251,7 +256,9 @@ def set_motor_commands(x: np.ndarray, pp: np.ndarray, u1: float, u2: float, u3: 
 # ---------------------------------------------------------------- attitude loop
 @numba.njit(numba.void(_F1), cache=True, error_model="numpy")
 def attitude_update(c: np.ndarray) -> None:
-    """AttitudeControl::update on c[C_Q]: reduced attitude first, yaw weighted by MC_YAW_WEIGHT."""
+    """AttitudeControl::update on c[C_Q]: reduced attitude first, yaw weighted by MC_YAW_WEIGHT. Like
+    mc_att_control it passes the attitude setpoint's thrust on to the rate loop (C_THRUST_RATE)."""
+    c[C_THRUST_RATE] = c[C_THRUST]
     if c[C_ARMED] == 0.0:
         c[C_RATE_SP] = c[C_RATE_SP + 1] = c[C_RATE_SP + 2] = 0.0
         return
@@ -316,13 +323,14 @@ def attitude_update(c: np.ndarray) -> None:
 # ---------------------------------------------------------------- rate loop + mixer
 @_jit
 def _mix(c: np.ndarray, thrust: float, ur: float, up: float, uy: float) -> None:
-    """Quad-X allocation: a unit roll/pitch torque command moves each motor by +-0.5 of full thrust, a
-    unit yaw command by +-1 (yaw authority is ~20x weaker physically), like PX4's normalised
-    pseudo-inverse. Motor order and signs as params.QUAD_X_LAYOUT (1 FR CCW, 2 RL CCW, 3 FL CW,
+    """Quad-X allocation: a unit roll/pitch torque command moves each motor by +-1/sqrt(2) of full thrust,
+    a unit yaw command by +-1 (yaw authority is ~20x weaker physically), as PX4's normalised
+    pseudo-inverse does (roll and pitch columns scaled to norm sqrt(n/2), yaw to a largest entry of 1).
+    Motor order and signs as params.QUAD_X_LAYOUT (1 FR CCW, 2 RL CCW, 3 FL CW,
     4 RR CW). Desaturation: roll/pitch are scaled to fit the 0..1 range, yaw gives way to them, then
     the collective is shifted into range (roll/pitch before thrust, as PX4 without airmode)."""
-    a = 0.5 * (up - ur)  # motor 1 (motor 2 gets -a)
-    b = 0.5 * (up + ur)  # motor 3 (motor 4 gets -b)
+    a = MIX_RP * (up - ur)  # motor 1 (motor 2 gets -a)
+    b = MIX_RP * (up + ur)  # motor 3 (motor 4 gets -b)
     y = 1.0 * uy  # motors 1, 2 (+y) and 3, 4 (-y)
     aa = a if a > 0.0 else -a
     bb = b if b > 0.0 else -b
@@ -371,7 +379,7 @@ def rate_update(c: np.ndarray, dt: float) -> None:
     u0 = c[C_RATE_P] * e0 + i0 - c[C_RATE_D] * a0
     u1 = c[C_RATE_P + 1] * e1 + i1 - c[C_RATE_D + 1] * a1
     u2 = c[C_RATE_P + 2] * e2 + i2
-    collective = c[C_THRUST]
+    collective = c[C_THRUST_RATE]
     if collective > 0.0 and c[C_INTEG] != 0.0:
         # PX4: the integral gain shrinks for large errors (i_factor), the integral is clamped
         l0, l1, l2 = c[C_RATE_ILIM], c[C_RATE_ILIM + 1], c[C_RATE_ILIM + 2]
@@ -436,14 +444,19 @@ def _tick_estimator(
 
 @_jit
 def _tick_inner(x: np.ndarray, pp: np.ndarray, c: np.ndarray, sf: np.ndarray, row: np.ndarray) -> None:
-    """Attitude and rate loops at a batch boundary, motor commands into the plant."""
-    if row[S_ATT]:
-        c[C_Q], c[C_Q + 1], c[C_Q + 2], c[C_Q + 3] = x[X_Q], x[X_Q + 1], x[X_Q + 2], x[X_Q + 3]
-        attitude_update(c)
+    """Rate and attitude loops at a batch boundary, motor commands into the plant. In PX4's order within
+    one sensor tick: the rate loop first (it runs on the gyro sample, with the rate setpoint and thrust the
+    attitude loop published at its last run), then the attitude loop (on the attitude estimate, with the
+    attitude setpoint the position loop published at its last run); the position loop comes after both. So
+    a new attitude or thrust setpoint reaches the motors two loop periods later, as in PX4 SIH
+    (docs/benchmarks.md, "sim_bridge's module pipeline")."""
     if row[S_RATE]:
         c[C_RATES], c[C_RATES + 1], c[C_RATES + 2] = x[X_W], x[X_W + 1], x[X_W + 2]
         rate_update(c, sf[SF_DT_RATE])
         set_motor_commands(x, pp, c[C_MOTORS], c[C_MOTORS + 1], c[C_MOTORS + 2], c[C_MOTORS + 3])
+    if row[S_ATT]:
+        c[C_Q], c[C_Q + 1], c[C_Q + 2], c[C_Q + 3] = x[X_Q], x[X_Q + 1], x[X_Q + 2], x[X_Q + 3]
+        attitude_update(c)
 
 
 @_jit
@@ -459,14 +472,14 @@ def _tick(
     est: np.ndarray,
     i: int,
 ) -> bool:
-    """The batch boundary at step i: the estimator, then the attitude and rate loops, unless it is a
-    position-loop tick (si[SI_STOPPED] = 1, True: the caller stops there for the position loop)."""
+    """The batch boundary at step i: the estimator, the rate and attitude loops, then, at a position-loop
+    tick, a stop for the position loop (si[SI_STOPPED] = 1, True: the caller runs it)."""
     row = sched[(i % si[SI_CYCLE]) // si[SI_BATCH]]
     _tick_estimator(x, si, sf, row, pend, noise, est, i)
+    _tick_inner(x, pp, c, sf, row)
     if row[S_POS]:
         si[SI_STOPPED] = 1
         return True
-    _tick_inner(x, pp, c, sf, row)
     return False
 
 
@@ -489,22 +502,20 @@ def advance(
     n: int,
     phase: int,
 ) -> int:
-    """Advance up to n physics steps from step si[SI_I], running the estimator, attitude and rate loops at
-    their ticks, and stop early at a position-loop tick (si[SI_STOPPED] = 1) with its estimator part done:
-    the caller runs the position loop and calls again with phase 1, which finishes that tick. Phase 2 runs
-    the whole tick at the current step first (the first control pass at t = 0). Returns the steps left.
+    """Advance up to n physics steps from step si[SI_I], running the estimator, rate and attitude loops at
+    their ticks, and stop early at a position-loop tick (si[SI_STOPPED] = 1) with the rest of that tick
+    done: the caller runs the position loop and calls again with phase 1, which goes on from there. Phase
+    2 runs the whole tick at the current step first (the first control pass at t = 0). Returns the steps
+    left.
 
     ``dist`` holds one row (wind NED, specific force NED) per plant chunk when si[SI_HAS_DIST]; chunks are
     the runs of steps between batch boundaries."""
     i = si[SI_I]
-    batch, cycle = si[SI_BATCH], si[SI_CYCLE]
+    batch = si[SI_BATCH]
     dt = sf[SF_DT]
     si[SI_STOPPED] = 0
-    if phase == 2:
-        if _tick(x, pp, c, si, sf, sched, pend, noise, est, i):
-            return n
-    elif phase == 1:
-        _tick_inner(x, pp, c, sf, sched[(i % cycle) // batch])
+    if phase == 2 and _tick(x, pp, c, si, sf, sched, pend, noise, est, i):
+        return n
     has_dist = si[SI_HAS_DIST] != 0
     left = n
     r = 0

@@ -13,6 +13,11 @@ Loop structure per physics step (``physics_hz``, default 1 kHz), zero-order hold
 * every ``1/attitude_hz`` (250 Hz): attitude controller;
 * every ``1/rate_hz`` (250 Hz): rate controller + mixer -> motor commands;
 
+within one tick in PX4's order: rate loop (on the new gyro sample), attitude loop, position loop, each
+using what the next loop up published at its last run, so a new setpoint reaches the motors two ticks
+after the position loop made it (PX4 SIH's uORB pipeline: mc_pos_control -> mc_att_control on the next
+vehicle_attitude -> mc_rate_control on the next gyro sample; docs/benchmarks.md);
+
 (the rates of PX4 1.16 SIH's vehicle_local_position/vehicle_attitude_setpoint, vehicle_attitude and
 vehicle_rates_setpoint/actuator_motors, measured with ``uorb top``);
 * the plant integrates one step with the current motor commands and disturbance.
