@@ -425,6 +425,7 @@ def fly(probe: Probe, res: Result) -> None:
             ts, _, vz = _truth_z(probe, t_start, t_end, 0.0)
             fit = fit_fopdt_velocity(ts, vz, [(t_start, 0.0), *steps])
         v[f"acc_{axis}"] = fit
+        v[f"acc_{axis}_steps"] = [(t, value) for t, value in steps]
         probe.set_sp(POS_MASK, hover)
         probe.wait_for(lambda: _near(probe, hover, 0.3), 15.0, "return to the hover point")
         time.sleep(1.0)
@@ -466,8 +467,13 @@ def fly(probe: Probe, res: Result) -> None:
     dump = os.environ.get("FIDELITY_DUMP")
     if dump:  # the raw estimate and truth z series, for looking at by hand
         te, ze = _series(probe, 0.0, math.inf, "z")
-        tt, zt, _ = _truth_z(probe, 0.0, math.inf, alt0)
-        np.savez(f"{dump}-{res.name}.npz", te=te, ze=ze, tt=tt, zt=zt)
+        tt, zt, vzt = _truth_z(probe, 0.0, math.inf, alt0)
+        with probe.lock:  # the vehicle's clock (time_boot_ms) against arrival, to place PX4's ULog
+            tb = [float(m.time_boot_ms) for _, ty, m in probe.log if ty == "LOCAL_POSITION_NED"]
+        steps_z = np.array(v.get("acc_z_steps", []), dtype=np.float64)
+        np.savez(
+            f"{dump}-{res.name}.npz", te=te, ze=ze, tt=tt, zt=zt, vzt=vzt, tb_ms=np.array(tb), steps_z=steps_z
+        )
 
 
 def _near(probe: Probe, p: tuple[float, float, float], tol_m: float) -> bool:
