@@ -298,9 +298,10 @@ class Simulation:
         return n
 
     def _advance(self, left: int, phase: int) -> None:
-        """Run `left` physics steps: the compiled kernel does the plant, estimator, attitude and rate
-        loops between position ticks; at each position tick it returns here for the commander and the
-        position controller (Python), then goes on (phase 1 finishes that tick)."""
+        """Run `left` physics steps: the compiled kernel does the plant, estimator, rate and attitude
+        loops between position ticks; at each position tick it returns here, after that tick's rate and
+        attitude loops (PX4's order), for the commander and the position controller (Python), then goes
+        on (phase 1)."""
         plant = self.plant
         apl = self.autopilot
         si, sim = self._si, self._sim
