@@ -28,6 +28,7 @@ import contextlib
 import json
 import math
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -424,6 +425,7 @@ def fly(probe: Probe, res: Result) -> None:
             ts, _, vz = _truth_z(probe, t_start, t_end, 0.0)
             fit = fit_fopdt_velocity(ts, vz, [(t_start, 0.0), *steps])
         v[f"acc_{axis}"] = fit
+        v[f"acc_{axis}_steps"] = [(t, value) for t, value in steps]
         probe.set_sp(POS_MASK, hover)
         probe.wait_for(lambda: _near(probe, hover, 0.3), 15.0, "return to the hover point")
         time.sleep(1.0)
@@ -465,8 +467,13 @@ def fly(probe: Probe, res: Result) -> None:
     dump = os.environ.get("FIDELITY_DUMP")
     if dump:  # the raw estimate and truth z series, for looking at by hand
         te, ze = _series(probe, 0.0, math.inf, "z")
-        tt, zt, _ = _truth_z(probe, 0.0, math.inf, alt0)
-        np.savez(f"{dump}-{res.name}.npz", te=te, ze=ze, tt=tt, zt=zt)
+        tt, zt, vzt = _truth_z(probe, 0.0, math.inf, alt0)
+        with probe.lock:  # the vehicle's clock (time_boot_ms) against arrival, to place PX4's ULog
+            tb = [float(m.time_boot_ms) for _, ty, m in probe.log if ty == "LOCAL_POSITION_NED"]
+        steps_z = np.array(v.get("acc_z_steps", []), dtype=np.float64)
+        np.savez(
+            f"{dump}-{res.name}.npz", te=te, ze=ze, tt=tt, zt=zt, vzt=vzt, tb_ms=np.array(tb), steps_z=steps_z
+        )
 
 
 def _near(probe: Probe, p: tuple[float, float, float], tol_m: float) -> bool:
@@ -525,6 +532,7 @@ def main() -> int:
         "--airframe", default="sihsim_quadx", help="sim_bridge airframe (default sihsim_quadx, SIH's)"
     )
     ap.add_argument("--json", action="store_true", help="print the raw results as JSON too")
+    ap.add_argument("--px4-log", default=None, help="copy PX4's ULog files (log/**/*.ulg) into this dir")
     args = ap.parse_args()
     if not 0 <= args.instance <= 200:
         raise SystemExit(f"fidelity: --instance {args.instance}: must be 0..200")
@@ -583,6 +591,8 @@ def main() -> int:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 sim.wait(5)
             subprocess.run([str(px4 / "run-px4-sih.sh"), "stop", str(work)], capture_output=True, check=False)
+            if args.px4_log:
+                _keep_ulogs(work, Path(args.px4_log))
     print_table(results["PX4"], results["sim"])
     if args.json:
         print(
@@ -591,6 +601,15 @@ def main() -> int:
             )
         )
     return 0 if not (results["PX4"].error or results["sim"].error) else 1
+
+
+def _keep_ulogs(work: Path, dest: Path) -> None:
+    """Copy PX4's flight logs (ULog, every uORB topic the default logger profile records) out of the
+    instance directory before it is deleted."""
+    dest.mkdir(parents=True, exist_ok=True)
+    for ulg in sorted(work.glob("log/**/*.ulg")):
+        shutil.copy2(ulg, dest / ulg.name)
+        print(f"fidelity: PX4 log kept: {dest / ulg.name}", file=sys.stderr)
 
 
 def _fmt(x: Any) -> str:
