@@ -259,7 +259,31 @@ def run(args: argparse.Namespace) -> int:
                 f"{variant:<7} mean  {'':<9}  {' '.join(_f(x) for x in est)} {' '.join(_f(x) for x in tru)}  "
                 f"{' '.join(_f(x) for x in et)}  {viol:5.0f}  {' '.join(_f(x) for x in dr)}"
             )
+    print_ratios(rows, variants)
     return 0
+
+
+def print_ratios(rows: list[dict[str, Any]], variants: list[str]) -> None:
+    """Each variant's mean error against px4's, per axis and of the 3-D rms (the square root of the sum of
+    the per-axis mean squares), against the estimate and against the truth: the ratios the README states."""
+    means: dict[str, dict[str, Any]] = {}
+    for variant in variants:
+        mine = [r for r in rows if r["variant"] == variant and "est" in r]
+        if mine:
+            means[variant] = {k: np.mean([r[k] for r in mine], axis=0) for k in ("est", "truth")}
+    if "px4" not in means or len(means) < 2:
+        return
+    print("ratio to px4 (means)   est x  est y  est z  est 3-D   truth x truth y truth z  truth 3-D")
+    ref = means["px4"]
+    for variant, m in means.items():
+        if variant == "px4":
+            continue
+        cells = []
+        for k in ("est", "truth"):
+            per_axis = m[k] / ref[k]
+            norm = float(np.sqrt(np.sum(m[k] ** 2)) / np.sqrt(np.sum(ref[k] ** 2)))
+            cells.append(f"{' '.join(_f(x) for x in per_axis)}  {_f(norm)}")
+        print(f"{variant:<7}/ px4              {cells[0]}     {cells[1]}")
 
 
 if __name__ == "__main__":
