@@ -7,7 +7,9 @@ controller and recorder as a real flight), and returns the run's row (docs/campa
 The conditions map onto the simulation as follows: the airframe's mass and inertia, drag and motor time
 constants scaled; PX4's hover thrust (MPC_THR_HOVER) = the true hover thrust x ``hover_thrust_scale``
 (sim_bridge models PX4's hover-thrust estimator as converged, so 1 means no error); the paper's d_v, a
-constant wind and gusts; estimate noise; the start position and heading; the added loop delay by
+constant wind and gusts; estimate noise (white, added to the airframe's own estimate error: for
+``sihsim_quadx`` EKF2's wander, velocity and attitude errors, as ``sim-bridge --airframe sihsim_quadx``);
+the start position and heading; the added loop delay by
 :class:`DelayedSim` (every setpoint reaches the autopilot ``loop_delay_s`` of simulated time after it was
 sent); the link faults by the in-process link's fault model (``link_fault_spec``).
 
@@ -111,6 +113,7 @@ def _scaled(v: tuple[float, float, float], k: float) -> tuple[float, float, floa
 def sim_config(conditions: Mapping[str, float], airframe: str) -> Any:
     """The SimConfig of one run's conditions (module docstring)."""
     from offboard.campaign.sampling import disturbance_names, start_ned_m, wind_ned_mps
+    from sim_bridge.estimator import estimate_error_for
     from sim_bridge.params import HomeConfig, airframe_by_name
     from sim_bridge.simulation import SimConfig
 
@@ -143,6 +146,8 @@ def sim_config(conditions: Mapping[str, float], airframe: str) -> Any:
         paper_scale=c["disturbance.paper_scale"],
         position_noise_m=c["sensor.position_noise_m"],
         velocity_noise_mps=c["sensor.velocity_noise_mps"],
+        # the airframe's estimate error, as `sim-bridge --airframe NAME` flies it (sihsim_quadx: EKF2's)
+        estimate_error=estimate_error_for(base.name),
         seed=int(c["sim_seed"]),
         params={"MPC_THR_HOVER": round(hover, 4)},
         home=HomeConfig(start_ned_m=start_ned_m(c), start_yaw_rad=math.radians(c["initial.yaw_deg"])),

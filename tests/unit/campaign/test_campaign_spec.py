@@ -171,3 +171,14 @@ def test_a_bad_link_fault_text_is_one_line_naming_the_spec_and_the_fault() -> No
             link_fault_spec(tokens, "/somewhere/spec.toml: ")
         text = str(info.value)
         assert text.startswith("/somewhere/spec.toml: [link.faults]: fault") and message in text, text
+
+
+def test_a_campaigns_airframe_flies_with_that_airframes_estimate_error() -> None:
+    """`airframe = "sihsim_quadx"` in a spec is the vehicle `sim-bridge --airframe sihsim_quadx` is: with
+    EKF2's horizontal wander and attitude error, not only the default airframe's height errors."""
+    from offboard.campaign.flight import sim_config
+    from sim_bridge.estimator import PX4_SIH_ESTIMATE_ERROR, SIH_EKF2_ESTIMATE_ERROR
+
+    c = sample_conditions(_spec(), 0)  # type: ignore[arg-type]
+    assert sim_config(c, "sihsim_quadx").estimate_error == SIH_EKF2_ESTIMATE_ERROR
+    assert sim_config(c, "quad_x_2kg").estimate_error == PX4_SIH_ESTIMATE_ERROR
