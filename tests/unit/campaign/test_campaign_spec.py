@@ -35,6 +35,8 @@ def test_the_shipped_specs_parse() -> None:
     assert px4.runs == 20 and px4.variants == ("ppc", "wppc", "px4") and px4.vehicle == "px4"
     assert [p.stem for p in px4.plans] == ["figure8", "square"]
     assert len(paper.digest) == 16 and paper.digest != px4.digest
+    sih = load_spec(FLIGHTS / "campaigns" / "sihsim_figure8.toml")
+    assert sih.runs == 30 and sih.variants == ("ppc", "px4") and sih.airframe == "sihsim_quadx"
 
 
 @pytest.mark.parametrize(
