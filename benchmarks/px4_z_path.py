@@ -2,7 +2,7 @@
 
     PX4_PARAM_SDLOG_PROFILE=1035 FIDELITY_DUMP=PREFIX OFFBOARD_PX4_SITL=... \\
         python benchmarks/fidelity.py --instance 5 --seed 0 --px4-log DIR
-    python benchmarks/px4_z_path.py DIR/*.ulg PREFIX-PX4.npz
+    python benchmarks/px4_z_path.py DIR/*.ulg PREFIX-PX4.npz [--sim N]
 
 The logger profile 1035 (default + estimator replay + system identification + high rate) records
 ``actuator_motors`` at every 4 ms tick; ``vehicle_local_position_groundtruth`` (SIH's true state, 50 Hz,
@@ -16,7 +16,11 @@ placed on PX4's clock by the lower envelope of LOCAL_POSITION_NED's arrival minu
 3. a finer fit (lag 1 ms grid, dead time 0.5 ms grid, negative allowed) of the true vz against three
    inputs from the actuator steps on: the logged collective itself; ideal steps; ideal steps scaled by the
    logged hover thrust estimate (the collective PositionControl::_accelerationControl asks for,
-   Th (1 - a_z / g)). docs/benchmarks.md "Real PX4" (2026-12-16, 22:00) has the numbers.
+   Th (1 - a_z / g)).
+
+With ``--sim N``, also sim_bridge (``sihsim_quadx``, headless) through the same z steps N times, each at
+a random phase of its loops, its true vz sampled at 25 Hz on its own clock and fitted the same way.
+docs/benchmarks.md "Real PX4" (2026-12-16, 22:00) has the numbers.
 """
 
 from __future__ import annotations
@@ -82,10 +86,50 @@ def fit_input(
     return best[1], best[2], best[3], math.sqrt(best[0] / len(vz))
 
 
+def sim_bridge_z_steps(seed: int) -> dict[str, float]:
+    """fidelity.py's z steps (-1, +1, 0 m/s^2 for 1 / 1 / 1.2 s after 0.5 s of 0) on sim_bridge's
+    sihsim_quadx in process, from a settled hover at 2 m, on its own clock."""
+    from sim_bridge.simulation import SimConfig, Simulation
+
+    nan = math.nan
+    n3 = (nan, nan, nan)
+    rng = np.random.default_rng(seed)
+    sim = Simulation(SimConfig.ideal(airframe="sihsim_quadx"))
+    hover = (0.0, 0.0, -2.0)
+    sim.set_position_target_local_ned(1, 3576, hover, n3, n3, nan, nan)
+    sim.command_long(176, (1, 6, 0, nan, nan, nan, nan))
+    sim.command_long(400, (1, nan, nan, nan, nan, nan, nan))
+    for _ in range(400):  # 8 s: climb and settle
+        sim.set_position_target_local_ned(1, 3576, hover, n3, n3, nan, nan)
+        sim.step(0.02)
+    sim.step(sim.dt_s * int(rng.integers(0, 40)))  # a random phase of the 125 Hz position loop
+    phase = int(rng.integers(0, 40))  # and of the 25 Hz samples
+    ts: list[float] = []
+    vz: list[float] = []
+
+    def hold(duration_s: float, acc_d: float) -> None:
+        t_end = sim.time_s + duration_s
+        while sim.time_s < t_end - 1e-9:
+            sim.set_position_target_local_ned(1, 3135, n3, n3, (0.0, 0.0, acc_d), nan, nan)
+            sim.step(sim.dt_s)
+            if round(sim.time_s / sim.dt_s) % 40 == phase:
+                ts.append(sim.time_s)
+                vz.append(sim.truth.v_ned_mps[2])
+
+    t_start = sim.time_s
+    hold(0.5, 0.0)
+    steps = []
+    for value, duration_s in ((-1.0, 1.0), (1.0, 1.0), (0.0, 1.2)):
+        steps.append((sim.time_s, value))
+        hold(duration_s, value)
+    return fit_fopdt_velocity(np.array(ts), np.array(vz), [(t_start, 0.0), *steps])
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("ulog", help="PX4's ULog of the fidelity.py run (--px4-log)")
     ap.add_argument("dump", help="fidelity.py's FIDELITY_DUMP file for PX4 (PREFIX-PX4.npz)")
+    ap.add_argument("--sim", type=int, default=0, help="also fly sim_bridge's sihsim_quadx N times")
     args = ap.parse_args()
     try:
         from pyulog import ULog
@@ -157,6 +201,9 @@ def main() -> int:
         f"   hover thrust estimate over the steps: {th[hold].min():.4f}..{th[hold].max():.4f}; collective"
         f" - Th (1 - a/g): rms {1e3 * rest_rms:.2f}e-3"
     )
+    for seed in range(args.sim):
+        f = sim_bridge_z_steps(seed)
+        print(f"4. sim_bridge sihsim_quadx, its clock, seed {seed}: {f['dead_s']:.4f} {f['lag_s']:.4f}")
     return 0
 
 
