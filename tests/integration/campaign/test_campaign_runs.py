@@ -154,12 +154,13 @@ def test_user_mistakes_are_one_line_without_a_traceback(
         (["--out", str(spec)], "cannot create it"),
         (["--dask", "tcp://127.0.0.1:9"], "--dask tcp://127.0.0.1:9: cannot connect"),
     ):
-        code, _, err = _run(capsys, str(spec), *argv)
+        # an --out of the test's own (the last --out given wins), so nothing lands in flights/logs/
+        code, _, err = _run(capsys, str(spec), "--out", str(tmp_path / "mistakes"), *argv)
         assert code == 2 and message in err and "Traceback" not in err, err
     env = dict(os.environ)
     os.environ.pop("OFFBOARD_PX4_SITL", None)
     try:
-        code, _, err = _run(capsys, str(spec), "--vehicle", "px4")
+        code, _, err = _run(capsys, str(spec), "--vehicle", "px4", "--out", str(tmp_path / "mistakes"))
         assert code == 2 and "--vehicle px4: give --px4" in err
     finally:
         os.environ.clear()
