@@ -35,10 +35,13 @@ def _finite(v: Any) -> Any:
 class ResultsDir:
     def __init__(self, out: str | Path) -> None:
         self.out = Path(out)
+        self._meta_unwritten: str | None = None  # campaign.json, written with the first row
 
     def open(self, meta: Mapping[str, Any]) -> dict[tuple[str, str, int], dict[str, Any]]:
         """Create the directory (or check it belongs to this campaign: the same spec file contents and
-        vehicle) and return the rows already there, by key."""
+        vehicle) and return the rows already there, by key. A new directory gets its ``campaign.json``
+        with the first row (or the CSV), so a campaign that fails before flying anything (a Dask scheduler
+        that does not answer, Ctrl-C at the start) claims no directory for its spec."""
         try:
             self.out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -58,7 +61,7 @@ class ResultsDir:
                         f"({old.get(k)} here, {meta.get(k)} now); use another --out"
                     )
         else:
-            self._write_atomic(meta_path, json.dumps(dict(meta), indent=2))
+            self._meta_unwritten = json.dumps(dict(meta), indent=2)
         self._end_cut_line()
         return {run_key(r): r for r in self.rows()}
 
@@ -94,9 +97,15 @@ class ResultsDir:
                     continue
         return list(rows.values())
 
+    def _claim(self) -> None:
+        if self._meta_unwritten is not None:
+            self._write_atomic(self.out / META, self._meta_unwritten)
+            self._meta_unwritten = None
+
     def append(self, row: Mapping[str, Any]) -> None:
         line = json.dumps({k: _finite(v) for k, v in row.items()}, allow_nan=False)
         try:
+            self._claim()
             with (self.out / RUNS).open("a", encoding="utf-8") as f:
                 f.write(line + "\n")
                 f.flush()
@@ -107,6 +116,7 @@ class ResultsDir:
             ) from None
 
     def write_csv(self, rows: Iterable[Mapping[str, Any]]) -> Path:
+        self._claim()
         rows = list(rows)
         cols: list[str] = []
         for r in rows:

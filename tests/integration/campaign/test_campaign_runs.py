@@ -157,6 +157,8 @@ def test_user_mistakes_are_one_line_without_a_traceback(
         # an --out of the test's own (the last --out given wins), so nothing lands in flights/logs/
         code, _, err = _run(capsys, str(spec), "--out", str(tmp_path / "mistakes"), *argv)
         assert code == 2 and message in err and "Traceback" not in err, err
+    # none of them flew, so none claimed the directory: another spec may use it
+    assert not (tmp_path / "mistakes" / "campaign.json").exists()
     env = dict(os.environ)
     os.environ.pop("OFFBOARD_PX4_SITL", None)
     try:
