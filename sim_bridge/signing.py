@@ -71,19 +71,19 @@ def key_from_text(text: str, where: str) -> bytes:
     return key
 
 
-def read_key_file(path: str | Path) -> bytes:
-    """``key_from_text`` of a file; ValueError (one line, naming the file) when it cannot be read."""
+def read_key_file(path: str | Path, where: str | None = None) -> bytes:
+    """``key_from_text`` of a file; ValueError (one line, starting with ``where``, by default "signing key
+    file PATH") when it cannot be read or holds no key. offboard's ``--signing-key`` reads keys with it."""
+    where = where or f"signing key file {path}"
     try:
         raw = Path(path).read_bytes()
     except OSError as exc:
-        raise ValueError(f"signing key file {path}: {exc.strerror or exc}") from None
+        raise ValueError(f"{where}: {exc.strerror or exc}") from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
-        raise ValueError(
-            f"signing key file {path}: not text (expected 64 hex digits or a passphrase)"
-        ) from None
-    return key_from_text(text, f"signing key file {path}")
+        raise ValueError(f"{where}: not text (expected 64 hex digits or a passphrase line)") from None
+    return key_from_text(text, where)
 
 
 class GuardedParser(mavlink.MAVLink):

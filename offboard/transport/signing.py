@@ -33,21 +33,12 @@ class SigningError(OffboardError):
 
 
 def load_key(path: str | Path) -> bytes:
-    """The 32-byte key from a key file (see the module docstring); SigningError naming the file."""
-    where = f"--signing-key {path}"
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as exc:
-        raise SigningError(f"{where}: {exc.strerror or exc}") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        raise SigningError(f"{where}: not text (expected 64 hex digits or a passphrase line)") from None
-    # one format for both ends: sim-bridge --signing-key reads the same files (docs/signing.md)
-    from sim_bridge.signing import key_from_text
+    """The 32-byte key from a key file (see the module docstring); SigningError naming the file. One
+    reader for both ends: sim-bridge --signing-key reads the same files (docs/signing.md)."""
+    from sim_bridge.signing import read_key_file
 
     try:
-        return key_from_text(text, where)
+        return read_key_file(path, f"--signing-key {path}")
     except ValueError as exc:
         raise SigningError(str(exc)) from None
 

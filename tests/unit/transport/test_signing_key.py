@@ -1,5 +1,5 @@
-"""The signing key file (docs/signing.md §1): 64 hex digits or a passphrase line, read alike by the client
-and by sim-bridge (two loaders, since sim_bridge imports nothing from offboard)."""
+"""The signing key file (docs/signing.md §1): 64 hex digits or a passphrase line, read by one reader
+(sim_bridge.signing.read_key_file) for the client and sim-bridge, each naming the file its own way."""
 
 from __future__ import annotations
 
