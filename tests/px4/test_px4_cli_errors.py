@@ -2,26 +2,17 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
-import sys
 from pathlib import Path
 
+from tests.helpers.cli import run_offboard
 from tests.helpers.paths import ROOT
 
 HOVER = str(ROOT / "flights" / "hover.toml")
 
 
 def _offboard(*args: str) -> subprocess.CompletedProcess[str]:
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run(
-        [sys.executable, "-m", "offboard", *args],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env=env,
-        cwd=ROOT,
-    )
+    return run_offboard(*args, timeout=60)
 
 
 def _one_line_error(r: subprocess.CompletedProcess[str], *words: str) -> None:

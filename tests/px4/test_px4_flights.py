@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import subprocess
 import sys
 import threading
@@ -31,6 +30,7 @@ from offboard.flight.runner import FlightResult, FlightRunner
 from offboard.px4sitl import Px4Sitl, instance_in_use
 from offboard.recording.reader import read_log
 from offboard.transport.mavlink import MavlinkLink
+from tests.helpers.cli import run_offboard
 from tests.helpers.interrupt import interrupt_while_tracking
 from tests.helpers.paths import ROOT
 
@@ -175,15 +175,7 @@ def test_px4_pilot_mode_change_stops_commanding_at_once(px4_sitl: Any, tmp_path:
 
 
 def _offboard(*args: str, timeout: float = 90.0) -> subprocess.CompletedProcess[str]:
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run(
-        [sys.executable, "-m", "offboard", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=env,
-        cwd=ROOT,
-    )
+    return run_offboard(*args, timeout=timeout)
 
 
 def test_px4_refused_arm_exits_1_with_px4s_reason(px4_sitl: Any) -> None:

@@ -6,28 +6,20 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from offboard.recording.reader import read_log
-from tests.helpers.paths import FLIGHTS, ROOT
+from tests.helpers.cli import run_offboard
+from tests.helpers.paths import FLIGHTS
 
 pytestmark = pytest.mark.slow
 
 
 def _offboard(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "offboard", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=dict(os.environ, PYTHONPATH=str(ROOT)),
-        cwd=ROOT,
-    )
+    return run_offboard(*args, timeout=timeout)
 
 
 def _short_hover(tmp_path: Path) -> Path:

@@ -10,7 +10,6 @@ import json
 import math
 import os
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -29,6 +28,7 @@ from offboard.flight.runner import FlightResult, FlightRunner
 from offboard.flight.session import SimChild, sim_command
 from offboard.recording.reader import read_log
 from offboard.transport.mavlink import CATCH_UP, MavlinkLink
+from tests.helpers.cli import run_offboard
 from tests.helpers.interrupt import interrupt_while_tracking
 from tests.helpers.paths import ROOT
 
@@ -180,16 +180,7 @@ def test_refused_command_aborts_with_the_vehicles_reason(vehicle: Vehicle) -> No
     assert "Arming denied" in res.reason
 
 
-def _offboard(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run(
-        [sys.executable, "-m", "offboard", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=env,
-        cwd=ROOT,
-    )
+_offboard = run_offboard
 
 
 def test_no_vehicle_is_a_one_line_error_naming_the_url(tmp_path: Path, free_udp_port: int) -> None:

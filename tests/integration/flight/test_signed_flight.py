@@ -8,10 +8,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import socket
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -25,6 +23,7 @@ from offboard.flight.runner import FlightRunner
 from offboard.flight.session import SimChild, sim_command
 from offboard.transport.mavlink import MavlinkLink
 from offboard.transport.signing import load_key
+from tests.helpers.cli import run_offboard
 from tests.helpers.paths import ROOT
 
 FLIGHTS = ROOT / "flights"
@@ -129,14 +128,7 @@ def test_signed_flight_ignores_injected_and_replayed_messages(key_file: Path) ->
 
 def _offboard(*args: str, timeout: float = 90.0) -> tuple[subprocess.CompletedProcess[str], float]:
     t0 = time.monotonic()
-    r = subprocess.run(
-        [sys.executable, "-m", "offboard", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=dict(os.environ, PYTHONPATH=str(ROOT)),
-        cwd=ROOT,
-    )
+    r = run_offboard(*args, timeout=timeout)
     return r, time.monotonic() - t0
 
 
