@@ -247,11 +247,13 @@ def run(args: argparse.Namespace) -> int:
             f"{' '.join(_f(x) for x in tru)}  {' '.join(_f(x) for x in et)}  {s['envelope_violations']:>5}"
             f"  {' '.join(_f(x) for x in dr)}"
         )
+    means: dict[str, dict[str, Any]] = {}
     for variant in variants:
         mine = [r for r in rows if r["variant"] == variant and "est" in r]
         if mine:
             est = np.mean([r["est"] for r in mine], axis=0)
             tru = np.mean([r["truth"] for r in mine], axis=0)
+            means[variant] = {"est": est, "truth": tru}
             et = np.mean([r["est_truth"] for r in mine], axis=0)
             dr = np.mean([r["drift"] for r in mine], axis=0)
             viol = np.mean([r["summary"]["envelope_violations"] for r in mine])
@@ -259,18 +261,14 @@ def run(args: argparse.Namespace) -> int:
                 f"{variant:<7} mean  {'':<9}  {' '.join(_f(x) for x in est)} {' '.join(_f(x) for x in tru)}  "
                 f"{' '.join(_f(x) for x in et)}  {viol:5.0f}  {' '.join(_f(x) for x in dr)}"
             )
-    print_ratios(rows, variants)
+    print_ratios(means)
     return 0
 
 
-def print_ratios(rows: list[dict[str, Any]], variants: list[str]) -> None:
-    """Each variant's mean error against px4's, per axis and of the 3-D rms (the square root of the sum of
-    the per-axis mean squares), against the estimate and against the truth: the ratios the README states."""
-    means: dict[str, dict[str, Any]] = {}
-    for variant in variants:
-        mine = [r for r in rows if r["variant"] == variant and "est" in r]
-        if mine:
-            means[variant] = {k: np.mean([r[k] for r in mine], axis=0) for k in ("est", "truth")}
+def print_ratios(means: dict[str, dict[str, Any]]) -> None:
+    """Each variant's mean error (``means[variant]["est" | "truth"]``, per axis) against px4's, per axis and
+    of the 3-D rms (the square root of the sum of the per-axis mean squares), against the estimate and
+    against the truth: the ratios the README states."""
     if "px4" not in means or len(means) < 2:
         return
     print("ratio to px4 (means)   est x  est y  est z  est 3-D   truth x truth y truth z  truth 3-D")
