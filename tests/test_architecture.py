@@ -67,6 +67,20 @@ def test_sim_bridge_never_imports_offboard() -> None:
     assert not offenders, f"sim_bridge must not import offboard: {offenders}"
 
 
+def test_the_common_leaf_imports_neither_program() -> None:
+    """px4common is what both programs share: it imports nothing of offboard or sim_bridge, and no I/O
+    or concurrency beyond reading a file."""
+    paths = sorted((ROOT / "px4common").rglob("*.py"))
+    assert paths, "px4common must exist and hold modules"
+    offenders = [
+        f"{path.relative_to(ROOT)} imports {n}"
+        for path in paths
+        for n in sorted(_imports(path))
+        if _top(n) in {"offboard", "sim_bridge"} | FORBIDDEN_IN_PURE
+    ]
+    assert not offenders, "px4common must stay a leaf:\n" + "\n".join(offenders)
+
+
 def test_controller_never_imports_sim_bridge() -> None:
     offenders = [
         str(path.relative_to(ROOT))

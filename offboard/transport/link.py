@@ -14,6 +14,8 @@ from typing import Protocol
 
 import numpy as np
 
+from px4common import modes
+
 # MAVLink constants used here (common.xml), named so the code reads without pymavlink.
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
@@ -67,36 +69,12 @@ class CommandResult:
         return f"{self.result.name}" + (f" ({said})" if said else "")
 
 
-# PX4 custom_mode = (sub << 24) | (main << 16)   (docs/px4.md §2)
-PX4_MODES: dict[tuple[int, int], str] = {
-    (1, 0): "MANUAL",
-    (2, 0): "ALTCTL",
-    (3, 0): "POSCTL",
-    (3, 1): "POSCTL.ORBIT",
-    (3, 2): "POSCTL.SLOW",
-    (4, 1): "AUTO.READY",
-    (4, 2): "AUTO.TAKEOFF",
-    (4, 3): "AUTO.LOITER",
-    (4, 4): "AUTO.MISSION",
-    (4, 5): "AUTO.RTL",
-    (4, 6): "AUTO.LAND",
-    (4, 8): "AUTO.FOLLOW_TARGET",
-    (4, 9): "AUTO.PRECLAND",
-    (5, 0): "ACRO",
-    (6, 0): "OFFBOARD",
-    (7, 0): "STABILIZED",
-    (10, 0): "TERMINATION",
-    (11, 0): "ALTITUDE_CRUISE",
-}
-MODE_OFFBOARD = (6, 0)
-MODE_HOLD = (4, 3)
-MODE_LAND = (4, 6)
-
-
-def px4_mode_name(custom_mode: int) -> str:
-    main = (custom_mode >> 16) & 0xFF
-    sub = (custom_mode >> 24) & 0xFF
-    return PX4_MODES.get((main, sub), f"MODE({main},{sub})")
+# PX4 custom_mode = (sub << 24) | (main << 16)   (docs/px4.md §2): the common leaf's table
+PX4_MODES = modes.PX4_MODES
+MODE_OFFBOARD = modes.MAIN_SUB[modes.OFFBOARD]
+MODE_HOLD = modes.MAIN_SUB[modes.AUTO_LOITER]
+MODE_LAND = modes.MAIN_SUB[modes.AUTO_LAND]
+px4_mode_name = modes.mode_name
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from px4common import modes
+
 NAN = math.nan
 
 # MAV_RESULT
@@ -59,11 +61,10 @@ MODE_BY_MAIN_SUB: dict[tuple[int, int], str] = {(m, s): name for name, (m, s, _)
 
 def custom_mode_of(mode: str) -> int:
     main, sub, _ = MODES[mode]
-    return (sub << 24) | (main << 16)
+    return modes.custom_mode(main, sub)
 
 
-def mode_of_custom(custom_mode: int) -> tuple[int, int]:
-    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+mode_of_custom = modes.main_sub
 
 
 AttSp = tuple[tuple[float, float, float, float] | None, tuple[float, float, float], float]
