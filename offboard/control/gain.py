@@ -12,8 +12,8 @@ common factor lam >= 1 on the nominal gains (K_a, K_b) such that for every pair 
 [K_a, lam K_a] x [K_b, lam K_b] the closed loop is stable and keeps the stated margins (PHASE_MARGIN_DEG,
 DELAY_MARGIN_FACTOR).
 
-``envelope_feasibility`` uses the same loop (continuous form (G6)) at the ceiling gains to estimate the
-smallest errors a disturbance leaves (``offboard check`` warns when an envelope is tighter than that).
+control/feasibility.py uses the same loop (continuous form (G6)) to judge whether an envelope can be kept
+under a disturbance (``offboard check``).
 """
 
 from __future__ import annotations
@@ -229,52 +229,3 @@ def gain_ceiling(
             break
     lam = math.exp(lo)
     return Ceiling(lam * k_a, lam * k_b, lam, best[0], best[1], True)
-
-
-class Feasibility(NamedTuple):
-    """Steady-state peak errors the linear loop leaves under a periodic disturbance."""
-
-    e_p_m: float  # peak position error
-    e_v_mps: float  # peak velocity error
-
-
-def disturbance_response(loop: AxisLoop, g_a: float, g_b: float, w: np.ndarray) -> tuple[np.ndarray, ...]:
-    """(G6): the position and velocity error per unit acceleration disturbance at s = j w (continuous
-    approximation of the loop, valid well below the Nyquist frequency)."""
-    s = 1j * w
-    pa = np.exp(-s * loop.dead_s) / (loop.tau_s * s + 1.0)
-    f = 1.0 / (loop.k_usde_s * s + 1.0)
-    lm = 1.0 / (loop.tau_model_s * s + 1.0)
-    c = g_a * s / (loop.tau_cmd_s * s + 1.0) + g_b * (s + g_a)
-    # s^2 e = P_a u + d,  u (1 + F (P_a - L_m)) = -C e - F d
-    e_p = (1.0 - f * lm) / (s**2 * (1.0 + f * (pa - lm)) + pa * c)
-    return e_p, s * e_p
-
-
-def envelope_feasibility(
-    loop: AxisLoop, g_a: float, g_b: float, components: list[tuple[float, float, float]]
-) -> Feasibility:
-    """Steady-state peak errors under d(t) = sum a sin(w t + phi), components (a m/s^2, w rad/s, phi rad),
-    from (G6) evaluated over a time grid (the exact peak of the sum, not the sum of the peaks)."""
-    if not components:
-        return Feasibility(0.0, 0.0)
-    amp = np.array([c[0] for c in components])
-    w = np.array([max(c[1], 1e-6) for c in components])
-    ph = np.array([c[2] for c in components])
-    h_p, h_v = disturbance_response(loop, g_a, g_b, w)
-    t = np.linspace(0.0, 4.0 * math.pi / float(np.min(w)), 8000)[:, None]
-    e_p = np.sum(amp * np.abs(h_p) * np.sin(w * t + ph + np.angle(h_p)), axis=1)
-    e_v = np.sum(amp * np.abs(h_v) * np.sin(w * t + ph + np.angle(h_v)), axis=1)
-    return Feasibility(float(np.max(np.abs(e_p))), float(np.max(np.abs(e_v))))
-
-
-# The paper's d_v(t) (sim_bridge's "paper" disturbance, docs/method.md §1.8) per NED axis as components
-# (amplitude m/s^2, rad/s, phase rad) of a sum of sines:
-# x: sin 4t + cos 2t - sin t;  y: cos 4t + sin 2t - cos t;
-# z: sin 3t cos 2t - cos t = 0.5 sin 5t + 0.5 sin t - cos t.
-_HALF_PI = 0.5 * math.pi
-PAPER_DISTURBANCE: tuple[tuple[tuple[float, float, float], ...], ...] = (
-    ((1.0, 4.0, 0.0), (1.0, 2.0, _HALF_PI), (1.0, 1.0, math.pi)),
-    ((1.0, 4.0, _HALF_PI), (1.0, 2.0, 0.0), (1.0, 1.0, -_HALF_PI)),
-    ((0.5, 5.0, 0.0), (0.5, 1.0, 0.0), (1.0, 1.0, -_HALF_PI)),
-)

@@ -40,12 +40,8 @@ from offboard.config import (
 )
 from offboard.control import PositionControllerConfig
 from offboard.control.chain import axis_ceiling, axis_loop_of
-from offboard.control.gain import (
-    DELAY_MARGIN_FACTOR,
-    PAPER_DISTURBANCE,
-    PHASE_MARGIN_DEG,
-    envelope_feasibility,
-)
+from offboard.control.feasibility import PAPER_DISTURBANCE, envelope_feasibility
+from offboard.control.gain import DELAY_MARGIN_FACTOR, PHASE_MARGIN_DEG
 from offboard.errors import ConfigError
 from offboard.flight.reference import peak_speeds_and_accel, references_at, track_duration_s
 from offboard.flight.setup import controller_config

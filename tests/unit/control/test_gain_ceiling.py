@@ -15,12 +15,11 @@ import pytest
 from offboard.config import load_plan
 from offboard.control import Envelope, PositionControllerConfig, make_position_controller
 from offboard.control.chain import axis_ceiling, axis_params_from
+from offboard.control.feasibility import PAPER_DISTURBANCE, envelope_feasibility
 from offboard.control.gain import (
     DELAY_MARGIN_FACTOR,
-    PAPER_DISTURBANCE,
     PHASE_MARGIN_DEG,
     AxisLoop,
-    envelope_feasibility,
     gain_ceiling,
     margins,
 )
