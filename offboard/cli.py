@@ -157,9 +157,11 @@ def _add_check(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument(
         "--disturbance",
-        choices=("none", "paper"),
-        default="none",
-        help="disturbance the envelope feasibility estimate assumes (paper: d_v(t), what demo flies)",
+        default="paper",
+        metavar="SPEC",
+        help="the disturbance the feasibility verdict assumes (default paper: the paper's d_v(t), what "
+        "demo flies): none, or paper, wind, gusts joined by '+', each optionally =VALUE: paper=0.5 "
+        "(scale), wind=3 or wind=3,1.5 (N[,E] m/s), gusts=0.5 (sigma m/s)",
     )
     p.set_defaults(handler=commands.cmd_check)
 
@@ -223,6 +225,13 @@ def _add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         default=None,
         help="also record the simulator's ground truth into the log: PX4 SITL (SIH) display link, "
         "udpin://HOST:19410+N (e.g. udpin://127.0.0.1:19410 for instance 0)",
+    )
+    p.add_argument(
+        "--disturbance",
+        default="none",
+        metavar="SPEC",
+        help="what the feasibility verdict printed before take-off assumes of the air (default none; "
+        "the SPEC of offboard check --disturbance); it changes nothing in the flight",
     )
     _add_fly_common(p)
     p.set_defaults(handler=commands.cmd_fly)

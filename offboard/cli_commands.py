@@ -156,6 +156,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
     plan = load_plan(args.plan)
     report = check_plan(plan, disturbance=args.disturbance)
+    verdict = report.verdict
     if args.json:
         print(json.dumps({"plan": str(args.plan), "ok": True, "warnings": report.warnings, **report.info}))
         return 0
@@ -168,6 +169,8 @@ def cmd_check(args: argparse.Namespace) -> int:
         f"{i['peak_accel_mps2']:.2f} m/s^2; "
         f"{len(report.warnings)} warning(s))"
     )
+    if verdict is not None:
+        print(f"{verdict.summary()}, vehicle {i['vehicle']}")
     return 0
 
 
@@ -198,6 +201,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
             truth=args.truth,
             signing_key=_signing_key(args),
             live=live,
+            disturbance=args.disturbance,
         )
 
 

@@ -36,7 +36,18 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     row: dict[str, Any] = {k: task[k] for k in ("plan_name", "plan", "variant", "run", "vehicle")}
     row.update({f"c.{k}": v for k, v in task["conditions"].items()})
     row.update(measured)
+    row.update(feasibility_columns(task))  # the check's verdict for this run's conditions
     return row
+
+
+def feasibility_columns(task: Mapping[str, Any]) -> dict[str, Any]:
+    """``offboard check``'s verdict for the run's plan and sampled conditions (flight/check.py)."""
+    from offboard.campaign.flight import build_plan
+    from offboard.flight.check import conditions_verdict, verdict_row
+
+    plan = build_plan(task["plan"], task["variant"], task.get("profile"))
+    airframe = task.get("airframe") if task["vehicle"] == "sim" else None
+    return verdict_row(conditions_verdict(plan, task["conditions"], airframe))
 
 
 def _safe(task: Mapping[str, Any]) -> tuple[dict[str, Any] | None, str | None]:

@@ -216,6 +216,7 @@ def result_row(res: Any, metrics: StepMetrics, wall_s: float, sim_s: float) -> d
         "aborted": res.outcome == "aborted",  # completed_with_breach flew the plan: its violations count
         "violations": int(res.envelope_violations),
         "violated": int(res.envelope_violations) > 0,
+        **res.breach,  # the breach vocabulary (flight/breach.py): steps_outside, time_outside_s, ...
         "rms_est_m": float(math.sqrt(sum(x * x for x in est))) if res.samples else None,
         **metrics.result(),
         "samples": int(res.samples),

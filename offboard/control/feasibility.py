@@ -65,10 +65,47 @@ class FlownDisturbance:
         return " + ".join(parts) or "none"
 
 
+def parse_flown(spec: str) -> FlownDisturbance:
+    """A disturbance SPEC as ``offboard demo --disturbance`` takes it: ``none``, or names joined by '+'
+    (``paper``, ``wind``, ``gusts``), each optionally ``=VALUE``: ``paper=0.5`` (the scale, default 1),
+    ``wind=3`` (m/s from the north) or ``wind=3,1.5`` (N, E air velocity, m/s; default 0: sim_bridge's
+    ``--wind`` default), ``gusts=0.5`` (sigma m/s, default 1: sim_bridge's ``--gust-sigma``). ValueError
+    names the bad part."""
+    paper, wind, gust = 0.0, ZERO3, 0.0
+    joined = spec if "=" in spec else spec.replace(",", "+")  # demo also takes "paper,wind"
+    for raw in joined.split("+"):
+        item = raw.strip()
+        name, _, val = item.partition("=")
+        name = name.strip()
+        if name in ("", "none"):
+            continue
+        try:
+            nums = [float(x) for x in val.split(",")] if val.strip() else []
+        except ValueError:
+            raise ValueError(f"{item!r}: {val!r} is not a number (or N,E)") from None
+        if not all(math.isfinite(x) for x in nums) or len(nums) > (2 if name == "wind" else 1):
+            raise ValueError(f"{item!r}: expected {'N[,E]' if name == 'wind' else 'one number'}")
+        if name == "paper":
+            paper = nums[0] if nums else 1.0
+        elif name == "wind":
+            wind = (nums[0], nums[1] if len(nums) > 1 else 0.0, 0.0) if nums else ZERO3
+        elif name == "gusts":
+            gust = nums[0] if nums else 1.0
+        else:
+            raise ValueError(
+                f"unknown disturbance {name!r} (choose from none, paper, wind, gusts, joined by +)"
+            )
+        if paper < 0.0 or gust < 0.0:
+            raise ValueError(f"{item!r}: must be >= 0")
+    return FlownDisturbance(paper, wind, gust)
+
+
 @dataclass(frozen=True)
 class VehicleModel:
     """What the verdict needs of the vehicle beyond the loop: linear drag per axis (1/s, drag force / mass /
-    air speed: the profile's ``drag_per_s``), the estimate's noise (1 sigma) and the acceleration limits."""
+    air speed: the profile's ``drag_per_s``), quadratic drag (1/m, force / mass / air speed^2, where the
+    airframe is known: sim_bridge's), the estimate's noise (1 sigma) and the acceleration limits (the
+    plan's tilt and thrust limits, the true hover thrust)."""
 
     drag_per_s: Vec3
     position_noise_m: Vec3
@@ -77,6 +114,17 @@ class VehicleModel:
     hover_thrust: float = 0.5
     thr_min: float = 0.12
     thr_max: float = 1.0
+    drag_quadratic_per_m: Vec3 = ZERO3
+    name: str = ""
+
+    def drag_slope_per_s(self, axis: int, wind_mps: float) -> float:
+        """(F2): d(drag accel)/d(air speed) at the steady air speed |wind| on one axis."""
+        return self.drag_per_s[axis] + 2.0 * self.drag_quadratic_per_m[axis] * abs(wind_mps)
+
+    def drag_accel_mps2(self, axis: int, wind_mps: float) -> float:
+        """(F1): the steady drag acceleration a wind of ``wind_mps`` gives one axis of a vehicle at rest."""
+        w = abs(wind_mps)
+        return self.drag_per_s[axis] * w + self.drag_quadratic_per_m[axis] * w * w
 
     def accel_available_mps2(self) -> tuple[float, float, float]:
         """(horizontal, up, down) acceleration the limits allow beyond hover, m/s^2."""
@@ -273,7 +321,8 @@ def axis_errors(
     """(F3)-(F6): the expected peak (position, velocity) error of one axis under ``dist``."""
     g_p, g_v = (gains.gmax_p, gains.gmax_v) if at_ceiling else (gains.k_p, gains.k_v)
     det = envelope_feasibility(gains.loop, g_p, g_v, paper_components(axis, dist.paper_scale))
-    gust_accel = vehicle.drag_per_s[axis] * dist.gust_sigma_mps * GUST_SIGMA_FACTOR[axis]
+    slope = vehicle.drag_slope_per_s(axis, dist.wind_ned_mps[axis])
+    gust_accel = slope * dist.gust_sigma_mps * GUST_SIGMA_FACTOR[axis]
     s_p, s_v = gust_sigma_error(gains.loop, g_p, g_v, gust_accel, GUST_TAU_S[axis])
     k = peak_factor(n_steps)
     e_p = det.e_p_m + k * math.hypot(s_p, vehicle.position_noise_m[axis])
@@ -288,9 +337,14 @@ def disturbance_accel_peak(axis: int, dist: FlownDisturbance, vehicle: VehicleMo
     """The largest acceleration the disturbance asks of one axis: the paper's sines (sum of amplitudes),
     the steady wind's drag (F1) and the gusts' peak (F5)."""
     paper = sum(a for a, _, _ in paper_components(axis, dist.paper_scale))
-    drag = vehicle.drag_per_s[axis]
-    wind = drag * abs(dist.wind_ned_mps[axis])
-    gust = drag * dist.gust_sigma_mps * GUST_SIGMA_FACTOR[axis] * peak_factor(n_steps)
+    w = dist.wind_ned_mps[axis]
+    wind = vehicle.drag_accel_mps2(axis, w)
+    gust = (
+        vehicle.drag_slope_per_s(axis, w)
+        * dist.gust_sigma_mps
+        * GUST_SIGMA_FACTOR[axis]
+        * peak_factor(n_steps)
+    )
     return paper + wind + gust
 
 

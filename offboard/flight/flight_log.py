@@ -13,6 +13,7 @@ import numpy as np
 
 from offboard.control import StepOutput
 from offboard.flight import records
+from offboard.flight.breach import BreachCounter
 from offboard.flight.machine import Phase
 from offboard.flight.records import Recorder, vec
 from offboard.trajectory import RefSample
@@ -112,6 +113,11 @@ class FlightLogging:
                 st["track_viol"] += 1
         if valid and phase is Phase.TRACK:
             st["err"].add(out.e_p_m)
+        if valid:  # the breach vocabulary (flight/breach.py)
+            breach = st.get("breach")
+            if breach is None:
+                breach = st["breach"] = BreachCounter()
+            breach.add(t_s, phase.value, bool(out.inside))
         if self.on_step is not None:
             self.on_step(t_s, phase, ref, out)
         if self._rec is None:

@@ -17,6 +17,7 @@ import numpy as np
 from offboard import __version__
 from offboard.config import FlightPlan
 from offboard.control import StepOutput
+from offboard.flight.breach import BreachCounter
 from offboard.trajectory import RefSample
 from offboard.transport.link import (
     MAV_FRAME_LOCAL_NED,
@@ -58,6 +59,8 @@ class FlightResult:
     extra: dict[str, Any] = field(default_factory=dict)
     vehicle_left: str = ""  # the state the vehicle was left in ("landed, disarmed", ...; docs/safety.md)
     tracking_violations: int = 0  # envelope violations while tracking (completed_with_breach if > 0)
+    # the breach vocabulary (flight/breach.py BREACH_KEYS): steps_outside (= tracking_violations), ...
+    breach: dict[str, Any] = field(default_factory=lambda: BreachCounter().to_json())
 
     @property
     def flown(self) -> bool:
@@ -74,6 +77,7 @@ class FlightResult:
             "duration_s": round(self.duration_s, 3),
             "rms_position_m": [round(x, 4) for x in self.rms_position_m],
             "max_position_m": [round(x, 4) for x in self.max_position_m],
+            **self.breach,
             "envelope_violations": self.envelope_violations,
             "samples": self.samples,
         }
@@ -236,6 +240,7 @@ def result_of(outcome: str, reason: str, stats: Mapping[str, Any]) -> FlightResu
             "invalid_telemetry": stats.get("bad_telemetry", 0),
         },
         tracking_violations=int(stats.get("track_viol", 0)),
+        breach=(stats.get("breach") or BreachCounter()).to_json(),
     )
 
 

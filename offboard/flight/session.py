@@ -66,13 +66,22 @@ def _log_path(plan: FlightPlan, log: str | None, no_log: bool) -> Path | None:
     return Path(default_log_path(plan.name))
 
 
-def warn_plan(plan: FlightPlan, cfg: PositionControllerConfig, command: str) -> None:
+def warn_plan(
+    plan: FlightPlan, cfg: PositionControllerConfig, command: str, disturbance: str = "none"
+) -> None:
     """The warnings of ``offboard check PLAN``, on stderr before flying (the plan is valid; they say where
-    it asks for more than the loop or the vehicle can give)."""
+    it asks for more than the loop or the vehicle can give), and its feasibility verdict in one line,
+    under ``disturbance`` (what the flight flies or, for ``fly``, what the user says it will)."""
     from offboard.flight.check import check_plan
 
-    for w in check_plan(plan, cfg).warnings:
+    report = check_plan(plan, cfg, disturbance=disturbance)
+    for w in report.warnings:
         print(f"offboard {command}: warning: {w}", file=sys.stderr)
+    if report.verdict is not None:
+        print(
+            f"offboard {command}: {report.verdict.summary()}, vehicle {report.info['vehicle']}",
+            file=sys.stderr,
+        )
 
 
 EXIT_COMPLETED = 0
@@ -229,6 +238,7 @@ def _bound_link(
     sysid: int | None = None,
     cfg: PositionControllerConfig | None = None,
     signing_key: bytes | None = None,
+    disturbance: str = "none",
 ) -> tuple[MavlinkLink, PositionControllerConfig]:
     """What fly and demo check before anything starts (the controller config, --speed, the plan's
     warnings on stderr), then their MAVLink link, bound: a bad URL, an address that cannot be bound or a
@@ -237,7 +247,7 @@ def _bound_link(
     if cfg is None:
         cfg = controller_config(plan)  # a bad gain is a ConfigError before anything starts
     check_speed(speed)
-    warn_plan(plan, cfg, command)
+    warn_plan(plan, cfg, command, disturbance)
     return plan_link(plan, url, realtime=realtime, sysid=sysid, signing_key=signing_key), cfg
 
 
@@ -254,11 +264,18 @@ def fly_session(
     truth: str | None = None,
     signing_key: bytes | None = None,
     live: LiveServer | None = None,
+    disturbance: str = "none",
 ) -> int:
     gt = _bound_truth(truth, no_log)
     try:
         link, cfg = _bound_link(
-            plan, url, speed=speed, command=command, realtime=realtime, signing_key=signing_key
+            plan,
+            url,
+            speed=speed,
+            command=command,
+            realtime=realtime,
+            signing_key=signing_key,
+            disturbance=disturbance,
         )
     except BaseException:
         if gt is not None:
@@ -432,7 +449,13 @@ def demo_session(
     faults: Sequence[str] = (),
 ) -> int:
     link, cfg = _bound_link(
-        plan, "udpin://127.0.0.1:0", speed=speed, command="demo", realtime=realtime, signing_key=signing_key
+        plan,
+        "udpin://127.0.0.1:0",
+        speed=speed,
+        command="demo",
+        realtime=realtime,
+        signing_key=signing_key,
+        disturbance=disturbance,
     )
     port = link.local_port
     # the ground truth (sim_bridge's display link, as PX4 SIH's) goes into the log beside the estimate

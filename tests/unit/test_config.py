@@ -173,7 +173,7 @@ def test_check_warns_for_envelopes_faster_than_the_loop_and_limits_beyond_px4(tm
     from offboard.flight.check import check_plan
 
     text = (FLIGHTS / "hover.toml").read_text()
-    ok = check_plan(load_plan(FLIGHTS / "hover.toml"))
+    ok = check_plan(load_plan(FLIGHTS / "hover.toml"), disturbance="none")
     assert ok.warnings == []
     # the paper's own decay rate on vx (a = 3 1/s) against the default gains min(K_p, K_v) = 1 1/s
     fast = text.replace(
@@ -183,7 +183,7 @@ def test_check_warns_for_envelopes_faster_than_the_loop_and_limits_beyond_px4(tm
     fast = fast.replace("tilt_max_deg = 35.0", "tilt_max_deg = 60.0")
     fast = fast.replace("stale_telemetry_s = 0.5", "stale_telemetry_s = 1.0")
     assert fast != text
-    rep = check_plan(load_plan(_write(tmp_path, fast)))
+    rep = check_plan(load_plan(_write(tmp_path, fast)), disturbance="none")
     joined = "\n".join(rep.warnings)
     assert "[envelope.vx] a_per_s = 3 1/s shrinks faster than the closed loop" in joined
     assert "min(K_p, K_v) = 1 1/s" in joined
@@ -191,7 +191,7 @@ def test_check_warns_for_envelopes_faster_than_the_loop_and_limits_beyond_px4(tm
     assert "[failsafe] stale_telemetry_s = 1 s is not shorter than PX4's COM_OF_LOSS_T" in joined
     # gains in the plan move the bound: with K_p = K_v = 4 the same envelope is fine
     tuned = fast.replace("rate_hz = 50\n", "rate_hz = 50\nk_p_per_s = 4.0\nk_v_per_s = 4.0\n", 1)
-    rep = check_plan(load_plan(_write(tmp_path, tuned)))
+    rep = check_plan(load_plan(_write(tmp_path, tuned)), disturbance="none")
     assert not any("shrinks faster" in w for w in rep.warnings)
 
 
@@ -212,40 +212,46 @@ def test_unknown_controller_gain_is_a_config_error(tmp_path: Path) -> None:
 def test_check_warns_when_the_envelope_is_tighter_than_the_lag_and_disturbance_allow(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """The feasibility estimate (control/gain.py (G6)) at the gain ceiling, with its numbers."""
+    """The feasibility verdict (control/feasibility.py) with its numbers: keepable, marginal, not."""
     import json
 
     from offboard import cli
     from offboard.flight.check import check_plan
 
     hover = load_plan(FLIGHTS / "hover.toml")
-    assert check_plan(hover, disturbance="paper").warnings == []  # +-0.3 m holds on sim_bridge's vehicle
+    calm = check_plan(hover, disturbance="none")
+    assert calm.warnings == [] and calm.verdict is not None and calm.verdict.verdict == "keepable"
+    # +-0.3 m against the paper's d_v(t): only the barrier's added gain keeps it
+    rep = check_plan(hover)  # the default: what demo flies
+    assert rep.verdict is not None and rep.verdict.verdict == "marginal", rep.warnings
+    assert rep.info["disturbance"] == "paper d_v"
     text = (FLIGHTS / "hover.toml").read_text()
     tight = text.replace(
         "[envelope.px]\nl_low = 1.0\nl_up = 1.0\nth0 = 1.0\nthinf = 0.3",
         "[envelope.px]\nl_low = 1.0\nl_up = 1.0\nth0 = 1.0\nthinf = 0.05",
     )
     assert tight != text
-    assert check_plan(load_plan(_write(tmp_path, tight))).warnings == []  # no disturbance assumed
+    assert check_plan(load_plan(_write(tmp_path, tight)), disturbance="none").warnings == []
     rep = check_plan(load_plan(_write(tmp_path, tight)), disturbance="paper")  # +-5 cm against d_v(t)
-    px = [w for w in rep.warnings if "[envelope.px] final half-width 0.05 m is tighter than the vehicle" in w]
+    px = [w for w in rep.warnings if "[envelope.px] not keepable: final half-width 0.05 m" in w]
     assert len(px) == 1 and "lag 0.106 s, dead time 0.04 s at 50 Hz" in px[0], rep.warnings
     est = rep.info["disturbance_error_estimate"][0][0]
-    assert 0.05 < est < 1.0 and f"~{est:.2g} m" in px[0]
-    # a slower vehicle (0.25 s) leaves larger errors: then the hover plan's +-0.3 m does not hold either
+    assert 0.05 < est < 1.0 and f"ceiling: {est:.2g})" in px[0]
+    assert rep.info["feasibility"]["channels"]["px"]["verdict"] == "not_keepable"
+    # a slower vehicle (0.25 s) leaves larger errors
     slow = text.replace(
         "rate_hz = 50\n", "rate_hz = 50\n[controller.gains]\nvehicle_tau_s = [0.25, 0.25, 0.1]\n", 1
     )
     rep = check_plan(load_plan(_write(tmp_path, slow)), disturbance="paper")
-    assert any("[envelope.px] final half-width 0.3 m" in w and "lag 0.25 s" in w for w in rep.warnings)
+    assert any("[envelope.px]" in w and "lag 0.25 s" in w for w in rep.warnings)
     assert rep.info["disturbance_error_estimate"][0][0] > est
     # gains beyond what the vehicle's lag allows even without the barrier
     hot = text.replace("rate_hz = 50\n", "rate_hz = 50\nk_p_per_s = 4.0\nk_v_per_s = 8.0\n", 1)
-    rep = check_plan(load_plan(_write(tmp_path, hot)))
+    rep = check_plan(load_plan(_write(tmp_path, hot)), disturbance="none")
     assert any("axis x: the gains K_p = 4, K_v = 8 1/s lack the stated margin" in w for w in rep.warnings)
     assert cli.main(["check", str(FLIGHTS / "figure8.toml"), "--json", "--disturbance", "paper"]) == 0
     obj = json.loads(capsys.readouterr().out)
     ga, gb = obj["gain_ceiling_per_s"][0]
-    assert 1.0 <= ga < 5.0 and 1.8 <= gb < 9.0 and obj["disturbance"] == "paper"
+    assert 1.0 <= ga < 5.0 and 1.8 <= gb < 9.0 and obj["disturbance"] == "paper d_v"
     with pytest.raises(ConfigError, match="unknown disturbance"):
-        check_plan(hover, disturbance="gusts")
+        check_plan(hover, disturbance="tornado")
