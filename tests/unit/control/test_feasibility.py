@@ -14,6 +14,7 @@ from offboard.control.feasibility import (
     MARGINAL,
     NOT_KEEPABLE,
     FlownDisturbance,
+    Verdict,
     parse_flown,
 )
 from offboard.flight.check import check_plan, plan_verdict, vehicle_model
@@ -35,7 +36,7 @@ def test_spec_parses_like_demo_and_takes_values() -> None:
             parse_flown(bad)
 
 
-def _verdict(scale: float, wind: float = 0.0, gust: float = 0.0):  # type: ignore[no-untyped-def]
+def _verdict(scale: float, wind: float = 0.0, gust: float = 0.0) -> Verdict:
     plan = load_plan(FLIGHTS / "figure8.toml")
     return plan_verdict(
         plan, controller_config(plan), FlownDisturbance(scale, (wind, 0.0, 0.0), gust), vehicle_model(plan)
