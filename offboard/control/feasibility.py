@@ -143,32 +143,37 @@ class AxisGains:
     k_v: float
     gmax_p: float
     gmax_v: float
+    c_p: float = 0.0  # the barrier's slope at e = 0 per level (barrier_gain_p / _v), 1/s
+    c_v: float = 0.0
 
 
 @dataclass(frozen=True)
 class ChannelVerdict:
     channel: str
     half_width: float  # the final envelope's half-width (the nearer bound), m or m/s
-    error_nominal: float  # expected peak error at the nominal gains, (F6)
-    error_ceiling: float  # the same at the barrier's gain ceiling
+    error_nominal: float  # expected peak error at the nominal gains (the loop alone, no barrier), (F5)
+    error_ceiling: float  # the same with the gains at the barrier's ceiling
+    error_barrier: float  # where the barrier settles (F7): what the verdict judges
     verdict: str  # KEEPABLE | MARGINAL | NOT_KEEPABLE
     cause: str = ""  # what makes it marginal or not keepable
 
     @property
     def margin(self) -> float:
-        """1 - e_nominal / h: > 0 keepable by the loop alone; the fraction of the width left (or missing)."""
-        return 1.0 - self.error_nominal / self.half_width if self.half_width > 0 else -math.inf
+        """(F8) 1 - e_barrier / h: the fraction of the half-width left (< 0: missing)."""
+        return 1.0 - self.error_barrier / self.half_width if self.half_width > 0 else -math.inf
 
     @property
-    def margin_ceiling(self) -> float:
-        return 1.0 - self.error_ceiling / self.half_width if self.half_width > 0 else -math.inf
+    def margin_nominal(self) -> float:
+        """1 - e_nominal / h: > 0 where the loop keeps it without the barrier (wppc, pid may too)."""
+        return 1.0 - self.error_nominal / self.half_width if self.half_width > 0 else -math.inf
 
     def to_json(self) -> dict[str, Any]:
         return {
             "verdict": self.verdict,
             "margin": round(self.margin, 4),
-            "margin_ceiling": round(self.margin_ceiling, 4),
+            "margin_nominal": round(self.margin_nominal, 4),
             "half_width": self.half_width,
+            "error_barrier": round(self.error_barrier, 4),
             "error_nominal": round(self.error_nominal, 4),
             "error_ceiling": round(self.error_ceiling, 4),
             "cause": self.cause,
@@ -195,7 +200,7 @@ class Verdict:
 
     @property
     def margin(self) -> float:
-        """The smallest channel margin (nominal gains)."""
+        """The smallest channel margin (F8)."""
         return min((c.margin for c in self.channels), default=math.inf)
 
     def worst(self) -> list[ChannelVerdict]:
@@ -205,8 +210,9 @@ class Verdict:
         """One line per channel that is not keepable (or marginal)."""
         return [
             f"[envelope.{c.channel}] {c.verdict.replace('_', ' ')}: final half-width {c.half_width:.3g} "
-            f"{'m' if c.channel.startswith('p') else 'm/s'}, expected peak error {c.error_nominal:.2g} "
-            f"(barrier at its ceiling: {c.error_ceiling:.2g}); {c.cause}"
+            f"{'m' if c.channel.startswith('p') else 'm/s'}, expected peak error {c.error_barrier:.2g} "
+            f"with the barrier (without: {c.error_nominal:.2g}; at the gain ceiling: {c.error_ceiling:.2g}); "
+            f"{c.cause}"
             for c in self.worst()
         ]
 
@@ -264,7 +270,7 @@ def envelope_feasibility(
     w = np.array([max(c[1], 1e-6) for c in components])
     ph = np.array([c[2] for c in components])
     h_p, h_v = disturbance_response(loop, g_a, g_b, w)
-    t = np.linspace(0.0, 4.0 * math.pi / float(np.min(w)), 8000)[:, None]
+    t = np.linspace(0.0, 4.0 * math.pi / float(np.min(w)), 2000)[:, None]
     e_p = np.sum(amp * np.abs(h_p) * np.sin(w * t + ph + np.angle(h_p)), axis=1)
     e_v = np.sum(amp * np.abs(h_v) * np.sin(w * t + ph + np.angle(h_v)), axis=1)
     return Feasibility(float(np.max(np.abs(e_p))), float(np.max(np.abs(e_v))))
@@ -297,7 +303,7 @@ def gust_sigma_error(
     leaves in the linear loop (G6)."""
     if accel_sigma_mps2 <= 0.0:
         return 0.0, 0.0
-    w = np.geomspace(1e-3, math.pi / loop.h_s, 2000)
+    w = np.geomspace(1e-3, math.pi / loop.h_s, 400)
     spec = 2.0 * accel_sigma_mps2**2 * tau_s / (math.pi * (1.0 + (w * tau_s) ** 2))
     h_p, h_v = disturbance_response(loop, g_p, g_v, w)
     var_p = float(np.trapezoid(np.abs(h_p) ** 2 * spec, w))
@@ -311,23 +317,59 @@ def peak_factor(n_steps: int) -> float:
 
 
 def axis_errors(
+    loop: AxisLoop,
+    g_p: float,
+    g_v: float,
+    axis: int,
+    dist: FlownDisturbance,
+    vehicle: VehicleModel,
+    n_steps: int,
+) -> tuple[float, float]:
+    """(F3)-(F5): the expected peak (position, velocity) error of one axis under ``dist`` with the loop
+    at the secant gains (g_p, g_v)."""
+    det = envelope_feasibility(loop, g_p, g_v, paper_components(axis, dist.paper_scale))
+    slope = vehicle.drag_slope_per_s(axis, dist.wind_ned_mps[axis])
+    gust_accel = slope * dist.gust_sigma_mps * GUST_SIGMA_FACTOR[axis]
+    s_p, s_v = gust_sigma_error(loop, g_p, g_v, gust_accel, GUST_TAU_S[axis])
+    k = peak_factor(n_steps)
+    e_p = det.e_p_m + k * math.hypot(s_p, vehicle.position_noise_m[axis])
+    e_v = det.e_v_mps + k * math.hypot(s_v, vehicle.velocity_noise_mps[axis])
+    return e_p, e_v
+
+
+BARRIER_ITERATIONS = 40
+X_MAX = 0.999  # the error fraction the barrier's gain is evaluated at, at most (it is infinite at 1)
+
+
+def barrier_gain(k: float, c: float, x: float, g_max: float) -> float:
+    """(F6): the secant gain of one backstepping level with the barrier at the error fraction x = |e| / h
+    of a symmetric envelope: K + c / (1 - x^2) (kernel/axis.py step 2), capped at the gain ceiling."""
+    xx = min(abs(x), X_MAX)
+    return min(k + c / (1.0 - xx * xx), g_max)
+
+
+def barrier_errors(
     gains: AxisGains,
     axis: int,
     dist: FlownDisturbance,
     vehicle: VehicleModel,
     n_steps: int,
-    at_ceiling: bool,
+    half_widths: tuple[float, float],
 ) -> tuple[float, float]:
-    """(F3)-(F6): the expected peak (position, velocity) error of one axis under ``dist``."""
-    g_p, g_v = (gains.gmax_p, gains.gmax_v) if at_ceiling else (gains.k_p, gains.k_v)
-    det = envelope_feasibility(gains.loop, g_p, g_v, paper_components(axis, dist.paper_scale))
-    slope = vehicle.drag_slope_per_s(axis, dist.wind_ned_mps[axis])
-    gust_accel = slope * dist.gust_sigma_mps * GUST_SIGMA_FACTOR[axis]
-    s_p, s_v = gust_sigma_error(gains.loop, g_p, g_v, gust_accel, GUST_TAU_S[axis])
-    k = peak_factor(n_steps)
-    e_p = det.e_p_m + k * math.hypot(s_p, vehicle.position_noise_m[axis])
-    e_v = det.e_v_mps + k * math.hypot(s_v, vehicle.velocity_noise_mps[axis])
-    return e_p, e_v
+    """(F7): the peak errors (position, velocity) where the barrier settles: the fixed point of
+    x = e(G(x)) / h, the errors the loop leaves at the secant gains the barrier takes at those errors
+    (damped iteration from the nominal gains; e falls as G rises, so the fixed point is unique). At or
+    beyond the envelope the gains are at the ceiling."""
+    h_p, h_v = half_widths
+    x_p = x_v = 0.0
+    e = (0.0, 0.0)
+    for _ in range(BARRIER_ITERATIONS):
+        g_p = barrier_gain(gains.k_p, gains.c_p, x_p, gains.gmax_p)
+        g_v = barrier_gain(gains.k_v, gains.c_v, x_v, gains.gmax_v)
+        e = axis_errors(gains.loop, g_p, g_v, axis, dist, vehicle, n_steps)
+        x_p = 0.5 * (x_p + e[0] / h_p) if h_p > 0 else 1.0
+        x_v = 0.5 * (x_v + e[1] / h_v) if h_v > 0 else 1.0
+    return e
 
 
 # --- the acceleration budget ----------------------------------------------------------------------------
@@ -361,13 +403,16 @@ def accel_needed(
 # --- the verdict ----------------------------------------------------------------------------------------
 
 
-def _classify(half: float, e_nom: float, e_ceil: float, saturated: str) -> tuple[str, str]:
+MARGINAL_BAND = 0.05  # (F8): within this fraction of the half-width below it, the verdict is "marginal"
+
+
+def _classify(half: float, e_barrier: float, saturated: str) -> tuple[str, str]:
     if saturated:
         return NOT_KEEPABLE, saturated
-    if e_ceil >= half:
-        return NOT_KEEPABLE, "even the barrier's gain ceiling leaves errors beyond the envelope"
-    if e_nom >= half:
-        return MARGINAL, "only the barrier's added gain can keep it (not certain)"
+    if e_barrier >= half:
+        return NOT_KEEPABLE, "even the barrier at the gain ceiling leaves errors beyond the envelope"
+    if e_barrier >= (1.0 - MARGINAL_BAND) * half:
+        return MARGINAL, f"within {100 * MARGINAL_BAND:g} % of the bound: the outcome is not certain"
     return KEEPABLE, ""
 
 
@@ -400,11 +445,13 @@ def feasibility(
     avail = vehicle.accel_available_mps2()
     sat = _saturation(needed, avail)
     chans: list[ChannelVerdict | None] = [None] * 6
-    for i, gains in enumerate(axes):
-        nom = axis_errors(gains, i, dist, vehicle, n_steps, at_ceiling=False)
-        ceil = axis_errors(gains, i, dist, vehicle, n_steps, at_ceiling=True)
+    for i, g in enumerate(axes):
+        hw = (half_widths[i], half_widths[i + 3])
+        nom = axis_errors(g.loop, g.k_p, g.k_v, i, dist, vehicle, n_steps)
+        ceil = axis_errors(g.loop, g.gmax_p, g.gmax_v, i, dist, vehicle, n_steps)
+        bar = barrier_errors(g, i, dist, vehicle, n_steps, hw)
         for j in range(2):
             ch = i + 3 * j
-            verdict, cause = _classify(half_widths[ch], nom[j], ceil[j], sat[i])
-            chans[ch] = ChannelVerdict(CHANNELS[ch], half_widths[ch], nom[j], ceil[j], verdict, cause)
+            verdict, cause = _classify(hw[j], bar[j], sat[i])
+            chans[ch] = ChannelVerdict(CHANNELS[ch], hw[j], nom[j], ceil[j], bar[j], verdict, cause)
     return Verdict(dist, tuple(c for c in chans if c is not None), needed, avail)

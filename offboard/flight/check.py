@@ -146,8 +146,20 @@ def vehicle_model(
 # --- the verdict -----------------------------------------------------------------------------------------
 
 
+_peaks: dict[int, tuple[FlightPlan, tuple[float, float]]] = {}  # id(plan) -> (plan, peaks): campaigns
+
+
 def _reference_peaks(plan: FlightPlan, dt_s: float = 0.02) -> tuple[float, float]:
-    """The track reference's peak horizontal and vertical acceleration, m/s^2."""
+    """The track reference's peak horizontal and vertical acceleration, m/s^2 (cached per plan object)."""
+    hit = _peaks.get(id(plan))
+    if hit is not None and hit[0] is plan:
+        return hit[1]
+    peaks = _sample_peaks(plan, dt_s)
+    _peaks[id(plan)] = (plan, peaks)
+    return peaks
+
+
+def _sample_peaks(plan: FlightPlan, dt_s: float) -> tuple[float, float]:
     traj = references_at(plan, np.zeros(3)).track
     n = max(2, int(track_duration_s(plan) / dt_s) + 1)
     a = np.array([traj.sample(i * dt_s).a_ned_mps2 for i in range(n)], dtype=float)
@@ -167,7 +179,8 @@ def plan_verdict(
     axes = []
     for i in range(3):
         c = axis_ceiling(cfg, i)
-        axes.append(AxisGains(axis_loop_of(cfg, i), cfg.k_p[i], cfg.k_v[i], c.gmax_a, c.gmax_b))
+        c_p, c_v = cfg.barrier_gain_p, cfg.barrier_gain_v
+        axes.append(AxisGains(axis_loop_of(cfg, i), cfg.k_p[i], cfg.k_v[i], c.gmax_a, c.gmax_b, c_p, c_v))
     n = int(track_duration_s(plan) * plan.controller.rate_hz)
     return feasibility(
         axes, half_widths(cfg), dist, vehicle, n_steps=n, ref_peak_accel_mps2=_reference_peaks(plan)

@@ -221,9 +221,11 @@ def test_check_warns_when_the_envelope_is_tighter_than_the_lag_and_disturbance_a
     hover = load_plan(FLIGHTS / "hover.toml")
     calm = check_plan(hover, disturbance="none")
     assert calm.warnings == [] and calm.verdict is not None and calm.verdict.verdict == "keepable"
-    # +-0.3 m against the paper's d_v(t): only the barrier's added gain keeps it
+    # +-0.3 m against the paper's d_v(t): kept only with the barrier's added gain
     rep = check_plan(hover)  # the default: what demo flies
-    assert rep.verdict is not None and rep.verdict.verdict == "marginal", rep.warnings
+    assert rep.verdict is not None and rep.verdict.verdict == "keepable", rep.warnings
+    px = rep.info["feasibility"]["channels"]["px"]
+    assert px["margin_nominal"] < 0.0 < px["margin"] < 0.5
     assert rep.info["disturbance"] == "paper d_v"
     text = (FLIGHTS / "hover.toml").read_text()
     tight = text.replace(
@@ -236,7 +238,7 @@ def test_check_warns_when_the_envelope_is_tighter_than_the_lag_and_disturbance_a
     px = [w for w in rep.warnings if "[envelope.px] not keepable: final half-width 0.05 m" in w]
     assert len(px) == 1 and "lag 0.106 s, dead time 0.04 s at 50 Hz" in px[0], rep.warnings
     est = rep.info["disturbance_error_estimate"][0][0]
-    assert 0.05 < est < 1.0 and f"ceiling: {est:.2g})" in px[0]
+    assert 0.05 < est < 1.0 and f"at the gain ceiling: {est:.2g})" in px[0]
     assert rep.info["feasibility"]["channels"]["px"]["verdict"] == "not_keepable"
     # a slower vehicle (0.25 s) leaves larger errors
     slow = text.replace(

@@ -12,6 +12,7 @@ from offboard.config import load_plan
 from offboard.control.feasibility import (
     KEEPABLE,
     MARGINAL,
+    MARGINAL_BAND,
     NOT_KEEPABLE,
     FlownDisturbance,
     Verdict,
@@ -57,19 +58,31 @@ def test_more_disturbance_never_makes_a_channel_better() -> None:
     assert _verdict(3.0).verdict == NOT_KEEPABLE  # figure-8's +-1 m/s against three times d_v(t)
 
 
-def test_classes_follow_the_nominal_and_the_ceiling_errors() -> None:
+def test_classes_follow_where_the_barrier_settles() -> None:
+    seen = set()
     for scale in (0.5, 1.0, 1.5, 2.0, 2.5):
         for ch in _verdict(scale, gust=1.0).channels:
             assert ch.error_ceiling <= ch.error_nominal + 1e-12  # the barrier only adds gain
+            assert ch.error_barrier <= ch.error_nominal + 1e-9
+            x = ch.error_barrier / ch.half_width
             want = (
                 NOT_KEEPABLE
-                if ch.error_ceiling >= ch.half_width or ch.cause.startswith("needs")
+                if x >= 1.0 or ch.cause.startswith("needs")
                 else MARGINAL
-                if ch.error_nominal >= ch.half_width
+                if x >= 1.0 - MARGINAL_BAND
                 else KEEPABLE
             )
             assert ch.verdict == want, ch
-            assert math.isclose(ch.margin, 1.0 - ch.error_nominal / ch.half_width)
+            assert math.isclose(ch.margin, 1.0 - x)
+            seen.add(ch.verdict)
+    assert seen == {KEEPABLE, NOT_KEEPABLE} or seen == {KEEPABLE, MARGINAL, NOT_KEEPABLE}
+
+
+def test_the_barrier_settles_between_the_nominal_and_the_ceiling_gains() -> None:
+    """(F7): with the barrier the position error lies between the loop's alone and at the ceiling."""
+    v = _verdict(1.0)
+    px = v.channels[0]
+    assert px.error_ceiling < px.error_barrier < px.error_nominal
 
 
 def test_wind_beyond_the_tilt_limit_is_not_keepable() -> None:
