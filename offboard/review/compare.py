@@ -9,6 +9,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from offboard.errors import LogError
+from offboard.flight.breach import BREACH_KEYS
 from offboard.recording.reader import FlightLog
 from offboard.review.plots import AXES, COLORS, Series, _legend, _line
 from offboard.review.summary import fmt, table
@@ -29,7 +30,10 @@ def _scalars(r: dict[str, Any]) -> dict[str, Any]:
     out["rms_position_norm_m"] = r["position_error"]["rms_norm"]
     out["max_position_norm_m"] = r["position_error"]["max_norm"]
     out["time_inside_envelope"] = r["time_inside_envelope"]
-    out["envelope_violations"] = r["envelope_violations"]
+    for key in BREACH_KEYS:  # the breach vocabulary (a review written before it has none)
+        if key in r:
+            out[key] = r[key]
+    out["envelope_violations"] = r["envelope_violations"]  # alias (one release): episodes, every phase
     out["longest_violation_s"] = r["longest_violation_s"]
     out["effort_rms_norm_mps2"] = r["effort"]["rms_norm_mps2"]
     out["effort_integral_sq_m2ps3"] = r["effort"]["integral_sq_m2ps3"]

@@ -8,7 +8,9 @@ Conventions:
 - time weighting is zero-order hold: sample i stands for [t_i, t_{i+1}); the last sample stands for the
   median sample interval (so N uniform samples at dt cover N*dt).
 - "p95" and "max" of an error are of its absolute value, per axis.
-- a violation is a maximal run of consecutive envelope samples with ``inside`` false.
+- a violation is a maximal run of consecutive envelope samples with ``inside`` false (``envelope_stats``,
+  every phase); the breach vocabulary (``breach_stats``: steps, time and episodes outside while tracking,
+  steps outside in the take-off) is flight/breach.py's, the same numbers ``offboard fly`` reports.
 """
 
 from __future__ import annotations
@@ -200,6 +202,35 @@ def envelope_stats(t_s: Any, inside: Any, margin: Any = None) -> dict[str, Any]:
         "min_margin": float(np.min(m)) if m.size else NAN,
         "samples": int(ins.size),
     }
+
+
+def phase_at(t_s: Any, phase_t_s: Any, phase_names: Sequence[str]) -> list[str]:
+    """The flight phase each sample at ``t_s`` was flown in: the last ``/flight/phase`` change at or
+    before it (the runner writes a change before the control step it applies to, with the same t_s);
+    "" before the first."""
+    t = np.asarray(t_s, dtype=float).ravel()
+    pt = np.asarray(phase_t_s, dtype=float).ravel()
+    if pt.size == 0 or t.size == 0:
+        return [""] * int(t.size)
+    pt = np.maximum.accumulate(np.where(np.isfinite(pt), pt, -np.inf))  # (a clock step back: held)
+    idx = np.searchsorted(pt, t, side="right") - 1
+    return [phase_names[i] if i >= 0 else "" for i in idx.tolist()]
+
+
+def breach_stats(t_s: Any, phases: Sequence[str], inside: Any, margin: Any) -> dict[str, Any]:
+    """The breach vocabulary (offboard/flight/breach.py) over a log's control steps: the same counter the
+    flight ran, fed the logged steps (a step with a non-finite margin is one whose input was not finite:
+    the flight does not count it either)."""
+    from offboard.flight.breach import count_breaches
+
+    t = np.asarray(t_s, dtype=float).ravel()
+    ins = np.asarray(inside, dtype=bool).ravel()
+    m = np.asarray(margin, dtype=float).ravel()
+    n = min(t.size, ins.size, len(phases))
+    ok = np.isfinite(t[:n]) & (np.isfinite(m[:n]) if m.size >= n else True)
+    keep = np.flatnonzero(ok).tolist()
+    c = count_breaches([t[i] for i in keep], [phases[i] for i in keep], [bool(ins[i]) for i in keep])
+    return {**c.to_json(), "tracking_time_s": round(c.tracking_time_s, 6), "tracking_steps": c.tracking_steps}
 
 
 def vector_stats(x: Any, width: int = 3) -> dict[str, Any]:
@@ -452,6 +483,7 @@ def finite_or_none(value: Any) -> Any:
 __all__ = [
     "as_matrix",
     "axis_stats",
+    "breach_stats",
     "change_timeline",
     "critic_stats",
     "effort_stats",
@@ -460,6 +492,7 @@ __all__ = [
     "hold_weights",
     "loop_stats",
     "mavlink_loss",
+    "phase_at",
     "runs",
     "topic_stats",
     "truth_errors",

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from offboard.flight.breach import BREACH_KEYS
 from offboard.recording.reader import FlightLog, Progress, read_log
 from offboard.recording.topics import LEVEL_NAMES
 from offboard.review import metrics as M
@@ -119,6 +120,8 @@ def _review(log: FlightLog) -> dict[str, Any]:
     truth = truth_review(log)
     vel = M.axis_stats(vec(err, "velocity_mps", 3))
     envelope = M.envelope_stats(times(env), flags(env, "inside"), num(env, "margin"))
+    env_phase = M.phase_at(times(env), times(phase), [str(m.get("phase")) for m in phase])
+    breach = M.breach_stats(times(env), env_phase, flags(env, "inside"), num(env, "margin"))
     crit = M.critic_stats(
         _weights(critic),
         num(critic, "lambda_min_N"),
@@ -160,7 +163,10 @@ def _review(log: FlightLog) -> dict[str, Any]:
         "rms_position_truth_m": truth["position_error"]["rms"] if truth else None,
         "truth": truth,
         "time_inside_envelope": envelope["time_inside_fraction"],
-        "envelope_violations": envelope["violations"],
+        # the breach vocabulary (docs/safety.md), the numbers fly --json reports
+        **{k: breach[k] for k in BREACH_KEYS},
+        "breach": breach,
+        "envelope_violations": envelope["violations"],  # alias (one release): episodes, every phase
         "longest_violation_s": envelope["longest_violation_s"],
         "envelope": envelope,
         "usde": M.vector_stats(vec(usde, "delta_hat_mps2", 3)),
@@ -300,18 +306,27 @@ def sections(r: dict[str, Any]) -> list[Section]:
     out.append(
         (
             "Envelope",
-            ["time inside", "violations", "longest [s]", "longest [samples]", "first at [s]", "min margin"],
+            [
+                "steps outside",
+                "time outside [s]",
+                "share",
+                "episodes",
+                "take-off steps outside",
+                "min margin",
+            ],
             [
                 [
-                    env["time_inside_fraction"],
-                    env["violations"],
-                    env["longest_violation_s"],
-                    env["longest_violation_samples"],
-                    env["first_violation_t_s"],
+                    r.get("steps_outside"),
+                    r.get("time_outside_s"),
+                    r.get("time_outside_share"),
+                    r.get("episodes_outside"),
+                    r.get("steps_outside_takeoff"),
                     env["min_margin"],
                 ]
             ],
-            "",
+            "while tracking (take-off apart), as offboard fly reports them; every phase: "
+            f"{env['violations']} episode(s) outside, longest {fmt(env['longest_violation_s'])} s "
+            f"({env['longest_violation_samples']} samples), first at {fmt(env['first_violation_t_s'])} s",
         )
     )
     u, c, e = r["usde"], r["critic"], r["effort"]

@@ -70,6 +70,9 @@ def test_local_pool_paired_rows_worst_logs_resume_and_no_second_flight(
     assert first["runs"] == 2 and set(first["variants"]) == {"ppc", "px4"}
     for v in first["variants"].values():
         assert list(v) == [
+            "kept_rate",
+            "time_outside_share_p50",
+            "episodes_outside_mean",
             "violation_rate",
             "rms_position_m_p50",
             "rms_position_m_p95",

@@ -8,11 +8,26 @@ from pathlib import Path
 import pytest
 
 from offboard.campaign.results import RUNS, ResultsDir
-from offboard.campaign.summary import JSON_KEYS, to_json_obj, variant_stats, win_rate, worst_runs
+from offboard.campaign.summary import (
+    JSON_KEYS,
+    render_table,
+    to_json_obj,
+    variant_stats,
+    win_rate,
+    worst_runs,
+)
 from offboard.errors import OffboardError
 
 
-def _row(variant: str, run: int, rms: float | None, *, violated: bool = False, aborted: bool = False) -> dict:
+def _row(
+    variant: str,
+    run: int,
+    rms: float | None,
+    *,
+    violated: bool = False,
+    aborted: bool = False,
+    feasibility: str = "keepable",
+) -> dict:
     return {
         "plan_name": "hover",
         "variant": variant,
@@ -20,6 +35,10 @@ def _row(variant: str, run: int, rms: float | None, *, violated: bool = False, a
         "rms_position_m": rms,
         "violated": violated,
         "violations": 3 if violated else 0,
+        "steps_outside": 3 if violated else 0,
+        "time_outside_share": 0.06 if violated else 0.0,
+        "episodes_outside": 1 if violated else 0,
+        "feasibility": feasibility,
         "aborted": aborted,
         "J_common": 2.0 * run,
         "effort": 1.0,
@@ -31,11 +50,11 @@ ROWS = [
     _row("ppc", 0, 0.1),
     _row("ppc", 1, 0.3, violated=True),
     _row("ppc", 2, 0.2),
-    _row("ppc", 3, None, aborted=True),
+    _row("ppc", 3, None, aborted=True, feasibility="not_keepable"),
     _row("px4", 0, 0.2),
     _row("px4", 1, 0.3),
     _row("px4", 2, 0.1, violated=True),
-    _row("px4", 3, None, aborted=True),
+    _row("px4", 3, None, aborted=True, feasibility="not_keepable"),
 ]
 
 
@@ -56,11 +75,23 @@ def test_variant_stats_and_the_exact_json_schema() -> None:
     assert ppc["rms_position_m_p50"] == pytest.approx(0.2)
     assert ppc["rms_position_m_p95"] == pytest.approx(0.29)  # numpy's linear percentile of 0.1, 0.2, 0.3
     assert ppc["J_common_mean"] == pytest.approx(3.0)
+    assert ppc["kept_rate"] == pytest.approx(0.5)  # runs 0 and 2 kept; 1 breached, 3 aborted
+    assert ppc["episodes_outside_mean"] == pytest.approx(0.25)
+    # every statistic again per feasibility verdict of the run
+    keep, nk = ppc["by_feasibility"]["keepable"], ppc["by_feasibility"]["not_keepable"]
+    assert set(ppc["by_feasibility"]) == {"keepable", "not_keepable"}
+    assert keep["runs"] == 3 and keep["kept_rate"] == pytest.approx(2 / 3) and keep["aborted"] == 0
+    assert nk["runs"] == 1 and nk["kept_rate"] == 0.0 and nk["aborted"] == 1
+    assert keep["win_rate_vs_px4"] == pytest.approx(0.5)  # win, tie, loss: paired within the group
     obj = to_json_obj(4, stats)
-    assert set(obj) == {"runs", "variants"} and obj["runs"] == 4
+    assert set(obj) == {"runs", "variants", "by_feasibility"} and obj["runs"] == 4
     assert set(obj["variants"]) == {"ppc", "px4"}
     for v in obj["variants"].values():
         assert tuple(v) == JSON_KEYS
+    assert obj["by_feasibility"]["keepable"]["ppc"]["runs"] == 3
+    assert tuple(obj["by_feasibility"]["not_keepable"]["px4"])[1:] == JSON_KEYS
+    table = render_table(stats)
+    assert "runs `offboard check` calls keepable:" in table and "not keepable:" in table
     assert json.loads(json.dumps(obj)) == obj
 
 
