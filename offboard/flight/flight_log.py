@@ -13,7 +13,7 @@ import numpy as np
 
 from offboard.control import StepOutput
 from offboard.flight import records
-from offboard.flight.breach import BreachCounter
+from offboard.flight.breach import BreachCounter, outside_channels
 from offboard.flight.machine import Phase
 from offboard.flight.records import Recorder, vec
 from offboard.trajectory import RefSample
@@ -117,7 +117,11 @@ class FlightLogging:
             breach = st.get("breach")
             if breach is None:
                 breach = st["breach"] = BreachCounter()
-            breach.add(t_s, phase.value, bool(out.inside))
+            if out.inside:
+                breach.add(t_s, phase.value, True)
+            else:
+                e = (*out.e_p_m.tolist(), *out.e_v_mps.tolist())
+                breach.add(t_s, phase.value, False, outside_channels(e, out.lower, out.upper))
         if self.on_step is not None:
             self.on_step(t_s, phase, ref, out)
         if self._rec is None:

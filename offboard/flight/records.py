@@ -240,8 +240,12 @@ def result_of(outcome: str, reason: str, stats: Mapping[str, Any]) -> FlightResu
             "invalid_telemetry": stats.get("bad_telemetry", 0),
         },
         tracking_violations=int(stats.get("track_viol", 0)),
-        breach=(stats.get("breach") or BreachCounter()).to_json(),
+        breach=_breach_json(stats.get("breach") or BreachCounter()),
     )
+
+
+def _breach_json(c: BreachCounter) -> dict[str, Any]:
+    return {**c.to_json(), "outside_by_channel_s": c.by_channel()}
 
 
 def run_info(plan: FlightPlan, connection: str) -> dict[str, str]:

@@ -97,9 +97,11 @@ def print_result(result: FlightResult, json_out: bool, command: str) -> int:
         print(f"outcome: {r.outcome} ({r.reason})")
         if r.vehicle_left:
             print(f"vehicle left: {r.vehicle_left}")
+        b = r.breach
         print(
-            f"duration: {r.duration_s:.1f} s, samples: {r.samples}, "
-            f"envelope violations: {r.envelope_violations}"
+            f"duration: {r.duration_s:.1f} s, samples: {r.samples}, steps outside: {b['steps_outside']} "
+            f"(tracking; take-off {b['steps_outside_takeoff']}), time outside: {b['time_outside_s']:.2f} s "
+            f"({100 * b['time_outside_share']:.1f} %), episodes outside: {b['episodes_outside']}"
         )
         print(
             "position error rms [x y z]: "
@@ -121,9 +123,11 @@ def print_result(result: FlightResult, json_out: bool, command: str) -> int:
             file=sys.stderr,
         )
     if r.outcome == "completed_with_breach":
+        from offboard.flight.breach import describe_breach
+
         print(
             f"offboard {command}: warning: the envelope was not kept: {r.tracking_violations} envelope "
-            "violation(s) while tracking",
+            f"violation(s) while tracking ({describe_breach(r.breach)})",
             file=sys.stderr,
         )
     elif r.outcome != "completed":

@@ -217,11 +217,14 @@ def phase_at(t_s: Any, phase_t_s: Any, phase_names: Sequence[str]) -> list[str]:
     return [phase_names[i] if i >= 0 else "" for i in idx.tolist()]
 
 
-def breach_stats(t_s: Any, phases: Sequence[str], inside: Any, margin: Any) -> dict[str, Any]:
+def breach_stats(
+    t_s: Any, phases: Sequence[str], inside: Any, margin: Any, bounds: tuple[Any, Any, Any] | None = None
+) -> dict[str, Any]:
     """The breach vocabulary (offboard/flight/breach.py) over a log's control steps: the same counter the
     flight ran, fed the logged steps (a step with a non-finite margin is one whose input was not finite:
-    the flight does not count it either)."""
-    from offboard.flight.breach import count_breaches
+    the flight does not count it either). ``bounds``: (errors (N, 6), lower (N, 6), upper (N, 6)) per
+    step, for the time outside per channel."""
+    from offboard.flight.breach import count_breaches, outside_channels
 
     t = np.asarray(t_s, dtype=float).ravel()
     ins = np.asarray(inside, dtype=bool).ravel()
@@ -229,8 +232,17 @@ def breach_stats(t_s: Any, phases: Sequence[str], inside: Any, margin: Any) -> d
     n = min(t.size, ins.size, len(phases))
     ok = np.isfinite(t[:n]) & (np.isfinite(m[:n]) if m.size >= n else True)
     keep = np.flatnonzero(ok).tolist()
-    c = count_breaches([t[i] for i in keep], [phases[i] for i in keep], [bool(ins[i]) for i in keep])
-    return {**c.to_json(), "tracking_time_s": round(c.tracking_time_s, 6), "tracking_steps": c.tracking_steps}
+    chans: list[tuple[int, ...]] = [()] * len(keep)
+    if bounds is not None and all(len(b) >= n for b in bounds):
+        e, lo, up = (as_matrix(b, 6) for b in bounds)
+        chans = [() if ins[i] else outside_channels(e[i], lo[i], up[i]) for i in keep]
+    c = count_breaches([t[i] for i in keep], [phases[i] for i in keep], [bool(ins[i]) for i in keep], chans)
+    return {
+        **c.to_json(),
+        "outside_by_channel_s": c.by_channel(),
+        "tracking_time_s": round(c.tracking_time_s, 6),
+        "tracking_steps": c.tracking_steps,
+    }
 
 
 def vector_stats(x: Any, width: int = 3) -> dict[str, Any]:

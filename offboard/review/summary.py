@@ -121,7 +121,11 @@ def _review(log: FlightLog) -> dict[str, Any]:
     vel = M.axis_stats(vec(err, "velocity_mps", 3))
     envelope = M.envelope_stats(times(env), flags(env, "inside"), num(env, "margin"))
     env_phase = M.phase_at(times(env), times(phase), [str(m.get("phase")) for m in phase])
-    breach = M.breach_stats(times(env), env_phase, flags(env, "inside"), num(env, "margin"))
+    bounds = None
+    if len(err) == len(env):  # written once per step each: the step's errors against its bounds
+        e6 = np.hstack([vec(err, "position_m", 3), vec(err, "velocity_mps", 3)])
+        bounds = (e6, vec(env, "lower", 6), vec(env, "upper", 6))
+    breach = M.breach_stats(times(env), env_phase, flags(env, "inside"), num(env, "margin"), bounds)
     crit = M.critic_stats(
         _weights(critic),
         num(critic, "lambda_min_N"),
@@ -165,6 +169,7 @@ def _review(log: FlightLog) -> dict[str, Any]:
         "time_inside_envelope": envelope["time_inside_fraction"],
         # the breach vocabulary (docs/safety.md), the numbers fly --json reports
         **{k: breach[k] for k in BREACH_KEYS},
+        "outside_by_channel_s": breach["outside_by_channel_s"],
         "breach": breach,
         "envelope_violations": envelope["violations"],  # alias (one release): episodes, every phase
         "longest_violation_s": envelope["longest_violation_s"],

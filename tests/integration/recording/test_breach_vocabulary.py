@@ -22,7 +22,7 @@ from tests.helpers.cli import run_offboard
 from tests.helpers.paths import FLIGHTS
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
-SPEED = 4.0
+SPEED = 2.0  # (4 was seen to fall behind on a loaded 2-core machine)
 
 
 def _narrow_plan(tmp_path: Path) -> Path:
@@ -42,7 +42,7 @@ def _free_udp_port() -> int:
 def _summary_numbers(log: Path) -> dict[str, Any]:
     """The log's "summary" metadata (a string map) as numbers, for the breach keys."""
     summary = read_log(log).metadata["summary"]
-    return {k: (float(summary[k]) if "." in summary[k] else int(summary[k])) for k in BREACH_KEYS}
+    return {k: json.loads(summary[k]) for k in (*BREACH_KEYS, "outside_by_channel_s")}
 
 
 def _review(log: Path, capsys: pytest.CaptureFixture[str]) -> dict[str, Any]:
@@ -52,7 +52,7 @@ def _review(log: Path, capsys: pytest.CaptureFixture[str]) -> dict[str, Any]:
 
 
 def _breach(obj: Any) -> dict[str, Any]:
-    return {k: obj[k] for k in BREACH_KEYS}
+    return {k: obj[k] for k in (*BREACH_KEYS, "outside_by_channel_s")}
 
 
 def test_fly_json_log_summary_and_review_agree(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -71,8 +71,13 @@ def test_fly_json_log_summary_and_review_agree(tmp_path: Path, capsys: pytest.Ca
     assert "feasibility under none: " in res.stderr  # the verdict before take-off, with what it assumed
     fly = json.loads(res.stdout.strip().splitlines()[-1])
     got = _breach(fly)
-    assert got["steps_outside"] > 0 and got["episodes_outside"] > 0 and 0.0 < got["time_outside_share"] < 1.0
+    assert (
+        got["steps_outside"] > 0 and got["episodes_outside"] > 0 and 0.0 < got["time_outside_share"] < 1.0
+    ), res.stderr
     assert fly["tracking_violations"] == got["steps_outside"]  # the alias
+    assert set(got["outside_by_channel_s"]) <= {"px", "py", "pz", "vx", "vy", "vz"}
+    assert max(got["outside_by_channel_s"].values()) <= got["time_outside_s"] + 1e-9
+    assert "time outside" in res.stderr + res.stdout or "outside the envelope while tracking" in res.stderr
     assert _summary_numbers(log) == got
     review = _review(log, capsys)
     assert _breach(review) == got, (review["breach"], got)
