@@ -12,10 +12,11 @@ the conditions fall on both sides of the feasibility boundary; plan and campaign
 
 For each run the verdict of ``offboard check`` for its sampled conditions (flight/check.py
 ``conditions_verdict``, recomputed here from the row's conditions so a sharper check needs no new flights)
-splits the runs into keepable and not keepable. Printed: among the keepable runs, the share in which each
-variant kept its envelope while tracking (``steps_outside == 0``; target for ppc >= 99.5 %); among the not
-keepable ones, the share in which each variant, and any variant, kept it anyway (target <= 10 %); and
-``time_outside_share`` per variant on each side.
+splits the runs into keepable, marginal (within 5 % of the bound) and not keepable. Printed: among the
+keepable runs, the share in which each variant kept its envelope while tracking (``steps_outside == 0``;
+target for ppc >= 99.5 %); among the not keepable ones, the share in which each variant, and any variant,
+kept it anyway (target <= 10 %); the same for the marginal ones; ``time_outside_share`` per variant; and
+the runs nearest the boundary, their margin against ppc's steps outside.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 VARIANTS = ("ppc", "wppc", "pid", "px4")
+SIDES = ("keepable", "marginal", "not_keepable")  # the check's verdicts
 NARROW = {"px": 0.25, "py": 0.25, "pz": 0.25, "vx": 0.5, "vy": 0.5, "vz": 0.5}  # final half-widths
 
 SPEC = """# written by benchmarks/wind_feasibility.py
@@ -142,8 +144,8 @@ def analyse(rows: Sequence[Mapping[str, Any]], verdict_of: Mapping[int, Any]) ->
         by_run.setdefault(int(r["run"]), {})[str(r["variant"])] = r
     complete = {k: v for k, v in by_run.items() if all(x in v for x in VARIANTS)}
     res: dict[str, Any] = {"paired_runs": len(complete)}
-    for side, want in (("keepable", True), ("not_keepable", False)):
-        runs = [k for k in complete if verdict_of[k].keepable == want]
+    for side in SIDES:
+        runs = [k for k in complete if verdict_of[k].verdict == side]
         side_res: dict[str, Any] = {"runs": len(runs)}
         for v in VARIANTS:
             mine = [complete[k][v] for k in runs]
@@ -155,6 +157,14 @@ def analyse(rows: Sequence[Mapping[str, Any]], verdict_of: Mapping[int, Any]) ->
             }
         side_res["any_kept"] = share([any(kept(complete[k][v]) for v in VARIANTS) for k in runs])
         res[side] = side_res
+    res["boundary"] = [  # the runs nearest the verdict's boundary: margin against what ppc did
+        {
+            "run": k,
+            "margin": round(verdict_of[k].margin, 3),
+            "ppc_steps_outside": complete[k]["ppc"].get("steps_outside"),
+        }
+        for k in sorted(complete, key=lambda k: abs(verdict_of[k].margin))[:12]
+    ]
     res["ppc_missed_keepable"] = [
         {"run": k, "steps_outside": complete[k]["ppc"].get("steps_outside"), "margin": verdict_of[k].margin}
         for k in sorted(complete)
@@ -171,7 +181,7 @@ def render(res: Mapping[str, Any]) -> str:
     lines = [f"paired runs (all four variants flown): {res['paired_runs']}"]
     head = f"{'':<14}{'runs':>6}" + "".join(f"{v:>16}" for v in VARIANTS) + f"{'any variant':>14}"
     lines += [head, "-" * len(head)]
-    for side in ("keepable", "not_keepable"):
+    for side in SIDES:
         s = res[side]
         kept_cells = "".join(f"{_pct(s[v]['kept']):>16}" for v in VARIANTS)
         lines.append(f"{side.replace('_', ' '):<14}{s['runs']:>6}{kept_cells}{_pct(s['any_kept']):>14}")
@@ -181,6 +191,13 @@ def render(res: Mapping[str, Any]) -> str:
         "kept: share of runs with no step outside the envelope while tracking (steps_outside = 0); "
         "time outside: mean time_outside_share. Targets: ppc kept >= 99.5 % of keepable runs; "
         "any variant kept <= 10 % of not keepable runs."
+    )
+    lines.append(
+        "nearest the boundary (margin: ppc steps outside): "
+        + ", ".join(
+            f"{b['margin']:+.3f}: {b['ppc_steps_outside']}"
+            for b in sorted(res["boundary"], key=lambda b: b["margin"])
+        )
     )
     if res["ppc_missed_keepable"]:
         lines.append(

@@ -337,7 +337,7 @@ def axis_errors(
     return e_p, e_v
 
 
-BARRIER_ITERATIONS = 40
+BARRIER_ITERATIONS = 25
 X_MAX = 0.999  # the error fraction the barrier's gain is evaluated at, at most (it is infinite at 1)
 
 
@@ -358,17 +358,24 @@ def barrier_errors(
 ) -> tuple[float, float]:
     """(F7): the peak errors (position, velocity) where the barrier settles: the fixed point of
     x = e(G(x)) / h, the errors the loop leaves at the secant gains the barrier takes at those errors
-    (damped iteration from the nominal gains; e falls as G rises, so the fixed point is unique). At or
+    (under-relaxed iteration from the nominal gains, the step of a level halved whenever its residual
+    changes sign: G is steep near the bound; e falls as G rises, so the fixed point is unique). At or
     beyond the envelope the gains are at the ceiling."""
     h_p, h_v = half_widths
-    x_p = x_v = 0.0
+    x = [0.0, 0.0]
+    step = [0.5, 0.5]  # under-relaxation per level, halved whenever its residual changes sign
+    last = [0.0, 0.0]
     e = (0.0, 0.0)
     for _ in range(BARRIER_ITERATIONS):
-        g_p = barrier_gain(gains.k_p, gains.c_p, x_p, gains.gmax_p)
-        g_v = barrier_gain(gains.k_v, gains.c_v, x_v, gains.gmax_v)
+        g_p = barrier_gain(gains.k_p, gains.c_p, x[0], gains.gmax_p)
+        g_v = barrier_gain(gains.k_v, gains.c_v, x[1], gains.gmax_v)
         e = axis_errors(gains.loop, g_p, g_v, axis, dist, vehicle, n_steps)
-        x_p = 0.5 * (x_p + e[0] / h_p) if h_p > 0 else 1.0
-        x_v = 0.5 * (x_v + e[1] / h_v) if h_v > 0 else 1.0
+        for j, h in enumerate((h_p, h_v)):
+            r = (e[j] / h if h > 0 else 1.0) - x[j]
+            if r * last[j] < 0.0:
+                step[j] *= 0.5
+            last[j] = r
+            x[j] = max(x[j] + step[j] * r, 0.0)
     return e
 
 
