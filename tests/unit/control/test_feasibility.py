@@ -91,3 +91,31 @@ def test_wind_beyond_the_tilt_limit_is_not_keepable() -> None:
     assert all("tilt limit" in c.cause for c in v.channels if c.channel in ("px", "vx", "py", "vy"))
     rep = check_plan(load_plan(FLIGHTS / "figure8.toml"), disturbance="wind=25")
     assert any("the tilt limit allows" in w for w in rep.warnings)
+
+
+def test_the_fixed_point_is_one() -> None:
+    """(F7) where the barrier's gain is steep (x near 1): the errors at the gains of the returned point
+    are the point itself (an oscillating iteration returned a margin 0.17 off here)."""
+    from offboard.control.feasibility import AxisGains, axis_errors, barrier_errors, barrier_gain
+    from offboard.flight.check import axis_ceiling, axis_loop_of
+
+    plan = load_plan(FLIGHTS / "figure8.toml")
+    cfg = controller_config(plan)
+    veh = vehicle_model(plan)
+    c = axis_ceiling(cfg, 0)
+    g = AxisGains(axis_loop_of(cfg, 0), cfg.k_p[0], cfg.k_v[0], c.gmax_a, c.gmax_b, 0.25, 0.25)
+    hw = (0.25, 0.5)
+    prev = 0.0
+    for scale in (0.7, 1.0, 1.2):
+        d = FlownDisturbance(scale, (3.0, 1.0, 0.0), 0.5)
+        e = barrier_errors(g, 0, d, veh, 800, hw)
+        x = (e[0] / hw[0], e[1] / hw[1])
+        g_p, g_v = (
+            barrier_gain(k, 0.25, xi, gm) for k, xi, gm in ((g.k_p, x[0], g.gmax_p), (g.k_v, x[1], g.gmax_v))
+        )
+        again = axis_errors(g.loop, g_p, g_v, 0, d, veh, 800)
+        assert again[0] / hw[0] == pytest.approx(x[0], abs=0.01) and again[1] / hw[1] == pytest.approx(
+            x[1], abs=0.01
+        )
+        assert x[1] >= prev  # more disturbance, nearer the bound
+        prev = x[1]
