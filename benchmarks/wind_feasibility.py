@@ -115,19 +115,46 @@ def load_rows(out: Path) -> list[dict[str, Any]]:
     return list(rows.values())
 
 
-def verdicts(out: Path, rows: Sequence[Mapping[str, Any]]) -> dict[int, Any]:
+class RunVerdict:
+    """What the analysis needs of a run's verdict (cached in ``--out``/verdicts.json)."""
+
+    def __init__(self, verdict: str, margin: float) -> None:
+        self.verdict, self.margin = verdict, margin
+
+    @property
+    def keepable(self) -> bool:
+        return self.verdict == "keepable"
+
+
+def _check_version() -> str:
+    """A digest of the code the verdict comes from: a changed check recomputes every run."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for rel in ("offboard/control/feasibility.py", "offboard/flight/check.py", "offboard/control/gain.py"):
+        h.update((ROOT / rel).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def verdicts(out: Path, rows: Sequence[Mapping[str, Any]]) -> dict[int, RunVerdict]:
     """The check's verdict per run index, from the run's conditions (the same for every variant)."""
     from offboard.campaign.flight import build_plan
     from offboard.flight.check import conditions_verdict
 
+    cache_path, version = out / "verdicts.json", _check_version()
+    cache: dict[str, Any] = {}
+    if cache_path.exists():
+        cache = json.loads(cache_path.read_text())
+    runs = cache.get("runs", {}) if cache.get("version") == version else {}
     plan = build_plan(str((out / "figure8_narrow.toml").resolve()), "ppc", "sim_bridge")
-    got: dict[int, Any] = {}
     for r in rows:
-        run = int(r["run"])
-        if run not in got:
+        key = str(int(r["run"]))
+        if key not in runs:
             c = {k[2:]: v for k, v in r.items() if k.startswith("c.")}
-            got[run] = conditions_verdict(plan, c, "quad_x_2kg")
-    return got
+            v = conditions_verdict(plan, c, "quad_x_2kg")
+            runs[key] = [v.verdict, v.margin]
+    cache_path.write_text(json.dumps({"version": version, "runs": runs}))
+    return {int(k): RunVerdict(v[0], float(v[1])) for k, v in runs.items()}
 
 
 def kept(r: Mapping[str, Any]) -> bool:

@@ -12,8 +12,8 @@ short, per NED axis and per channel (position and velocity error):
 - the linear loop of the axis (control/gain.py, (G6)) with the vehicle's lag and dead time turns each into
   an error: the sines into an exact peak over time (F3), the gusts into a standard deviation by integrating
   their spectrum (F4); the estimate's noise adds straight to the error the envelope is judged on;
-- the expected peak over the track of the random part is ``sqrt(2 ln n)`` standard deviations, n the
-  control steps of the track (F5);
+- the peak over the track of the random part: its largest of n samples (n the control steps of the
+  track) at the 99 % quantile, ~4.4 standard deviations for 800 steps (F5);
 - the peak error is evaluated twice: at the nominal gains (what the loop gives while the error is well
   inside, the barrier idle) and at the barrier's gain ceiling (the most the barrier may ever add). Against
   the final half-width h of the channel (F6): keepable when the nominal loop already stays inside
@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from statistics import NormalDist
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -311,9 +312,16 @@ def gust_sigma_error(
     return math.sqrt(var_p), math.sqrt(var_v)
 
 
-def peak_factor(n_steps: int) -> float:
-    """(F5): the expected largest of n samples of a unit Gaussian, ~ sqrt(2 ln n)."""
-    return math.sqrt(2.0 * math.log(max(n_steps, 3)))
+PEAK_QUANTILE = 0.99  # (F5): the random part is judged at this quantile of its largest sample
+
+
+def peak_factor(n_steps: int, quantile: float = PEAK_QUANTILE) -> float:
+    """(F5): the largest |Z| of n samples of a unit Gaussian at the given quantile: P(max |Z| < k) =
+    (2 Phi(k) - 1)^n, so 1 - Phi(k) = (1 - quantile^(1/n)) / 2 (~4.4 for 800 steps at 0.99, where the
+    expected largest, sqrt(2 ln n), is 3.7)."""
+    n = max(n_steps, 1)
+    tail = -math.expm1(math.log(quantile) / n) / 2.0
+    return NormalDist().inv_cdf(1.0 - tail)
 
 
 def axis_errors(
