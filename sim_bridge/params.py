@@ -59,6 +59,9 @@ class Airframe:
     # Aerodynamic rotational damping [N*m/(rad/s)], chosen small (a few % of the rate loop's authority).
     rot_damping_nm_per_radps: float = 0.002
     ground_z_ned_m: float = 0.0  # height of the ground plane in local NED (z down) [m]
+    # Disturbances as PX4 SIH flies them (sim_bridge.wind.SihWind): a horizontal wind through the drag, the
+    # paper's d_v as the equivalent wind, nothing vertical; so one disturbance spec flies the same on both.
+    sih_wind: bool = False
 
     def __post_init__(self) -> None:
         for name in (
@@ -112,6 +115,7 @@ AIRFRAMES: dict[str, Airframe] = {
         drag_linear_n_per_mps=(1.0, 1.0, 1.0),
         drag_quadratic_n_per_mps2=(0.0, 0.0, 0.0),
         rot_damping_nm_per_radps=0.025,
+        sih_wind=True,
     ),
 }
 

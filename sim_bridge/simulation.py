@@ -49,7 +49,7 @@ from sim_bridge.params import (
     airframe_by_name,
 )
 from sim_bridge.plant import Plant, PlantState
-from sim_bridge.wind import Disturbance, make_disturbance, parse_disturbance
+from sim_bridge.wind import Disturbance, SihWind, make_disturbance, parse_disturbance
 
 # commands the server answers itself; headless they are simply accepted
 CMD_SET_MESSAGE_INTERVAL = 511
@@ -152,6 +152,9 @@ class Simulation:
             gust_sigma_mps=cfg.gust_sigma_mps,
             paper_scale=cfg.paper_scale,
         )
+        if self.airframe.sih_wind and type(self.disturbance) is not Disturbance:
+            af = self.airframe  # PX4 SIH's wind law (its drag is linear and isotropic: the x axis's k)
+            self.disturbance = SihWind(self.disturbance, af.mass_kg, af.drag_linear_n_per_mps[0])
         self._has_disturbance = type(self.disturbance) is not Disturbance
         self.autopilot = Autopilot(self.params, self.airframe, cfg.home)
         self._rng = np.random.default_rng(cfg.seed * 7919 + 1)  # estimator noise, drawn in blocks

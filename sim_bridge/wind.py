@@ -248,3 +248,53 @@ def make_disturbance(
 
 
 DISTURBANCE_NAMES = disturbance_names()  # the built-in ones (disturbance_names() also sees later ones)
+
+
+# --- PX4 SIH's wind: SIH_WIND_N / SIH_WIND_E -------------------------------------------------------------
+#
+# PX4 SIH (the archive in docs/px4.md, and upstream PX4 from v1.18) takes a horizontal wind as two
+# parameters in the meteorological "from" convention: SIH_WIND_N = 3 is a 3 m/s wind blowing FROM the north,
+# so the air moves south and pushes the vehicle south. The air's velocity over ground (what this module's
+# models and the plant call "wind") is the opposite: air_ned = (-SIH_WIND_N, -SIH_WIND_E, 0). SIH's
+# multicopter drag is F = -SIH_KDV * (v_ned + wind_from) = -SIH_KDV * (v_ned - air_ned), the plant's linear
+# drag with sihsim_quadx's isotropic 1 N/(m/s).
+
+
+def sih_wind_from(air_ned_mps: Vec3) -> tuple[float, float]:
+    """(SIH_WIND_N, SIH_WIND_E) of an air velocity over ground (NED, m/s): the direction it blows FROM."""
+    return (-air_ned_mps[0], -air_ned_mps[1])
+
+
+def air_of_sih_wind(wind_n_mps: float, wind_e_mps: float) -> Vec3:
+    """The air's velocity over ground (NED, m/s) of SIH_WIND_N / SIH_WIND_E (no vertical wind in SIH)."""
+    return (-wind_n_mps, -wind_e_mps, 0.0)
+
+
+class SihWind(Disturbance):
+    """``inner`` as PX4 SIH can fly it: a horizontal wind only, acting through the linear drag.
+
+    The wind's horizontal part is kept; an acceleration disturbance (the paper's d_v) becomes the wind whose
+    drag is the same force: with F = -k (v - w), an extra wind w adds k w, so ``w = m d_v / k`` (m the mass,
+    k SIH_KDV). Exact for a linear isotropic drag (sihsim_quadx, SIH); the vertical parts (vertical gusts,
+    d_v's z) are dropped because SIH has no vertical wind. ``k <= 0`` (no drag): the acceleration cannot act
+    as a wind and is dropped too."""
+
+    def __init__(self, inner: Disturbance, mass_kg: float, kdv_n_per_mps: float) -> None:
+        if not (math.isfinite(mass_kg) and mass_kg > 0.0 and math.isfinite(kdv_n_per_mps)):
+            raise ValueError(
+                f"SIH wind: mass {mass_kg!r} kg and drag {kdv_n_per_mps!r} N/(m/s) must be finite"
+            )
+        self.inner = inner
+        self.mass_kg = float(mass_kg)
+        self.kdv_n_per_mps = float(kdv_n_per_mps)
+        self._k = self.mass_kg / self.kdv_n_per_mps if self.kdv_n_per_mps > 0.0 else 0.0
+
+    def sample(self, t_s: float) -> tuple[Vec3, Vec3]:
+        w, a = self.inner.sample(t_s)
+        k = self._k
+        return (w[0] + k * a[0], w[1] + k * a[1], 0.0), ZERO3
+
+    def wind_from(self, t_s: float) -> tuple[float, float]:
+        """(SIH_WIND_N, SIH_WIND_E) at t_s: what PX4 is to be given (call with non-decreasing t_s)."""
+        air, _ = self.sample(t_s)
+        return sih_wind_from(air)
