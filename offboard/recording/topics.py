@@ -375,6 +375,28 @@ SPECS: tuple[TopicSpec, ...] = (
         ),
     ),
     TopicSpec(
+        "/wind",
+        "offboard.Wind",
+        _own(
+            "offboard.Wind",
+            "the wind played on PX4 SIH (offboard/px4wind.py), at the player's rate: commanded, echoed "
+            "by PX4, and felt (from the ground truth's motion: valid in the air only). *_from_ne_mps: "
+            "SIH_WIND_N/E, the direction the wind blows FROM",
+            {
+                "schedule_t_s": _described(NUMBER, "time on the wind schedule (0 = the player's start), s"),
+                "commanded_from_ne_mps": vec(2, "SIH_WIND_N, SIH_WIND_E commanded now, m/s"),
+                "air_ned_mps": vec(3, "the commanded air velocity over ground (the opposite), m/s"),
+                "echoed_from_ne_mps": vec(
+                    2, "the last values PX4 echoed (PARAM_VALUE), m/s; null until both"
+                ),
+                "felt_from_ne_mps": vec(2, "the wind the vehicle felt (FROM), m/s; null until known"),
+                "felt_force_ne_n": vec(2, "the external horizontal force on the vehicle (drag), N"),
+                "sets": _described(INTEGER, "PARAM_SETs sent so far"),
+                "echoes": _described(INTEGER, "PARAM_VALUE echoes of them so far"),
+            },
+        ),
+    ),
+    TopicSpec(
         "/reference",
         "offboard.Reference",
         _own(
