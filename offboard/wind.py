@@ -156,7 +156,8 @@ def spec_of_conditions(c: Mapping[str, float]) -> WindSpec:
 
 def rounded(wind_from_ne_mps: tuple[float, float], step_mps: float = STEP_MPS) -> tuple[float, float]:
     """The value to command: each component rounded to ``step_mps`` (no -0.0)."""
-    return tuple(round(x / step_mps) * step_mps + 0.0 for x in wind_from_ne_mps)  # type: ignore[return-value]
+    n, e = (round(round(x / step_mps) * step_mps, 6) + 0.0 for x in wind_from_ne_mps)
+    return (n, e)
 
 
 # --- what the vehicle felt ---------------------------------------------------------------------------------
