@@ -213,6 +213,16 @@ def _demo_faults(tokens: Sequence[str]) -> list[str]:
     return list(tokens)
 
 
+def _px4_disturbance(text: str, seed: int) -> Any:
+    """``--disturbance`` with ``--px4``: the wind PX4 SIH flies (offboard/wind.py), one line if bad."""
+    from offboard.wind import parse_wind_spec
+
+    try:
+        return parse_wind_spec(text, seed)
+    except ValueError as exc:
+        raise OffboardError(f"--disturbance {text}: {exc}") from None
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from offboard.config import load_plan
     from offboard.flight.session import default_demo_plan, demo_session, live_view, px4_demo_session
@@ -225,8 +235,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if args.px4 is not None and faults:
         raise OffboardError(f"--fault {faults[0]}: not with --px4 (faults are sim_bridge's; drop --px4)")
     if args.px4 is not None:
-        if args.disturbance not in (None, "none"):
-            raise OffboardError(f"--disturbance {args.disturbance}: PX4 SITL (SIH) has none (drop it)")
+        wind = _px4_disturbance(args.disturbance or "none", args.seed)
         with live_view(args.live, args.no_log, "demo") as live:
             return px4_demo_session(
                 plan,
@@ -238,6 +247,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
                 json_out=args.json,
                 realtime=not args.no_realtime,
                 live=live,
+                disturbance=wind,
             )
     if args.px4_instance is not None:
         raise OffboardError("--px4-instance: only with --px4")

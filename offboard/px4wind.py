@@ -80,8 +80,10 @@ class WindPlayer:
         rate_hz: float = 20.0,
         speed: float = 1.0,
         host: str = "127.0.0.1",
+        description: str = "",
     ) -> None:
         self.schedule = schedule
+        self.description = description or "a wind schedule"
         self.sysid = int(sysid)
         self._addr = (host, int(gcs_port))
         self.period_s = 1.0 / float(rate_hz)
@@ -125,8 +127,13 @@ class WindPlayer:
         self.recorder = recorder
         return _TruthTap(self, recorder)
 
-    def start(self) -> None:
+    def start(self, recorder: Any = None) -> None:
+        """Start playing (schedule time 0 now); ``recorder`` gets ``/wind`` and an event saying what."""
         self.bind()
+        if recorder is not None:
+            self.recorder = recorder
+            text = f"wind on PX4 SIH (sysid {self.sysid}, SIH_WIND_N/E, horizontal only): {self.description}"
+            recorder.event(time.time_ns(), "info", text)
         if self._thread is None:
             self.t0_s = time.monotonic()
             self._thread = threading.Thread(target=self._run, name="offboard-wind", daemon=True)
@@ -169,7 +176,7 @@ class WindPlayer:
         v, q = msg.get("velocity_ned_mps"), msg.get("q_ned_frd")
         if v is not None and q is not None:
             with self._lock:
-                self.felt.push(log_time_ns * 1e-9 * self.speed, v, q)
+                self.felt.push(log_time_ns * 1e-9 * self.speed, v, q, msg.get("alt_m"))
 
     def summary(self) -> dict[str, Any]:
         return {"sets": self.sets, "echoes": self.echoes, "max_echo_ms": round(self.max_echo_s * 1e3, 2)}
@@ -288,6 +295,7 @@ def player_for(
         mass_kg=mass_kg,
         kdv_n_per_mps=kdv_n_per_mps,
         speed=speed,
+        description=spec.describe(),
     )
     player.bind()
     return player

@@ -30,6 +30,9 @@ import numpy as np
 from sim_bridge.wind import SihWind, air_of_sih_wind, make_disturbance, sih_wind_from
 
 G_MPS2 = 9.80665
+SIH_MASS_KG = 1.0  # PX4 1.16 SIH's sihsim_quadx defaults: SIH_MASS
+SIH_KDV = 1.0  # SIH_KDV, N/(m/s)
+AIRBORNE_M = 0.3  # FeltWind: this far above the first altitude seen, the vehicle is off the ground
 STEP_MPS = 0.01  # commanded values are rounded to this (a new PARAM_SET only when the rounded value changes)
 SPEC_HELP = (
     "none, or '+'-joined parts: wind=N,E (steady wind in m/s, the direction it blows FROM as PX4's "
@@ -183,35 +186,51 @@ class Felt:
 
 
 class FeltWind:
-    """The wind the vehicle felt, from truth samples (t_s, velocity NED, attitude) over the last
-    ``window_s`` (module docstring). Valid in the air only: on the ground the contact force is unknown."""
+    """The wind the vehicle felt, from truth samples (t_s, velocity NED, attitude, altitude) over the last
+    ``window_s`` (module docstring). Valid in the air only (on the ground the contact force is unknown):
+    no estimate while any sample of the window is within ``AIRBORNE_M`` of the first altitude seen (the
+    vehicle starts on the ground)."""
 
     def __init__(self, mass_kg: float, kdv_n_per_mps: float, window_s: float = 1.0) -> None:
         self.mass_kg = float(mass_kg)
         self.kdv_n_per_mps = float(kdv_n_per_mps)
         self.window_s = float(window_s)
+        self.ground_alt_m: float | None = None
         self._t: deque[float] = deque()
         self._v: deque[tuple[float, float, float]] = deque()
         self._d: deque[tuple[float, float, float]] = deque()
+        self._air: deque[bool] = deque()
 
-    def push(self, t_s: float, v_ned_mps: Sequence[float], q_ned_frd: Sequence[float]) -> None:
+    def push(
+        self, t_s: float, v_ned_mps: Sequence[float], q_ned_frd: Sequence[float], alt_m: float | None = None
+    ) -> None:
+        """One truth sample; ``alt_m`` (up, any datum) tells the air from the ground (None: in the air)."""
         if self._t and t_s <= self._t[-1]:
             return
         v = (float(v_ned_mps[0]), float(v_ned_mps[1]), float(v_ned_mps[2]))
         if not all(math.isfinite(x) for x in (*v, *q_ned_frd)):
             return
+        airborne = True
+        if alt_m is not None and math.isfinite(alt_m):
+            if self.ground_alt_m is None:
+                self.ground_alt_m = float(alt_m)
+            airborne = alt_m > self.ground_alt_m + AIRBORNE_M
         self._t.append(float(t_s))
         self._v.append(v)
         self._d.append(body_z_ned(q_ned_frd))
+        self._air.append(airborne)
         while self._t[0] < t_s - self.window_s:
             self._t.popleft()
             self._v.popleft()
             self._d.popleft()
+            self._air.popleft()
 
     def estimate(self, min_samples: int = 8) -> Felt | None:
-        """None until the window holds ``min_samples`` spanning half of it, or without drag."""
+        """None until the window holds ``min_samples`` spanning half of it, all airborne, or without drag."""
         n = len(self._t)
         if n < min_samples or self._t[-1] - self._t[0] < 0.5 * self.window_s or self.kdv_n_per_mps <= 0.0:
+            return None
+        if not all(self._air):
             return None
         t = np.array(self._t) - self._t[-1]
         v = np.array(self._v)

@@ -24,9 +24,11 @@ from offboard.flight.setup import controller_config
 from offboard.transport.link import VehicleLink
 
 if TYPE_CHECKING:
+    from offboard.px4wind import WindPlayer
     from offboard.recording.live import LiveServer
     from offboard.transport.mavlink import MavlinkLink
     from offboard.transport.truth import GroundTruth
+    from offboard.wind import WindSpec
 
 FLIGHTS_DIR = Path(__file__).resolve().parents[2] / "flights"
 
@@ -135,7 +137,10 @@ def run_flight(
     command: str,
     truth: GroundTruth | None = None,
     live: LiveServer | None = None,
+    wind: WindPlayer | None = None,
 ) -> int:
+    """Fly ``plan`` on ``link`` and print the result; ``truth`` records the ground truth into the log and
+    ``wind`` (PX4 SIH) plays its wind schedule from the start to the end of the flight."""
     progress = _Progress(sys.stderr) if sys.stderr.isatty() and not json_out else None
     runner = FlightRunner(
         plan,
@@ -150,19 +155,24 @@ def run_flight(
         runner.open_log()  # a log that cannot be written is the user's error, before anything flies
     except OffboardError:
         link.close()
-        if truth is not None:
-            truth.stop()
+        for other in (truth, wind):
+            if other is not None:
+                other.stop()
         raise
     if live is not None:
         _tap_live(runner, live)
     if truth is not None:
         # The ground truth goes into the flight's log from its own thread (the recorder's write is
-        # thread-safe); the log is open by now.
-        truth.start(runner.recorder)
+        # thread-safe); the log is open by now. With wind, it feeds the felt-wind estimate on the way.
+        truth.start(runner.recorder if wind is None else wind.tap(runner.recorder))
+    if wind is not None:
+        wind.start(runner.recorder)
     try:
         with interrupts_to(runner):
             result = runner.run()
     finally:
+        if wind is not None:
+            wind.stop()  # back to calm air, whatever happened
         if truth is not None:
             truth.stop()
         if progress is not None:
@@ -487,10 +497,12 @@ def px4_demo_session(
     json_out: bool,
     realtime: bool = True,
     live: LiveServer | None = None,
+    disturbance: WindSpec | None = None,
 ) -> int:
     """``offboard demo --px4 DIR_OR_ARCHIVE``: boot PX4 SITL (SIH) on a free instance (or ``instance``),
     fly the plan on its offboard link with the ground truth from its SIH display link recorded beside
-    (unless --no-log), and stop PX4 whatever happens."""
+    (unless --no-log), and stop PX4 whatever happens. ``disturbance``: a wind schedule played through
+    SIH_WIND_N/E during the flight (offboard/px4wind.py)."""
     from offboard.flight.setup import controller_config
     from offboard.px4sitl import Px4Sitl, find_sitl, free_instance
 
@@ -502,6 +514,7 @@ def px4_demo_session(
         if sys.stderr.isatty() and not json_out:
             print(f"PX4 SITL (SIH) instance {inst} ready after {sitl.boot_s:.1f} s", file=sys.stderr)
         gt = _bound_truth(None if no_log else sitl.truth_url, no_log)
+        wind = _bound_wind(disturbance, sitl, speed, json_out)
         try:
             link, _ = _bound_link(
                 plan,
@@ -513,8 +526,9 @@ def px4_demo_session(
                 cfg=cfg,
             )
         except BaseException:
-            if gt is not None:
-                gt.stop()
+            for other in (gt, wind):
+                if other is not None:
+                    other.stop()
             raise
         code = run_flight(
             plan,
@@ -527,10 +541,30 @@ def px4_demo_session(
             command="demo",
             truth=gt,
             live=live,
+            wind=wind,
         )
         if code != 0 and not sitl.running():
             print(f"offboard demo: PX4 exited: {sitl.log_tail()}", file=sys.stderr)
         return code
+
+
+def _bound_wind(spec: WindSpec | None, sitl: Any, speed: float, json_out: bool) -> WindPlayer | None:
+    """The wind player of ``spec`` for PX4 instance ``sitl`` (None in calm air), its socket bound."""
+    if spec is None or not spec.active:
+        return None
+    from offboard.px4wind import player_for
+    from offboard.wind import SIH_KDV, SIH_MASS_KG
+
+    if sys.stderr.isatty() and not json_out:
+        print(f"wind on PX4 SIH (SIH_WIND_N/E, horizontal only): {spec.describe()}", file=sys.stderr)
+    return player_for(
+        spec,
+        sysid=sitl.sysid,
+        gcs_port=sitl.gcs_port,
+        mass_kg=SIH_MASS_KG,
+        kdv_n_per_mps=SIH_KDV,
+        speed=speed,
+    )
 
 
 @contextmanager

@@ -32,7 +32,9 @@ def test_truth_url_errors(tmp_path: Path, free_udp_port: int) -> None:
 def test_demo_px4_errors(tmp_path: Path) -> None:
     missing = tmp_path / "nowhere"
     _one_line_error(_offboard("demo", HOVER, "--px4", str(missing), "--no-log"), str(missing), "not found")
-    _one_line_error(
-        _offboard("demo", HOVER, "--px4", str(missing), "--disturbance", "paper"), "--disturbance paper"
-    )
+    # the wind PX4 SIH flies: checked before PX4 is looked for
+    for bad, why in (("storm", "unknown disturbance part"), ("wind", "expected wind=N,E")):
+        _one_line_error(
+            _offboard("demo", HOVER, "--px4", str(missing), "--disturbance", bad), f"--disturbance {bad}", why
+        )
     _one_line_error(_offboard("demo", HOVER, "--px4-instance", "3"), "--px4-instance: only with --px4")

@@ -119,7 +119,15 @@ def test_felt_wind_from_the_plants_motion(roll_deg: float) -> None:
     assert abs(plant.state().p_ned_m[2] + 20.0) < 10.0  # it was flying all along
 
 
-def test_felt_wind_needs_a_full_window() -> None:
+def test_felt_wind_needs_a_full_window_in_the_air() -> None:
     felt = FeltWind(1.0, 1.0)
     felt.push(0.0, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
     assert felt.estimate() is None
+    level = (1.0, 0.0, 0.0, 0.0)
+    on_ground, flying = FeltWind(1.0, 1.0), FeltWind(1.0, 1.0)
+    for i in range(30):
+        on_ground.push(0.04 * i, (0.0, 0.0, 0.0), level, 100.0)  # resting: no estimate
+        flying.push(0.04 * i, (0.0, 0.0, 0.0), level, 100.0 if i == 0 else 102.0)
+    assert on_ground.estimate() is None
+    est = flying.estimate()
+    assert est is not None and est.from_ne_mps == pytest.approx((0.0, 0.0), abs=1e-9)
