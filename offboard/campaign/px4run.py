@@ -7,9 +7,13 @@ run's row. docs/campaigns.md ("PX4 SIH").
 
 What PX4 v1.16 SIH can take (its parameters): mass and inertia (SIH_MASS, SIH_IXX/IYY/IZZ), drag
 (SIH_KDV), motor lag (SIH_T_TAU) and the hover thrust PX4 starts from (MPC_THR_HOVER; PX4's hover-thrust
-estimator then adapts it). SIH has no wind, gust, disturbance or sensor-noise parameters and the start
-position is SIH's home: those conditions, the added loop delay and link faults are not applied on PX4;
-the row lists them in ``not_applied`` (non-zero values only).
+estimator then adapts it). The run's ``[disturbance]`` is flown as SIH wind (SIH_WIND_N/E, set in flight
+by the wind player, offboard/px4wind.py): the steady wind, the gusts' horizontal part and the paper's d_v
+as the wind of the same drag force, the same profile sim_bridge's sihsim_quadx flies. SIH has no vertical
+wind: the gusts' vertical part and d_v's z are not applied (``disturbance.gust_sigma_mps:vertical``,
+``disturbance.paper_scale:vertical``). SIH has no sensor-noise parameters and the start position is SIH's
+home: those conditions, the added loop delay and link faults are not applied on PX4 either; the row lists
+them all in ``not_applied`` (non-zero values only).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import numpy as np
 
 from offboard.campaign.flight import ANCHOR_STEPS, StepMetrics, build_plan, result_row
 from offboard.flight.machine import Phase
+from offboard.wind import spec_of_conditions
 
 _instance: int | None = None  # this worker's PX4 instance number (set by the pool's initializer)
 
@@ -35,9 +40,6 @@ SIH_T_TAU_S = 0.05
 SIH_T_MAX_N = 5.0
 G_MPS2 = 9.80665
 NEUTRAL = {
-    "disturbance.paper_scale": 0.0,
-    "disturbance.wind_speed_mps": 0.0,
-    "disturbance.gust_sigma_mps": 0.0,
     "initial.offset_m": 0.0,
     "initial.yaw_deg": 0.0,
     "link.loop_delay_s": 0.0,
@@ -63,8 +65,12 @@ def px4_params(c: Mapping[str, float]) -> dict[str, float]:
     }
 
 
+VERTICAL = ("disturbance.paper_scale", "disturbance.gust_sigma_mps")  # flown horizontally only
+
+
 def not_applied(c: Mapping[str, float]) -> list[str]:
-    return [k for k, neutral in NEUTRAL.items() if c.get(k, neutral) != neutral]
+    vertical = [f"{k}:vertical" for k in VERTICAL if c.get(k, 0.0) != 0.0]
+    return vertical + [k for k, neutral in NEUTRAL.items() if c.get(k, neutral) != neutral]
 
 
 class _TruthSink:
@@ -120,6 +126,7 @@ def fly_px4(task: Mapping[str, Any]) -> dict[str, Any]:
     from offboard.errors import OffboardError
     from offboard.flight.runner import FlightRunner
     from offboard.px4sitl import Px4Sitl, find_sitl, free_instance
+    from offboard.px4wind import player_for
     from offboard.transport.mavlink import MavlinkLink
     from offboard.transport.truth import GroundTruth
 
@@ -135,10 +142,22 @@ def fly_px4(task: Mapping[str, Any]) -> dict[str, Any]:
         if log.exists():
             log.unlink()
     steps = _Steps()
-    with Px4Sitl(root, inst, params=px4_params(c), speed_factor=speed) as sitl:
+    params = px4_params(c)
+    wind = spec_of_conditions(c)
+    player = None
+    with Px4Sitl(root, inst, params=params, speed_factor=speed) as sitl:
         truth = GroundTruth(sitl.truth_url)
         truth.bind()
         try:
+            if wind.active:
+                player = player_for(
+                    wind,
+                    sysid=sitl.sysid,
+                    gcs_port=sitl.gcs_port,
+                    mass_kg=params["SIH_MASS"],
+                    kdv_n_per_mps=params["SIH_KDV"],
+                    speed=speed,
+                )
             link = MavlinkLink(
                 sitl.offboard_url,
                 command_timeout_s=plan.failsafe.command_timeout_s,
@@ -158,14 +177,21 @@ def fly_px4(task: Mapping[str, Any]) -> dict[str, Any]:
             runner.open_log()
             # the truth goes into the flight's log too, as in offboard/flight/session.py
             sink = _TruthSink(runner.recorder)
-            truth.start(sink)
+            truth.start(sink if player is None else player.tap(sink))
+            if player is not None:  # the wind from the flight's start (on the ground) to its end
+                player.start(runner.recorder)
             res = runner.run()
         except OffboardError as exc:
             raise OffboardError(f"PX4 instance {inst}: {exc}") from None
         finally:
+            if player is not None:
+                player.stop()
             truth.stop()
     steps.pair(sink)
     row = result_row(res, steps, time.perf_counter() - t0, float(res.duration_s))
     row["px4_instance"] = inst
     row["not_applied"] = ";".join(not_applied(c))
+    row["px4_wind"] = wind.describe()
+    row["px4_wind_sets"] = 0 if player is None else player.sets
+    row["px4_wind_unechoed"] = 0 if player is None else player.sets - player.echoes
     return row

@@ -24,7 +24,7 @@ seed = 3
 profiles = { px4 = "px4_sih" }
 
 [disturbance]
-paper_scale = 0.5  # not a condition SIH can take: listed in the row's not_applied
+paper_scale = 0.5  # flown as SIH wind; its vertical part is not (listed in the row's not_applied)
 
 [airframe]
 mass_scale = 1.1
@@ -53,9 +53,10 @@ def test_px4_campaign_flies_each_worker_on_its_own_instance_with_truth(
         assert r["outcome"] in ("completed", "completed_with_breach"), r["reason"]
         # a sanity bound: EKF2's height drift alone is ~0.4 m rms against the truth (docs/benchmarks.md)
         assert r["position_source"] == "truth" and 0.0 < r["rms_truth_m"] < 1.0
-        assert r["not_applied"] == "disturbance.paper_scale"
+        assert r["not_applied"] == "disturbance.paper_scale:vertical"
+        assert r["px4_wind_sets"] > 20 and r["px4_wind_unechoed"] <= 2, r
         assert 0 <= r["px4_instance"] <= 8
     # --logs worst on PX4: every run was logged, only each variant's worst is kept (here: the only one)
     for r in rows:
         log = read_log(Path(r["log"]))
-        assert log.finished and log.count("/vehicle/ground_truth") > 0
+        assert log.finished and log.count("/vehicle/ground_truth") > 0 and log.count("/wind") > 0
