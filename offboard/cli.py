@@ -242,9 +242,9 @@ def _add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--disturbance",
         default=None,
         help="sim_bridge disturbance: none, wind, gusts, paper, or a combination like paper+wind "
-        "(default paper). With --px4 (default none): the wind PX4 SIH flies, '+'-joined parts "
-        "wind=N,E (m/s, blowing FROM north/east, as SIH_WIND_N/E), gusts[=SIGMA], paper[=SCALE] "
-        "(the paper's d_v as wind; horizontal only)",
+        "(default paper), or '+'-joined parts wind=N,E (m/s, blowing FROM north/east, as PX4's "
+        "SIH_WIND_N/E), gusts[=SIGMA], paper[=SCALE]. With --px4 (default none) only the latter: the "
+        "wind PX4 SIH flies (the paper's d_v as wind; horizontal only)",
     )
     p.add_argument("--seed", type=int, default=1, help="simulation seed (default 1)")
     p.add_argument(

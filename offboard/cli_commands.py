@@ -251,6 +251,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
             )
     if args.px4_instance is not None:
         raise OffboardError("--px4-instance: only with --px4")
+    if args.disturbance is not None and "=" in args.disturbance:
+        _px4_disturbance(args.disturbance, args.seed)  # the wind spec PX4 flies: checked here, one line
     with live_view(args.live, args.no_log, "demo") as live:
         return demo_session(
             plan,

@@ -95,8 +95,7 @@ class WindSpec:
         return [
             "--disturbance",
             "+".join(names),
-            "--wind",
-            f"{an + 0.0!r},{ae + 0.0!r},0.0",
+            f"--wind={an + 0.0!r},{ae + 0.0!r},0.0",  # one token: a leading minus is not an option
             "--gust-sigma",
             repr(self.gust_sigma_mps if self.gust_sigma_mps > 0.0 else 1.0),
             "--paper-scale",

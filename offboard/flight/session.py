@@ -296,6 +296,16 @@ def fly_session(
 SIM_READY_TIMEOUT_S = 60.0
 
 
+def _disturbance_args(disturbance: str, seed: int) -> list[str]:
+    """sim_bridge's arguments for ``--disturbance``: its names (``paper+wind``) as they are, or the wind
+    spec PX4 SIH flies too (``wind=N,E+gusts=S+paper=K``, offboard/wind.py) as its --wind and the rest."""
+    if "=" not in disturbance:
+        return ["--disturbance", disturbance]
+    from offboard.wind import parse_wind_spec
+
+    return parse_wind_spec(disturbance, seed).sim_bridge_args()
+
+
 def sim_command(
     remote_port: int,
     speed: float,
@@ -329,8 +339,7 @@ def sim_command(
         "--exit-with-parent",
         "--speed",
         f"{speed:g}",
-        "--disturbance",
-        disturbance,
+        *_disturbance_args(disturbance, seed),
         "--seed",
         str(seed),
         *truth,

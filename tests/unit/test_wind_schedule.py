@@ -131,3 +131,14 @@ def test_felt_wind_needs_a_full_window_in_the_air() -> None:
     assert on_ground.estimate() is None
     est = flying.estimate()
     assert est is not None and est.from_ne_mps == pytest.approx((0.0, 0.0), abs=1e-9)
+
+
+def test_the_same_spec_as_sim_bridge_arguments() -> None:
+    from sim_bridge.__main__ import build_parser
+
+    args = build_parser().parse_args(parse_wind_spec("wind=3,-1+gusts=0.4+paper=0.5").sim_bridge_args())
+    assert args.disturbance == ("paper", "wind", "gusts")
+    assert args.wind == (-3.0, 1.0, 0.0)  # sim_bridge's --wind is the air's velocity: the opposite
+    assert args.gust_sigma == 0.4 and args.paper_scale == 0.5
+    calm = build_parser().parse_args(parse_wind_spec("none").sim_bridge_args())
+    assert calm.disturbance == ()
