@@ -7,8 +7,11 @@ call into the library; a user mistake (OffboardError) never shows a traceback.
 from __future__ import annotations
 
 import argparse
+import atexit
+import contextlib
 import logging
 import os
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -392,6 +395,29 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
+    finally:
+        if argv is None:  # the program itself (a test calling main() keeps its own Ctrl-C)
+            _late_ctrl_c_exits_130()
+
+
+def _late_ctrl_c_exits_130() -> None:
+    """The command is done: a Ctrl-C from now to the process's end only makes the exit status 130. Raised
+    as KeyboardInterrupt during interpreter exit it would print "Exception ignored ..." and be lost."""
+    late: list[int] = []
+
+    def count(signum: int, frame: object) -> None:
+        late.append(signum)
+
+    def exit_130() -> None:  # registered last, so run first of the exit hooks
+        if late:
+            for stream in (sys.stdout, sys.stderr):
+                with contextlib.suppress(OSError, ValueError):
+                    stream.flush()
+            os._exit(130)
+
+    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
+        signal.signal(signal.SIGINT, count)
+        atexit.register(exit_130)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,11 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -212,40 +217,96 @@ def test_added_loop_delay_delivers_each_setpoint_late_in_simulated_time() -> Non
     assert sim.time_s == pytest.approx(0.07, abs=1e-3)  # the simulation went on to where it was asked
 
 
-def test_ctrl_c_keeps_the_finished_runs_and_the_next_invocation_resumes(tmp_path: Path) -> None:
-    import signal
-    import subprocess
-    import sys
-    import time
+def _full_pipe() -> tuple[int, int]:
+    """A pipe whose buffer is already full: a child given its write end as stdout blocks on its first
+    write until the reader drains it, so it cannot end before the test has sent its signal."""
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    for size in (65536, 4096, 1):
+        try:
+            while True:
+                os.write(w, b"x" * size)
+        except BlockingIOError:
+            pass
+    os.set_blocking(w, True)
+    return r, w
 
-    spec, out = _spec(tmp_path), tmp_path / "out"
-    spec.write_text(spec.read_text().replace("runs = 2", "runs = 6"))
-    argv = [sys.executable, "-m", "offboard.cli", "campaign", str(spec), "--workers", "1", "--out", str(out)]
-    env = {**os.environ, "PYTHONPATH": str(FLIGHTS.parent)}
-    proc = subprocess.Popen(
-        [*argv, "--logs", "none"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
+
+def _drain(fd: int) -> threading.Thread:
+    def read() -> None:
+        with os.fdopen(fd, "rb") as f:
+            while f.read(65536):
+                pass
+
+    t = threading.Thread(target=read, daemon=True)
+    t.start()
+    return t
+
+
+def _has_children(pid: int) -> bool:
+    tasks = Path(f"/proc/{pid}/task")
+    return any((t / "children").read_text().strip() for t in tasks.iterdir() if (t / "children").exists())
+
+
+def _interrupted_at(argv: list[str], env: dict[str, str], out: Path, rows: int) -> tuple[int, str]:
+    """Run the campaign, send SIGINT as soon as runs.jsonl holds ``rows`` rows (0: as soon as its first
+    worker process is up), let it end; (exit, stderr). Its stdout is a full pipe until then, so the
+    campaign (which prints its table at the very end) is still running when the signal arrives, whatever
+    the load: no race with its end."""
+    r, w = _full_pipe()
+    proc = subprocess.Popen(argv, env=env, stdout=w, stderr=subprocess.PIPE, text=True)
+    os.close(w)
     try:
-        deadline = time.monotonic() + 120.0
+        deadline = time.monotonic() + 300.0  # a hang guard only: the signal follows an event
         while time.monotonic() < deadline and proc.poll() is None:
-            if (out / "runs.jsonl").exists() and len(_rows(out)) >= 2:
+            if rows == 0 and _has_children(proc.pid):
                 break
-            time.sleep(0.1)
+            if rows and (out / "runs.jsonl").exists() and len(_rows(out)) >= rows:
+                break
+            time.sleep(0.02)
         assert proc.poll() is None, proc.communicate()
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60.0)
+        reader = _drain(r)
+        _, err = proc.communicate(timeout=120.0)
+        reader.join(timeout=10.0)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 130, err
-    assert "interrupted" in err and "Traceback" not in err
-    kept = len(_rows(out))
-    assert 2 <= kept < 12
+    return proc.returncode, err
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads /proc for the worker process")
+def test_ctrl_c_at_any_instant_exits_130_keeps_every_finished_run_and_resumes(tmp_path: Path) -> None:
+    """SIGINT at 5 evenly spaced instants of a 12-run campaign: when its worker is up (no row yet),
+    after 3, 6 and 9 rows, and after the last row (during the summary). Each exits 130 without a
+    traceback and keeps every run it reported finished; an interrupted one then resumes to the end."""
+    spec = _spec(tmp_path)
+    spec.write_text(spec.read_text().replace("runs = 2", "runs = 6"))
+    env = {**os.environ, "PYTHONPATH": str(FLIGHTS.parent)}
+
+    def argv(out: Path) -> list[str]:
+        cmd = [sys.executable, "-m", "offboard.cli", "campaign", str(spec), "--workers", "1"]
+        return [*cmd, "--out", str(out), "--logs", "none"]
+
+    for at in (0, 3, 6, 9, 12):
+        out = tmp_path / f"at{at}"
+        code, err = _interrupted_at(argv(out), env, out, at)
+        assert code == 130, (at, err)
+        assert "Traceback" not in err and "Exception ignored" not in err, err
+        rows = _rows(out) if (out / "runs.jsonl").exists() else []
+        assert len({(r["variant"], r["run"]) for r in rows}) == len(rows) >= at
+        assert f"interrupted: {len(rows)} of 12 runs kept in {out}" in err, err
+        bar = [line for line in err.splitlines() if line.startswith("tiny [")]
+        flown = int(bar[-1].split("] ")[1].split("/")[0]) if bar else 0
+        assert flown == len(rows), err  # every run it reported finished is in runs.jsonl
+    kept = len(_rows(tmp_path / "at3"))
+    assert kept < 12
     done = subprocess.run(
-        [*argv, "--logs", "none", "--json"], env=env, capture_output=True, text=True, timeout=300
+        [*argv(tmp_path / "at3"), "--json"], env=env, capture_output=True, text=True, timeout=300
     )
     assert done.returncode == 0, done.stderr
     assert f"resuming: {kept} of 12 runs" in done.stderr
-    rows = _rows(out)
+    rows = _rows(tmp_path / "at3")
     assert len(rows) == 12 and len({(r["variant"], r["run"]) for r in rows}) == 12
+    assert json.loads(done.stdout.strip().splitlines()[-1])["runs"] == 6
