@@ -275,20 +275,29 @@ def test_latches_the_first_peer() -> None:
 
 
 def test_speed_factor_runs_sim_time_faster_with_wall_clock_heartbeats() -> None:
+    """--speed 5 on a wall clock the test moves: one second of it, in 20 steps each waited for (an
+    event, so a busy runner only makes the test slower), is 5 s of simulated time and no more; the
+    heartbeats follow simulated time (1 Hz: 5 or 6 with the first), not the 1 per wall second floor."""
     client = Client()
     sim = Simulation(SimConfig.ideal())
-    with SimServer(
-        sim,
-        ServerConfig(
-            bind_host="127.0.0.1", api_port=0, api_remote_port=client.port, gcs_port=None, speed=5.0
-        ),
-    ) as server:
+    wall_s = [0.0]
+    config = ServerConfig(
+        bind_host="127.0.0.1", api_port=0, api_remote_port=client.port, gcs_port=None, speed=5.0
+    )
+    with SimServer(sim, config, wall_clock=lambda: wall_s[0]) as server:
         client.server = ("127.0.0.1", server.api_port)
-        t0 = time.monotonic()
-        hbs = [m for m in client.collect(1.0) if m.get_type() == "HEARTBEAT"]
-        wall = time.monotonic() - t0
-        assert sim.time_s / wall == pytest.approx(5.0, rel=0.25)
-        assert len(hbs) >= 3  # 1 Hz in simulated time = 5 Hz of wall clock
+        hbs = [client.recv_until(lambda m: m.get_type() == "HEARTBEAT", 30.0)]  # its clock is read
+        assert hbs[0] is not None
+        sim0_s = sim.time_s
+        for k in range(1, 21):
+            wall_s[0] = 0.05 * k
+            hang_guard = time.monotonic() + 30.0
+            while sim.time_s < sim0_s + 5.0 * wall_s[0] - 0.5 * sim.dt_s:
+                assert time.monotonic() < hang_guard, (k, sim.time_s)
+                hbs += [m for m in client.poll() if m.get_type() == "HEARTBEAT"]  # reads as it goes
+        hbs += [m for m in client.collect(0.3) if m.get_type() == "HEARTBEAT"]
+        assert sim.time_s == pytest.approx(sim0_s + 5.0, abs=sim.dt_s)  # the clock stood: so did it
+    assert 5 <= len(hbs) <= 6
     client.close()
 
 
