@@ -17,6 +17,7 @@ import numpy as np
 from offboard.control.config import PositionControllerConfig
 from offboard.control.critic import QuadraticBasis, example2_basis, lambda_min, literal_weight_step, policy
 from offboard.control.envelope import EnvelopeSet, paper_r_c
+from offboard.control.kernel.common import first_order_hold, zero_order_hold
 from offboard.control.limits import AccelLimits, limit_accel
 from offboard.control.output import NonFiniteHold, StepOutput, finite_inputs
 from offboard.trajectory import RefSample
@@ -91,8 +92,8 @@ def paper_step(
     # USDE, eq. (7)-(9); interpretation: the same exact discretisation as usde.py (ZOH on u, FOH on x)
     if dt > 0.0:
         phi = math.exp(-dt / k)
-        xf = x - k * (1.0 - phi) * (x - st.x) / dt + phi * (st.xf - st.x)
-        uf = st.uf + (1.0 - phi) * (st.u - st.uf)
+        xf = first_order_hold(x, st.x, st.xf, k, phi, dt)
+        uf = zero_order_hold(st.uf, st.u, phi)
         x_last = x
     else:
         xf, uf, x_last = st.xf, st.uf, st.x

@@ -24,6 +24,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from offboard.control.kernel.common import first_order_hold, zero_order_hold
+
 
 class UsdeState(NamedTuple):
     x: np.ndarray  # last sample of the state
@@ -51,9 +53,8 @@ def usde_step(
         return state, usde_estimate(state, k)
     phi = math.exp(-dt_s / k)
     x = np.asarray(x, dtype=float)
-    slope = (x - state.x) / dt_s
-    xf = x - k * (1.0 - phi) * slope + phi * (state.xf - state.x)
-    uf = state.uf + (1.0 - phi) * (np.asarray(gu_prev, dtype=float) - state.uf)
+    xf = first_order_hold(x, state.x, state.xf, k, phi, dt_s)
+    uf = zero_order_hold(state.uf, np.asarray(gu_prev, dtype=float), phi)
     new = UsdeState(x.copy(), xf, uf)
     return new, usde_estimate(new, k)
 
@@ -65,6 +66,6 @@ def usde_step_scalar(
     if not dt_s > 0.0:  # hold: the filters still describe x_prev
         return xf, uf, (x_prev - xf) / k - uf
     phi = math.exp(-dt_s / k)
-    xf = x - k * (1.0 - phi) * (x - x_prev) / dt_s + phi * (xf - x_prev)
-    uf = uf + (1.0 - phi) * (gu_prev - uf)
+    xf = first_order_hold(x, x_prev, xf, k, phi, dt_s)
+    uf = zero_order_hold(uf, gu_prev, phi)
     return xf, uf, (x - xf) / k - uf

@@ -11,7 +11,7 @@ import math
 from typing import Any
 
 from offboard.control.kernel._jit import jit
-from offboard.control.kernel.common import barrier, pmax, pmin
+from offboard.control.kernel.common import barrier, foh, pmax, pmin, zoh
 from offboard.control.kernel.layout import (
     P_B,
     P_C_A,
@@ -91,6 +91,197 @@ from offboard.control.kernel.layout import (
 
 
 @jit
+def envelope_half_widths(par: Any, po: int, te: float) -> tuple[float, float, float, float]:
+    """(th_l,a, th_u,a, th_l,b, th_u,b) at envelope time te: eq. (3) on theta(t) of eq. (4)-(5)."""
+    th0, thinf = par[po + P_EA_TH0], par[po + P_EA_THINF]
+    th_a = (th0 - thinf) * math.exp(-par[po + P_EA_A] * te) + thinf  # eq. (4)-(5)
+    th0, thinf = par[po + P_EB_TH0], par[po + P_EB_THINF]
+    th_b = (th0 - thinf) * math.exp(-par[po + P_EB_A] * te) + thinf
+    tl_a, tu_a = par[po + P_EA_LLOW] * th_a, par[po + P_EA_LUP] * th_a  # eq. (3)
+    tl_b, tu_b = par[po + P_EB_LLOW] * th_b, par[po + P_EB_LUP] * th_b
+    return tl_a, tu_a, tl_b, tu_b
+
+
+@jit
+def actuator_model(
+    par: Any, po: int, am: float, gu: float, uf: float, k: float, dt: float, phi: float
+) -> tuple[float, float]:
+    """The USDE's filtered input with the applied g u lagging the command, eq. (A1)-(A3): (uf, am) with
+    am the modelled applied g u at the new sample (= gu when there is no actuator lag)."""
+    tau = par[po + P_TAU_ACT]
+    if not tau > 0.0:
+        return uf, gu
+    c = am - gu  # applied g u = gu + c exp(-s/tau) over the step, eq. (A1)
+    pa = math.exp(-dt / tau)
+    if abs(tau - k) > 1e-6 * k:  # eq. (A3)
+        uf += c * tau * (pa - phi) / (tau - k)
+    else:  # the limit tau -> k
+        uf += c * dt / k * phi
+    return uf, gu + c * pa  # eq. (A2)
+
+
+@jit
+def usde_b(
+    par: Any, po: int, st: Any, so: int, xb: float, k: float, dt: float, phi: float
+) -> tuple[float, float, float, float]:
+    """Row b's USDE, eq. (7)-(9), exactly discretised, with the actuator model: (xbf, uf, delta_hat_b, am).
+    dt <= 0 holds the filters (they still describe the last sample)."""
+    st_xb, st_xbf, st_uf = st[so + X_XB], st[so + X_XBF], st[so + X_UF]
+    if not dt > 0.0:
+        return st_xbf, st_uf, (st_xb - st_xbf) / k - st_uf, st[so + X_AM]
+    xbf = foh(xb, st_xb, st_xbf, k, phi, dt)  # eq. (7), first-order hold
+    gu = st[so + X_GU]
+    uf = zoh(st_uf, gu, phi)  # eq. (8), zero-order hold
+    uf, am = actuator_model(par, po, st[so + X_AM], gu, uf, k, dt, phi)
+    return xbf, uf, (xb - xbf) / k - uf, am  # eq. (9)
+
+
+@jit
+def usde_a(
+    par: Any, po: int, st: Any, so: int, xa: float, xb: float, k: float, dt: float, phi: float
+) -> tuple[float, float]:
+    """Row a's USDE, eq. (7) and (9) with no input: (xaf, f_a_hat); f_a_hat = delta_hat_a - B x_b, and
+    (st's xaf, 0) for a known chain (f_a = 0)."""
+    st_xa, st_xaf = st[so + X_XA], st[so + X_XAF]
+    if par[po + P_KNOWN] != 0.0:
+        return st_xaf, 0.0
+    if dt > 0.0:
+        xaf = foh(xa, st_xa, st_xaf, k, phi, dt)
+        dh_a = (xa - xaf) / k
+    else:
+        xaf = st_xaf
+        dh_a = (st_xa - xaf) / k
+    return xaf, dh_a - par[po + P_B] * xb
+
+
+@jit
+def level_feedback(
+    e: float, tl: float, tu: float, k: float, c: float, gdt_max: float, clip_frac: float, h: float
+) -> tuple[float, float, float]:
+    """One backstepping level's sampled rate r = -K e - c beta(e) (docs/controller.md steps 2-3): (r,
+    clipped, G) with G the secant gain applied. beta is the barrier gradient normalised to slope 1 at 0;
+    outside the envelope (clipped = 1) the rate is the fastest decay allowed, gdt_max per sample. Applied
+    as the exact rate -(1 - exp(-G h)) e / h of a held sample, G h capped at gdt_max."""
+    r = -k * e
+    clipped = 0.0
+    if c > 0.0:
+        d = clip_frac * (tu + tl)
+        if e > tu - d or e < d - tl:  # outside: the barrier is infinite; fastest allowed decay
+            clipped = 1.0
+            r = -gdt_max / h * e
+        else:
+            grad = e / (tu * (tu - e)) + e / (tl * (tl + e))
+            r -= c * grad / (1.0 / (tu * tu) + 1.0 / (tl * tl))
+    g_used = k  # the secant gain the level applies (before the exact-rate map), 1/s
+    if e != 0.0:  # exact rate: decay e by exp(-G h) over the held sample, capped
+        gdt = -r / e * h
+        if gdt >= 1e-6:
+            gdt = gdt if gdt < gdt_max else gdt_max
+            g_used = gdt / h
+            r = -(1.0 - math.exp(-gdt)) / h * e
+    return r, clipped, g_used
+
+
+@jit
+def virtual_command(
+    par: Any, po: int, r_a: float, fa_hat: float, xad_dot: float, xbd: float, tl_b: float, tu_b: float
+) -> tuple[float, int]:
+    """Level 1's command to row b, cmd = (x_ad' - f_a_hat + r_a) / B - x_bd (docs/controller.md step 2),
+    clipped rho of the e_b envelope's width inside its edges (ppc): (cmd, pinned), pinned +1 / -1 when
+    held at the upper / lower edge."""
+    cmd = (xad_dot - fa_hat + r_a) / par[po + P_B] - xbd
+    rho = par[po + P_RHO]
+    if rho >= 0.0:
+        w = rho * (tu_b + tl_b)
+        lo, hi = w - tl_b, tu_b - w
+        if cmd < lo:
+            return lo, -1
+        if cmd > hi:
+            return hi, 1
+    return cmd, 0
+
+
+@jit
+def command_filter(
+    tau_cmd: float, st_cmd: float, st_cmdf: float, cmd: float, dt: float
+) -> tuple[float, float, float]:
+    """The exact first-order command filter (first-order hold), tau cmd_f' + cmd_f = cmd: (cmd, cmd_f,
+    cmd'). Its first step after reset (st_cmdf nan) starts at cmd; dt <= 0 holds the last command."""
+    if st_cmdf != st_cmdf:  # nan: first step after reset
+        return cmd, cmd, 0.0
+    if dt > 0.0:
+        cmdf = foh(cmd, st_cmd, st_cmdf, tau_cmd, math.exp(-dt / tau_cmd), dt)
+        return cmd, cmdf, (cmd - cmdf) / tau_cmd
+    return st_cmd, st_cmdf, (st_cmd - st_cmdf) / tau_cmd
+
+
+@jit
+def funnel(
+    par: Any, po: int, fun0: float, e_s: float, te: float, pinned: int, tl2: float, tu2: float
+) -> tuple[float, float, float]:
+    """The funnel on e_s while cmd is pinned at an edge (docs/controller.md step 3): |e_s| < rho_s(t) =
+    (rho_s0 - rho_inf) exp(-a t) + rho_inf on the trailing side only. Returns (tl2, tu2, rho_s0)."""
+    fun_a = par[po + P_FUN_A]
+    if not fun_a > 0.0:
+        return tl2, tu2, fun0
+    fun_inf = par[po + P_FUN_INF]
+    if fun0 != fun0:
+        fun0 = pmax(abs(e_s) + par[po + P_FUN_PAD], fun_inf)
+    rho_s = (fun0 - fun_inf) * math.exp(-fun_a * te) + fun_inf
+    if pinned > 0 and rho_s < tl2:  # e_b must not lag below a command pinned at the top
+        tl2 = rho_s
+    elif pinned < 0 and rho_s < tu2:
+        tu2 = rho_s
+    return tl2, tu2, fun0
+
+
+@jit
+def feed_forward_lead(par: Any, po: int, xbd_dot: float, st_adp: float, dt: float) -> float:
+    """The reference acceleration led by the actuator's tau through the actuator model, eq. (A5), clamped
+    at P_FFMAX; 0 without an actuator lag, on a held sample or before a previous x_bd'."""
+    tau_act = par[po + P_TAU_ACT]
+    if not (tau_act > 0.0 and dt > 0.0 and st_adp == st_adp):
+        return 0.0
+    lead = tau_act * (xbd_dot - st_adp) / dt
+    ffmax = par[po + P_FFMAX]
+    if lead > ffmax:
+        return ffmax
+    if lead < -ffmax:
+        return -ffmax
+    return lead
+
+
+@jit
+def optimal_term(
+    par: Any,
+    po: int,
+    st: Any,
+    so: int,
+    e_a: float,
+    e_s: float,
+    g_b: float,
+    room_a: float,
+    room_b: float,
+    g_b_used: float,
+) -> float:
+    """The critic's policy, eq. (35): g_b u* = -(c1 e_a + c2 e_s). Under a gain ceiling (P_GMAX finite,
+    ppc) it uses only the room the barrier leaves below it, (G7): c2 <= room_b = gcap_b - G_b,
+    |c1| <= G_b room_a, room_a = gcap_a - G_a, with G_a, G_b the secant gains the levels applied."""
+    w1, w2 = st[so + X_W + 1], st[so + X_W + 2]
+    u_star = -0.5 * g_b / par[po + P_R] * (w1 * e_a + 2.0 * w2 * e_s)
+    if par[po + P_GMAX_A] < math.inf or par[po + P_GMAX_B] < math.inf:
+        gg = g_b * g_b / par[po + P_R]
+        c1, c2 = 0.5 * gg * w1, gg * w2
+        room = pmax(room_b, 0.0)
+        c2c = pmin(pmax(c2, -room), room)
+        room = pmax(room_a, 0.0) * g_b_used
+        c1c = pmin(pmax(c1, -room), room)
+        if c1c != c1 or c2c != c2:
+            u_star = -(c1c * e_a + c2c * e_s) / g_b
+    return u_star
+
+
+@jit
 def axis_pre(
     par: Any,
     po: int,
@@ -110,162 +301,36 @@ def axis_pre(
 ) -> None:
     """Steps 1-4 of docs/controller.md up to u = u_d + u* (before limiting): writes pre[qo : qo + NPRE]."""
     te = t_env if t_env > 0.0 else 0.0
-    th0, thinf = par[po + P_EA_TH0], par[po + P_EA_THINF]
-    th_a = (th0 - thinf) * math.exp(-par[po + P_EA_A] * te) + thinf  # eq. (4)-(5)
-    th0, thinf = par[po + P_EB_TH0], par[po + P_EB_THINF]
-    th_b = (th0 - thinf) * math.exp(-par[po + P_EB_A] * te) + thinf
-    tl_a, tu_a = par[po + P_EA_LLOW] * th_a, par[po + P_EA_LUP] * th_a  # eq. (3)
-    tl_b, tu_b = par[po + P_EB_LLOW] * th_b, par[po + P_EB_LUP] * th_b
-    e_a = xa - xad
-    e_b = xb - xbd
+    tl_a, tu_a, tl_b, tu_b = envelope_half_widths(par, po, te)
+    e_a, e_b = xa - xad, xb - xbd
     clip_frac = par[po + P_CLIP]
-    clips = st[so + X_CLIPS]
     k = par[po + P_K_USDE]
     h = dt if dt > 0.0 else par[po + P_DT_NOM]
-    st_xa, st_xb, st_xaf, st_xbf = st[so + X_XA], st[so + X_XB], st[so + X_XAF], st[so + X_XBF]
-    st_uf, st_cmd, st_cmdf, st_adp = st[so + X_UF], st[so + X_CMD], st[so + X_CMDF], st[so + X_ADP]
     # 1. USDE, eq. (7)-(9), exact discretisation, with the actuator model (A1)-(A3)
-    am = st[so + X_AM]
-    phi = 1.0
-    if dt > 0.0:
-        phi = math.exp(-dt / k)
-        xbf = xb - k * (1.0 - phi) * (xb - st_xb) / dt + phi * (st_xbf - st_xb)  # eq. (7), first-order hold
-        gu = st[so + X_GU]
-        uf = st_uf + (1.0 - phi) * (gu - st_uf)  # eq. (8), zero-order hold
-        tau = par[po + P_TAU_ACT]
-        if tau > 0.0:
-            c = am - gu  # applied g u = gu + c exp(-s/tau) over the step, eq. (A1)
-            pa = math.exp(-dt / tau)
-            if abs(tau - k) > 1e-6 * k:  # eq. (A3)
-                uf += c * tau * (pa - phi) / (tau - k)
-            else:  # the limit tau -> k
-                uf += c * dt / k * phi
-            am = gu + c * pa  # eq. (A2)
-        else:
-            am = gu
-        dh_b = (xb - xbf) / k - uf  # eq. (9)
-    else:
-        xbf, uf = st_xbf, st_uf
-        dh_b = (st_xb - xbf) / k - uf
-    b_cpl = par[po + P_B]
-    if par[po + P_KNOWN] != 0.0:
-        xaf = st_xaf
-        fa_hat = 0.0
-    else:
-        if dt > 0.0:
-            xaf = xa - k * (1.0 - phi) * (xa - st_xa) / dt + phi * (st_xaf - st_xa)
-            dh_a = (xa - xaf) / k
-        else:
-            xaf = st_xaf
-            dh_a = (st_xa - xaf) / k
-        fa_hat = dh_a - b_cpl * xb
-    de_a = fa_hat + b_cpl * xb - xad_dot
+    phi = math.exp(-dt / k) if dt > 0.0 else 1.0
+    xbf, uf, dh_b, am = usde_b(par, po, st, so, xb, k, dt, phi)
+    xaf, fa_hat = usde_a(par, po, st, so, xa, xb, k, dt, phi)
+    de_a = fa_hat + par[po + P_B] * xb - xad_dot
     # 2. level 1: virtual velocity (backstepping, docs/method.md §2.2), barrier, exact-rate sampling
-    gdt_max = par[po + P_GDT_MAX]
-    gcap = par[po + P_GMAX_A] * h
-    if gcap < gdt_max:
-        gdt_max = gcap
-    r_a = -par[po + P_K_A] * e_a
-    c_a = par[po + P_C_A]
-    if c_a > 0.0:
-        d = clip_frac * (tu_a + tl_a)
-        if e_a > tu_a - d or e_a < d - tl_a:  # outside: the barrier is infinite; fastest allowed decay
-            clips += 1.0
-            r_a = -gdt_max / h * e_a
-        else:
-            grad = e_a / (tu_a * (tu_a - e_a)) + e_a / (tl_a * (tl_a + e_a))
-            r_a -= c_a * grad / (1.0 / (tu_a * tu_a) + 1.0 / (tl_a * tl_a))
-    gcap_a = gdt_max / h  # the most level 1's secant gain may be (ceiling or per-sample cap), 1/s
-    g_a_used = par[po + P_K_A]  # the secant gain level 1 applies (before the exact-rate map), 1/s
-    if e_a != 0.0:  # exact rate: decay e_a by exp(-G h) over the held sample, capped
-        gdt = -r_a / e_a * h
-        if gdt >= 1e-6:
-            gdt = gdt if gdt < gdt_max else gdt_max
-            g_a_used = gdt / h
-            r_a = -(1.0 - math.exp(-gdt)) / h * e_a
-    cmd = (xad_dot - fa_hat + r_a) / b_cpl - xbd
-    pinned = 0  # +1 / -1: cmd held at the upper / lower edge of the e_b envelope
-    rho = par[po + P_RHO]
-    if rho >= 0.0:
-        w = rho * (tu_b + tl_b)
-        lo, hi = w - tl_b, tu_b - w
-        if cmd < lo:
-            cmd, pinned = lo, -1
-        elif cmd > hi:
-            cmd, pinned = hi, 1
-    # command filter (exact, first-order hold): dcmd -> cmd'
-    tau_cmd = par[po + P_TAU_CMD]
-    if st_cmdf != st_cmdf:  # nan: first step after reset
-        cmdf, dcmd = cmd, 0.0
-    elif dt > 0.0:
-        fphi = math.exp(-dt / tau_cmd)
-        cmdf = cmd - tau_cmd * (1.0 - fphi) * (cmd - st_cmd) / dt + fphi * (st_cmdf - st_cmd)
-        dcmd = (cmd - cmdf) / tau_cmd
-    else:
-        cmd, cmdf = st_cmd, st_cmdf
-        dcmd = (cmd - cmdf) / tau_cmd
+    gdt_a = pmin(par[po + P_GDT_MAX], par[po + P_GMAX_A] * h)  # per-sample cap or gain ceiling
+    k_a, c_a = par[po + P_K_A], par[po + P_C_A]
+    r_a, clip_a, g_a_used = level_feedback(e_a, tl_a, tu_a, k_a, c_a, gdt_a, clip_frac, h)
+    cmd, pinned = virtual_command(par, po, r_a, fa_hat, xad_dot, xbd, tl_b, tu_b)
+    cmd, cmdf, dcmd = command_filter(par[po + P_TAU_CMD], st[so + X_CMD], st[so + X_CMDF], cmd, dt)
     xb_ref_dot = xbd_dot + dcmd
     # 3. level 2, eq. (20), barrier on the e_b envelope re-centred on cmd, funnel
     e_s = e_b - cmd
-    gdt_max = par[po + P_GDT_MAX]
-    gcap = par[po + P_GMAX_B] * h
-    if gcap < gdt_max:
-        gdt_max = gcap
-    r_b = -par[po + P_K_B] * e_s
-    fun0 = st[so + X_FUN0]
+    gdt_b = pmin(par[po + P_GDT_MAX], par[po + P_GMAX_B] * h)
     c_b = par[po + P_C_B]
+    tl2, tu2, fun0 = cmd + tl_b, tu_b - cmd, st[so + X_FUN0]
     if c_b > 0.0:
-        tl2, tu2 = cmd + tl_b, tu_b - cmd
-        fun_a = par[po + P_FUN_A]
-        if fun_a > 0.0:
-            fun_inf = par[po + P_FUN_INF]
-            if fun0 != fun0:
-                fun0 = pmax(abs(e_s) + par[po + P_FUN_PAD], fun_inf)
-            rho_s = (fun0 - fun_inf) * math.exp(-fun_a * te) + fun_inf
-            if pinned > 0 and rho_s < tl2:  # e_b must not lag below a command pinned at the top
-                tl2 = rho_s
-            elif pinned < 0 and rho_s < tu2:
-                tu2 = rho_s
-        d = clip_frac * (tu2 + tl2)
-        if e_s > tu2 - d or e_s < d - tl2:
-            clips += 1.0
-            r_b = -gdt_max / h * e_s
-        else:
-            grad = e_s / (tu2 * (tu2 - e_s)) + e_s / (tl2 * (tl2 + e_s))
-            r_b -= c_b * grad / (1.0 / (tu2 * tu2) + 1.0 / (tl2 * tl2))
-    gcap_b = gdt_max / h
-    g_b_used = par[po + P_K_B]
-    if e_s != 0.0:
-        gdt = -r_b / e_s * h
-        if gdt >= 1e-6:
-            gdt = gdt if gdt < gdt_max else gdt_max
-            g_b_used = gdt / h
-            r_b = -(1.0 - math.exp(-gdt)) / h * e_s
-    # feed-forward through the actuator model, eq. (A5): the reference acceleration led by tau
-    lead = 0.0
-    tau_act = par[po + P_TAU_ACT]
-    if tau_act > 0.0 and dt > 0.0 and st_adp == st_adp:
-        lead = tau_act * (xbd_dot - st_adp) / dt
-        ffmax = par[po + P_FFMAX]
-        if lead > ffmax:
-            lead = ffmax
-        elif lead < -ffmax:
-            lead = -ffmax
+        tl2, tu2, fun0 = funnel(par, po, fun0, e_s, te, pinned, tl2, tu2)
+    r_b, clip_b, g_b_used = level_feedback(e_s, tl2, tu2, par[po + P_K_B], c_b, gdt_b, clip_frac, h)
+    lead = feed_forward_lead(par, po, xbd_dot, st[so + X_ADP], dt)
     u_d = (xb_ref_dot + lead - dh_b + r_b) / g_b  # eq. (20) with G = g_b^-1, and (A5)
-    # 4. optimal term, eq. (35): g_b u* = -(c1 e_a + c2 e_s), a feedback gain like the barrier's. Under a
-    # gain ceiling (P_GMAX finite, ppc) it may use only the room the barrier leaves below it (G7):
-    # c2 <= gcap_b - G_b, |c1| <= G_b (gcap_a - G_a), G_a, G_b the secant gains applied above.
-    w1, w2 = st[so + X_W + 1], st[so + X_W + 2]
-    u_star = -0.5 * g_b / par[po + P_R] * (w1 * e_a + 2.0 * w2 * e_s)
-    if par[po + P_GMAX_A] < math.inf or par[po + P_GMAX_B] < math.inf:
-        gg = g_b * g_b / par[po + P_R]
-        c1, c2 = 0.5 * gg * w1, gg * w2
-        room = pmax(gcap_b - g_b_used, 0.0)
-        c2c = pmin(pmax(c2, -room), room)
-        room = pmax(gcap_a - g_a_used, 0.0) * g_b_used
-        c1c = pmin(pmax(c1, -room), room)
-        if c1c != c1 or c2c != c2:
-            u_star = -(c1c * e_a + c2c * e_s) / g_b
+    # 4. optimal term, eq. (35), within the room the barrier leaves below the gain ceiling (G7)
+    room_a, room_b = gdt_a / h - g_a_used, gdt_b / h - g_b_used  # below gcap = gdt / h
+    u_star = optimal_term(par, po, st, so, e_a, e_s, g_b, room_a, room_b, g_b_used)
     pre[qo + Q_E_A] = e_a
     pre[qo + Q_E_B] = e_b
     pre[qo + Q_E_S] = e_s
@@ -283,10 +348,10 @@ def axis_pre(
     pre[qo + Q_UF] = uf
     pre[qo + Q_CMD] = cmd
     pre[qo + Q_CMDF] = cmdf
-    pre[qo + Q_CLIPS] = clips
+    pre[qo + Q_CLIPS] = st[so + X_CLIPS] + clip_a + clip_b
     pre[qo + Q_FUN0] = fun0
     pre[qo + Q_AM] = am
-    pre[qo + Q_ADP] = xbd_dot if dt > 0.0 else st_adp
+    pre[qo + Q_ADP] = xbd_dot if dt > 0.0 else st[so + X_ADP]
 
 
 @jit

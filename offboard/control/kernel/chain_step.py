@@ -18,7 +18,7 @@ import numba
 
 from offboard.control.kernel._jit import jit
 from offboard.control.kernel.axis import axis_post, axis_pre
-from offboard.control.kernel.common import limit_accel, pmin, sym3_lambda_min
+from offboard.control.kernel.common import limit_accel, pmin, step_prologue, sym3_lambda_min
 from offboard.control.kernel.layout import (
     L_ON,
     NOUT,
@@ -50,7 +50,6 @@ from offboard.control.kernel.layout import (
     SAX,
     STEP_BAD_SHAPE,
     STEP_NONFINITE,
-    STEP_OK,
     STEP_RESET,
     STEP_SIGNATURE,
     X_ADP,
@@ -91,16 +90,11 @@ def chain_step(
 ) -> tuple[int, float, float, int, float, bool]:
     """One ppc / wppc step of the quadrotor (ChainPositionController.step): kernel(t_s, p, v, p_d, v_d,
     a_d, par, st, out) -> (STEP_* code, margin, lambda_min_N, clip_count, cost_rate, saturated)."""
-    if p.size != 3 or v.size != 3 or pd.size != 3 or vd.size != 3 or ad.size != 3:
-        return STEP_BAD_SHAPE, math.nan, math.nan, 0, math.nan, False
-    total = t + (p[0] + p[1] + p[2]) + (v[0] + v[1] + v[2]) + (pd[0] + pd[1] + pd[2])
-    total = total + (vd[0] + vd[1] + vd[2]) + (ad[0] + ad[1] + ad[2])
-    if not math.isfinite(total):  # one sum: NaN and inf propagate into it
-        return STEP_NONFINITE, math.nan, math.nan, 0, math.nan, False
-    code = STEP_OK
-    if st[S_TPREV] != st[S_TPREV]:
+    code = step_prologue(t, p, v, pd, vd, ad, st)
+    if code in (STEP_BAD_SHAPE, STEP_NONFINITE):
+        return code, math.nan, math.nan, 0, math.nan, False
+    if code == STEP_RESET:
         reset_axes(st, t, p, v)
-        code = STEP_RESET
     dt = t - st[S_TPREV]
     t_env = t - st[S_T0]
     pre = out[NOUT:]  # scratch after the outputs

@@ -1,5 +1,6 @@
-"""The kernels' shared pieces: min/max as Python has them, the barrier cost, PX4's acceleration limits and
-the smallest eigenvalue of the critic's N (numba, pure; plain Python under NUMBA_DISABLE_JIT=1)."""
+"""The kernels' shared pieces: min/max as Python has them, the first-order low-pass (the one copy), the
+steps' input checks, the barrier cost, PX4's acceleration limits and the smallest eigenvalue of the
+critic's N (numba, pure; plain Python under NUMBA_DISABLE_JIT=1)."""
 
 from __future__ import annotations
 
@@ -15,6 +16,11 @@ from offboard.control.kernel.layout import (
     L_THR_MIN,
     L_TILT,
     L_XY_MARG,
+    S_TPREV,
+    STEP_BAD_SHAPE,
+    STEP_NONFINITE,
+    STEP_OK,
+    STEP_RESET,
 )
 
 _TWO_PI_3 = 2.0 * math.pi / 3.0
@@ -30,6 +36,38 @@ def pmin(a: float, b: float) -> float:
 def pmax(a: float, b: float) -> float:
     """Python's max(a, b)."""
     return b if b > a else a
+
+
+def first_order_hold(x: Any, x_prev: Any, y_prev: Any, tau: float, phi: float, dt: float) -> Any:
+    """The exact step of the low-pass tau y' + y = x over a sample of length dt > 0, x taken linear between
+    the samples x_prev, x (first-order hold), phi = exp(-dt / tau): eq. (7) (usde.py), the command filter
+    and PID's derivative filter. The one copy: plain Python on floats or numpy arrays, ``foh`` compiled."""
+    return x - tau * (1.0 - phi) * (x - x_prev) / dt + phi * (y_prev - x_prev)
+
+
+def zero_order_hold(y_prev: Any, x: Any, phi: float) -> Any:
+    """The exact step of the same low-pass with x held constant over the sample (zero-order hold): eq. (8),
+    the USDE's filtered input. Plain Python on floats or numpy arrays, ``zoh`` compiled."""
+    return y_prev + (1.0 - phi) * (x - y_prev)
+
+
+foh = jit(first_order_hold)
+zoh = jit(zero_order_hold)
+
+
+@jit
+def step_prologue(t: float, p: Any, v: Any, pd: Any, vd: Any, ad: Any, st: Any) -> int:
+    """Both steps' checks before any state is touched: STEP_BAD_SHAPE (a vector not of length 3),
+    STEP_NONFINITE (output.finite_inputs: one sum, NaN and inf propagate into it), STEP_RESET (first step:
+    the clock st[S_TPREV] is nan; the caller resets its state), else STEP_OK."""
+    if p.size != 3 or v.size != 3 or pd.size != 3 or vd.size != 3 or ad.size != 3:
+        return STEP_BAD_SHAPE
+    r = pd[0] + pd[1] + pd[2] + vd[0] + vd[1] + vd[2] + ad[0] + ad[1] + ad[2]
+    if not math.isfinite(t + (p[0] + p[1] + p[2]) + (v[0] + v[1] + v[2]) + r):
+        return STEP_NONFINITE
+    if st[S_TPREV] != st[S_TPREV]:
+        return STEP_RESET
+    return STEP_OK
 
 
 @jit

@@ -16,7 +16,7 @@ from typing import Any
 
 import numba
 
-from offboard.control.kernel.common import limit_accel, pmax, pmin
+from offboard.control.kernel.common import foh, limit_accel, pmax, pmin, step_prologue
 from offboard.control.kernel.layout import (
     D_ENV,
     D_G,
@@ -44,7 +44,6 @@ from offboard.control.kernel.layout import (
     SAX,
     STEP_BAD_SHAPE,
     STEP_NONFINITE,
-    STEP_OK,
     STEP_RESET,
     STEP_SIGNATURE,
     Y_V_PREV,
@@ -59,14 +58,11 @@ def pid_step(
 ) -> tuple[int, float, float, int, float, bool]:
     """One pid step; returns (STEP_* code, margin, nan, 0, nan, saturated). The cost rate e'e is left to
     the wrapper (numpy's dot, whose rounding the reference has: J_own stays the same to the last digit)."""
-    if p.size != 3 or v.size != 3 or pd.size != 3 or vd.size != 3 or ad.size != 3:
-        return STEP_BAD_SHAPE, math.nan, math.nan, 0, math.nan, False
-    r = pd[0] + pd[1] + pd[2] + vd[0] + vd[1] + vd[2] + ad[0] + ad[1] + ad[2]
-    if not math.isfinite(t + (p[0] + p[1] + p[2]) + (v[0] + v[1] + v[2]) + r):  # output.finite_inputs
-        return STEP_NONFINITE, math.nan, math.nan, 0, math.nan, False
+    code = step_prologue(t, p, v, pd, vd, ad, st)
+    if code in (STEP_BAD_SHAPE, STEP_NONFINITE):
+        return code, math.nan, math.nan, 0, math.nan, False
     q, y = PAX, SAX
-    code = STEP_OK
-    if st[S_TPREV] != st[S_TPREV]:  # first step: reset
+    if code == STEP_RESET:  # first step: reset
         st[S_T0] = t
         st[S_TPREV] = t
         for i in range(3):
@@ -74,7 +70,6 @@ def pid_step(
             st[y + Y_V_PREV + i] = v[i]
             st[y + Y_VF + i] = v[i]
             st[y + Y_VEL_DOT + i] = 0.0
-        code = STEP_RESET
     dt = t - st[S_TPREV]
     limits = par[L_ON] != 0.0
     # vel_sp = v_d + P (p_d - p), limited (MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP/DN, only when flying with limits)
@@ -95,7 +90,7 @@ def pid_step(
         phi = math.exp(-dt / tau)
         for i in range(3):
             vp, vf = st[y + Y_V_PREV + i], st[y + Y_VF + i]
-            vf = v[i] - tau * (1.0 - phi) * (v[i] - vp) / dt + phi * (vf - vp)
+            vf = foh(v[i], vp, vf, tau, phi, dt)
             st[y + Y_VF + i] = vf
             st[y + Y_VEL_DOT + i] = (v[i] - vf) / tau
             st[y + Y_V_PREV + i] = v[i]
