@@ -15,6 +15,7 @@ PURE = [
     "offboard/frames.py",
     "offboard/flight/machine.py",
     "offboard/flight/failsafe.py",
+    "offboard/library.py",
     "offboard/review/metrics.py",
     "sim_bridge/plant.py",
     "sim_bridge/autopilot",
