@@ -35,7 +35,7 @@ SIH_KDV = 1.0  # SIH_KDV, N/(m/s)
 AIRBORNE_M = 0.3  # FeltWind: this far above the first altitude seen, the vehicle is off the ground
 STEP_MPS = 0.01  # commanded values are rounded to this (a new PARAM_SET only when the rounded value changes)
 SPEC_HELP = (
-    "none, or '+'-joined parts: wind=N,E (steady wind in m/s, the direction it blows FROM as PX4's "
+    "none, or '+'-joined parts: wind=N[,E] (steady wind in m/s, the direction it blows FROM as PX4's "
     "SIH_WIND_N/E), gusts[=SIGMA] (m/s, default 1), paper[=SCALE] (the paper's d_v, default 1)"
 )
 
@@ -115,7 +115,7 @@ def _number(part: str, text: str) -> float:
 
 def parse_wind_spec(text: str, seed: int = 0) -> WindSpec:
     """``--disturbance`` text -> WindSpec; a ValueError naming the bad part. Bare ``wind`` has no speed: it is
-    refused (say ``wind=N,E``)."""
+    refused (say ``wind=N,E``); ``wind=N`` is ``wind=N,0``."""
     wind, gust, paper = (0.0, 0.0), 0.0, 0.0
     for part in (p.strip() for p in text.split("+")):
         name, _, value = part.partition("=")
@@ -124,6 +124,8 @@ def parse_wind_spec(text: str, seed: int = 0) -> WindSpec:
             continue
         if name == "wind":
             nums = [_number(part, v) for v in value.split(",")] if value else []
+            if len(nums) == 1:  # wind=N: from the north (as `offboard check` reads it)
+                nums.append(0.0)
             if len(nums) != 2 or max(abs(x) for x in nums) > 30.0:
                 raise ValueError(
                     f"{part or 'wind'}: expected wind=N,E in m/s, each within +-30 ({SPEC_HELP})"

@@ -20,11 +20,12 @@ def test_parse_the_parts_and_refuse_bad_ones() -> None:
     assert not parse_wind_spec("none").active
     s = parse_wind_spec("wind=3,-1.5+gusts=0.5+paper=0.2", seed=7)
     assert s == WindSpec((3.0, -1.5), 0.5, 0.2, 7) and s.active
+    assert parse_wind_spec("wind=3").wind_from_ne_mps == (3.0, 0.0)
     assert parse_wind_spec("gusts").gust_sigma_mps == 1.0
     assert parse_wind_spec("paper").paper_scale == 1.0
     for bad, what in [
         ("wind", "expected wind=N,E"),
-        ("wind=3", "expected wind=N,E"),
+        ("wind=3,1,0", "expected wind=N,E"),
         ("wind=40,0", "within"),
         ("wind=a,1", "not a finite number"),
         ("gusts=-1", "gust sigma"),
