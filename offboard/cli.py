@@ -15,6 +15,7 @@ from pathlib import Path
 
 from offboard import __version__
 from offboard import cli_commands as commands
+from offboard import plans as shipped
 from offboard.errors import OffboardError
 
 Handler = Callable[[argparse.Namespace], int]
@@ -39,6 +40,16 @@ def _build_parser() -> argparse.ArgumentParser:
 # (its thin handler).
 
 _COMMANDS: list[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]], None]] = []
+
+
+def _plan(arg: str) -> Path:
+    """A PLAN argument: a path, else a shipped plan's name (``offboard plans`` lists them)."""
+    return shipped.find("plan", arg)
+
+
+def _spec(arg: str) -> Path:
+    """A SPEC argument: a path, else a shipped campaign spec's name."""
+    return shipped.find("campaign", arg)
 
 
 # --- flight logs: review / compare / export / recover (README "CLI reference") ------------------------------
@@ -153,7 +164,9 @@ def _add_check(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         description="Validate a flight plan: every error names the file, table and key; warnings "
         "for envelopes that shrink faster than the loop can follow and for limits beyond PX4's.",
     )
-    p.add_argument("plan", metavar="PLAN", help="flight plan (TOML), e.g. flights/figure8.toml")
+    p.add_argument(
+        "plan", metavar="PLAN", type=_plan, help="flight plan (TOML) or a shipped plan's name, e.g. figure8"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument(
         "--disturbance",
@@ -162,6 +175,17 @@ def _add_check(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         help="disturbance the envelope feasibility estimate assumes (paper: d_v(t), what demo flies)",
     )
     p.set_defaults(handler=commands.cmd_check)
+
+
+def _add_plans(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "plans",
+        help="list the shipped flight plans, campaign specs and vehicle profiles",
+        description="List the plans, campaign specs and vehicle profiles shipped with offboard (package "
+        "data): each can be given by name where a PLAN, SPEC or [vehicle] profile is asked for.",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(handler=commands.cmd_plans)
 
 
 def _add_fly_common(p: argparse.ArgumentParser) -> None:
@@ -202,7 +226,7 @@ def _add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         description="Connect, stream setpoints, OFFBOARD, arm, take off, fly the plan with the "
         "controller, land (AUTO.LAND) and wait for disarm. Ctrl-C lands; a second Ctrl-C stops at once.",
     )
-    p.add_argument("plan", metavar="PLAN", help="flight plan (TOML)")
+    p.add_argument("plan", metavar="PLAN", type=_plan, help="flight plan (TOML) or a shipped plan's name")
     p.add_argument(
         "--connect",
         metavar="URL",
@@ -236,7 +260,9 @@ def _add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "(default flights/figure8.toml with the paper's disturbance), stop the simulator, print "
         "the flight summary and the log path.",
     )
-    p.add_argument("plan", metavar="PLAN", nargs="?", default=None, help="flight plan (default: figure-8)")
+    p.add_argument(
+        "plan", metavar="PLAN", nargs="?", type=_plan, default=None, help="flight plan (default: figure8)"
+    )
     p.add_argument("--speed", type=float, default=1.0, help="simulation speed factor (default 1 = real time)")
     p.add_argument(
         "--disturbance",
@@ -271,7 +297,7 @@ def _add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(handler=commands.cmd_demo)
 
 
-_COMMANDS += [_add_check, _add_fly, _add_demo]
+_COMMANDS += [_add_check, _add_plans, _add_fly, _add_demo]
 
 
 # --- know the vehicle: identify (docs/architecture.md) ------------------------------------------------------
@@ -296,7 +322,7 @@ def _add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     p.add_argument("--name", help="the profile's name (default: the --out file's stem)")
     p.add_argument("--description", default="", help="the profile's description (what vehicle this is)")
     p.add_argument(
-        "--plan", type=Path, metavar="PLAN", help="hover plan to fly (default flights/identify.toml)"
+        "--plan", type=_plan, metavar="PLAN", help="hover plan to fly (default: the shipped identify)"
     )
     p.add_argument("--log", metavar="PATH", help="MCAP log path (default flights/logs/<time>_identify.mcap)")
     p.add_argument(
@@ -328,7 +354,7 @@ def _add_campaign(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
         "resumes, a finished one is not flown again. Prints a table per variant (or --json).",
     )
     p.add_argument(
-        "spec", metavar="SPEC", help="campaign spec (TOML), e.g. flights/campaigns/paper_disturbance.toml"
+        "spec", metavar="SPEC", type=_spec, help="campaign spec (TOML) or a shipped spec's name, e.g. px4_sih"
     )
     p.add_argument("--runs", type=int, default=None, help="runs per plan and variant (default: the spec's)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")

@@ -171,6 +171,21 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_plans(args: argparse.Namespace) -> int:
+    import json
+
+    from offboard import plans
+
+    found = plans.listing()
+    if args.json:
+        out = {kind: {"dir": str(plans.data_dir(kind)), "names": names} for kind, names in found.items()}
+        print(json.dumps(out))
+        return 0
+    for kind, names in found.items():
+        print(f"{kind}s ({plans.data_dir(kind)}): {', '.join(names) or '-'}")
+    return 0
+
+
 def _signing_key(args: argparse.Namespace) -> bytes | None:
     """The key from --signing-key FILE (a one-line error naming the file), or None."""
     if args.signing_key is None:

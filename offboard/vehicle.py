@@ -37,8 +37,9 @@ from pathlib import Path
 from typing import Any
 
 from offboard.errors import ConfigError
+from offboard.plans import data_dir
 
-VEHICLES_DIR = Path(__file__).resolve().parents[1] / "flights" / "vehicles"
+VEHICLES_DIR = data_dir("vehicle")
 ACTUATOR_MODEL_MARGIN_S = 0.0
 
 Vec3 = tuple[float, float, float]

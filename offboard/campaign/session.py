@@ -21,7 +21,7 @@ from offboard.campaign.summary import render_table, to_json_obj, variant_stats, 
 from offboard.errors import OffboardError
 
 LOGS = ("worst", "all", "none")
-DEFAULT_OUT = Path(__file__).resolve().parents[2] / "flights" / "logs" / "campaigns"
+DEFAULT_OUT = Path("flights") / "logs" / "campaigns"  # relative to the working directory, as flight logs
 
 
 class ProgressBar:

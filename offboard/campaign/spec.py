@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from offboard.errors import ConfigError
+from offboard.plans import data_dir
 
 VARIANT_NAMES = ("ppc", "paper", "wppc", "pid", "px4")
 VEHICLES = ("sim", "px4")
@@ -203,7 +204,7 @@ _TOP = ("campaign", *CONDITION_KEYS)
 
 def _plan_path(path: Path, name: str) -> Path:
     """A plan by path relative to the spec, else by name in flights/ (``figure8`` or ``figure8.toml``)."""
-    flights = Path(__file__).resolve().parents[2] / "flights"
+    flights = data_dir("plan")
     file = name if name.endswith(".toml") else name + ".toml"
     for cand in (path.parent / file, flights / file, Path(file)):
         if cand.is_file():

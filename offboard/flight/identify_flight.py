@@ -30,10 +30,10 @@ from offboard.flight.machine import Phase
 from offboard.flight.runner import FlightResult, FlightRunner
 from offboard.flight.session import interrupts_to
 from offboard.identify import Identification, IdentifyData, IdentifyError, Manoeuvre, identify
+from offboard.plans import shipped_path
 from offboard.vehicle import VehicleProfile, profile_toml
 
-FLIGHTS_DIR = Path(__file__).resolve().parents[2] / "flights"
-IDENTIFY_PLAN = FLIGHTS_DIR / "identify.toml"
+IDENTIFY_PLAN = shipped_path("plan", "identify")
 METHOD = (
     "acceleration steps per axis on top of the plan's controller in hover (offboard/identify.py Manoeuvre); "
     "fit of a first-order lag with dead time, gain and linear drag to the measured velocity (eq. I1-I4)"

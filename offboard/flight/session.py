@@ -21,6 +21,7 @@ from offboard.control import PositionControllerConfig
 from offboard.errors import NoVehicle, OffboardError
 from offboard.flight.runner import FlightResult, FlightRunner
 from offboard.flight.setup import controller_config
+from offboard.plans import shipped_path
 from offboard.transport.link import VehicleLink
 
 if TYPE_CHECKING:
@@ -28,11 +29,9 @@ if TYPE_CHECKING:
     from offboard.transport.mavlink import MavlinkLink
     from offboard.transport.truth import GroundTruth
 
-FLIGHTS_DIR = Path(__file__).resolve().parents[2] / "flights"
-
 
 def default_demo_plan() -> Path:
-    return FLIGHTS_DIR / "figure8.toml"
+    return shipped_path("plan", "figure8")
 
 
 class _Progress:
