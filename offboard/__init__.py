@@ -4,4 +4,6 @@ USDE + critic-only ADP under prescribed-performance envelopes (Gao & Liu, Electr
 MAVLink in OFFBOARD mode, with every flight recorded to MCAP. See docs/architecture.md.
 """
 
-__version__ = "0.1.0"
+from px4common.version import VERSION as __version__
+
+__all__ = ["__version__"]

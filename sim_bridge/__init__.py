@@ -3,4 +3,6 @@
 Imports nothing from ``offboard``: the plant must never borrow the controller's model.
 """
 
-__version__ = "0.1.0"
+from px4common.version import VERSION as __version__
+
+__all__ = ["__version__"]
