@@ -7,8 +7,11 @@ call into the library; a user mistake (OffboardError) never shows a traceback.
 from __future__ import annotations
 
 import argparse
+import atexit
+import contextlib
 import logging
 import os
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -170,9 +173,11 @@ def _add_check(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument(
         "--disturbance",
-        choices=("none", "paper"),
-        default="none",
-        help="disturbance the envelope feasibility estimate assumes (paper: d_v(t), what demo flies)",
+        default="paper",
+        metavar="SPEC",
+        help="the disturbance the feasibility verdict assumes (default paper: the paper's d_v(t), what "
+        "demo flies): none, or paper, wind, gusts joined by '+', each optionally =VALUE: paper=0.5 "
+        "(scale), wind=3 or wind=3,1.5 (N[,E] m/s), gusts=0.5 (sigma m/s)",
     )
     p.set_defaults(handler=commands.cmd_check)
 
@@ -248,6 +253,13 @@ def _add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="also record the simulator's ground truth into the log: PX4 SITL (SIH) display link, "
         "udpin://HOST:19410+N (e.g. udpin://127.0.0.1:19410 for instance 0)",
     )
+    p.add_argument(
+        "--disturbance",
+        default="none",
+        metavar="SPEC",
+        help="what the feasibility verdict printed before take-off assumes of the air (default none; "
+        "the SPEC of offboard check --disturbance); it changes nothing in the flight",
+    )
     _add_fly_common(p)
     p.set_defaults(handler=commands.cmd_fly)
 
@@ -268,7 +280,9 @@ def _add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--disturbance",
         default=None,
         help="sim_bridge disturbance: none, wind, gusts, paper, or a combination like paper+wind "
-        "(default paper; none with --px4)",
+        "(default paper). With --px4 (default none): the wind PX4 SIH flies, '+'-joined parts "
+        "wind=N,E (m/s, blowing FROM north/east, as SIH_WIND_N/E), gusts[=SIGMA], paper[=SCALE] "
+        "(the paper's d_v as wind; horizontal only)",
     )
     p.add_argument("--seed", type=int, default=1, help="simulation seed (default 1)")
     p.add_argument(
@@ -418,6 +432,29 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
+    finally:
+        if argv is None:  # the program itself (a test calling main() keeps its own Ctrl-C)
+            _late_ctrl_c_exits_130()
+
+
+def _late_ctrl_c_exits_130() -> None:
+    """The command is done: a Ctrl-C from now to the process's end only makes the exit status 130. Raised
+    as KeyboardInterrupt during interpreter exit it would print "Exception ignored ..." and be lost."""
+    late: list[int] = []
+
+    def count(signum: int, frame: object) -> None:
+        late.append(signum)
+
+    def exit_130() -> None:  # registered last, so run first of the exit hooks
+        if late:
+            for stream in (sys.stdout, sys.stderr):
+                with contextlib.suppress(OSError, ValueError):
+                    stream.flush()
+            os._exit(130)
+
+    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
+        signal.signal(signal.SIGINT, count)
+        atexit.register(exit_130)
 
 
 if __name__ == "__main__":
