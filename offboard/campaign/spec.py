@@ -14,7 +14,7 @@ from __future__ import annotations
 import hashlib
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,10 +33,6 @@ class Dist:
     kind: str
     args: tuple[float, ...]
     clip: tuple[float, float] | None = None
-
-    @property
-    def always_zero(self) -> bool:
-        return all(a == 0.0 for a in self.args) if self.kind in ("constant", "choice") else False
 
 
 ZERO = Dist("constant", (0.0,))
@@ -114,16 +110,16 @@ def _num(v: object) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def parse_dist(path: Path, table: str, key: str, v: object, bounds: tuple[float, float]) -> Dist:
+def _inside(path: Path, table: str, key: str, x: float, bounds: tuple[float, float]) -> None:
     lo, hi = bounds
+    if not lo <= x <= hi:
+        raise _fail(path, table, key, f"{x:g} is outside [{lo:g}, {hi:g}]")
 
-    def inside(x: float) -> None:
-        if not lo <= x <= hi:
-            raise _fail(path, table, key, f"{x:g} is outside [{lo:g}, {hi:g}]")
 
-    if _num(v):
-        inside(float(v))  # type: ignore[arg-type]
-        return Dist("constant", (float(v),))  # type: ignore[arg-type]
+def _dist_parts(
+    path: Path, table: str, key: str, v: object
+) -> tuple[str, tuple[float, ...], tuple[float, float] | None]:
+    """(kind, args, clip) of a distribution table, its shape checked (not yet its bounds)."""
     if not isinstance(v, dict):
         raise _fail(
             path,
@@ -139,7 +135,6 @@ def parse_dist(path: Path, table: str, key: str, v: object, bounds: tuple[float,
     args = v[kind]
     if not isinstance(args, list) or not args or not all(_num(a) for a in args):
         raise _fail(path, table, key, f"{kind}: expected a list of finite numbers")
-    fargs = tuple(float(a) for a in args)
     clip: tuple[float, float] | None = None
     if "clip" in v:
         c = v["clip"]
@@ -148,25 +143,43 @@ def parse_dist(path: Path, table: str, key: str, v: object, bounds: tuple[float,
         clip = (float(c[0]), float(c[1]))
         if clip[0] > clip[1]:
             raise _fail(path, table, key, f"clip: lo {clip[0]:g} > hi {clip[1]:g}")
+    return kind, tuple(float(a) for a in args), clip
+
+
+def _dist_support(
+    path: Path,
+    table: str,
+    key: str,
+    dist: tuple[str, tuple[float, ...], tuple[float, float] | None],
+    bounds: tuple[float, float],
+) -> tuple[float, ...]:
+    """The values that must lie inside the bounds: a uniform's ends, a normal's clip (or its mean when
+    sigma = 0), every choice; the kind's own argument checks first."""
+    kind, fargs, clip = dist
     if kind == "uniform":
         if len(fargs) != 2 or fargs[0] > fargs[1]:
             raise _fail(path, table, key, "uniform: expected [lo, hi] with lo <= hi")
-        inside(fargs[0])
-        inside(fargs[1])
-    elif kind == "normal":
+        return fargs
+    if kind == "normal":
         if len(fargs) != 2 or fargs[1] < 0.0:
             raise _fail(path, table, key, "normal: expected [mean, sigma] with sigma >= 0")
-        if clip is None:
-            if fargs[1] > 0.0:
-                raise _fail(path, table, key, f"normal: needs clip = [lo, hi] inside [{lo:g}, {hi:g}]")
-            inside(fargs[0])
-        else:
-            inside(clip[0])
-            inside(clip[1])
-    else:
-        for a in fargs:
-            inside(a)
-    return Dist(kind, fargs, clip)
+        if clip is not None:
+            return clip
+        if fargs[1] > 0.0:
+            lo, hi = bounds
+            raise _fail(path, table, key, f"normal: needs clip = [lo, hi] inside [{lo:g}, {hi:g}]")
+        return fargs[:1]
+    return fargs
+
+
+def parse_dist(path: Path, table: str, key: str, v: object, bounds: tuple[float, float]) -> Dist:
+    if _num(v):
+        _inside(path, table, key, float(v), bounds)  # type: ignore[arg-type]
+        return Dist("constant", (float(v),))  # type: ignore[arg-type]
+    dist = _dist_parts(path, table, key, v)
+    for x in _dist_support(path, table, key, dist, bounds):
+        _inside(path, table, key, x, bounds)
+    return Dist(*dist)
 
 
 def parse_link_faults(path: Path, table: Mapping[str, Any]) -> dict[str, Dist | tuple[str, ...]]:
@@ -212,7 +225,11 @@ def _plan_path(path: Path, name: str) -> Path:
     raise _fail(path, "campaign", "plans", f"no plan {name!r} (looked beside the spec and in {flights})")
 
 
-def parse_spec(data: Mapping[str, Any], path: Path, digest: str = "") -> CampaignSpec:
+Getter = Callable[[str, "type | tuple[type, ...]", Any], Any]
+
+
+def _campaign_table(data: Mapping[str, Any], path: Path) -> dict[str, Any]:
+    """The [campaign] table, after the check that every table and campaign key is a known one."""
     for t in data:
         if t not in _TOP:
             raise _fail(path, t, None, f"unknown table (allowed: {', '.join(_TOP)})")
@@ -222,6 +239,11 @@ def parse_spec(data: Mapping[str, Any], path: Path, digest: str = "") -> Campaig
     for k in camp:
         if k not in _CAMPAIGN_KEYS:
             raise _fail(path, "campaign", k, f"unknown key (allowed: {', '.join(sorted(_CAMPAIGN_KEYS))})")
+    return camp
+
+
+def _getter(camp: Mapping[str, Any], path: Path) -> Getter:
+    """get(key, type, default): a [campaign] value of that type (a bool is not a number)."""
 
     def get(key: str, typ: type | tuple[type, ...], default: Any) -> Any:
         v = camp.get(key, default)
@@ -229,16 +251,21 @@ def parse_spec(data: Mapping[str, Any], path: Path, digest: str = "") -> Campaig
             raise _fail(path, "campaign", key, f"expected {getattr(typ, '__name__', typ)}, got {v!r}")
         return v
 
-    name = get("name", str, path.stem)
-    description = get("description", str, "")
-    plans_raw = get("plans", list, None) if "plans" in camp else None
-    if not plans_raw or not all(isinstance(p, str) for p in plans_raw):
-        raise _fail(path, "campaign", "plans", "expected a non-empty list of plan names or paths")
-    variants = get("variants", list, None) if "variants" in camp else None
-    if not variants or not all(isinstance(v, str) for v in variants):
-        raise _fail(
-            path, "campaign", "variants", f"expected a non-empty list among {', '.join(VARIANT_NAMES)}"
-        )
+    return get
+
+
+def _names(get: Getter, camp: Mapping[str, Any], path: Path, key: str, message: str) -> list[str]:
+    """A non-empty list of strings under [campaign] ``key``."""
+    raw = get(key, list, None) if key in camp else None
+    if not raw or not all(isinstance(p, str) for p in raw):
+        raise _fail(path, "campaign", key, message)
+    return list(raw)
+
+
+def _variants(get: Getter, camp: Mapping[str, Any], path: Path) -> list[str]:
+    variants = _names(
+        get, camp, path, "variants", f"expected a non-empty list among {', '.join(VARIANT_NAMES)}"
+    )
     for v in variants:
         if v not in VARIANT_NAMES:
             raise _fail(
@@ -246,6 +273,11 @@ def parse_spec(data: Mapping[str, Any], path: Path, digest: str = "") -> Campaig
             )
     if len(set(variants)) != len(variants):
         raise _fail(path, "campaign", "variants", "a variant is listed twice")
+    return variants
+
+
+def _settings(get: Getter, path: Path) -> dict[str, Any]:
+    """runs, seed, vehicle, profiles, airframe, px4_speed of [campaign], each checked."""
     runs = get("runs", int, 10)
     if not 1 <= runs <= 1_000_000:
         raise _fail(path, "campaign", "runs", f"must be in [1, 1000000], got {runs}")
@@ -263,6 +295,20 @@ def parse_spec(data: Mapping[str, Any], path: Path, digest: str = "") -> Campaig
     px4_speed = get("px4_speed", (int, float), 1.0)
     if not 0.1 <= float(px4_speed) <= 10.0:
         raise _fail(path, "campaign", "px4_speed", f"must be in [0.1, 10], got {px4_speed}")
+    return {
+        "runs": runs,
+        "seed": seed,
+        "vehicle": vehicle,
+        "profiles": dict(profiles),
+        "airframe": airframe,
+        "px4_speed": float(px4_speed),
+    }
+
+
+def _conditions(
+    data: Mapping[str, Any], path: Path
+) -> tuple[dict[str, dict[str, Dist]], dict[str, Dist | tuple[str, ...]]]:
+    """Every condition table (defaults filled in), and [link.faults]."""
     conditions: dict[str, dict[str, Dist]] = {}
     faults: dict[str, Dist | tuple[str, ...]] = {}
     for table, keys in CONDITION_KEYS.items():
@@ -282,21 +328,28 @@ def parse_spec(data: Mapping[str, Any], path: Path, digest: str = "") -> Campaig
             conditions[table][k] = parse_dist(path, table, k, v, keys[k][1])
         for k, (default, _b, _m) in keys.items():
             conditions[table].setdefault(k, default)
+    return conditions, faults
+
+
+def parse_spec(data: Mapping[str, Any], path: Path, digest: str = "") -> CampaignSpec:
+    camp = _campaign_table(data, path)
+    get = _getter(camp, path)
+    name = get("name", str, path.stem)
+    description = get("description", str, "")
+    plans_raw = _names(get, camp, path, "plans", "expected a non-empty list of plan names or paths")
+    variants = _variants(get, camp, path)
+    settings = _settings(get, path)
+    conditions, faults = _conditions(data, path)
     return CampaignSpec(
         name=name,
         description=description,
         path=path,
         plans=tuple(_plan_path(path, p) for p in plans_raw),
         variants=tuple(variants),
-        runs=runs,
-        seed=seed,
-        vehicle=vehicle,
-        profiles=dict(profiles),
-        airframe=airframe,
-        px4_speed=float(px4_speed),
         conditions=conditions,
         link_faults=faults,
         digest=digest,
+        **settings,
     )
 
 
