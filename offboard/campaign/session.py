@@ -27,7 +27,7 @@ if TYPE_CHECKING:
     from offboard.campaign.execute import Outcome
 
 LOGS = ("worst", "all", "none")
-DEFAULT_OUT = Path(__file__).resolve().parents[2] / "flights" / "logs" / "campaigns"
+DEFAULT_OUT = Path("flights") / "logs" / "campaigns"  # relative to the working directory, as flight logs
 
 
 class ProgressBar:
