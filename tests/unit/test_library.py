@@ -165,3 +165,11 @@ def test_import_offboard_stays_light() -> None:
     assert offboard.Controller is Controller
     with pytest.raises(AttributeError):
         _ = offboard.NoSuchThing  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("name", ["mavsdk_ppc.py", "pymavlink_ppc.py"])
+def test_docs_show_the_examples_as_shipped(name: str) -> None:
+    """docs/library.md shows each example in full: the file that the tests fly, never a drifted copy."""
+    doc = (ROOT / "docs" / "library.md").read_text()
+    code = (ROOT / "examples" / name).read_text()
+    assert f"```python\n{code}```\n" in doc
