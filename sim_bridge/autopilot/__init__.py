@@ -136,6 +136,7 @@ class Autopilot(Commander, PositionControl, AttitudeRateControl, SetpointReceive
         if self.takeoff_done:
             self._on_takeoff_done()
         self._takeoff_handling(dt, want_takeoff)
+        self._slew_tilt_limit(dt)
         if self.takeoff_state in ("spoolup", "ready") or (
             self.takeoff_state == "flight" and self.landed and not want_takeoff
         ):

@@ -51,6 +51,7 @@ from sim_bridge.autopilot.navigator import Navigator
 # Low-battery failsafe (docs/faults.md): PX4 SITL sets COM_LOW_BAT_ACT = 3 (Return at the critical level,
 # Land at the emergency level); a failsafe action waits COM_FAIL_ACT_T = 5 s in Hold first (docs/px4.md §6).
 COM_FAIL_ACT_T_S = 5.0
+DESCENT_VZ_MPS = 0.1  # a velocity setpoint down faster than this: descending (land detector)
 
 
 class Commander(Navigator):
@@ -329,14 +330,19 @@ class Commander(Navigator):
         }.get(act, "POSCTL")
 
     def _land_detector(self, ground_contact: bool) -> None:
-        """MC land detector stand-in: landed once (resting on the ground, or low thrust with no vertical/
-        horizontal movement) has held through PX4's three stages -- ground contact and maybe-landed
-        (LNDMC_TRIG_TIME / 3 each), then landed (LNDMC_TRIG_TIME); in air as soon as it stops holding."""
+        """MC land detector stand-in: landed once (resting on the ground with low thrust or while descending,
+        or low thrust with no vertical/horizontal movement) has held through PX4's three stages -- ground
+        contact and maybe-landed (LNDMC_TRIG_TIME / 3 each), then landed (LNDMC_TRIG_TIME); in air as soon
+        as it stops holding. Like PX4's, it is not landed on the ground with thrust above the low-thrust
+        level and no descent commanded (a vehicle pressed onto the ground during its take-off ramp)."""
         p = self._pv
         e = self.est
         low_thrust = self.thrust_sp <= self.p_thr_min + (self.p_hover - self.p_thr_min) * 0.3
         still = abs(e.vz) < p["LNDMC_Z_VEL_MAX"] and math.hypot(e.vx, e.vy) < p["LNDMC_XY_VEL_MAX"]
-        cond = ground_contact or (low_thrust and still and self.takeoff_state != "flight")
+        descending = self.sp.vel[2] > DESCENT_VZ_MPS  # False for NaN (no velocity setpoint)
+        cond = (ground_contact and (low_thrust or descending)) or (
+            low_thrust and still and self.takeoff_state != "flight"
+        )
         if cond:
             if self._landed_cond_since_s is None:
                 self._landed_cond_since_s = self.t_s

@@ -12,6 +12,8 @@ from sim_bridge.autopilot.state import AutopilotState
 from sim_bridge.frames import quat_from_rot
 from sim_bridge.params import G_MPS2
 
+TILT_LIMIT_SLEW_RADPS = 0.2  # MulticopterPositionControl: _tilt_limit_slew_rate.setSlewRate(.2f)
+
 
 class PositionControl(AutopilotState):
     def _takeoff_handling(self, dt: float, want_takeoff: bool) -> None:
@@ -30,6 +32,17 @@ class PositionControl(AutopilotState):
         if st == "ready" and not self.landed:
             st = "flight"  # airborne (e.g. armed in the air)
         self.takeoff_state = st
+
+    def _slew_tilt_limit(self, dt: float) -> None:
+        """mc_pos_control's tilt limit: MPC_TILTMAX_LND until the take-off state is flight (the spool-up and
+        the whole take-off ramp), then MPC_TILTMAX_AIR, moved at TILT_LIMIT_SLEW_RADPS."""
+        target = self.p_tilt_air if self.takeoff_state == "flight" else self.p_tilt_lnd
+        now = self.tilt_limit_rad
+        if now != now:
+            self.tilt_limit_rad = target
+            return
+        step = TILT_LIMIT_SLEW_RADPS * dt
+        self.tilt_limit_rad = min(now + step, target) if target > now else max(now - step, target)
 
     def _position_control(self, sp: Setpoint, dt: float, vlim: tuple[float, float, float]) -> None:
         """PositionControl::update: position P -> velocity PID -> acceleration -> thrust vector.
@@ -112,7 +125,7 @@ class PositionControl(AutopilotState):
         n = math.sqrt(bx * bx + by * by + bz * bz)
         bx, by, bz = bx / n, by / n, bz / n
         # limitTilt(body_z, world_z, tilt_max)
-        tilt_max = self.p_tilt_air if not self.landed else self.p_tilt_lnd
+        tilt_max = self.tilt_limit_rad
         cos_t = bz
         if cos_t < math.cos(tilt_max):
             h = math.hypot(bx, by)

@@ -3,6 +3,7 @@ attitude/rate control, setpoint receiver), and the few helpers all of them use."
 
 from __future__ import annotations
 
+import math
 from typing import cast
 
 import numpy as np
@@ -50,6 +51,9 @@ class AutopilotState(ParameterCache):
         # takeoff handling: "disarmed", "spoolup", "ready", "rampup", "flight"
         self.takeoff_state = "disarmed"
         self._ramp_t_s = 0.0
+        # the tilt limit mc_pos_control applies: MPC_TILTMAX_LND until the take-off state is flight, then
+        # MPC_TILTMAX_AIR, slewed at TILT_LIMIT_SLEW_RADPS (nan: not set yet, starts at the target)
+        self.tilt_limit_rad = math.nan
         # auto-mode targets
         self._hold = [0.0, 0.0, 0.0]
         self._hold_yaw = 0.0
