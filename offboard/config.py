@@ -33,6 +33,11 @@ A plan file has these tables (every key optional unless marked; units in the key
                   land_timeout_s (from the land command to disarm, default 60); link loss in the air
                   (docs/safety.md): link_loss_timeout_s (from the last valid position, default 5),
                   resume_on_link (default true), link_loss_action: "hold" | "land" (default) | "return".
+``[takeoff]``     the take-off (docs/takeoff.md): ground_hold_s (on the ground after arming before the climb,
+                  while PX4's take-off ramp keeps the tilt at MPC_TILTMAX_LND; default 5, 0 climbs at once);
+                  ``[takeoff.envelope.<ch>]``: the envelope flown from the climb's start to the trajectory's,
+                  the keys of ``[envelope.<ch>]``; a channel not given is constant, 0.3 m (px py pz) and
+                  0.8 m/s (vx vy vz) either side.
 ``[vehicle]``     profile: a vehicle profile by name ("sim_bridge": flights/vehicles/sim_bridge.toml) or path
                   (relative to the plan); the plan then takes the controller's actuator model and the hover
                   thrust from it where it does not set them itself (offboard/vehicle.py).
@@ -278,6 +283,39 @@ class FailsafeSection:
         )
 
 
+# The take-off envelope of a channel the plan leaves out: constant half-widths (th0 = thinf), m and m/s.
+TAKEOFF_POSITION_HALF_WIDTH_M = 0.3
+TAKEOFF_VELOCITY_HALF_WIDTH_MPS = 0.8
+GROUND_HOLD_S = (
+    5.0  # PX4: COM_SPOOLUP_TIME 1 s + MPC_TKO_RAMP_T 3 s + the tilt limit's slew (docs/takeoff.md)
+)
+
+
+def constant_envelope(half_width: float) -> Envelope:
+    return Envelope(l_low=1.0, l_up=1.0, th0=half_width, thinf=half_width, a_per_s=1.0)
+
+
+@dataclass(frozen=True)
+class TakeoffSection:
+    ground_hold_s: float = GROUND_HOLD_S
+    channels: Mapping[str, Envelope] = field(default_factory=dict)  # missing -> constant_envelope
+
+    def __post_init__(self) -> None:
+        _req(
+            _finite(self.ground_hold_s) and 0.0 <= self.ground_hold_s <= 30.0,
+            "ground_hold_s",
+            f"must be in [0, 30] s, got {self.ground_hold_s}",
+        )
+
+    @property
+    def envelopes(self) -> tuple[Envelope, ...]:
+        """px, py, pz, vx, vy, vz: the plan's, else the constant defaults."""
+        half = [TAKEOFF_POSITION_HALF_WIDTH_M] * 3 + [TAKEOFF_VELOCITY_HALF_WIDTH_MPS] * 3
+        return tuple(
+            self.channels.get(ch) or constant_envelope(w) for ch, w in zip(CHANNELS, half, strict=True)
+        )
+
+
 @dataclass(frozen=True)
 class VehicleSection:
     profile: str | None = None  # as the plan names it
@@ -294,6 +332,7 @@ class FlightPlan:
     failsafe: FailsafeSection = field(default_factory=FailsafeSection)
     source: Path | None = None
     vehicle: VehicleSection = field(default_factory=VehicleSection)
+    takeoff: TakeoffSection = field(default_factory=TakeoffSection)
 
     def __post_init__(self) -> None:
         kind = self.trajectory.kind
@@ -322,6 +361,10 @@ class FlightPlan:
         for ch, env in self.envelope.channels.items():
             for f in fields(env):
                 out[f"envelope.{ch}.{f.name}"] = str(getattr(env, f.name))
+        out["takeoff.ground_hold_s"] = str(self.takeoff.ground_hold_s)
+        for ch, env in zip(CHANNELS, self.takeoff.envelopes, strict=True):
+            for f in fields(env):
+                out[f"takeoff.envelope.{ch}.{f.name}"] = str(getattr(env, f.name))
         if self.vehicle.profile is not None:
             out["vehicle.profile"] = self.vehicle.profile
             out["vehicle.profile_path"] = str(self.vehicle.profile_path)
@@ -373,7 +416,7 @@ _SPEC_FAILSAFE = {
     "resume_on_link": "bool",
     "link_loss_action": "str",
 }
-_TOP = ("plan", "trajectory", "controller", "envelope", "limits", "failsafe", "vehicle")
+_TOP = ("plan", "trajectory", "controller", "envelope", "limits", "failsafe", "vehicle", "takeoff")
 
 
 def load_plan(path: str | Path) -> FlightPlan:
@@ -410,14 +453,8 @@ def plan_from_dict(data: Mapping[str, Any], path: Path) -> FlightPlan:
     kind = {"kind": traj_kw.pop("kind")} if "kind" in traj_kw else {}
     traj = ld.build("trajectory", TrajectorySection, {**kind, "values": traj_kw})
     ctrl = ld.section("controller", data.get("controller", {}), ControllerSection, _SPEC_CTRL)
-    env_tbl = data.get("envelope", {})
-    if not isinstance(env_tbl, dict):
-        raise ld.fail("envelope", None, f"expected a table, got {type_name(env_tbl)}")
-    channels: dict[str, Envelope] = {}
-    for ch, tbl in env_tbl.items():
-        if ch not in CHANNELS:
-            raise ld.fail(f"envelope.{ch}", None, f"unknown channel (allowed: {', '.join(CHANNELS)})")
-        channels[ch] = ld.section(f"envelope.{ch}", tbl, Envelope, _SPEC_ENV)
+    channels = _channels(ld, "envelope", data.get("envelope", {}))
+    takeoff = _takeoff(ld, data.get("takeoff", {}))
     limits = ld.section("limits", data.get("limits", {}), LimitsSection, _SPEC_LIMITS)
     failsafe = ld.section("failsafe", data.get("failsafe", {}), FailsafeSection, _SPEC_FAILSAFE)
     vehicle = ld.section("vehicle", data.get("vehicle", {}), VehicleSection, {"profile": "str"})
@@ -425,10 +462,41 @@ def plan_from_dict(data: Mapping[str, Any], path: Path) -> FlightPlan:
         ctrl, limits, vehicle = _apply_profile(ld, data, ctrl, limits, vehicle)
     try:
         return FlightPlan(
-            plan, traj, ctrl, EnvelopeSection(channels), limits, failsafe, source=path, vehicle=vehicle
+            plan,
+            traj,
+            ctrl,
+            EnvelopeSection(channels),
+            limits,
+            failsafe,
+            source=path,
+            vehicle=vehicle,
+            takeoff=takeoff,
         )
     except FieldError as exc:
         raise ld.fail("plan", exc.key, exc.message) from None
+
+
+def _channels(ld: TableReader, table: str, env_tbl: object) -> dict[str, Envelope]:
+    """``[<table>.<ch>]`` envelope tables by channel."""
+    if not isinstance(env_tbl, dict):
+        raise ld.fail(table, None, f"expected a table, got {type_name(env_tbl)}")
+    channels: dict[str, Envelope] = {}
+    for ch, tbl in env_tbl.items():
+        if ch not in CHANNELS:
+            raise ld.fail(f"{table}.{ch}", None, f"unknown channel (allowed: {', '.join(CHANNELS)})")
+        channels[ch] = ld.section(f"{table}.{ch}", tbl, Envelope, _SPEC_ENV)
+    return channels
+
+
+def _takeoff(ld: TableReader, tbl: object) -> TakeoffSection:
+    """``[takeoff]``: ground_hold_s, and the take-off envelope's ``[takeoff.envelope.<ch>]`` tables."""
+    if not isinstance(tbl, dict):
+        raise ld.fail("takeoff", None, f"expected a table, got {type_name(tbl)}")
+    rest = dict(tbl)
+    channels = _channels(ld, "takeoff.envelope", rest.pop("envelope", {}))
+    kw = ld.table("takeoff", rest, {"ground_hold_s": "float"})
+    section: TakeoffSection = ld.build("takeoff", TakeoffSection, {**kw, "channels": channels})
+    return section
 
 
 def _apply_profile(

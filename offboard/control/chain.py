@@ -11,6 +11,7 @@ Example 1 (offboard/paper.py) and the unit tests use it.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
@@ -308,13 +309,7 @@ class ChainPositionController(KernelController):
             raise ConfigError(f"ChainPositionController runs ppc or wppc, not {cfg.variant!r}")
         self.variant = cfg.variant
         self.cfg = cfg
-        ppc = cfg.variant == "ppc"
-        self._params = tuple(axis_params_from(cfg, i, ppc) for i in range(3))
-        self._limits = AccelLimits.of(cfg) if cfg.limits_enabled else None
-        par = limits_values(self._limits)
-        for p in self._params:
-            par += axis_params_values(p)
-        self._par = np.array(par)
+        self._par = np.array(self._par_values(cfg))
         st = [0.0, math.nan]  # t0, t_prev (nan: not reset yet; the first step resets)
         for _ in range(3):
             st += axis_state_values(axis_reset(0.0, 0.0))
@@ -324,6 +319,20 @@ class ChainPositionController(KernelController):
         self._out_size = _l.OUT_SIZE
         self._n_weights = 9  # three axes of [W1, W2, W3]
         self._hold = NonFiniteHold()
+
+    def _par_values(self, cfg: PositionControllerConfig) -> list[float]:
+        """The kernel's ``par`` of ``cfg``: the limits block, then the three axes."""
+        ppc = cfg.variant == "ppc"
+        self._params = tuple(axis_params_from(cfg, i, ppc) for i in range(3))
+        self._limits = AccelLimits.of(cfg) if cfg.limits_enabled else None
+        par = limits_values(self._limits)
+        for p in self._params:
+            par += axis_params_values(p)
+        return par
+
+    def set_envelopes(self, envelopes: tuple[Envelope, ...]) -> None:
+        self.cfg = replace(self.cfg, envelopes=tuple(envelopes))
+        self._par[:] = self._par_values(self.cfg)
 
     @property
     def states(self) -> tuple[AxisState, ...]:

@@ -9,14 +9,14 @@ anti-windup. Plain numpy (a general n-state system; Example 1 of offboard/paper.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
 
 from offboard.control.config import PositionControllerConfig
 from offboard.control.critic import QuadraticBasis, example2_basis, lambda_min, literal_weight_step, policy
-from offboard.control.envelope import EnvelopeSet, paper_r_c
+from offboard.control.envelope import Envelope, EnvelopeSet, paper_r_c
 from offboard.control.limits import AccelLimits, limit_accel
 from offboard.control.output import NonFiniteHold, StepOutput, finite_inputs
 from offboard.trajectory import RefSample
@@ -158,6 +158,9 @@ class PaperPositionController:
 
     def restart_envelope(self, t_s: float) -> None:
         self._t0 = float(t_s)
+
+    def set_envelopes(self, envelopes: tuple[Envelope, ...]) -> None:
+        self.params = replace(self.params, envelopes=EnvelopeSet.of(list(envelopes)))
 
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
         t_s = float(t_s)

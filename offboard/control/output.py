@@ -14,6 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
+from offboard.control.envelope import Envelope
 from offboard.trajectory import RefSample
 
 
@@ -51,6 +52,12 @@ class PositionController(Protocol):
     def restart_envelope(self, t_s: float) -> None:
         """Restart the envelope time (eq. (4)-(5) run on t - t_s from now on), keeping the estimator, critic
         and filter state: a new trajectory segment mid-air, where a reset would drop what was learnt."""
+        ...
+
+    def set_envelopes(self, envelopes: tuple[Envelope, ...]) -> None:
+        """Fly under these envelopes (px, py, pz, vx, vy, vz) from the next step on, keeping the estimator,
+        critic, filter state and the envelope time: the take-off's envelope, then the plan's (the flight
+        runner switches them, docs/takeoff.md)."""
         ...
 
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput: ...

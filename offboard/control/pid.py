@@ -7,6 +7,7 @@ config into the kernel's ``par`` and owns the state.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
@@ -14,6 +15,7 @@ import numpy as np
 from offboard.control import kernel as _kernel
 from offboard.control.compiled import KernelController
 from offboard.control.config import PositionControllerConfig
+from offboard.control.envelope import Envelope
 from offboard.control.kernel import layout as _l
 from offboard.control.limits import AccelLimits, limits_values
 from offboard.control.output import NonFiniteHold
@@ -76,6 +78,10 @@ class PidPositionController(KernelController):
         self._out_size = _l.NOUT
         self._n_weights = 0  # no critic
         self._hold = NonFiniteHold()
+
+    def set_envelopes(self, envelopes: tuple[Envelope, ...]) -> None:
+        self.cfg = replace(self.cfg, envelopes=tuple(envelopes))
+        self._par[:] = pid_params_values(self.cfg)
 
     @property
     def state(self) -> PidState:

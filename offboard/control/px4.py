@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from offboard.control.config import PositionControllerConfig
-from offboard.control.envelope import EnvelopeSet, margin
+from offboard.control.envelope import Envelope, EnvelopeSet, margin
 from offboard.control.output import NonFiniteHold, StepOutput, finite_inputs
 from offboard.trajectory import RefSample
 
@@ -41,6 +41,9 @@ class Px4PositionController:
 
     def restart_envelope(self, t_s: float) -> None:
         self._t0 = float(t_s)
+
+    def set_envelopes(self, envelopes: tuple[Envelope, ...]) -> None:
+        self._env = EnvelopeSet.of(list(envelopes))
 
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput:
         t_s = float(t_s)

@@ -18,11 +18,12 @@ import numpy as np
 from offboard.clock import VehicleClock
 from offboard.config import FlightPlan
 from offboard.control import PositionController, StepOutput
+from offboard.control.envelope import Envelope
 from offboard.control.velocity import VelocityConsistency
 from offboard.flight.failsafe import implausible
 from offboard.flight.flight_log import FlightLogging
 from offboard.flight.machine import Cmd, CommandReport, FlightMachine, Observation, Phase
-from offboard.flight.reference import FlightReferences, references_at
+from offboard.flight.reference import FlightReferences, ground_hold_accel, references_at
 from offboard.flight.watch import VehicleWatch
 from offboard.trajectory import RefSample
 from offboard.transport.link import (
@@ -78,6 +79,11 @@ class LoopState:
     input_pending: Callable[[], bool] | None = None  # the link's "bytes are waiting" poll, if it has one
     valid_now: bool = False  # the last position received was valid
     bad_run: int = 0  # invalid positions since the last valid one
+    # the envelopes flown from the climb's start (the plan's [takeoff]) and from the trajectory's; () keeps
+    # the controller's own
+    takeoff_envelopes: tuple[Envelope, ...] = ()
+    track_envelopes: tuple[Envelope, ...] = ()
+    hold_steps: int = 0  # setpoints sent in the take-off's ground hold so far
 
 
 class ControlLoop(FlightLogging):
@@ -207,8 +213,12 @@ class ControlLoop(FlightLogging):
                 )
             ref = self._reference(loop.refs, d.reference, t_s, machine)
             controller.reset(t_s, p, v, ref)
+            if d.reference in ("takeoff", "settle") and loop.takeoff_envelopes:
+                controller.set_envelopes(loop.takeoff_envelopes)
             loop.last_t = None
         if d.restart_envelope and t_s is not None:
+            if loop.track_envelopes:
+                controller.set_envelopes(loop.track_envelopes)
             controller.restart_envelope(t_s)
         if d.stream and new and t_s is not None:
             t_in = tel.position_mono_s
@@ -222,8 +232,15 @@ class ControlLoop(FlightLogging):
                     else (out.pos_sp_ned_m, out.vel_sp_ned_mps)
                 )
                 loop.inside = bool(out.inside)
+                if not loop.inside and out.valid and d.phase is Phase.TAKEOFF:
+                    self._stats["takeoff_viol"] += 1
                 recorded = (ref, out)
                 self._note_validity(bool(out.valid), t_s, p, v, accel)
+            elif d.reference == "ground":
+                accel = ground_hold_accel(loop.hold_steps)
+                loop.hold_steps += 1
+                pos_vel = None
+                loop.inside = True
             else:
                 accel = np.zeros(3)
                 pos_vel = None
@@ -290,6 +307,6 @@ class ControlLoop(FlightLogging):
 
     def _reference(self, refs: FlightReferences, which: str, t_s: float, machine: FlightMachine) -> RefSample:
         st = machine.state
-        if which in ("takeoff", "settle"):
-            return refs.takeoff.sample(t_s - st.takeoff_t_s)
+        if which in ("takeoff", "settle", "ground"):
+            return refs.takeoff.sample(max(0.0, t_s - st.takeoff_t_s))
         return refs.track.sample(t_s - st.track_t_s)

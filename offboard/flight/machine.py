@@ -84,6 +84,9 @@ class CommandReport:
 @dataclass(frozen=True)
 class MachineConfig:
     prestream_s: float = 1.0
+    # on the ground after arming before the climb starts (the take-off's ground hold, docs/takeoff.md): the
+    # reference and the controller start when it ends; 0 climbs at once
+    ground_hold_s: float = 0.0
     takeoff_s: float = 4.0
     settle_s: float = 1.0
     track_s: float = 10.0
@@ -125,7 +128,7 @@ class Decision:
     command: Cmd | None = None  # issue this command now
     reset_controller: bool = False  # reset the controller (its estimator, critic and envelope time) now
     restart_envelope: bool = False  # restart only the envelope time now (the estimator and critic go on)
-    reference: str = "none"  # "none" | "takeoff" | "settle" | "track"
+    reference: str = "none"  # "none" | "ground" | "takeoff" | "settle" | "track"
     changed: bool = False  # the phase changed at this step
     reason: str = ""  # why it changed (for events and the summary)
 
@@ -138,7 +141,8 @@ class MachineState:
     pending: Cmd | None = None
     granted: bool = False  # the pending phase's command was accepted (waiting for the heartbeat)
     granted_t_s: float = math.nan  # vehicle time when that acceptance arrived
-    takeoff_t_s: float = math.nan
+    takeoff_t_s: float = math.nan  # vehicle time the climb starts (after the ground hold)
+    climbing: bool = False  # the climb has started (the controller was reset for it)
     track_t_s: float = math.nan
     airborne: bool = False  # we armed the vehicle and have been commanding it
     interrupted: bool = False
@@ -341,6 +345,16 @@ class FlightMachine:
         elif st.granted and self._since_grant(obs) > cfg.mode_confirm_s:
             self._abort(obs, f"OFFBOARD accepted but the vehicle still reports {obs.mode}", hold=True)
 
+    def _climb_s(self, obs: Observation) -> float:
+        """Vehicle seconds since the climb started (< 0 during the ground hold)."""
+        return -math.inf if obs.t_s is None else obs.t_s - self.state.takeoff_t_s
+
+    def _start_climb(self, obs: Observation) -> None:
+        """The ground hold is over: reset the controller on the ground, for the climb (once)."""
+        if not self.state.climbing and self._climb_s(obs) >= 0.0:
+            self.state = replace(self.state, climbing=True)
+            self._reset = True
+
     def _land(self, obs: Observation, why: str) -> None:
         self._go(obs, Phase.LAND, why, land_reason=why)
         self._command = Cmd.LAND
@@ -361,8 +375,12 @@ class FlightMachine:
         stream = ph in STREAMING
         control = ph in (Phase.TAKEOFF, Phase.TRACK)
         reference = {Phase.TAKEOFF: "takeoff", Phase.TRACK: "track"}.get(ph, "none")
-        if ph is Phase.TAKEOFF and obs.t_s is not None and obs.t_s - st.takeoff_t_s >= self.cfg.takeoff_s:
-            reference = "settle"
+        if ph is Phase.TAKEOFF and obs.t_s is not None:
+            climb_s = obs.t_s - st.takeoff_t_s
+            if climb_s < 0.0:  # the ground hold: no controller, the hold setpoint
+                reference, control = "ground", False
+            elif climb_s >= self.cfg.takeoff_s:
+                reference = "settle"
         return Decision(
             phase=ph,
             stream=stream,
@@ -484,10 +502,9 @@ class FlightMachine:
         if ph is Phase.ARM:
             if st.granted and obs.armed:
                 self.state = replace(self.state, airborne=True)
-                self._go(
-                    obs, Phase.TAKEOFF, "armed", takeoff_t_s=obs.t_s if obs.t_s is not None else math.nan
-                )
-                self._reset = True
+                t_arm = obs.t_s if obs.t_s is not None else math.nan
+                self._go(obs, Phase.TAKEOFF, "armed", takeoff_t_s=t_arm + cfg.ground_hold_s)
+                self._start_climb(obs)
             elif st.granted and self._since_grant(obs) > cfg.mode_confirm_s:
                 self._abort(obs, "arming accepted but the vehicle does not report armed")
             elif obs.mode and obs.mode != "OFFBOARD":
@@ -495,7 +512,8 @@ class FlightMachine:
             return
 
         if ph is Phase.TAKEOFF:
-            if self._elapsed(obs) >= cfg.takeoff_s + cfg.settle_s:
+            self._start_climb(obs)
+            if self._climb_s(obs) >= cfg.takeoff_s + cfg.settle_s:
                 self._go(obs, Phase.TRACK, "takeoff complete", track_t_s=obs.t_s)
                 # Mid-air: the disturbance estimate and the critic's weights stay; the plan's envelopes
                 # start now (their time is the trajectory's).

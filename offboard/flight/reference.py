@@ -3,8 +3,8 @@
 All positions are relative until the runner knows where the vehicle is: ``FlightReferences.at(start)``
 offsets them to the vehicle's position when the plan starts (never absolute zeros).
 
-- takeoff: a rest-to-rest min-jerk climb of ``takeoff_height_m`` over ``takeoff_duration_s``, then a hold
-  at the top for ``settle_s``;
+- takeoff: after the ground hold (``[takeoff] ground_hold_s``, ``ground_hold_accel``), a rest-to-rest
+  min-jerk climb of ``takeoff_height_m`` over ``takeoff_duration_s``, then a hold at the top for ``settle_s``;
 - track: the plan's trajectory relative to the top of the climb, preceded by a min-jerk move to the
   trajectory's first point when it does not start there (e.g. a circle starts on its rim).
 
@@ -23,6 +23,20 @@ from offboard.config import FlightPlan
 
 LEAD_IN_SPEED_MPS = 1.0
 LEAD_IN_MIN_S = 2.0
+
+# The take-off's ground hold (docs/takeoff.md): pressed onto the ground below hover thrust (NED, gravity
+# excluded: +1.5 m/s^2 down is 85 % of the hover thrust), with one upward setpoint every
+# TAKEOFF_REQUEST_EVERY steps, which starts PX4's take-off ramp (mc_pos_control wants a setpoint pointing
+# up) and is far too short to lift the vehicle.
+GROUND_PRESS_MPS2 = 1.5
+TAKEOFF_REQUEST_MPS2 = -0.5
+TAKEOFF_REQUEST_EVERY = 5
+
+
+def ground_hold_accel(step: int) -> np.ndarray:
+    """The acceleration setpoint of the ground hold's ``step``-th control step (0 first)."""
+    up = step % TAKEOFF_REQUEST_EVERY == 0
+    return np.array([0.0, 0.0, TAKEOFF_REQUEST_MPS2 if up else GROUND_PRESS_MPS2])
 
 
 def plan_trajectory(plan: FlightPlan) -> tr.Trajectory:

@@ -169,6 +169,7 @@ class FlightRunner(ControlLoop):
             "err": ErrorStats(),
             "viol": 0,
             "track_viol": 0,
+            "takeoff_viol": 0,  # steps outside the take-off envelope (the climb and the settle)
             "bad_telemetry": 0,
             "first_t": None,
             "last_t": None,
@@ -209,6 +210,7 @@ class FlightRunner(ControlLoop):
         path: str | None = None
         result = records.result_of(outcome, reason, st)
         result.vehicle_left = self._watch.left()
+        result.extra["steps_outside_takeoff"] = st["takeoff_viol"]
         if outcome == "aborted":
             self._event("error", f"aborted: {reason}; left: {result.vehicle_left}")
         elif outcome == "completed_with_breach":
@@ -221,6 +223,7 @@ class FlightRunner(ControlLoop):
         if self._rec is not None:
             summary = result.to_json_dict()
             summary.pop("log")
+            summary["steps_outside_takeoff"] = st["takeoff_viol"]
             summary["missed_steps"] = st["missed"]
             summary["invalid_steps"] = st["invalid"]
             summary["autopilot_version"] = self._autopilot_version
@@ -255,6 +258,7 @@ class FlightRunner(ControlLoop):
         rate = plan.controller.rate_hz
         mcfg = MachineConfig(
             prestream_s=1.0,
+            ground_hold_s=plan.takeoff.ground_hold_s,
             takeoff_s=plan.plan.takeoff_duration_s,
             settle_s=plan.plan.settle_s,
             track_s=track_duration_s(plan),
@@ -309,6 +313,8 @@ class FlightRunner(ControlLoop):
             t_wall0=t_wall0,
             rate_hz=rate,
             input_pending=getattr(link, "input_pending", None),
+            takeoff_envelopes=plan.takeoff.envelopes,
+            track_envelopes=tuple(cfg.envelopes),
             velocity_filter=(
                 VelocityConsistency(cfg.velocity_consistency_tau_s)
                 if cfg.velocity_consistency_tau_s > 0

@@ -87,6 +87,13 @@ def test_minimal_plan_takes_defaults_and_the_file_stem_as_name(tmp_path: Path) -
             "[plan] takeoff_height_m: must be",
         ),
         ("[trajectory\nkind = 1\n", "invalid TOML"),
+        (MIN + "[takeoff]\nground_hold_s = -1\n", "[takeoff] ground_hold_s: must be in [0, 30] s"),
+        (MIN + "[takeoff]\nhold = 1\n", "[takeoff] hold: unknown key"),
+        (MIN + "[takeoff.envelope.qx]\nl_low = 1\n", "[takeoff.envelope.qx]: unknown channel"),
+        (
+            MIN + "[takeoff.envelope.px]\nl_low = 1\nl_up = 1\nth0 = 0.1\nthinf = 0.2\na_per_s = 1\n",
+            "[takeoff.envelope.px] th0: must be >= thinf",
+        ),
     ],
 )
 def test_mistakes_name_file_table_and_key(tmp_path: Path, text: str, expect: str) -> None:
@@ -249,3 +256,19 @@ def test_check_warns_when_the_envelope_is_tighter_than_the_lag_and_disturbance_a
     assert 1.0 <= ga < 5.0 and 1.8 <= gb < 9.0 and obj["disturbance"] == "paper"
     with pytest.raises(ConfigError, match="unknown disturbance"):
         check_plan(hover, disturbance="gusts")
+
+
+def test_takeoff_table_defaults_and_overrides(tmp_path: Path) -> None:
+    """[takeoff]: the ground hold (default 5 s) and the take-off envelope (constant 0.3 m / 0.8 m/s where
+    a channel is not given), flattened into the log's config record."""
+    plan = load_plan(_write(tmp_path, MIN))
+    assert plan.takeoff.ground_hold_s == 5.0
+    assert [e.th0 for e in plan.takeoff.envelopes] == [0.3] * 3 + [0.8] * 3
+    assert all(e.th0 == e.thinf for e in plan.takeoff.envelopes)
+    text = MIN + "[takeoff]\nground_hold_s = 0\n[takeoff.envelope.py]\n"
+    text += "l_low = 1\nl_up = 2\nth0 = 1\nthinf = 0.5\na_per_s = 2\n"
+    plan = load_plan(_write(tmp_path, text))
+    assert plan.takeoff.ground_hold_s == 0.0
+    assert plan.takeoff.envelopes[1].l_up == 2.0 and plan.takeoff.envelopes[0].th0 == 0.3
+    flat = plan.flatten()
+    assert flat["takeoff.ground_hold_s"] == "0.0" and flat["takeoff.envelope.py.l_up"] == "2.0"

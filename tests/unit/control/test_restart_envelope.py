@@ -59,3 +59,30 @@ def test_restart_envelope_restarts_the_bounds_and_keeps_what_was_learnt(variant:
     yr = b.step(t + 0.02, p + 0.02 * v, v, TRAJ.sample(t + 0.02))
     if variant in ("ppc", "wppc"):
         assert np.max(np.abs(yr.delta_hat_mps2 - DIST)) > 0.1
+
+
+@pytest.mark.parametrize("variant", ["ppc", "wppc", "paper", "pid", "px4"])
+def test_set_envelopes_switches_the_bounds_and_keeps_what_was_learnt(variant: str) -> None:
+    """The take-off's envelope, then the plan's (offboard/flight/loop.py): set_envelopes changes the bounds
+    from the next step on and nothing else (estimate, weights, envelope time)."""
+    from offboard.config import constant_envelope
+
+    cfg = PositionControllerConfig(variant=variant, actuator_tau_s=0.0)
+    a, b = make_position_controller(cfg), make_position_controller(cfg)
+    p0, v0 = np.array([2.0, 0.0, -2.0]), np.zeros(3)
+    for c in (a, b):
+        c.reset(0.0, p0, v0, TRAJ.sample(0.0))
+    _, t, p, v = _fly(a, 0.0, p0, v0, 100)
+    _fly(b, 0.0, p0, v0, 100)
+    tight = (constant_envelope(0.3),) * 3 + (constant_envelope(0.8),) * 3
+    b.set_envelopes(tight)
+    ya = a.step(t, p, v, TRAJ.sample(t))
+    yb = b.step(t, p, v, TRAJ.sample(t))
+    assert np.allclose(yb.upper, [0.3] * 3 + [0.8] * 3) and np.allclose(yb.lower, [-0.3] * 3 + [-0.8] * 3)
+    assert not np.allclose(ya.upper, yb.upper)
+    assert np.array_equal(yb.delta_hat_mps2, ya.delta_hat_mps2)
+    assert np.array_equal(yb.e_p_m, ya.e_p_m)
+    b.set_envelopes(cfg.envelopes)  # back: the same bounds as the controller that never switched
+    ya = a.step(t + 0.02, p, v, TRAJ.sample(t + 0.02))
+    yb = b.step(t + 0.02, p, v, TRAJ.sample(t + 0.02))
+    assert np.allclose(yb.upper, ya.upper) and np.allclose(yb.lower, ya.lower)

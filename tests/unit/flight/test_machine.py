@@ -497,3 +497,31 @@ def test_an_accepted_offboard_never_shown_aborts_mode_confirm_s_after_the_ack() 
     assert d.phase is Phase.ABORTED and "still reports AUTO.LOITER" in drv.m.reason
     assert drv.obs.t_s is not None and t_ack is not None
     assert CFG.mode_confirm_s < drv.obs.t_s - t_ack <= CFG.mode_confirm_s + 2 * DT
+
+
+def test_ground_hold_streams_without_the_controller_then_resets_it_when_the_climb_starts() -> None:
+    """[takeoff] ground_hold_s: after arming, the hold (reference "ground", no controller) while PX4 spools
+    up and ramps; the controller is reset once, when the climb starts, and the climb's clock starts then."""
+    drv = Driver(replace(CFG, ground_hold_s=1.0))
+    seen: list[tuple[str, bool, bool, bool]] = []
+    t_arm = t_reset = t_track = None
+    for _ in range(2000):
+        d = drv.step()
+        if d.phase is Phase.TAKEOFF:
+            assert drv.obs.t_s is not None
+            t_arm = drv.obs.t_s if t_arm is None else t_arm
+            seen.append((d.reference, d.stream, d.control, d.reset_controller))
+            if d.reset_controller:
+                t_reset = drv.obs.t_s
+        if d.phase is Phase.TRACK and t_track is None:
+            t_track = drv.obs.t_s
+        if d.phase is Phase.LAND:
+            break
+    assert t_arm is not None and t_reset is not None and t_track is not None
+    refs = [s[0] for s in seen]
+    assert refs[0] == "ground" and refs.index("takeoff") < refs.index("settle")
+    assert all(s[1] and not s[2] for s in seen if s[0] == "ground")  # streaming, no controller
+    assert all(s[2] for s in seen if s[0] != "ground")
+    assert [s[0] for s in seen if s[3]] == ["takeoff"]  # one reset, at the climb's start
+    assert t_reset - t_arm == pytest.approx(1.0, abs=1.5 * DT)
+    assert t_track - t_reset == pytest.approx(CFG.takeoff_s + CFG.settle_s, abs=1.5 * DT)
