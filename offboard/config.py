@@ -34,7 +34,7 @@ A plan file has these tables (every key optional unless marked; units in the key
                   (docs/safety.md): link_loss_timeout_s (from the last valid position, default 5),
                   resume_on_link (default true), link_loss_action: "hold" | "land" (default) | "return".
 ``[takeoff]``     the take-off (docs/takeoff.md): ground_hold_s (on the ground after arming before the climb,
-                  while PX4's take-off ramp keeps the tilt at MPC_TILTMAX_LND; default 5, 0 climbs at once);
+                  while PX4's take-off ramp keeps the tilt at MPC_TILTMAX_LND; default 6, 0 climbs at once);
                   ``[takeoff.envelope.<ch>]``: the envelope flown from the climb's start to the trajectory's,
                   the keys of ``[envelope.<ch>]``; a channel not given is constant, 0.3 m (px py pz) and
                   0.8 m/s (vx vy vz) either side.
@@ -286,9 +286,8 @@ class FailsafeSection:
 # The take-off envelope of a channel the plan leaves out: constant half-widths (th0 = thinf), m and m/s.
 TAKEOFF_POSITION_HALF_WIDTH_M = 0.3
 TAKEOFF_VELOCITY_HALF_WIDTH_MPS = 0.8
-GROUND_HOLD_S = (
-    5.0  # PX4: COM_SPOOLUP_TIME 1 s + MPC_TKO_RAMP_T 3 s + the tilt limit's slew (docs/takeoff.md)
-)
+# the take-off ground hold: PX4 spool-up 1 s + ramp 3 s + 2 s of tilt-limit slew (docs/takeoff.md)
+GROUND_HOLD_S = 6.0
 
 
 def constant_envelope(half_width: float) -> Envelope:
@@ -358,19 +357,25 @@ class FlightPlan:
                         out[f"controller.gains.{gk}"] = str(gv)
                 else:
                     out[f"{sec_name}.{f.name}"] = str(v)
-        for ch, env in self.envelope.channels.items():
-            for f in fields(env):
-                out[f"envelope.{ch}.{f.name}"] = str(getattr(env, f.name))
+        out.update(_flat_envelopes("envelope", self.envelope.channels))
         out["takeoff.ground_hold_s"] = str(self.takeoff.ground_hold_s)
-        for ch, env in zip(CHANNELS, self.takeoff.envelopes, strict=True):
-            for f in fields(env):
-                out[f"takeoff.envelope.{ch}.{f.name}"] = str(getattr(env, f.name))
+        out.update(
+            _flat_envelopes("takeoff.envelope", dict(zip(CHANNELS, self.takeoff.envelopes, strict=True)))
+        )
         if self.vehicle.profile is not None:
             out["vehicle.profile"] = self.vehicle.profile
             out["vehicle.profile_path"] = str(self.vehicle.profile_path)
         if self.source is not None:
             out["source"] = str(self.source)
         return out
+
+
+def _flat_envelopes(prefix: str, channels: Mapping[str, Envelope]) -> dict[str, str]:
+    return {
+        f"{prefix}.{ch}.{f.name}": str(getattr(env, f.name))
+        for ch, env in channels.items()
+        for f in fields(env)
+    }
 
 
 # --- loading ----------------------------------------------------------------------------------------------

@@ -259,10 +259,10 @@ def test_check_warns_when_the_envelope_is_tighter_than_the_lag_and_disturbance_a
 
 
 def test_takeoff_table_defaults_and_overrides(tmp_path: Path) -> None:
-    """[takeoff]: the ground hold (default 5 s) and the take-off envelope (constant 0.3 m / 0.8 m/s where
+    """[takeoff]: the ground hold (default 6 s) and the take-off envelope (constant 0.3 m / 0.8 m/s where
     a channel is not given), flattened into the log's config record."""
     plan = load_plan(_write(tmp_path, MIN))
-    assert plan.takeoff.ground_hold_s == 5.0
+    assert plan.takeoff.ground_hold_s == 6.0
     assert [e.th0 for e in plan.takeoff.envelopes] == [0.3] * 3 + [0.8] * 3
     assert all(e.th0 == e.thinf for e in plan.takeoff.envelopes)
     text = MIN + "[takeoff]\nground_hold_s = 0\n[takeoff.envelope.py]\n"

@@ -121,8 +121,10 @@ def test_one_setpoint_per_position_step_while_streaming(tmp_path: Path) -> None:
     fl = read_log(log)
     controlled = fl.count("/control/error")  # one per controlled step
     assert controlled > 0 and fl.count("/setpoint") == link.setpoints_sent
-    # prestream (1 s) + offboard + arm steps stream zeros; every controlled step sent exactly one setpoint
-    assert controlled <= link.setpoints_sent <= controlled + 50 * 1.5 + 10
+    # prestream (1 s) + offboard + arm steps stream zeros, the take-off's ground hold its hold setpoint;
+    # every controlled step sent exactly one setpoint
+    hold = 50 * plan.takeoff.ground_hold_s
+    assert controlled + hold <= link.setpoints_sent <= controlled + hold + 50 * 1.5 + 10
 
 
 def test_the_runner_flies_the_controller_config_it_is_given(tmp_path: Path) -> None:

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from offboard.clock import MS_WRAP
-from offboard.config import FlightPlan, load_plan
+from offboard.config import GROUND_HOLD_S, FlightPlan, load_plan
 from offboard.flight.machine import Phase
 from offboard.flight.runner import FlightRunner
 from offboard.flight.session import EXIT_ABORTED, EXIT_BREACH, print_result
@@ -51,8 +51,9 @@ def _events(log: Path) -> list[str]:
 
 
 def _track_start_s(sim_boot_s: float = 0.0) -> float:
-    """Roughly when tracking starts in simulated time (prestream, OFFBOARD, arm, takeoff, settle)."""
-    return sim_boot_s + 1.5 + TAKEOFF_S + SETTLE_S
+    """Roughly when tracking starts in simulated time (prestream, OFFBOARD, arm, ground hold, takeoff,
+    settle)."""
+    return sim_boot_s + 1.5 + GROUND_HOLD_S + TAKEOFF_S + SETTLE_S
 
 
 @pytest.mark.parametrize(

@@ -25,7 +25,7 @@ from tests.helpers.paths import FLIGHTS
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
 
-SPEED = 2.0
+SPEED = 1.0  # real time: the in-thread sim and the runner share the interpreter
 AIR_NED_MPS = (-3.0, -1.5, 0.0)  # the air's velocity: SIH_WIND_N = 3, SIH_WIND_E = 1.5 (wind FROM N-NE)
 DOWNWIND = np.array(AIR_NED_MPS[:2]) / np.hypot(*AIR_NED_MPS[:2])
 
