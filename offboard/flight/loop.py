@@ -22,7 +22,7 @@ from offboard.control.envelope import Envelope
 from offboard.control.velocity import VelocityConsistency
 from offboard.flight.failsafe import implausible
 from offboard.flight.flight_log import FlightLogging
-from offboard.flight.machine import Cmd, CommandReport, FlightMachine, Observation, Phase
+from offboard.flight.machine import Cmd, CommandReport, Decision, FlightMachine, Observation, Phase
 from offboard.flight.reference import FlightReferences, ground_hold_accel, references_at
 from offboard.flight.watch import VehicleWatch
 from offboard.trajectory import RefSample
@@ -131,145 +131,24 @@ class ControlLoop(FlightLogging):
     def _step(self, loop: LoopState, tel: Telemetry, new: bool) -> None:
         """One pass of the loop (under ``_step_lock``): a new position (``new``) is one control step and one
         setpoint; otherwise the last setpoint is re-sent. The machine decides in both cases."""
-        link, machine, controller = self.link, loop.machine, loop.controller
         now = time.monotonic()
+        self._watch.heartbeat(tel)
+        new = self._take_position(loop, tel, new)
         t_s = loop.t_s
-        recorded: tuple[RefSample, StepOutput] | None = None
-        watch = self._watch
-        watch.heartbeat(tel)
-        if new:
-            loop.last_seq = tel.position_seq
-            bad = implausible(tel.position_ned_m.tolist(), tel.velocity_ned_mps.tolist())
-            watch.position(tel, not bad)
-            loop.valid_now = not bad
-            if bad:  # not a position: never the controller's input; its age grows as in silence (link loss)
-                new = False
-                self._note_bad_telemetry(loop, bad, tel)
-        if new:
-            if loop.bad_run:
-                self._event("info", f"valid telemetry again after {loop.bad_run} invalid position(s)", t_s)
-                loop.bad_run = 0
-            t_s = loop.t_s = loop.vclock.update_ms(tel.time_boot_ms)
-            loop.p = tel.position_ned_m
-            vc = loop.velocity_filter
-            loop.v = (
-                tel.velocity_ned_mps
-                if vc is None
-                else vc.update(t_s, tel.position_ned_m, tel.velocity_ned_mps)
-            )
-            if self._stats["first_t"] is None:
-                self._stats["first_t"] = t_s
-            self._stats["last_t"] = t_s
-        p, v = loop.p, loop.v
-        age = watch.valid_age_s()
-        report: CommandReport | None = None
-        pending = loop.pending
-        if pending is not None and pending.done():
-            r = pending.result()
-            assert loop.pending_cmd is not None
-            report = CommandReport(loop.pending_cmd, r.accepted, r.reason)
-            self._event(
-                "info" if r.accepted else "error",
-                f"{loop.pending_cmd.value}: {'accepted' if r.accepted else r.reason}",
-                t_s,
-            )
-            loop.pending = None
-            loop.pending_cmd = None
-        obs = Observation(
-            wall_s=now - loop.t_wall0,
-            t_s=t_s,
-            heartbeat=tel.heartbeat_count > 0,
-            position_valid=loop.valid_now,
-            telemetry_age_s=age,
-            mode=tel.mode,
-            armed=tel.armed,
-            landed=tel.landed_state != MAV_LANDED_STATE_IN_AIR,
-            inside=loop.inside,
-            interrupts=self.interrupts,
-            command=report,
-            rebooted=loop.vclock.rebooted,
-            failsafe=tel.armed and tel.system_status == MAV_STATE_CRITICAL,
-        )
-        d = machine.decide(obs)
-        loop.phase, loop.control = d.phase, d.control
-        if d.changed:
-            self._phase_event(d.phase, d.reason, t_s)
-        if d.command is not None:
-            self._event("info", f"command {d.command.value}", t_s)
-            if machine.done:
-                loop.final = (d.command, tel.armed)  # the runner's thread sends it (it waits for the ACK)
-            else:
-                loop.pending = self._issue(d.command, tel.armed)
-                loop.pending_cmd = d.command
-        if machine.done:
+        report = self._command_report(loop, t_s)
+        d = loop.machine.decide(self._observe(loop, tel, now - loop.t_wall0, report))
+        self._carry_out(loop, d, tel, t_s)
+        if loop.machine.done:
             loop.done = True
             self._record_status(loop, tel, t_s)
             return
-        if d.reset_controller and t_s is not None:
-            if loop.refs is None:
-                loop.refs = references_at(self.plan, p)
-                self._event(
-                    "info", f"references relative to the start position {np.round(p, 3).tolist()}", t_s
-                )
-            ref = self._reference(loop.refs, d.reference, t_s, machine)
-            controller.reset(t_s, p, v, ref)
-            if d.reference in ("takeoff", "settle") and loop.takeoff_envelopes:
-                controller.set_envelopes(loop.takeoff_envelopes)
-            loop.last_t = None
-        if d.restart_envelope and t_s is not None:
-            if loop.track_envelopes:
-                controller.set_envelopes(loop.track_envelopes)
-            controller.restart_envelope(t_s)
-        if d.stream and new and t_s is not None:
-            t_in = tel.position_mono_s
-            if d.control and loop.refs is not None:
-                ref = self._reference(loop.refs, d.reference, t_s, machine)
-                out = loop.out = controller.step(t_s, p, v, ref)
-                accel = np.asarray(out.accel_sp_ned_mps2, dtype=float)
-                pos_vel = (
-                    None
-                    if out.pos_sp_ned_m is None or out.vel_sp_ned_mps is None
-                    else (out.pos_sp_ned_m, out.vel_sp_ned_mps)
-                )
-                loop.inside = bool(out.inside)
-                if not loop.inside and out.valid and d.phase is Phase.TAKEOFF:
-                    self._stats["takeoff_viol"] += 1
-                recorded = (ref, out)
-                self._note_validity(bool(out.valid), t_s, p, v, accel)
-            elif d.reference == "ground":
-                accel = ground_hold_accel(loop.hold_steps)
-                loop.hold_steps += 1
-                pos_vel = None
-                loop.inside = True
-            else:
-                accel = np.zeros(3)
-                pos_vel = None
-                loop.inside = True
-            if not all(map(math.isfinite, accel.tolist())):  # (numpy's isfinite: ~15 us more in the loop)
-                self._event("error", f"controller produced a non-finite setpoint {accel}; sending hover", t_s)
-                accel = np.zeros(3)
-            self._send_setpoint(link, accel, pos_vel, tel.time_boot_ms)
-            t_out = time.monotonic()
-            loop.last_accel, loop.last_pos_vel = accel, pos_vel
-            # Recording only after the setpoint is out: the loop latency never includes the log.
-            if recorded is not None:
-                self._record_control(t_s, recorded[0], recorded[1], d.phase)
-            self._record_setpoint(t_s, accel, pos_vel)
-            last_t = loop.last_t
-            dt = (t_s - last_t) if last_t is not None else 0.0
-            missed = last_t is not None and dt > 1.5 / loop.rate_hz
-            if missed:
-                self._stats["missed"] += 1
-            loop.last_t = t_s
-            if self._rec is not None:  # (no message built for no log)
-                self._write(
-                    "/loop/timing",
-                    {"t_s": t_s, "dt_s": dt, "compute_s": t_out - t_in, "missed": missed},
-                )
-        elif d.stream and not new and t_s is not None:
-            # telemetry stalled: re-send
-            self._send_setpoint(link, loop.last_accel, loop.last_pos_vel, tel.time_boot_ms)
-            self._record_setpoint(t_s, loop.last_accel, loop.last_pos_vel)
+        if t_s is not None:
+            self._restart(loop, d, t_s)
+            if d.stream and new:
+                self._control_step(loop, d, tel, t_s)
+            elif d.stream:  # telemetry stalled: re-send
+                self._send_setpoint(self.link, loop.last_accel, loop.last_pos_vel, tel.time_boot_ms)
+                self._record_setpoint(t_s, loop.last_accel, loop.last_pos_vel)
         self._record_status(loop, tel, t_s)  # (after the setpoint: a new heartbeat is not urgent)
         if new and t_s is not None:
             self._record_telemetry(tel, t_s)
@@ -279,6 +158,150 @@ class ControlLoop(FlightLogging):
             self._rec.pace(
                 tel.position_mono_s + RECORDER_WINDOW / (loop.rate_hz * self.speed), loop.input_pending
             )
+
+    def _take_position(self, loop: LoopState, tel: Telemetry, new: bool) -> bool:
+        """A new LOCAL_POSITION_NED: checked (an implausible one is not a position: its age grows as in
+        silence, link loss), then the loop's time, position and velocity. Returns whether it was one."""
+        if not new:
+            return False
+        loop.last_seq = tel.position_seq
+        bad = implausible(tel.position_ned_m.tolist(), tel.velocity_ned_mps.tolist())
+        self._watch.position(tel, not bad)
+        loop.valid_now = not bad
+        if bad:  # never the controller's input
+            self._note_bad_telemetry(loop, bad, tel)
+            return False
+        if loop.bad_run:
+            self._event("info", f"valid telemetry again after {loop.bad_run} invalid position(s)", loop.t_s)
+            loop.bad_run = 0
+        t_s = loop.t_s = loop.vclock.update_ms(tel.time_boot_ms)
+        loop.p = tel.position_ned_m
+        vc = loop.velocity_filter
+        loop.v = (
+            tel.velocity_ned_mps if vc is None else vc.update(t_s, tel.position_ned_m, tel.velocity_ned_mps)
+        )
+        if self._stats["first_t"] is None:
+            self._stats["first_t"] = t_s
+        self._stats["last_t"] = t_s
+        return True
+
+    def _command_report(self, loop: LoopState, t_s: float | None) -> CommandReport | None:
+        """The answer to the command in flight, once it came (an event either way)."""
+        pending = loop.pending
+        if pending is None or not pending.done():
+            return None
+        r = pending.result()
+        assert loop.pending_cmd is not None
+        report = CommandReport(loop.pending_cmd, r.accepted, r.reason)
+        self._event(
+            "info" if r.accepted else "error",
+            f"{loop.pending_cmd.value}: {'accepted' if r.accepted else r.reason}",
+            t_s,
+        )
+        loop.pending = None
+        loop.pending_cmd = None
+        return report
+
+    def _observe(
+        self, loop: LoopState, tel: Telemetry, wall_s: float, report: CommandReport | None
+    ) -> Observation:
+        return Observation(
+            wall_s=wall_s,
+            t_s=loop.t_s,
+            heartbeat=tel.heartbeat_count > 0,
+            position_valid=loop.valid_now,
+            telemetry_age_s=self._watch.valid_age_s(),
+            mode=tel.mode,
+            armed=tel.armed,
+            landed=tel.landed_state != MAV_LANDED_STATE_IN_AIR,
+            inside=loop.inside,
+            interrupts=self.interrupts,
+            command=report,
+            rebooted=loop.vclock.rebooted,
+            failsafe=tel.armed and tel.system_status == MAV_STATE_CRITICAL,
+        )
+
+    def _carry_out(self, loop: LoopState, d: Decision, tel: Telemetry, t_s: float | None) -> None:
+        """The decision's phase and command: an event each; the command issued (an abort's is left to the
+        runner's thread, which waits for its ACK)."""
+        loop.phase, loop.control = d.phase, d.control
+        if d.changed:
+            self._phase_event(d.phase, d.reason, t_s)
+        if d.command is None:
+            return
+        self._event("info", f"command {d.command.value}", t_s)
+        if loop.machine.done:
+            loop.final = (d.command, tel.armed)
+        else:
+            loop.pending = self._issue(d.command, tel.armed)
+            loop.pending_cmd = d.command
+
+    def _restart(self, loop: LoopState, d: Decision, t_s: float) -> None:
+        """A controller reset (the references built at the first one, from where the vehicle is) or an
+        envelope restart, with the take-off's or the plan's envelopes."""
+        controller, p = loop.controller, loop.p
+        if d.reset_controller:
+            if loop.refs is None:
+                loop.refs = references_at(self.plan, p)
+                self._event(
+                    "info", f"references relative to the start position {np.round(p, 3).tolist()}", t_s
+                )
+            controller.reset(t_s, p, loop.v, self._reference(loop.refs, d.reference, t_s, loop.machine))
+            if d.reference in ("takeoff", "settle") and loop.takeoff_envelopes:
+                controller.set_envelopes(loop.takeoff_envelopes)
+            loop.last_t = None
+        if d.restart_envelope:
+            if loop.track_envelopes:
+                controller.set_envelopes(loop.track_envelopes)
+            controller.restart_envelope(t_s)
+
+    def _setpoint(
+        self, loop: LoopState, d: Decision, t_s: float
+    ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray] | None, tuple[RefSample, StepOutput] | None]:
+        """(acceleration, position + velocity or None, what to record) of this step: the controller's, the
+        ground hold's, or zero (hover)."""
+        if d.control and loop.refs is not None:
+            ref = self._reference(loop.refs, d.reference, t_s, loop.machine)
+            out = loop.out = loop.controller.step(t_s, loop.p, loop.v, ref)
+            accel = np.asarray(out.accel_sp_ned_mps2, dtype=float)
+            pos_vel = (
+                None
+                if out.pos_sp_ned_m is None or out.vel_sp_ned_mps is None
+                else (out.pos_sp_ned_m, out.vel_sp_ned_mps)
+            )
+            loop.inside = bool(out.inside)
+            if not loop.inside and out.valid and d.phase is Phase.TAKEOFF:
+                self._stats["takeoff_viol"] += 1
+            self._note_validity(bool(out.valid), t_s, loop.p, loop.v, accel)
+            return accel, pos_vel, (ref, out)
+        loop.inside = True
+        if d.reference == "ground":
+            loop.hold_steps += 1
+            return ground_hold_accel(loop.hold_steps - 1), None, None
+        return np.zeros(3), None, None
+
+    def _control_step(self, loop: LoopState, d: Decision, tel: Telemetry, t_s: float) -> None:
+        """A new position while streaming: one setpoint out, then (only then) its records."""
+        t_in = tel.position_mono_s
+        accel, pos_vel, recorded = self._setpoint(loop, d, t_s)
+        if not all(map(math.isfinite, accel.tolist())):  # (numpy's isfinite: ~15 us more in the loop)
+            self._event("error", f"controller produced a non-finite setpoint {accel}; sending hover", t_s)
+            accel = np.zeros(3)
+        self._send_setpoint(self.link, accel, pos_vel, tel.time_boot_ms)
+        t_out = time.monotonic()
+        loop.last_accel, loop.last_pos_vel = accel, pos_vel
+        # Recording only after the setpoint is out: the loop latency never includes the log.
+        if recorded is not None:
+            self._record_control(t_s, recorded[0], recorded[1], d.phase)
+        self._record_setpoint(t_s, accel, pos_vel)
+        last_t = loop.last_t
+        dt = (t_s - last_t) if last_t is not None else 0.0
+        missed = last_t is not None and dt > 1.5 / loop.rate_hz
+        if missed:
+            self._stats["missed"] += 1
+        loop.last_t = t_s
+        if self._rec is not None:  # (no message built for no log)
+            self._write("/loop/timing", {"t_s": t_s, "dt_s": dt, "compute_s": t_out - t_in, "missed": missed})
 
     @staticmethod
     def _send_setpoint(
