@@ -5,6 +5,7 @@ tracking), 1 aborted (docs/safety.md)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -167,7 +168,17 @@ def run_flight(
             truth.stop()
         if progress is not None:
             progress.end()
-    return print_result(result, json_out, command)
+    return print_result(_with_link_hint(result, link), json_out, command)
+
+
+def _with_link_hint(result: FlightResult, link: VehicleLink) -> FlightResult:
+    """No vehicle came: what the link's socket saw meanwhile says what probably happened
+    (MavlinkLink.silence_hint: e.g. a vehicle that latched another sender)."""
+    hint = getattr(link, "silence_hint", None)
+    if hint is None or not result.reason.startswith("no PX4 autopilot heartbeat"):
+        return result
+    extra = str(hint())
+    return dataclasses.replace(result, reason=result.reason + extra) if extra else result
 
 
 def _bound_truth(url: str | None, no_log: bool) -> GroundTruth | None:

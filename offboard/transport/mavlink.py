@@ -51,6 +51,7 @@ from offboard.transport.link import (
     evolve,
 )
 from offboard.transport.signing import ClientSigning, SigningError
+from offboard.transport.udpin import LatchedUdpIn
 from offboard.transport.url import ConnectionSpec, parse_url
 
 log = logging.getLogger(__name__)
@@ -143,8 +144,14 @@ class MavlinkLink:
         if spec.kind == "serial":
             kwargs["baud"] = spec.baud
         try:
-            with contextlib.redirect_stdout(io.StringIO()):  # pymavlink prints its TCP retries to stdout
-                self._conn = mavutil.mavlink_connection(spec.mavutil, **kwargs)
+            if spec.kind == "udpin":  # one peer, not pymavlink's set of every sender (udpin.py)
+                mavutil.set_dialect(kwargs["dialect"])
+                self._conn = LatchedUdpIn(
+                    spec.host, spec.port, source_system=self._src[0], source_component=self._src[1]
+                )
+            else:
+                with contextlib.redirect_stdout(io.StringIO()):  # pymavlink prints TCP retries to stdout
+                    self._conn = mavutil.mavlink_connection(spec.mavutil, **kwargs)
         except OSError as exc:
             raise OffboardError(f"cannot open {self.url}: {exc.strerror or exc}") from None
         except Exception as exc:  # pymavlink raises bare Exceptions for some device errors
@@ -262,6 +269,10 @@ class MavlinkLink:
         strings this link never reads; 13 us a message in flight, paid for every message that arrives just
         before a position). Framing, CRC and decoding stay pymavlink's ``parse_char``."""
         mav = conn.mav
+        if mav.buf_len() >= 8:  # a datagram holding several frames: its next one, before another is read
+            msg = mav.parse_char(b"")  # (so a message's sender is the datagram's: ``last_from``)
+            if msg is not None:
+                return msg
         while True:
             data = conn.recv(mav.bytes_needed())
             if data and conn.first_byte:
@@ -311,7 +322,8 @@ class MavlinkLink:
 
     def _handle(self, msg: Any) -> Telemetry | None:
         """Update the snapshot from one message; the new snapshot when it was a new LOCAL_POSITION_NED.
-        Waiters are notified by the caller for positions (after the position handler), here otherwise."""
+        Waiters are notified by the caller for positions (after the position handler), here otherwise.
+        Only the vehicle's messages count (its sysid, once its first heartbeat chose it)."""
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
             if self._signing is not None:
@@ -319,84 +331,125 @@ class MavlinkLink:
             return None
         now = time.monotonic()
         self.messages_in += 1
-        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
         with self._cond:
-            tel = self._tel
             if mtype == "HEARTBEAT":
-                ours = sysid != 0 and self._want_sysid in (None, sysid)
-                if compid == 1 and msg.autopilot == MAV_AUTOPILOT_PX4 and ours:
-                    if tel.heartbeat_count == 0:
-                        self._target = (sysid, compid)
-                        self._hb_wake.set()  # answer at once: the vehicle latches its first peer
-                    if sysid == self._target[0]:
-                        if self._signing is not None:
-                            self._signing.heartbeat(msg)
-                        self._tel = evolve(
-                            tel,
-                            heartbeat_count=tel.heartbeat_count + 1,
-                            autopilot=msg.autopilot,
-                            vehicle_type=msg.type,
-                            sysid=sysid,
-                            base_mode=msg.base_mode,
-                            custom_mode=msg.custom_mode,
-                            system_status=msg.system_status,
-                            heartbeat_mono_s=now,
-                        )
-                        self._cond.notify_all()
+                self._on_heartbeat(msg, now)
                 return None
-            if sysid != self._target[0] or tel.heartbeat_count == 0:
+            if msg.get_srcSystem() != self._target[0] or self._tel.heartbeat_count == 0:
                 return None
-            if mtype == "LOCAL_POSITION_NED":
-                if self._last_pos_boot_ms == msg.time_boot_ms:
-                    return None  # a duplicate, not new telemetry
-                self._last_pos_boot_ms = msg.time_boot_ms
-                new = self._tel = evolve(
-                    tel,
-                    position_seq=tel.position_seq + 1,
-                    time_boot_ms=msg.time_boot_ms,
-                    position_ned_m=np.array((msg.x, msg.y, msg.z)),
-                    velocity_ned_mps=np.array((msg.vx, msg.vy, msg.vz)),
-                    position_mono_s=now,
-                )
-                self._pos_hist.append(new)
-                return new
-            elif mtype == "ATTITUDE_QUATERNION":
-                self._tel = evolve(tel, q_ned_frd=np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float))
-            elif mtype == "AUTOPILOT_VERSION":
-                sw = int(msg.flight_sw_version)
-                self.autopilot_version = f"{(sw >> 24) & 0xFF}.{(sw >> 16) & 0xFF}.{(sw >> 8) & 0xFF}"
-            elif mtype == "EXTENDED_SYS_STATE":
-                self._tel = evolve(tel, landed_state=msg.landed_state)
-            elif mtype == "SYS_STATUS":
-                v = msg.voltage_battery / 1000.0 if msg.voltage_battery != 65535 else math.nan
-                self._tel = evolve(tel, battery_v=v, battery_remaining=msg.battery_remaining)
-            elif mtype == "PARAM_VALUE":
-                collector = self._params
-                if collector is not None and compid == self._target[1]:
-                    collector.feed_message(msg)
-            elif mtype == "COMMAND_ACK":
-                p = self._pending.get(msg.command)
-                tgt_ok = getattr(msg, "target_system", 0) in (0, self._src[0])
-                if p is not None and compid == self._target[1] and tgt_ok:
-                    if msg.result == MavResult.IN_PROGRESS:
-                        p.in_progress = True
-                    else:
-                        p.result = msg.result
-                        p.event.set()
-            elif mtype == "STATUSTEXT":
-                text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
-                whole = self._statustexts.join(getattr(msg, "id", 0), text.rstrip("\x00"))
-                if whole is None:
-                    return None  # a chunk of a longer text: the rest follows
-                text = whole.strip()
-                self._texts.append((now, msg.severity, text))
-                th = self.text_hook
-                if th is not None:
-                    try:
-                        th(msg.severity, text)
-                    except Exception:
-                        log.exception("text hook failed")
-        return None
+            handler = _HANDLERS.get(mtype)
+            return handler(self, msg, now) if handler is not None else None
+
+    def _on_heartbeat(self, msg: Any, now: float) -> None:
+        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        ours = sysid != 0 and self._want_sysid in (None, sysid)
+        if not (compid == 1 and msg.autopilot == MAV_AUTOPILOT_PX4 and ours):
+            return
+        tel = self._tel
+        if tel.heartbeat_count == 0:
+            self._target = (sysid, compid)
+            latch = getattr(self._conn, "latch", None)
+            if latch is not None:  # udpin: the vehicle's address is the one peer from now on
+                latch(self._conn.last_from)
+            self._hb_wake.set()  # answer at once: the vehicle latches its first peer
+        if sysid != self._target[0]:
+            return
+        if self._signing is not None:
+            self._signing.heartbeat(msg)
+        self._tel = evolve(
+            tel,
+            heartbeat_count=tel.heartbeat_count + 1,
+            autopilot=msg.autopilot,
+            vehicle_type=msg.type,
+            sysid=sysid,
+            base_mode=msg.base_mode,
+            custom_mode=msg.custom_mode,
+            system_status=msg.system_status,
+            heartbeat_mono_s=now,
+        )
+        self._cond.notify_all()
+
+    def _on_local_position(self, msg: Any, now: float) -> Telemetry | None:
+        if self._last_pos_boot_ms == msg.time_boot_ms:
+            return None  # a duplicate, not new telemetry
+        self._last_pos_boot_ms = msg.time_boot_ms
+        tel = self._tel
+        new = self._tel = evolve(
+            tel,
+            position_seq=tel.position_seq + 1,
+            time_boot_ms=msg.time_boot_ms,
+            position_ned_m=np.array((msg.x, msg.y, msg.z)),
+            velocity_ned_mps=np.array((msg.vx, msg.vy, msg.vz)),
+            position_mono_s=now,
+        )
+        self._pos_hist.append(new)
+        return new
+
+    def _on_attitude(self, msg: Any, now: float) -> None:
+        self._tel = evolve(self._tel, q_ned_frd=np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float))
+
+    def _on_autopilot_version(self, msg: Any, now: float) -> None:
+        sw = int(msg.flight_sw_version)
+        self.autopilot_version = f"{(sw >> 24) & 0xFF}.{(sw >> 16) & 0xFF}.{(sw >> 8) & 0xFF}"
+
+    def _on_extended_sys_state(self, msg: Any, now: float) -> None:
+        self._tel = evolve(self._tel, landed_state=msg.landed_state)
+
+    def _on_sys_status(self, msg: Any, now: float) -> None:
+        v = msg.voltage_battery / 1000.0 if msg.voltage_battery != 65535 else math.nan
+        self._tel = evolve(self._tel, battery_v=v, battery_remaining=msg.battery_remaining)
+
+    def _on_param_value(self, msg: Any, now: float) -> None:
+        collector = self._params
+        if collector is not None and msg.get_srcComponent() == self._target[1]:
+            collector.feed_message(msg)
+
+    def _on_command_ack(self, msg: Any, now: float) -> None:
+        p = self._pending.get(msg.command)
+        tgt_ok = getattr(msg, "target_system", 0) in (0, self._src[0])
+        if p is None or msg.get_srcComponent() != self._target[1] or not tgt_ok:
+            return
+        if msg.result == MavResult.IN_PROGRESS:
+            p.in_progress = True
+        else:
+            p.result = msg.result
+            p.event.set()
+
+    def _on_statustext(self, msg: Any, now: float) -> None:
+        text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
+        whole = self._statustexts.join(getattr(msg, "id", 0), text.rstrip("\x00"))
+        if whole is None:
+            return  # a chunk of a longer text: the rest follows
+        text = whole.strip()
+        self._texts.append((now, msg.severity, text))
+        th = self.text_hook
+        if th is not None:
+            try:
+                th(msg.severity, text)
+            except Exception:
+                log.exception("text hook failed")
+
+    @property
+    def foreign_datagrams(self) -> int:
+        """Datagrams from addresses other than the vehicle's, dropped (udpin; 0 on other links)."""
+        return int(getattr(self._conn, "foreign", 0))
+
+    def silence_hint(self) -> str:
+        """After no PX4 heartbeat came: what the socket saw, and what that probably means ("" if
+        nothing to add). Appended to the "no PX4 autopilot heartbeat" error."""
+        conn = self._conn
+        got = getattr(conn, "datagrams_in", None)
+        if got is None:
+            return ""
+        if got == 0:
+            return (
+                f"; nothing at all arrived on port {conn.bound[1]}: the vehicle is not running or "
+                "sends elsewhere. A vehicle answers only the first address that sent to its port (PX4 "
+                "and sim_bridge latch it): if another program sent to it first, it talks to that "
+                "program now; restart the vehicle (docs/signing.md)"
+            )
+        want = f" from sysid {self._want_sysid}" if self._want_sysid is not None else ""
+        return f"; {got} datagram(s) arrived, none with a PX4 autopilot heartbeat{want}"
 
     # --- telemetry ---------------------------------------------------------------------------------------
 
@@ -562,3 +615,16 @@ class MavlinkLink:
         return self.command(
             MAV_CMD_SET_MESSAGE_INTERVAL, [float(msgid), interval_us, 0.0, 0.0, 0.0, 0.0, 0.0]
         )
+
+
+# message type -> MavlinkLink handler (the vehicle's messages after its first heartbeat; HEARTBEAT apart)
+_HANDLERS: dict[str, Callable[[MavlinkLink, Any, float], Telemetry | None]] = {
+    "LOCAL_POSITION_NED": MavlinkLink._on_local_position,
+    "ATTITUDE_QUATERNION": MavlinkLink._on_attitude,
+    "AUTOPILOT_VERSION": MavlinkLink._on_autopilot_version,
+    "EXTENDED_SYS_STATE": MavlinkLink._on_extended_sys_state,
+    "SYS_STATUS": MavlinkLink._on_sys_status,
+    "PARAM_VALUE": MavlinkLink._on_param_value,
+    "COMMAND_ACK": MavlinkLink._on_command_ack,
+    "STATUSTEXT": MavlinkLink._on_statustext,
+}
