@@ -163,38 +163,50 @@ def _table(
     return tbl
 
 
-def load_profile(path: str | Path) -> VehicleProfile:
-    """Read and validate a vehicle profile; each problem is a one-line ConfigError naming file, table, key."""
-    p = Path(path)
+def _read_toml(p: Path) -> dict[str, Any]:
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        return tomllib.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"{p}: no such vehicle profile") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{p}: cannot read: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: invalid TOML: {exc}") from None
-    for key in data:
-        if key not in _TABLES:
-            raise _fail(p, key, None, f"unknown table (allowed: {', '.join(_TABLES)})")
+
+
+def _info(p: Path, data: Mapping[str, Any]) -> dict[str, Any]:
+    """[vehicle]: name and the identification's strings."""
     info = _table(p, data, "vehicle", _INFO_KEYS, ("name",))
     for key, v in info.items():
         if not isinstance(v, str):
             raise _fail(p, "vehicle", key, f"expected a string, got {v!r}")
+    return info
+
+
+def _response(p: Path, data: Mapping[str, Any]) -> tuple[dict[str, Vec3], float]:
+    """[response]: the per-axis vectors (lags in [0, 2] s) and rate_hz."""
     keys = (*_RESPONSE_VEC_KEYS, "rate_hz")
     resp = _table(p, data, "response", keys, keys)
     vecs = {k: _vec(p, "response", k, resp[k]) for k in _RESPONSE_VEC_KEYS}
     for key in ("tau_s", "dead_time_s", "first_order_tau_s"):
         if not all(0.0 <= x <= 2.0 for x in vecs[key]):
             raise _fail(p, "response", key, f"must be in [0, 2] s, got {list(vecs[key])}")
-    rate = _num(p, "response", "rate_hz", resp["rate_hz"])
+    return vecs, _num(p, "response", "rate_hz", resp["rate_hz"])
+
+
+def _hover(p: Path, data: Mapping[str, Any]) -> float | None:
+    """[hover] hover_thrust in [0.05, 0.95], or None."""
     hover = _table(p, data, "hover", ("hover_thrust",), ())
-    th: float | None = None
-    if "hover_thrust" in hover:
-        th = _num(p, "hover", "hover_thrust", hover["hover_thrust"])
-        if not 0.05 <= th <= 0.95:
-            raise _fail(p, "hover", "hover_thrust", f"must be in [0.05, 0.95], got {th}")
-    noise = _table(p, data, "noise", ("position_m", "velocity_mps"), ("position_m", "velocity_mps"))
+    if "hover_thrust" not in hover:
+        return None
+    th = _num(p, "hover", "hover_thrust", hover["hover_thrust"])
+    if not 0.05 <= th <= 0.95:
+        raise _fail(p, "hover", "hover_thrust", f"must be in [0.05, 0.95], got {th}")
+    return th
+
+
+def _tuning(p: Path, data: Mapping[str, Any]) -> dict[str, Any]:
+    """[tuning]: gain vectors in (0, 100] 1/s, gains > 0 1/s, a note."""
     tun_tbl = _table(p, data, "tuning", (*_TUNING_VEC_KEYS, *_TUNING_NUM_KEYS, "note"), ())
     tuning: dict[str, Any] = {}
     for key in _TUNING_VEC_KEYS:
@@ -213,6 +225,21 @@ def load_profile(path: str | Path) -> VehicleProfile:
         if not isinstance(tun_tbl["note"], str):
             raise _fail(p, "tuning", "note", f"expected a string, got {tun_tbl['note']!r}")
         tuning["note"] = tun_tbl["note"]
+    return tuning
+
+
+def load_profile(path: str | Path) -> VehicleProfile:
+    """Read and validate a vehicle profile; each problem is a one-line ConfigError naming file, table, key."""
+    p = Path(path)
+    data = _read_toml(p)
+    for key in data:
+        if key not in _TABLES:
+            raise _fail(p, key, None, f"unknown table (allowed: {', '.join(_TABLES)})")
+    info = _info(p, data)
+    vecs, rate = _response(p, data)
+    th = _hover(p, data)
+    noise = _table(p, data, "noise", ("position_m", "velocity_mps"), ("position_m", "velocity_mps"))
+    tuning = _tuning(p, data)
     return VehicleProfile(
         name=str(info["name"]),
         tau_s=vecs["tau_s"],
