@@ -167,75 +167,111 @@ def _pair(token: str, text: str) -> tuple[str, str]:
     return a.strip(), b.strip()
 
 
+def _token_parts(token: str) -> tuple[str, str, tuple[str, ...]]:
+    """(kind, VALUE, directions) of one ``KIND=VALUE[@up|@down]`` token, kind and shape checked."""
+    kind, sep, value = token.partition("=")
+    kind = kind.strip().lower()
+    value, _, direction = value.strip().partition("@")
+    value, direction = value.strip(), direction.strip().lower()
+    if direction and (direction not in ("up", "down") or kind not in LINK_KINDS):
+        raise FaultSpecError(
+            f"fault {token!r}: only link faults take a direction, @up (to the vehicle) or @down (from it)"
+        )
+    if kind not in FAULT_KINDS:
+        known = ", ".join(FAULT_KINDS)
+        raise FaultSpecError(f"unknown fault {token!r} (known: {known})")
+    if not sep or not value:
+        raise FaultSpecError(f"fault {token!r}: expected {kind}={FAULT_KINDS[kind][0]}")
+    return kind, value, (direction,) if direction else ("up", "down")
+
+
+def _delay_s(token: str, value: str) -> float:
+    ms = _number(token, value, "the delay")
+    if ms < 0.0:
+        raise FaultSpecError(f"fault {token!r}: the delay must be >= 0 ms, got {value!r}")
+    if ms > MAX_LATENCY_MS:
+        raise FaultSpecError(f"fault {token!r}: at most {MAX_LATENCY_MS:g} ms")
+    return ms * 1e-3
+
+
+def _window(token: str, value: str) -> tuple[float, float]:
+    a, b = _pair(token, value)
+    start, dur = _time(token, a, "START"), _time(token, b, "DURATION")
+    if dur <= 0.0:
+        raise FaultSpecError(f"fault {token!r}: DURATION must be > 0 s")
+    return start, dur
+
+
+def _mode(token: str, value: str) -> tuple[float, str]:
+    a, b = _pair(token, value)
+    name = b.upper()
+    if name not in PILOT_MODES:
+        raise FaultSpecError(f"fault {token!r}: mode must be one of {', '.join(PILOT_MODES)}")
+    return _time(token, a), name
+
+
+def _motor(token: str, value: str) -> tuple[float, int]:
+    a, b = _pair(token, value)
+    try:
+        idx = int(b)
+    except ValueError:
+        raise FaultSpecError(f"fault {token!r}: INDEX must be a motor number 1-4, got {b!r}") from None
+    if not 1 <= idx <= 4:
+        raise FaultSpecError(f"fault {token!r}: INDEX must be a motor number 1-4, got {b!r}")
+    return _time(token, a), idx
+
+
+class _FaultsBuilder:
+    """The faults read so far: link settings and outages per direction, vehicle faults by kind."""
+
+    def __init__(self) -> None:
+        self.link: dict[str, dict[str, object]] = {"up": {}, "down": {}}
+        self.outages: dict[str, list[tuple[float, float]]] = {"up": [], "down": []}
+        self.lists: dict[str, list[Any]] = {
+            k: [] for k in ("freezes", "reboots", "modes", "motors", "batteries")
+        }
+
+    def add(self, token: str) -> None:
+        kind, value, dirs = _token_parts(token)
+        if kind in ("loss", "duplicate", "reorder", "corrupt"):
+            for d in dirs:
+                self.link[d][kind] = _probability(token, value)
+        elif kind in ("latency", "jitter"):
+            delay_s = _delay_s(token, value)
+            for d in dirs:
+                self.link[d][f"{kind}_s"] = delay_s
+        elif kind in ("outage", "freeze"):
+            window = _window(token, value)
+            if kind == "freeze":
+                self.lists["freezes"].append(window)
+            for d in dirs if kind == "outage" else ():
+                self.outages[d].append(window)
+        elif kind in ("reboot", "battery"):
+            self.lists["reboots" if kind == "reboot" else "batteries"].append(_time(token, value))
+        elif kind == "mode":
+            self.lists["modes"].append(_mode(token, value))
+        else:  # motor
+            self.lists["motors"].append(_motor(token, value))
+
+    def spec(self, tokens: tuple[str, ...]) -> FaultSpec:
+        up, down = (
+            LinkSpec(**self.link[d], outages=tuple(sorted(self.outages[d])))  # type: ignore[arg-type]
+            for d in ("up", "down")
+        )
+        return FaultSpec(
+            up=up, down=down, **{k: tuple(sorted(v)) for k, v in self.lists.items()}, tokens=tokens
+        )
+
+
 def parse_faults(tokens: Sequence[str]) -> FaultSpec:
     """``--fault`` tokens (each ``KIND=VALUE``; a token may hold several, comma-separated) -> FaultSpec."""
-    acc: dict[str, dict[str, object]] = {"up": {}, "down": {}}
-    lists: dict[str, list[Any]] = {k: [] for k in ("freezes", "reboots", "modes", "motors", "batteries")}
-    outages: dict[str, list[tuple[float, float]]] = {"up": [], "down": []}
     flat: list[str] = []
     for raw in tokens:
         flat += [t.strip() for t in str(raw).split(",") if t.strip()]
+    built = _FaultsBuilder()
     for token in flat:
-        kind, sep, value = token.partition("=")
-        kind = kind.strip().lower()
-        value, _, direction = value.strip().partition("@")
-        value, direction = value.strip(), direction.strip().lower()
-        if direction and (direction not in ("up", "down") or kind not in LINK_KINDS):
-            raise FaultSpecError(
-                f"fault {token!r}: only link faults take a direction, @up (to the vehicle) or @down (from it)"
-            )
-        dirs = (direction,) if direction else ("up", "down")
-        if kind not in FAULT_KINDS:
-            known = ", ".join(FAULT_KINDS)
-            raise FaultSpecError(f"unknown fault {token!r} (known: {known})")
-        if not sep or not value:
-            raise FaultSpecError(f"fault {token!r}: expected {kind}={FAULT_KINDS[kind][0]}")
-        if kind in ("loss", "duplicate", "reorder", "corrupt"):
-            for d in dirs:
-                acc[d][kind] = _probability(token, value)
-        elif kind in ("latency", "jitter"):
-            ms = _number(token, value, "the delay")
-            if ms < 0.0:
-                raise FaultSpecError(f"fault {token!r}: the delay must be >= 0 ms, got {value!r}")
-            if ms > MAX_LATENCY_MS:
-                raise FaultSpecError(f"fault {token!r}: at most {MAX_LATENCY_MS:g} ms")
-            for d in dirs:
-                acc[d][f"{kind}_s"] = ms * 1e-3
-        elif kind in ("outage", "freeze"):
-            a, b = _pair(token, value)
-            start, dur = _time(token, a, "START"), _time(token, b, "DURATION")
-            if dur <= 0.0:
-                raise FaultSpecError(f"fault {token!r}: DURATION must be > 0 s")
-            if kind == "freeze":
-                lists["freezes"].append((start, dur))
-            for d in dirs if kind == "outage" else ():
-                outages[d].append((start, dur))
-        elif kind in ("reboot", "battery"):
-            lists["reboots" if kind == "reboot" else "batteries"].append(_time(token, value))
-        elif kind == "mode":
-            a, b = _pair(token, value)
-            name = b.upper()
-            if name not in PILOT_MODES:
-                raise FaultSpecError(f"fault {token!r}: mode must be one of {', '.join(PILOT_MODES)}")
-            lists["modes"].append((_time(token, a), name))
-        else:  # motor
-            a, b = _pair(token, value)
-            try:
-                idx = int(b)
-            except ValueError:
-                raise FaultSpecError(
-                    f"fault {token!r}: INDEX must be a motor number 1-4, got {b!r}"
-                ) from None
-            if not 1 <= idx <= 4:
-                raise FaultSpecError(f"fault {token!r}: INDEX must be a motor number 1-4, got {b!r}")
-            lists["motors"].append((_time(token, a), idx))
-    up, down = (LinkSpec(**acc[d], outages=tuple(sorted(outages[d]))) for d in ("up", "down"))  # type: ignore[arg-type]
-    return FaultSpec(
-        up=up,
-        down=down,
-        **{k: tuple(sorted(v)) for k, v in lists.items()},
-        tokens=tuple(flat),
-    )
+        built.add(token)
+    return built.spec(tuple(flat))
 
 
 def corrupt_bytes(data: bytes, rng: random.Random) -> bytes:
