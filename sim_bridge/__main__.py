@@ -11,11 +11,16 @@ import signal
 import sys
 import threading
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from sim_bridge import __version__
-from sim_bridge.faults import FAULT_KINDS, FaultSpecError, parse_faults
+from sim_bridge.faults import FAULT_KINDS, FaultSpec, FaultSpecError, parse_faults
 from sim_bridge.params import AIRFRAMES, SPEC_BY_NAME, HomeConfig
 from sim_bridge.wind import DISTURBANCES, parse_disturbance
+
+if TYPE_CHECKING:
+    from sim_bridge.server import SimServer
+    from sim_bridge.simulation import Simulation
 
 # sim_bridge.simulation and .server are imported in main() after the options are parsed: they load the
 # compiled kernels (numba: ~1 s from its cache, several seconds to compile into a cold one), which --help
@@ -335,55 +340,57 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
-def _main(argv: Sequence[str] | None) -> int:
-    args = build_parser().parse_args(argv)
+class _StartupError(Exception):
+    """A start-up failure: its text is printed to stderr as it is, and the exit code is 2."""
+
+
+def _setup_logging(verbose: bool) -> None:
     logging.basicConfig(
-        level=logging.DEBUG if args.verbose else logging.INFO,
+        level=logging.DEBUG if verbose else logging.INFO,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
         stream=sys.stderr,
     )
-    if not args.verbose:  # pymavlink logs every failed signature check at INFO ("sig mismatch")
+    if not verbose:  # pymavlink logs every failed signature check at INFO ("sig mismatch")
         logging.getLogger("pymavlink").setLevel(logging.WARNING)
-    parent_pid = os.getppid()
-    started = threading.Event()
-    if args.exit_with_parent:
-        threading.Thread(
-            target=_watch_parent_during_startup,
-            args=(parent_pid, started),
-            daemon=True,
-            name="sim-bridge-parent-watch",
-        ).start()
-    key = None
-    if args.signing_key is not None:
-        from sim_bridge.signing import read_key_file
 
-        try:
-            key = read_key_file(args.signing_key)
-        except ValueError as exc:
-            print(f"sim-bridge: {exc}", file=sys.stderr)
-            return 2
-    params = {**dict(args.param), "MAV_SYS_ID": args.sysid}
-    if key is not None:
-        params.setdefault("MAV_SIGN_CFG", 2.0)  # a key given at start is meant to be required
-    from sim_bridge.estimator import EstimateErrorConfig, estimate_error_for, white_noise_for
-    from sim_bridge.server import ServerConfig, SimServer
-    from sim_bridge.simulation import SimConfig, Simulation
 
+def _read_key(args: argparse.Namespace) -> bytes | None:
+    if args.signing_key is None:
+        return None
+    from sim_bridge.signing import read_key_file
+
+    try:
+        return read_key_file(args.signing_key)
+    except ValueError as exc:
+        raise _StartupError(f"sim-bridge: {exc}") from None
+
+
+def _disturbances(args: argparse.Namespace) -> tuple[str, ...]:
+    """--disturbance, with wind added when --wind gives one."""
     disturbance = tuple(args.disturbance)
     if any(abs(c) > 0.0 for c in args.wind) and "wind" not in disturbance:
         disturbance = (*disturbance, "wind")
+    return disturbance
+
+
+def _simulation(args: argparse.Namespace, key: bytes | None, faults: FaultSpec) -> Simulation:
+    from sim_bridge.estimator import EstimateErrorConfig, estimate_error_for, white_noise_for
+    from sim_bridge.simulation import SimConfig, Simulation
+
+    params = {**dict(args.param), "MAV_SYS_ID": args.sysid}
+    if key is not None:
+        params.setdefault("MAV_SIGN_CFG", 2.0)  # a key given at start is meant to be required
     home = (
         HomeConfig()
         if args.home is None
         else HomeConfig(lat_deg=args.home[0], lon_deg=args.home[1], alt_amsl_m=args.home[2])
     )
-    faults = parse_faults(args.fault)
     white_noise = white_noise_for(args.airframe)
     try:
         cfg = SimConfig(
             faults=faults,
             airframe=args.airframe,
-            disturbance=disturbance,
+            disturbance=_disturbances(args),
             wind_ned_mps=args.wind,
             gust_sigma_mps=args.gust_sigma,
             paper_scale=args.paper_scale,
@@ -397,11 +404,15 @@ def _main(argv: Sequence[str] | None) -> int:
             params=params,
             speed_factor=args.speed,
         )
-        sim = Simulation(cfg)
+        return Simulation(cfg)
     except ValueError as exc:
-        print(f"sim-bridge: {exc}", file=sys.stderr)
-        return 2
-    server = SimServer(
+        raise _StartupError(f"sim-bridge: {exc}") from None
+
+
+def _server(args: argparse.Namespace, sim: Simulation, key: bytes | None, faults: FaultSpec) -> SimServer:
+    from sim_bridge.server import ServerConfig, SimServer
+
+    return SimServer(
         sim,
         ServerConfig(
             bind_host=args.bind,
@@ -419,18 +430,10 @@ def _main(argv: Sequence[str] | None) -> int:
             fault_seed=args.seed,
         ),
     )
-    stop = threading.Event()
 
-    def _on_signal(signum: int, frame: object) -> None:
-        stop.set()
 
-    signal.signal(signal.SIGINT, _on_signal)
-    signal.signal(signal.SIGTERM, _on_signal)
-    try:
-        server.start()
-    except OSError as exc:
-        print(str(exc), file=sys.stderr)
-        return 2
+def _print_banner(args: argparse.Namespace, sim: Simulation, server: SimServer, faults: FaultSpec) -> None:
+    """The start-up lines, the last one SIM_BRIDGE_READY and the links as JSON (what SimChild waits for)."""
     info = server.describe()
     if not server.signing.enforcing and not _is_loopback(args.bind):
         print(
@@ -440,7 +443,7 @@ def _main(argv: Sequence[str] | None) -> int:
         )
     print(
         f"sim-bridge {__version__}: {sim.airframe.name}, "
-        f"speed x{args.speed:g}, disturbance {'+'.join(disturbance) or 'none'}, seed {args.seed}"
+        f"speed x{args.speed:g}, disturbance {'+'.join(_disturbances(args)) or 'none'}, seed {args.seed}"
     )
     print(
         f"  API link: listening on {info['api_listen']}, sending to {info['api_remote']} "
@@ -456,14 +459,54 @@ def _main(argv: Sequence[str] | None) -> int:
     if "truth_port" in info:
         print(f"  truth link: listening on {info['truth_listen']}, sending to {info['truth_remote']}")
     print("SIM_BRIDGE_READY " + json.dumps(info, sort_keys=True), flush=True)
-    started.set()
+
+
+def _serve(server: SimServer, stop: threading.Event, parent_pid: int | None) -> None:
+    """Until a signal sets ``stop`` (or, with a parent to watch, that parent exits); then stop the server."""
     try:
         while not stop.wait(0.5):
-            if args.exit_with_parent and os.getppid() != parent_pid:
+            if parent_pid is not None and os.getppid() != parent_pid:
                 logging.getLogger("sim_bridge").warning("parent process %d exited: stopping", parent_pid)
                 break
     finally:
         server.stop()
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    _setup_logging(args.verbose)
+    parent_pid = os.getppid()
+    started = threading.Event()
+    if args.exit_with_parent:
+        threading.Thread(
+            target=_watch_parent_during_startup,
+            args=(parent_pid, started),
+            daemon=True,
+            name="sim-bridge-parent-watch",
+        ).start()
+    try:
+        key = _read_key(args)
+        faults = parse_faults(args.fault)
+        sim = _simulation(args, key, faults)
+        server = _server(args, sim, key, faults)
+    except _StartupError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    stop = threading.Event()
+
+    def _on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+    try:
+        server.start()
+    except OSError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    _print_banner(args, sim, server, faults)
+    started.set()
+    _serve(server, stop, parent_pid if args.exit_with_parent else None)
     print(f"sim-bridge: stopped; {server.signing.summary()}", flush=True)
     return 0
 
