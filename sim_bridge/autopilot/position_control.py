@@ -35,8 +35,17 @@ class PositionControl(AutopilotState):
         """PositionControl::update: position P -> velocity PID -> acceleration -> thrust vector.
         Setpoints hold NaN (unset) or finite values only, so ``x == x`` tests "set". Unrolled per axis."""
         e = self.est
-        x, y, z, vx, vy, vz = e.x, e.y, e.z, e.vx, e.vy, e.vz
-        # velocity derivative for the D term (filtered finite difference of the estimate)
+        self._update_vel_dot(dt, e.vx, e.vy, e.vz)
+        sv = self._velocity_setpoint(sp, vlim)
+        acc_sp, ev = self._velocity_control(sp, sv)
+        thr = self._acceleration_control(acc_sp)
+        self._integrate(sv, ev, thr, dt)
+        self.thrust_ned = thr
+        self.acc_sp = acc_sp
+        self.vel_sp = list(sv)
+
+    def _update_vel_dot(self, dt: float, vx: float, vy: float, vz: float) -> None:
+        """The velocity derivative for the D term: a filtered finite difference of the estimate (5 Hz)."""
         vd = self._vel_dot
         pv = self._prev_vel
         if pv is not None and dt > 0.0:
@@ -49,16 +58,21 @@ class PositionControl(AutopilotState):
             vd[1] += k * ((vy - pv[1]) * inv - vd[1])
             vd[2] += k * ((vz - pv[2]) * inv - vd[2])
         self._prev_vel = (vx, vy, vz)
-        # _positionControl: vel_sp = (pos_sp - pos) * P + vel_sp (feed-forward where set)
+
+    def _velocity_setpoint(
+        self, sp: Setpoint, vlim: tuple[float, float, float]
+    ) -> tuple[float, float, float]:
+        """_positionControl: vel_sp = (pos_sp - pos) * P + vel_sp (feed-forward where set), limited."""
+        e = self.est
         px_, py_, pz_ = sp.pos
         svx, svy, svz = sp.vel
         kpx, kpy, kpz = self.p_pos_p
         if px_ == px_:
-            svx = (px_ - x) * kpx + (svx if svx == svx else 0.0)
+            svx = (px_ - e.x) * kpx + (svx if svx == svx else 0.0)
         if py_ == py_:
-            svy = (py_ - y) * kpy + (svy if svy == svy else 0.0)
+            svy = (py_ - e.y) * kpy + (svy if svy == svy else 0.0)
         if pz_ == pz_:
-            svz = (pz_ - z) * kpz + (svz if svz == svz else 0.0)
+            svz = (pz_ - e.z) * kpz + (svz if svz == svz else 0.0)
         # velocity limits (only where a velocity exists)
         if svx == svx and svy == svy:
             n = math.hypot(svx, svy)
@@ -67,23 +81,40 @@ class PositionControl(AutopilotState):
                 svy *= vlim[0] / n
         if svz == svz:
             svz = -vlim[1] if svz < -vlim[1] else vlim[2] if svz > vlim[2] else svz
-        # _velocityControl: acc_sp = P e_v + I - D v_dot + feed-forward acceleration
+        return svx, svy, svz
+
+    def _velocity_control(
+        self, sp: Setpoint, sv: tuple[float, float, float]
+    ) -> tuple[list[float], tuple[float, float, float]]:
+        """_velocityControl: acc_sp = P e_v + I - D v_dot + feed-forward acceleration; (acc_sp, e_v)."""
+        e = self.est
+        svx, svy, svz = sv
         ax, ay, az = sp.acc
         kvx, kvy, kvz = self.p_vel_p
         kdx, kdy, kdz = self.p_vel_d
-        vi = self._vel_int
-        ex = svx - vx
-        ey = svy - vy
-        ez = svz - vz
+        vi, vd = self._vel_int, self._vel_dot
+        ex = svx - e.vx
+        ey = svy - e.vy
+        ez = svz - e.vz
         if svx == svx:
             ax = ex * kvx + vi[0] - vd[0] * kdx + (ax if ax == ax else 0.0)
         if svy == svy:
             ay = ey * kvy + vi[1] - vd[1] * kdy + (ay if ay == ay else 0.0)
         if svz == svz:
             az = ez * kvz + vi[2] - vd[2] * kdz + (az if az == az else 0.0)
-        acc_sp = [ax if ax == ax else 0.0, ay if ay == ay else 0.0, az if az == az else 0.0]
-        thr = self._acceleration_control(acc_sp)
-        # integrators (PX4: anti-windup on z when the thrust saturates in the error direction)
+        return [ax if ax == ax else 0.0, ay if ay == ay else 0.0, az if az == az else 0.0], (ex, ey, ez)
+
+    def _integrate(
+        self,
+        sv: tuple[float, float, float],
+        ev: tuple[float, float, float],
+        thr: tuple[float, float, float],
+        dt: float,
+    ) -> None:
+        """The velocity integrators; PX4 anti-windup on z: no integration into a saturated thrust."""
+        svx, svy, svz = sv
+        ex, ey, ez = ev
+        vi = self._vel_int
         kix, kiy, kiz = self.p_vel_i
         if svx == svx:
             v = vi[0] + ex * kix * dt
@@ -98,9 +129,6 @@ class PositionControl(AutopilotState):
                 ez = 0.0
             v = vi[2] + ez * kiz * dt
             vi[2] = -G_MPS2 if v < -G_MPS2 else G_MPS2 if v > G_MPS2 else v
-        self.thrust_ned = thr
-        self.acc_sp = acc_sp
-        self.vel_sp = [svx, svy, svz]
 
     def _acceleration_control(self, acc: list[float]) -> tuple[float, float, float]:
         """PositionControl::_accelerationControl + thrust limiting. acc: NED, gravity excluded."""
