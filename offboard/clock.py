@@ -1,42 +1,7 @@
-"""Clocks. The controller runs on *vehicle time* (MAVLink ``time_boot_ms``/``time_usec``), so the loop is
-right at any simulation speed and under jitter; wall-clock timeouts use a monotonic clock; tests use a
-manual one."""
+"""The vehicle clock. The controller runs on *vehicle time* (MAVLink ``time_boot_ms``/``time_usec``), so
+the loop is right at any simulation speed and under jitter."""
 
 from __future__ import annotations
-
-import time
-from typing import Protocol
-
-
-class Clock(Protocol):
-    def now_s(self) -> float: ...
-
-
-class MonotonicClock:
-    """Wall time since construction (time.monotonic)."""
-
-    def __init__(self) -> None:
-        self._t0 = time.monotonic()
-
-    def now_s(self) -> float:
-        return time.monotonic() - self._t0
-
-
-class ManualClock:
-    """A clock tests move by hand."""
-
-    def __init__(self, t_s: float = 0.0) -> None:
-        self._t = float(t_s)
-
-    def now_s(self) -> float:
-        return self._t
-
-    def advance(self, dt_s: float) -> None:
-        self._t += float(dt_s)
-
-    def set(self, t_s: float) -> None:
-        self._t = float(t_s)
-
 
 MS_WRAP = 1 << 32  # time_boot_ms is a uint32: it wraps to 0 after 49.7 days of uptime
 WRAP_WINDOW_MS = 60_000  # a step from the last minute before the wrap into the first minute after it

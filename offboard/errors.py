@@ -20,17 +20,5 @@ class NoVehicle(OffboardError):
     """No PX4 autopilot heartbeat arrived within the connect timeout."""
 
 
-class LinkLost(OffboardError):
-    """Telemetry stopped arriving (stale beyond the policy's timeout)."""
-
-
-class CommandDenied(OffboardError):
-    """The vehicle refused a command; the message carries its STATUSTEXT reason when it gave one."""
-
-
-class CommandTimeout(OffboardError):
-    """A command got no COMMAND_ACK after all retransmissions."""
-
-
 class LogError(OffboardError):
     """A flight log could not be read or written."""
