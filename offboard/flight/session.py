@@ -98,9 +98,11 @@ def print_result(result: FlightResult, json_out: bool, command: str) -> int:
         print(f"outcome: {r.outcome} ({r.reason})")
         if r.vehicle_left:
             print(f"vehicle left: {r.vehicle_left}")
+        b = r.breach
         print(
-            f"duration: {r.duration_s:.1f} s, samples: {r.samples}, "
-            f"envelope violations: {r.envelope_violations}"
+            f"duration: {r.duration_s:.1f} s, samples: {r.samples}, steps outside: {b['steps_outside']} "
+            f"(tracking; take-off {b['steps_outside_takeoff']}), time outside: {b['time_outside_s']:.2f} s "
+            f"({100 * b['time_outside_share']:.1f} %), episodes outside: {b['episodes_outside']}"
         )
         print(
             "position error rms [x y z]: "
@@ -122,9 +124,11 @@ def print_result(result: FlightResult, json_out: bool, command: str) -> int:
             file=sys.stderr,
         )
     if r.outcome == "completed_with_breach":
+        from offboard.flight.breach import describe_breach
+
         print(
             f"offboard {command}: warning: the envelope was not kept: {r.tracking_violations} envelope "
-            "violation(s) while tracking",
+            f"violation(s) while tracking ({describe_breach(r.breach)})",
             file=sys.stderr,
         )
     elif r.outcome != "completed":
@@ -312,6 +316,16 @@ def fly_session(
 SIM_READY_TIMEOUT_S = 60.0
 
 
+def _disturbance_args(disturbance: str, seed: int) -> list[str]:
+    """sim_bridge's arguments for ``--disturbance``: its names (``paper+wind``) as they are, or the wind
+    spec PX4 SIH flies too (``wind=N,E+gusts=S+paper=K``, offboard/wind.py) as its --wind and the rest."""
+    if "=" not in disturbance:
+        return ["--disturbance", disturbance]
+    from offboard.wind import parse_wind_spec
+
+    return parse_wind_spec(disturbance, seed).sim_bridge_args()
+
+
 def sim_command(
     remote_port: int,
     speed: float,
@@ -345,8 +359,7 @@ def sim_command(
         "--exit-with-parent",
         "--speed",
         f"{speed:g}",
-        "--disturbance",
-        disturbance,
+        *_disturbance_args(disturbance, seed),
         "--seed",
         str(seed),
         *truth,

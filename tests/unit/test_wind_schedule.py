@@ -20,11 +20,12 @@ def test_parse_the_parts_and_refuse_bad_ones() -> None:
     assert not parse_wind_spec("none").active
     s = parse_wind_spec("wind=3,-1.5+gusts=0.5+paper=0.2", seed=7)
     assert s == WindSpec((3.0, -1.5), 0.5, 0.2, 7) and s.active
+    assert parse_wind_spec("wind=3").wind_from_ne_mps == (3.0, 0.0)
     assert parse_wind_spec("gusts").gust_sigma_mps == 1.0
     assert parse_wind_spec("paper").paper_scale == 1.0
     for bad, what in [
         ("wind", "expected wind=N,E"),
-        ("wind=3", "expected wind=N,E"),
+        ("wind=3,1,0", "expected wind=N,E"),
         ("wind=40,0", "within"),
         ("wind=a,1", "not a finite number"),
         ("gusts=-1", "gust sigma"),
@@ -131,3 +132,14 @@ def test_felt_wind_needs_a_full_window_in_the_air() -> None:
     assert on_ground.estimate() is None
     est = flying.estimate()
     assert est is not None and est.from_ne_mps == pytest.approx((0.0, 0.0), abs=1e-9)
+
+
+def test_the_same_spec_as_sim_bridge_arguments() -> None:
+    from sim_bridge.__main__ import build_parser
+
+    args = build_parser().parse_args(parse_wind_spec("wind=3,-1+gusts=0.4+paper=0.5").sim_bridge_args())
+    assert args.disturbance == ("paper", "wind", "gusts")
+    assert args.wind == (-3.0, 1.0, 0.0)  # sim_bridge's --wind is the air's velocity: the opposite
+    assert args.gust_sigma == 0.4 and args.paper_scale == 0.5
+    calm = build_parser().parse_args(parse_wind_spec("none").sim_bridge_args())
+    assert calm.disturbance == ()
