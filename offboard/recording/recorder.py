@@ -81,6 +81,8 @@ PACE_LAPSE_S = 0.1  # no pace() call for this long: the loop stopped pacing, wri
 PACED_BACKLOG = 5_000  # paced, with more than this queued: write on past the window (never drop for it)
 PACED_CHUNK_MESSAGES = 200  # paced: close a chunk by this many messages (~0.25 ms), so it fits a window
 _FLUSH_COST_S_PER_MSG = 1.5e-6  # first guess of a chunk close's cost per message; then measured
+MAX_LOG_TIME_NS = (1 << 63) - 1  # what a reader's signed 64-bit time holds
+DERIVED_MAX_S = 1.0  # on the flight clock, a message's derived t_s is at most this far from the latest step's
 
 _KIND_MSG = 0
 _KIND_EVENT = 1
@@ -112,10 +114,76 @@ def default_log_path(
     return path
 
 
+class LogClock:
+    """The MCAP log time of a flight's messages (Foxglove's timeline).
+
+    ``wall``: the wall-clock receive or send time the caller gives (Contract 4). ``flight``: the flight's own
+    clock, ``t_s`` on the vehicle, so that a flight that ran faster than real time (in process, sim_bridge at
+    ``--speed`` > 1, a campaign) plays back at its real pace: log time = the wall time when the flight clock
+    took over + (t_s - t_s then). ``auto`` (the default): the wall clock until DECIDE_AFTER_S of flight time
+    have passed, then the flight clock if it ran at least FASTER times faster than the wall clock meanwhile,
+    else the wall clock for good; the timeline stays continuous at the switch.
+
+    ``explicit`` is a message's own ``t_s`` (the owner's step time), which decides; every message's log time
+    then follows its ``t_s``, which for a message without one (raw MAVLink frames, events the owner did not
+    stamp) the recorder derives from the latest explicit pair and the wall clock since, scaled by ``speed``.
+    """
+
+    DECIDE_AFTER_S = 1.0
+    FASTER = 1.5
+
+    def __init__(self, mode: str = "auto") -> None:
+        if mode not in ("auto", "wall", "flight"):
+            raise ValueError(f"log clock must be auto, wall or flight, got {mode!r}")
+        self.mode = mode
+        self.clock = "wall" if mode == "wall" else ""  # "" until decided
+        self.speed = 1.0  # flight seconds per wall second, measured when the flight clock took over
+        self._first: tuple[int, float] | None = None  # the first explicit (wall_ns, t_s)
+        self._base: tuple[int, float] = (0, 0.0)  # (log time, t_s) when the flight clock took over
+        self._last = 0  # the last log time given on the flight clock
+
+    def explicit(self, wall_ns: int, t_s: float) -> None:
+        """A message's own flight time: feeds the decision and the mapping."""
+        if not math.isfinite(t_s) or self.clock:
+            return
+        if self._first is None:
+            self._first = (wall_ns, t_s)
+            if self.mode == "flight":
+                self._take_over(wall_ns, t_s, 1.0)
+            return
+        ns0, t0 = self._first
+        if t_s <= t0:  # the flight clock has not moved (connecting: phases at t_s 0): measure from here
+            self._first = (wall_ns, t_s)
+        elif t_s - t0 >= self.DECIDE_AFTER_S:
+            speed = (t_s - t0) / max((wall_ns - ns0) * 1e-9, 1e-9)
+            if speed >= self.FASTER:
+                self._take_over(wall_ns, t_s, speed)
+            else:
+                self.clock = "wall"
+
+    def _take_over(self, wall_ns: int, t_s: float, speed: float) -> None:
+        self.clock, self.speed, self._base, self._last = "flight", speed, (wall_ns, t_s), wall_ns
+
+    def log_time(self, wall_ns: int, t_s: float) -> int:
+        """The log time of a message received or sent at ``wall_ns`` with flight time ``t_s``."""
+        if self.clock != "flight":
+            return wall_ns
+        if math.isfinite(t_s):
+            base_ns, base_t = self._base
+            self._last = min(max(base_ns + round((t_s - base_t) * 1e9), 0), MAX_LOG_TIME_NS)
+        return self._last
+
+    def describe(self) -> str:
+        if self.clock == "flight":
+            return f"flight (vehicle clock t_s; the flight ran {self.speed:.3g}x faster than the wall clock)"
+        return "wall (receive/send time)"
+
+
 class Recorder:
     """Contract 4 (docs/architecture.md). ``log_time_ns`` is the wall-clock receive/send time
-    (``time.time_ns()``), which is
-    Foxglove's timeline; ``t_s`` in every message is flight time on the vehicle clock. ``write`` callers
+    (``time.time_ns()``), which is Foxglove's timeline, unless the flight runs faster than real time: then
+    the log time follows the flight's clock (``log_clock``, LogClock; the summary's ``log_clock`` says which);
+    ``t_s`` in every message is flight time on the vehicle clock. ``write`` callers
     put ``t_s`` in ``msg``; for ``event``/``mavlink``/``pose`` (and a ``msg`` without it) the recorder
     derives it from the latest (log_time_ns, t_s) pair it has seen, or passes ``t_s=`` explicitly.
 
@@ -133,8 +201,10 @@ class Recorder:
         flush_interval_s: float = FLUSH_INTERVAL_S,
         chunk_size: int = CHUNK_SIZE_BYTES,
         fsync: bool = True,
+        log_clock: str = "auto",
     ) -> None:
         self.path = Path(path)
+        self.log_clock = LogClock(log_clock)
         self.dropped = 0
         self.written = 0
         self.error: str | None = None
@@ -295,6 +365,7 @@ class Recorder:
                     "dropped": self.dropped,
                     "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
                     "topic_counts": dict(self._counts),
+                    "log_clock": self.log_clock.describe(),
                 }
                 record.update(summary or {})
                 self._writer.flush()
@@ -429,34 +500,41 @@ class Recorder:
             return float(t_s)
         if self._time_pair is not None:
             ns0, t0 = self._time_pair
-            return t0 + (log_time_ns - ns0) * 1e-9
+            speed = self.log_clock.speed  # flight s per wall s, once the flight clock is the log's
+            if speed == 1.0:
+                return t0 + (log_time_ns - ns0) * 1e-9
+            # a message far from the latest step on the wall clock (a drop report at finish) stays near it
+            return t0 + max(-DERIVED_MAX_S, min(DERIVED_MAX_S, (log_time_ns - ns0) * 1e-9 * speed))
         if self._first_log_ns is None:
             self._first_log_ns = log_time_ns
         return (log_time_ns - self._first_log_ns) * 1e-9
 
     def _write_item(self, item: tuple[Any, ...]) -> None:
-        kind, topic, log_time_ns, payload = item
-        log_time_ns = int(log_time_ns)
+        kind, topic, wall_ns, payload = item
+        wall_ns = int(wall_ns)
+        clock = self.log_clock
         if kind == _KIND_MSG:
             msg = payload
             t_s = msg.get("t_s")
             if isinstance(t_s, int | float) and not isinstance(t_s, bool):
-                self._time_pair = (log_time_ns, float(t_s))
+                self._time_pair = (wall_ns, float(t_s))
+                clock.explicit(wall_ns, float(t_s))
+                t = float(t_s)
             else:
-                msg = {"t_s": self._flight_time(log_time_ns, None), **msg}
-            self._emit(topic, log_time_ns, msg)
+                t = self._flight_time(wall_ns, None)
+                msg = {"t_s": t, **msg}
+            self._emit(topic, clock.log_time(wall_ns, t), msg)
         elif kind == _KIND_EVENT:
             level, text, t_s = payload
-            self._emit(
-                topic,
-                log_time_ns,
-                event_message(log_time_ns, level, text, self._flight_time(log_time_ns, t_s)),
-            )
+            t = self._flight_time(wall_ns, t_s)
+            log_time_ns = clock.log_time(wall_ns, t)
+            self._emit(topic, log_time_ns, event_message(log_time_ns, level, text, t))
         elif kind == _KIND_MAVLINK:
             raw, msgid, sysid, compid, seq, name, t_s = payload
-            t = self._flight_time(log_time_ns, t_s)
+            t = self._flight_time(wall_ns, t_s)
+            log_time_ns = clock.log_time(wall_ns, t)
             self._emit(topic, log_time_ns, mavlink_message(raw, msgid, sysid, compid, seq, name, t))
-            if (  # Foxglove's Map panel, at most every LOCATION_FIX_INTERVAL_NS
+            if (  # Foxglove's Map panel, at most every LOCATION_FIX_INTERVAL_NS of log time
                 msgid == GLOBAL_POSITION_INT_ID
                 and topic == "/mavlink/in"
                 and log_time_ns - self._last_fix_ns >= LOCATION_FIX_INTERVAL_NS
@@ -467,7 +545,9 @@ class Recorder:
                     self._emit("/vehicle/location", log_time_ns, {**fix, "t_s": t})
         elif kind == _KIND_POSE:
             p, q, t_s = payload
-            pose, tf = pose_messages(p, q, stamp(log_time_ns), self._flight_time(log_time_ns, t_s))
+            t = self._flight_time(wall_ns, t_s)
+            log_time_ns = clock.log_time(wall_ns, t)
+            pose, tf = pose_messages(p, q, stamp(log_time_ns), t)
             self._emit("/pose", log_time_ns, pose)
             self._emit("/tf", log_time_ns, tf)
 
