@@ -18,7 +18,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-__version__ = "0.1.0"
+from px4common.version import VERSION as __version__
+
 __all__ = ["Controller", "ControllerStep", "__version__"]
 
 if TYPE_CHECKING:

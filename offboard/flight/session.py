@@ -21,18 +21,19 @@ from offboard.control import PositionControllerConfig
 from offboard.errors import NoVehicle, OffboardError
 from offboard.flight.runner import FlightResult, FlightRunner
 from offboard.flight.setup import controller_config
+from offboard.plans import shipped_path
 from offboard.transport.link import VehicleLink
 
 if TYPE_CHECKING:
+    from offboard.px4wind import WindPlayer
     from offboard.recording.live import LiveServer
     from offboard.transport.mavlink import MavlinkLink
     from offboard.transport.truth import GroundTruth
-
-FLIGHTS_DIR = Path(__file__).resolve().parents[2] / "flights"
+    from offboard.wind import WindSpec
 
 
 def default_demo_plan() -> Path:
-    return FLIGHTS_DIR / "figure8.toml"
+    return shipped_path("plan", "figure8")
 
 
 class _Progress:
@@ -66,13 +67,22 @@ def _log_path(plan: FlightPlan, log: str | None, no_log: bool) -> Path | None:
     return Path(default_log_path(plan.name))
 
 
-def warn_plan(plan: FlightPlan, cfg: PositionControllerConfig, command: str) -> None:
+def warn_plan(
+    plan: FlightPlan, cfg: PositionControllerConfig, command: str, disturbance: str = "none"
+) -> None:
     """The warnings of ``offboard check PLAN``, on stderr before flying (the plan is valid; they say where
-    it asks for more than the loop or the vehicle can give)."""
+    it asks for more than the loop or the vehicle can give), and its feasibility verdict in one line,
+    under ``disturbance`` (what the flight flies or, for ``fly``, what the user says it will)."""
     from offboard.flight.check import check_plan
 
-    for w in check_plan(plan, cfg).warnings:
+    report = check_plan(plan, cfg, disturbance=disturbance)
+    for w in report.warnings:
         print(f"offboard {command}: warning: {w}", file=sys.stderr)
+    if report.verdict is not None:
+        print(
+            f"offboard {command}: {report.verdict.summary()}, vehicle {report.info['vehicle']}",
+            file=sys.stderr,
+        )
 
 
 EXIT_COMPLETED = 0
@@ -88,9 +98,11 @@ def print_result(result: FlightResult, json_out: bool, command: str) -> int:
         print(f"outcome: {r.outcome} ({r.reason})")
         if r.vehicle_left:
             print(f"vehicle left: {r.vehicle_left}")
+        b = r.breach
         print(
-            f"duration: {r.duration_s:.1f} s, samples: {r.samples}, "
-            f"envelope violations: {r.envelope_violations}"
+            f"duration: {r.duration_s:.1f} s, samples: {r.samples}, steps outside: {b['steps_outside']} "
+            f"(tracking; take-off {b['steps_outside_takeoff']}), time outside: {b['time_outside_s']:.2f} s "
+            f"({100 * b['time_outside_share']:.1f} %), episodes outside: {b['episodes_outside']}"
         )
         print(
             "position error rms [x y z]: "
@@ -112,9 +124,11 @@ def print_result(result: FlightResult, json_out: bool, command: str) -> int:
             file=sys.stderr,
         )
     if r.outcome == "completed_with_breach":
+        from offboard.flight.breach import describe_breach
+
         print(
             f"offboard {command}: warning: the envelope was not kept: {r.tracking_violations} envelope "
-            "violation(s) while tracking",
+            f"violation(s) while tracking ({describe_breach(r.breach)})",
             file=sys.stderr,
         )
     elif r.outcome != "completed":
@@ -135,7 +149,10 @@ def run_flight(
     command: str,
     truth: GroundTruth | None = None,
     live: LiveServer | None = None,
+    wind: WindPlayer | None = None,
 ) -> int:
+    """Fly ``plan`` on ``link`` and print the result; ``truth`` records the ground truth into the log and
+    ``wind`` (PX4 SIH) plays its wind schedule from the start to the end of the flight."""
     progress = _Progress(sys.stderr) if sys.stderr.isatty() and not json_out else None
     runner = FlightRunner(
         plan,
@@ -150,19 +167,24 @@ def run_flight(
         runner.open_log()  # a log that cannot be written is the user's error, before anything flies
     except OffboardError:
         link.close()
-        if truth is not None:
-            truth.stop()
+        for other in (truth, wind):
+            if other is not None:
+                other.stop()
         raise
     if live is not None:
         _tap_live(runner, live)
     if truth is not None:
         # The ground truth goes into the flight's log from its own thread (the recorder's write is
-        # thread-safe); the log is open by now.
-        truth.start(runner.recorder)
+        # thread-safe); the log is open by now. With wind, it feeds the felt-wind estimate on the way.
+        truth.start(runner.recorder if wind is None else wind.tap(runner.recorder))
+    if wind is not None:
+        wind.start(runner.recorder)
     try:
         with interrupts_to(runner):
             result = runner.run()
     finally:
+        if wind is not None:
+            wind.stop()  # back to calm air, whatever happened
         if truth is not None:
             truth.stop()
         if progress is not None:
@@ -229,6 +251,7 @@ def _bound_link(
     sysid: int | None = None,
     cfg: PositionControllerConfig | None = None,
     signing_key: bytes | None = None,
+    disturbance: str = "none",
 ) -> tuple[MavlinkLink, PositionControllerConfig]:
     """What fly and demo check before anything starts (the controller config, --speed, the plan's
     warnings on stderr), then their MAVLink link, bound: a bad URL, an address that cannot be bound or a
@@ -237,7 +260,7 @@ def _bound_link(
     if cfg is None:
         cfg = controller_config(plan)  # a bad gain is a ConfigError before anything starts
     check_speed(speed)
-    warn_plan(plan, cfg, command)
+    warn_plan(plan, cfg, command, disturbance)
     return plan_link(plan, url, realtime=realtime, sysid=sysid, signing_key=signing_key), cfg
 
 
@@ -254,11 +277,18 @@ def fly_session(
     truth: str | None = None,
     signing_key: bytes | None = None,
     live: LiveServer | None = None,
+    disturbance: str = "none",
 ) -> int:
     gt = _bound_truth(truth, no_log)
     try:
         link, cfg = _bound_link(
-            plan, url, speed=speed, command=command, realtime=realtime, signing_key=signing_key
+            plan,
+            url,
+            speed=speed,
+            command=command,
+            realtime=realtime,
+            signing_key=signing_key,
+            disturbance=disturbance,
         )
     except BaseException:
         if gt is not None:
@@ -284,6 +314,16 @@ def fly_session(
 # A cold numba cache (the first run after an install) compiles sim_bridge's kernels before it is ready:
 # about 6 s here, 25 s seen on a heavily loaded 2-core machine; warm, about 1 s.
 SIM_READY_TIMEOUT_S = 60.0
+
+
+def _disturbance_args(disturbance: str, seed: int) -> list[str]:
+    """sim_bridge's arguments for ``--disturbance``: its names (``paper+wind``) as they are, or the wind
+    spec PX4 SIH flies too (``wind=N,E+gusts=S+paper=K``, offboard/wind.py) as its --wind and the rest."""
+    if "=" not in disturbance:
+        return ["--disturbance", disturbance]
+    from offboard.wind import parse_wind_spec
+
+    return parse_wind_spec(disturbance, seed).sim_bridge_args()
 
 
 def sim_command(
@@ -319,8 +359,7 @@ def sim_command(
         "--exit-with-parent",
         "--speed",
         f"{speed:g}",
-        "--disturbance",
-        disturbance,
+        *_disturbance_args(disturbance, seed),
         "--seed",
         str(seed),
         *truth,
@@ -432,7 +471,13 @@ def demo_session(
     faults: Sequence[str] = (),
 ) -> int:
     link, cfg = _bound_link(
-        plan, "udpin://127.0.0.1:0", speed=speed, command="demo", realtime=realtime, signing_key=signing_key
+        plan,
+        "udpin://127.0.0.1:0",
+        speed=speed,
+        command="demo",
+        realtime=realtime,
+        signing_key=signing_key,
+        disturbance=disturbance,
     )
     port = link.local_port
     # the ground truth (sim_bridge's display link, as PX4 SIH's) goes into the log beside the estimate
@@ -487,10 +532,12 @@ def px4_demo_session(
     json_out: bool,
     realtime: bool = True,
     live: LiveServer | None = None,
+    disturbance: WindSpec | None = None,
 ) -> int:
     """``offboard demo --px4 DIR_OR_ARCHIVE``: boot PX4 SITL (SIH) on a free instance (or ``instance``),
     fly the plan on its offboard link with the ground truth from its SIH display link recorded beside
-    (unless --no-log), and stop PX4 whatever happens."""
+    (unless --no-log), and stop PX4 whatever happens. ``disturbance``: a wind schedule played through
+    SIH_WIND_N/E during the flight (offboard/px4wind.py)."""
     from offboard.flight.setup import controller_config
     from offboard.px4sitl import Px4Sitl, find_sitl, free_instance
 
@@ -502,6 +549,7 @@ def px4_demo_session(
         if sys.stderr.isatty() and not json_out:
             print(f"PX4 SITL (SIH) instance {inst} ready after {sitl.boot_s:.1f} s", file=sys.stderr)
         gt = _bound_truth(None if no_log else sitl.truth_url, no_log)
+        wind = _bound_wind(disturbance, sitl, speed, json_out)
         try:
             link, _ = _bound_link(
                 plan,
@@ -513,8 +561,9 @@ def px4_demo_session(
                 cfg=cfg,
             )
         except BaseException:
-            if gt is not None:
-                gt.stop()
+            for other in (gt, wind):
+                if other is not None:
+                    other.stop()
             raise
         code = run_flight(
             plan,
@@ -527,10 +576,30 @@ def px4_demo_session(
             command="demo",
             truth=gt,
             live=live,
+            wind=wind,
         )
         if code != 0 and not sitl.running():
             print(f"offboard demo: PX4 exited: {sitl.log_tail()}", file=sys.stderr)
         return code
+
+
+def _bound_wind(spec: WindSpec | None, sitl: Any, speed: float, json_out: bool) -> WindPlayer | None:
+    """The wind player of ``spec`` for PX4 instance ``sitl`` (None in calm air), its socket bound."""
+    if spec is None or not spec.active:
+        return None
+    from offboard.px4wind import player_for
+    from offboard.wind import SIH_KDV, SIH_MASS_KG
+
+    if sys.stderr.isatty() and not json_out:
+        print(f"wind on PX4 SIH (SIH_WIND_N/E, horizontal only): {spec.describe()}", file=sys.stderr)
+    return player_for(
+        spec,
+        sysid=sitl.sysid,
+        gcs_port=sitl.gcs_port,
+        mass_kg=SIH_MASS_KG,
+        kdv_n_per_mps=SIH_KDV,
+        speed=speed,
+    )
 
 
 @contextmanager
