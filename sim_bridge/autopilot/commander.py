@@ -334,14 +334,20 @@ class Commander(Navigator):
         or low thrust with no vertical/horizontal movement) has held through PX4's three stages -- ground
         contact and maybe-landed (LNDMC_TRIG_TIME / 3 each), then landed (LNDMC_TRIG_TIME); in air as soon
         as it stops holding. Like PX4's, it is not landed on the ground with thrust above the low-thrust
-        level and no descent commanded (a vehicle pressed onto the ground during its take-off ramp)."""
+        level and no descent commanded (a vehicle pressed onto the ground during its take-off ramp), and
+        it is landed at PX4's maybe-landed thrust without movement (a touchdown in wind, where the ground
+        contact comes and goes)."""
         p = self._pv
         e = self.est
         low_thrust = self.thrust_sp <= self.p_thr_min + (self.p_hover - self.p_thr_min) * 0.3
         still = abs(e.vz) < p["LNDMC_Z_VEL_MAX"] and math.hypot(e.vx, e.vy) < p["LNDMC_XY_VEL_MAX"]
         descending = self.sp.vel[2] > DESCENT_VZ_MPS  # False for NaN (no velocity setpoint)
-        cond = (ground_contact and (low_thrust or descending)) or (
-            low_thrust and still and self.takeoff_state != "flight"
+        # PX4's maybe-landed throttle: 10 % of the range between MPC_THR_MIN and hover, in any take-off state
+        min_thrust = self.thrust_sp <= self.p_thr_min + (self.p_hover - self.p_thr_min) * 0.1
+        cond = (
+            (ground_contact and (low_thrust or descending))
+            or (low_thrust and still and self.takeoff_state != "flight")
+            or (min_thrust and still)
         )
         if cond:
             if self._landed_cond_since_s is None:
