@@ -21,6 +21,7 @@ import json
 import math
 import os
 import sys
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -62,10 +63,13 @@ class DriftProbe:
         self.e0: np.ndarray | None = None
         self.truth_m: list[float] = []
         self.est_m: list[float] = []
+        self.outside = np.zeros(6, dtype=int)  # steps outside per channel px py pz vx vy vz
 
     def __call__(self, t_s: float, phase: Phase, ref: Any, out: Any) -> None:
         if phase is not Phase.TAKEOFF or not out.valid:
             return
+        e = np.concatenate([out.e_p_m, out.e_v_mps])
+        self.outside += (e <= out.lower) | (e >= out.upper)
         est = np.asarray(ref.p_ned_m[:2], dtype=float) + np.asarray(out.e_p_m[:2], dtype=float)
         if self.e0 is None:
             self.e0 = est
@@ -77,15 +81,23 @@ class DriftProbe:
             self.t0 = p[:2]
         self.truth_m.append(float(self.downwind @ (p[:2] - self.t0)))
 
-    def result(self) -> dict[str, float]:
+    def result(self) -> dict[str, Any]:
+        names = ("px", "py", "pz", "vx", "vy", "vz")
         return {
             "drift_truth_m": max(self.truth_m) if self.truth_m else math.nan,
             "drift_est_m": max(self.est_m) if self.est_m else math.nan,
+            "outside_channels": ",".join(f"{n}:{k}" for n, k in zip(names, self.outside, strict=True) if k),
         }
 
 
-def hover_plan(variant: str, ground_hold_s: float | None) -> FlightPlan:
-    plan = load_plan(ROOT / "flights" / "hover.toml")
+def hover_plan(variant: str, ground_hold_s: float | None, profile: str | None = None) -> FlightPlan:
+    """flights/hover.toml with 2 s of tracking, ``variant``, and a vehicle profile if given."""
+    path = ROOT / "flights" / "hover.toml"
+    if profile is not None:  # the profile's actuator model, gains and caps (offboard/vehicle.py)
+        tmp = Path(tempfile.mkdtemp(prefix="takeoff_wind_")) / "hover.toml"
+        tmp.write_text(path.read_text() + f'\n[vehicle]\nprofile = "{profile}"\n')
+        path = tmp
+    plan = load_plan(path)
     plan = dataclasses.replace(
         plan,
         plan=dataclasses.replace(plan.plan, duration_s=2.0),
@@ -175,7 +187,7 @@ def table(rows: list[dict[str, Any]]) -> str:
         lines.append(
             f"{r['vehicle']:10s} {r['from_deg']:5.0f} {r['wind_mps']:5.2f} {_fmt(r['drift_truth_m']):>13s} "
             f"{_fmt(r['drift_est_m']):>11s} {r['steps_outside_takeoff']:21d} {r['tracking_violations']:10d}  "
-            f"{r['outcome']}"
+            f"{r['outcome']} {r['outside_channels']}"
         )
     for vehicle in sorted({r["vehicle"] for r in rows}):
         mine = [r for r in rows if r["vehicle"] == vehicle]
@@ -193,21 +205,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--instance", type=int, default=4)
     ap.add_argument("--variant", default="ppc")
     ap.add_argument("--cases", type=int, default=len(CASES))
+    ap.add_argument("--first", type=int, default=0, help="start at this case")
     ap.add_argument(
         "--ground-hold", type=float, default=None, help="[takeoff] ground_hold_s (default: plan's)"
     )
+    ap.add_argument("--profile", default=None, help="a vehicle profile for the plan (e.g. px4_sih)")
     ap.add_argument("--no-px4", action="store_true")
     ap.add_argument("--no-sim", action="store_true")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    plan = hover_plan(args.variant, args.ground_hold)
+    plan = hover_plan(args.variant, args.ground_hold, args.profile)
     rows: list[dict[str, Any]] = []
     root = None
     if not args.no_px4:
         from offboard.px4sitl import find_sitl
 
         root = find_sitl(args.px4)
-    for i, (speed, from_deg) in enumerate(CASES[: args.cases]):
+    for i, (speed, from_deg) in list(enumerate(CASES))[args.first : args.first + args.cases]:
         base = {"from_deg": from_deg, "wind_mps": speed}
         if root is not None:
             rows.append({"vehicle": "px4_sih", **base, **fly_px4(root, args.instance, plan, speed, from_deg)})
@@ -216,7 +230,10 @@ def main(argv: list[str] | None = None) -> int:
             rows.append({"vehicle": "sim_bridge", **base, **fly_sim(plan, speed, from_deg, seed=10 + i)})
             print(table(rows[-1:]).splitlines()[2], flush=True)
     hold = plan.takeoff.ground_hold_s
-    print(f"\nvariant {args.variant}, ground_hold_s {hold:g}, hover.toml (2 s tracking)\n" + table(rows))
+    prof = f", profile {args.profile}" if args.profile else ""
+    print(
+        f"\nvariant {args.variant}, ground_hold_s {hold:g}, hover.toml (2 s tracking){prof}\n" + table(rows)
+    )
     if args.json:
         print(json.dumps(rows, indent=1))
     return 0
