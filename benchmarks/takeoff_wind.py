@@ -113,7 +113,7 @@ def hover_plan(variant: str, ground_hold_s: float | None, profile: str | None = 
 def _row(res: Any, probe: DriftProbe) -> dict[str, Any]:
     return {
         **probe.result(),
-        "steps_outside_takeoff": int(res.extra.get("steps_outside_takeoff", -1)),
+        "steps_outside_takeoff": int(res.steps_outside_takeoff),
         "tracking_violations": int(res.tracking_violations),
         "outcome": res.outcome,
         "reason": res.reason,

@@ -58,6 +58,7 @@ class FlightResult:
     extra: dict[str, Any] = field(default_factory=dict)
     vehicle_left: str = ""  # the state the vehicle was left in ("landed, disarmed", ...; docs/safety.md)
     tracking_violations: int = 0  # envelope violations while tracking (completed_with_breach if > 0)
+    steps_outside_takeoff: int = 0  # control steps outside the take-off envelope (climb and settle)
 
     @property
     def flown(self) -> bool:
@@ -70,6 +71,7 @@ class FlightResult:
             "reason": self.reason,
             "vehicle_left": self.vehicle_left,
             "tracking_violations": self.tracking_violations,
+            "steps_outside_takeoff": self.steps_outside_takeoff,
             "log": self.log,
             "duration_s": round(self.duration_s, 3),
             "rms_position_m": [round(x, 4) for x in self.rms_position_m],
@@ -236,6 +238,7 @@ def result_of(outcome: str, reason: str, stats: Mapping[str, Any]) -> FlightResu
             "invalid_telemetry": stats.get("bad_telemetry", 0),
         },
         tracking_violations=int(stats.get("track_viol", 0)),
+        steps_outside_takeoff=int(stats.get("takeoff_viol", 0)),
     )
 
 

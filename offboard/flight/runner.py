@@ -210,7 +210,6 @@ class FlightRunner(ControlLoop):
         path: str | None = None
         result = records.result_of(outcome, reason, st)
         result.vehicle_left = self._watch.left()
-        result.extra["steps_outside_takeoff"] = st["takeoff_viol"]
         if outcome == "aborted":
             self._event("error", f"aborted: {reason}; left: {result.vehicle_left}")
         elif outcome == "completed_with_breach":
@@ -223,7 +222,6 @@ class FlightRunner(ControlLoop):
         if self._rec is not None:
             summary = result.to_json_dict()
             summary.pop("log")
-            summary["steps_outside_takeoff"] = st["takeoff_viol"]
             summary["missed_steps"] = st["missed"]
             summary["invalid_steps"] = st["invalid"]
             summary["autopilot_version"] = self._autopilot_version

@@ -80,6 +80,9 @@ takeoff_duration_s = 3.0
 settle_s = 0.5
 duration_s = 8.0
 
+[takeoff]
+ground_hold_s = 0.0  # the climb at arming: the fault times below are counted from it
+
 [trajectory]
 kind = "hover"
 position_ned_m = [0.0, 0.0, 0.0]

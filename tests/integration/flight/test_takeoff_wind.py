@@ -72,7 +72,7 @@ def test_takeoff_in_wind_keeps_within_the_takeoff_envelope() -> None:
     res, drift_m = _takeoff(None)  # the plan's default ground hold
     assert res.outcome == "completed", res.reason
     assert drift_m <= 0.3, drift_m
-    assert res.extra["steps_outside_takeoff"] == 0
+    assert res.steps_outside_takeoff == 0
     assert res.tracking_violations == 0
 
 
@@ -81,4 +81,4 @@ def test_takeoff_without_the_ground_hold_drifts_as_on_px4() -> None:
     res, drift_m = _takeoff(0.0)
     assert res.flown, res.reason
     assert drift_m > 1.0, drift_m
-    assert res.extra["steps_outside_takeoff"] > 0
+    assert res.steps_outside_takeoff > 0
