@@ -49,6 +49,14 @@ class Result:
             self.steps_outside += 0 if out.inside else 1
 
 
+def _p(s: dict) -> np.ndarray:
+    return np.array([s["x"], s["y"], s["z"]])  # NED, m
+
+
+def _v(s: dict) -> np.ndarray:
+    return np.array([s["vx"], s["vy"], s["vz"]])  # NED, m/s
+
+
 def _wait(condition, timeout_s: float, what: str) -> None:
     deadline = time.monotonic() + timeout_s
     while not condition():
@@ -83,8 +91,9 @@ def fly(
         offboard.start()  # MAVSDK streams the setpoint, then switches to OFFBOARD
         action.arm()
         _wait(telemetry.armed, 5.0, "arming")
-        while not positions.empty():  # the takeoff starts at the first position after arming
-            positions.get_nowait()
+        while not positions.empty():  # before arming: the velocity filter learns the estimate's bias
+            s = positions.get_nowait()
+            ctl.observe(s["time_boot_ms"] / 1000.0, _p(s), _v(s))
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             s = positions.get(timeout=2.0)
@@ -92,9 +101,7 @@ def fly(
                 raise RuntimeError(f"the vehicle left OFFBOARD (now {telemetry.flight_mode().name})")
             while not positions.empty():  # fallen behind: step on the newest position, not a backlog
                 s = positions.get_nowait()
-            p = np.array([s["x"], s["y"], s["z"]])
-            v = np.array([s["vx"], s["vy"], s["vz"]])
-            out = ctl.step(s["time_boot_ms"] / 1000.0, p, v)
+            out = ctl.step(s["time_boot_ms"] / 1000.0, _p(s), _v(s))  # the first: the take-off begins
             offboard.set_acceleration_ned(AccelerationNed(*out.accel_sp_ned_mps2.tolist()))
             result.add(out)
             if out.done:

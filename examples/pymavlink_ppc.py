@@ -144,11 +144,12 @@ def fly(
             t_s, p, v = _sample(msg)
             in_offboard = vehicle.custom_mode == PX4_OFFBOARD
             if not ctl.started and not (in_offboard and vehicle.armed):
+                ctl.observe(t_s, p, v)  # (the velocity filter learns the estimate's bias meanwhile)
                 pre.step(vehicle, t_s, msg.time_boot_ms)
                 continue
             if not in_offboard:  # a pilot or PX4's failsafe took over: never fight it
                 raise RuntimeError(f"the vehicle left OFFBOARD (custom_mode {vehicle.custom_mode:#x})")
-            out = ctl.step(t_s, p, v)  # the first one starts the takeoff from here
+            out = ctl.step(t_s, p, v)  # the first one starts the take-off (its ground hold) from here
             vehicle.send_accel(out.accel_sp_ned_mps2, msg.time_boot_ms)
             result.add(out)
             if out.done:

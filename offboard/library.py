@@ -3,11 +3,13 @@
 no sockets, threads or clocks of its own (docs/library.md).
 
 ``offboard fly`` builds the same pieces inside its runner (offboard/flight/runner.py, loop.py): the plan's
-PositionControllerConfig (flight/setup.py), its references offset to where the vehicle stands when the first
-step comes (flight/reference.py), the velocity made consistent with the position (control/velocity.py), and
-the schedule the flight machine keeps (flight/machine.py): the controller reset at the first step (the
-takeoff, on the ground, armed), the envelope time restarted when the trajectory starts after takeoff and
-settle (the estimator and critic go on), the trajectory for ``track_s``. ``Controller`` keeps that schedule
+PositionControllerConfig (flight/setup.py), its references offset to where the vehicle stands when the climb
+starts (flight/reference.py), the velocity made consistent with the position (control/velocity.py), and the
+schedule the flight machine keeps (flight/machine.py, docs/takeoff.md): from the first step (armed, on the
+ground) the ground hold's setpoints for ``[takeoff] ground_hold_s`` (through PX4's take-off ramp), then the
+controller reset on the ground under the take-off envelope, the climb and the settle, then the plan's
+envelopes with their time restarted when the trajectory starts (the estimator and critic go on), the
+trajectory for ``track_s``. ``Controller`` keeps that schedule
 on the caller's clock, which must be the vehicle's (``time_boot_ms / 1000``): the steps are correct at any
 simulation speed and under jitter, as the runner's.
 
@@ -33,12 +35,12 @@ from offboard.control import (
 )
 from offboard.control.velocity import VelocityConsistency
 from offboard.errors import ConfigError
-from offboard.flight.reference import FlightReferences, references_at, track_duration_s
+from offboard.flight.reference import FlightReferences, ground_hold_accel, references_at, track_duration_s
 from offboard.flight.setup import controller_config
 from offboard.trajectory import RefSample
 
-TAKEOFF, SETTLE, TRACK, DONE = "takeoff", "settle", "track", "done"
-PHASES = (TAKEOFF, SETTLE, TRACK, DONE)
+GROUND, TAKEOFF, SETTLE, TRACK, DONE = "ground", "takeoff", "settle", "track", "done"
+PHASES = (GROUND, TAKEOFF, SETTLE, TRACK, DONE)
 
 
 @dataclass(frozen=True)
@@ -46,10 +48,11 @@ class ControllerStep(StepOutput):
     """One step's result: Contract 2's StepOutput (``accel_sp_ned_mps2`` is the setpoint to send, NED,
     gravity excluded; with ``pos_sp_ned_m`` set, the px4 variant's position + velocity setpoint) with its
     own copies of the arrays, plus what the runner logs beside it: the vehicle time, the phase and the
-    reference flown at this step."""
+    reference flown at this step. In the ground hold the setpoint is the hold's, no controller ran (errors,
+    bounds and margin NaN) and there is no reference yet."""
 
     t_s: float = math.nan
-    phase: str = TAKEOFF  # one of PHASES
+    phase: str = GROUND  # one of PHASES
     reference: RefSample | None = None
 
     @property
@@ -70,6 +73,15 @@ def _copied(out: StepOutput, t_s: float, phase: str, ref: RefSample) -> Controll
     res.__dict__.update({k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in vars(out).items()})
     res.__dict__.update(t_s=t_s, phase=phase, reference=ref)
     return res
+
+
+def _ground_step(t_s: float, accel: np.ndarray) -> ControllerStep:
+    """A step of the ground hold: its setpoint, no controller output."""
+    z3, nan3, nan6 = np.zeros(3), np.full(3, math.nan), np.full(6, math.nan)
+    return ControllerStep(
+        accel, accel.copy(), z3, z3.copy(), nan3, nan3.copy(), nan6, nan6.copy(), math.nan, True, False,
+        z3.copy(), np.zeros(0), math.nan, 0, math.nan, t_s=t_s, phase=GROUND,
+    )  # fmt: skip
 
 
 def _plan_of(plan_or_path: FlightPlan | str | Path, variant: str | None) -> FlightPlan:
@@ -93,16 +105,22 @@ class Controller:
         self.plan = plan
         self.config = config if config is not None else controller_config(plan)
         self.rate_hz = float(plan.controller.rate_hz)
+        self.ground_hold_s = float(plan.takeoff.ground_hold_s)
         self.takeoff_s = float(plan.plan.takeoff_duration_s)
         self.settle_s = float(plan.plan.settle_s)
+        self.takeoff_envelopes = tuple(plan.takeoff.envelopes)  # the climb's (docs/takeoff.md)
+        self.track_envelopes = tuple(self.config.envelopes)  # the plan's, from the trajectory on
         self.track_s = float(track_duration_s(plan))
         self._controller: PositionController = make_position_controller(self.config)
-        self._velocity: VelocityConsistency | None = None
+        tau = self.config.velocity_consistency_tau_s  # one filter for the whole flight, as the runner's
+        self._velocity = VelocityConsistency(tau) if tau > 0 else None
         self._refs: FlightReferences | None = None
+        self._started = False
+        self._hold_steps = 0
         self._takeoff_t_s = math.nan
         self._track_t_s = math.nan
         self._last_t_s = math.nan
-        self._phase = TAKEOFF
+        self._phase = GROUND
 
     @classmethod
     def from_plan(
@@ -126,7 +144,8 @@ class Controller:
 
     @property
     def phase(self) -> str:
-        """``takeoff`` (also before the first step), ``settle``, ``track`` or ``done``."""
+        """``ground`` (the ground hold; also before the first step), ``takeoff``, ``settle``, ``track`` or
+        ``done``."""
         return self._phase
 
     @property
@@ -135,11 +154,11 @@ class Controller:
 
     @property
     def started(self) -> bool:
-        return self._refs is not None
+        return self._started
 
     @property
     def references(self) -> FlightReferences | None:
-        """The takeoff and track references in the vehicle's NED frame (None before the first step)."""
+        """The takeoff and track references in the vehicle's NED frame (None before the climb starts)."""
         return self._refs
 
     @property
@@ -153,35 +172,49 @@ class Controller:
 
     @property
     def duration_s(self) -> float:
-        """Vehicle seconds from the first step to ``done``: takeoff, settle, trajectory."""
-        return self.takeoff_s + self.settle_s + self.track_s
+        """Vehicle seconds from the first step to ``done``: ground hold, climb, settle, trajectory."""
+        return self.ground_hold_s + self.takeoff_s + self.settle_s + self.track_s
 
     # --- the schedule ----------------------------------------------------------------------------------
 
     def start(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray) -> None:
-        """Start (or start again) a flight at vehicle time ``t_s`` from the vehicle's position: references
-        offset to it, the controller reset, the takeoff begins. ``step`` calls it at the first step."""
+        """Start (or start again) a flight at vehicle time ``t_s``, armed on the ground: the ground hold
+        begins (with ``ground_hold_s`` = 0 the climb at once). ``step`` calls it at the first step."""
         p = np.asarray(p_ned_m, dtype=float)
         v = np.asarray(v_ned_mps, dtype=float)
         if not math.isfinite(t_s) or not np.all(np.isfinite(p)) or not np.all(np.isfinite(v)):
-            raise ValueError(
-                f"Controller.start needs a finite time, position and velocity, got {t_s}, {p}, {v}"
-            )
-        self._refs = references_at(self.plan, p)
-        self._takeoff_t_s = float(t_s)
+            raise ValueError(f"Controller.start needs a finite time, position and velocity: {t_s}, {p}, {v}")
+        self._started = True
+        self._refs = None
+        self._hold_steps = 0
+        self._takeoff_t_s = float(t_s) + self.ground_hold_s  # the climb's start
         self._track_t_s = math.nan
-        self._phase = TAKEOFF
-        tau = self.config.velocity_consistency_tau_s
-        self._velocity = VelocityConsistency(tau) if tau > 0 else None
-        self._controller.reset(float(t_s), p, v, self._refs.takeoff.sample(0.0))
+        self._phase = GROUND
         self._last_t_s = math.nan
+
+    def observe(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray) -> None:
+        """A position before the flight starts (while hover setpoints stream before OFFBOARD and arming):
+        the velocity filter learns the estimate's bias from it, as the runner's does from its first
+        position on. Optional; ``step`` after arming is what flies."""
+        if self._velocity is not None:
+            self._velocity.update(
+                float(t_s), np.asarray(p_ned_m, dtype=float), np.asarray(v_ned_mps, dtype=float)
+            )
+
+    def _climb(self, t_s: float, p: np.ndarray, v: np.ndarray) -> None:
+        """The ground hold is over: references from where the vehicle stands, the controller reset there
+        under the take-off envelope."""
+        self._refs = references_at(self.plan, p)
+        self._phase = TAKEOFF
+        self._controller.reset(t_s, p, v, self._reference(t_s))
+        self._controller.set_envelopes(self.takeoff_envelopes)
 
     def resume(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray) -> None:
         """Go on after a pause without control (a lost link, another mode meanwhile), as the runner does: the
         reference resumes where it stopped (its clock shifted by the pause), the controller is reset at the
         vehicle's position and velocity now."""
         if self._refs is None or not math.isfinite(self._last_t_s):
-            self.start(t_s, p_ned_m, v_ned_mps)
+            self.start(t_s, p_ned_m, v_ned_mps)  # (not climbing yet: the hold again)
             return
         pause = max(0.0, float(t_s) - self._last_t_s)
         self._takeoff_t_s += pause
@@ -189,17 +222,23 @@ class Controller:
         p = np.asarray(p_ned_m, dtype=float)
         v = np.asarray(v_ned_mps, dtype=float)
         self._controller.reset(float(t_s), p, v, self._reference(float(t_s)))
+        if self._phase in (TAKEOFF, SETTLE):
+            self._controller.set_envelopes(self.takeoff_envelopes)
         self._last_t_s = math.nan
 
-    def _advance(self, t_s: float) -> None:
-        """The phase at vehicle time ``t_s`` (flight/machine.py's schedule): settle after ``takeoff_s``,
-        track after ``takeoff_s + settle_s`` with the envelope time restarted, done after ``track_s``."""
+    def _advance(self, t_s: float, p: np.ndarray, v: np.ndarray) -> None:
+        """The phase at vehicle time ``t_s`` (flight/machine.py's schedule): the climb after the ground hold,
+        settle after ``takeoff_s``, track after ``takeoff_s + settle_s`` under the plan's envelopes with
+        their time restarted, done after ``track_s``."""
+        if self._phase == GROUND and t_s - self._takeoff_t_s >= 0.0 and np.all(np.isfinite(p + v)):
+            self._climb(t_s, p, v)  # (a non-finite sample never anchors the references: the next one)
         if self._phase in (TAKEOFF, SETTLE):
             since = t_s - self._takeoff_t_s
             if since >= self.takeoff_s + self.settle_s:
                 self._phase = TRACK
                 self._track_t_s = t_s
                 # mid-air: the estimate and the critic's weights stay, the plan's envelopes start now
+                self._controller.set_envelopes(self.track_envelopes)
                 self._controller.restart_envelope(t_s)
             elif since >= self.takeoff_s:
                 self._phase = SETTLE
@@ -210,7 +249,7 @@ class Controller:
         refs = self._refs
         assert refs is not None
         if self._phase in (TAKEOFF, SETTLE):
-            return refs.takeoff.sample(t_s - self._takeoff_t_s)
+            return refs.takeoff.sample(max(0.0, t_s - self._takeoff_t_s))
         return refs.track.sample(t_s - self._track_t_s)  # clamped at its end once done
 
     # --- the step --------------------------------------------------------------------------------------
@@ -223,12 +262,15 @@ class Controller:
         t = float(t_s)
         p = np.asarray(p_ned_m, dtype=float)
         v = np.asarray(v_ned_mps, dtype=float)
-        if self._refs is None:
+        if not self._started:
             self.start(t, p, v)
+        if self._velocity is not None:  # every sample, the ground hold's too (as the runner's)
+            v = self._velocity.update(t, p, v)
         if math.isfinite(t):
-            self._advance(t)
-            if self._velocity is not None:
-                v = self._velocity.update(t, p, v)
+            self._advance(t, p, v)
+        if self._phase == GROUND:
+            self._hold_steps += 1
+            return _ground_step(t, ground_hold_accel(self._hold_steps - 1))
         ref = self._reference(t)
         out = self._controller.step(t, p, v, ref)
         if out.valid:

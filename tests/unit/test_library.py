@@ -14,18 +14,24 @@ import pytest
 import offboard
 from offboard import Controller, ControllerStep
 from offboard.config import load_plan
-from offboard.control import StepOutput, make_position_controller
+from offboard.control import StepOutput
 from offboard.errors import ConfigError
+from offboard.flight.reference import ground_hold_accel
 from tests.helpers.paths import FLIGHTS, ROOT
 
 DT_S = 0.02
 INPUTS: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # id(step) -> the (p, v) it was given
 
 
-def _short(name: str, **plan_kw: float):
+def _short(name: str, ground_hold_s: float | None = None, **plan_kw: float):
     plan = load_plan(FLIGHTS / f"{name}.toml")
     kw = {"takeoff_duration_s": 3.0, "settle_s": 0.5, **plan_kw}
-    return dataclasses.replace(plan, plan=dataclasses.replace(plan.plan, **kw))
+    plan = dataclasses.replace(plan, plan=dataclasses.replace(plan.plan, **kw))
+    if ground_hold_s is not None:
+        plan = dataclasses.replace(
+            plan, takeoff=dataclasses.replace(plan.takeoff, ground_hold_s=ground_hold_s)
+        )
+    return plan
 
 
 def _fly_point_mass(ctl: Controller, p0, t0_s: float = 7.0):
@@ -39,6 +45,9 @@ def _fly_point_mass(ctl: Controller, p0, t0_s: float = 7.0):
         INPUTS[id(out)] = (p.copy(), v.copy())
         if out.done:
             break
+        if out.phase == "ground":  # pressed onto the ground: it stays
+            t += DT_S
+            continue
         v = v + DT_S * (out.accel_sp_ned_mps2 + push)
         p = p + DT_S * v
         t += DT_S
@@ -48,15 +57,18 @@ def _fly_point_mass(ctl: Controller, p0, t0_s: float = 7.0):
 def test_the_phases_follow_the_plans_schedule_and_the_square_is_tracked() -> None:
     plan = _short("square")
     ctl = Controller.from_plan(plan)
-    assert ctl.variant == "ppc" and ctl.phase == "takeoff" and not ctl.started
+    assert ctl.variant == "ppc" and ctl.phase == "ground" and not ctl.started
+    hold = ctl.ground_hold_s
+    assert hold > 0  # the plan's default (docs/takeoff.md)
     outs = _fly_point_mass(ctl, [4.0, -3.0, 0.0])
     t0 = outs[0].t_s
     first = {}
     for o in outs:
         first.setdefault(o.phase, o.t_s - t0)
-    assert list(first) == ["takeoff", "settle", "track", "done"]
-    assert first["settle"] == pytest.approx(3.0, abs=DT_S)
-    assert first["track"] == pytest.approx(3.5, abs=DT_S)
+    assert list(first) == ["ground", "takeoff", "settle", "track", "done"]
+    assert first["takeoff"] == pytest.approx(hold, abs=DT_S)
+    assert first["settle"] == pytest.approx(hold + 3.0, abs=DT_S)
+    assert first["track"] == pytest.approx(hold + 3.5, abs=DT_S)
     assert first["done"] == pytest.approx(ctl.duration_s, abs=2 * DT_S)  # (t summed in steps of 0.02)
     tracking = [o for o in outs if o.tracking]
     assert len(tracking) == pytest.approx(ctl.track_s / DT_S, abs=2)
@@ -84,47 +96,39 @@ def test_the_envelope_restarts_when_the_trajectory_starts() -> None:
     assert np.linalg.norm(at.delta_hat_mps2) > 0.1
 
 
-def test_steps_are_the_controllers_own_with_the_runners_recipe() -> None:
-    """The facade is the recipe a user would copy from the runner, exactly: reset at the first step, the
-    envelope restarted at takeoff + settle, the trajectory's clock from there, the velocity filter."""
-    plan = _short("square")
-    ctl = Controller.from_plan(plan)
-    raw = make_position_controller(ctl.config)
-    from offboard.control.velocity import VelocityConsistency
-
-    vc = VelocityConsistency(ctl.config.velocity_consistency_tau_s)
+def test_the_ground_hold_sends_its_setpoints_then_the_climb_starts_from_there() -> None:
+    """docs/takeoff.md: pressed onto the ground through PX4's take-off ramp, one upward request every few
+    steps, no controller; then the references from where the vehicle stands, under the take-off envelope."""
+    ctl = Controller.from_plan(_short("square"))
     outs = _fly_point_mass(ctl, [1.0, 2.0, 0.0])
+    ground = [o for o in outs if o.phase == "ground"]
+    assert len(ground) == pytest.approx(ctl.ground_hold_s / DT_S, abs=1)
+    assert [o.accel_sp_ned_mps2.tolist() for o in ground] == [
+        ground_hold_accel(k).tolist() for k in range(len(ground))
+    ]
+    assert all(o.reference is None and np.all(np.isnan(o.e_p_m)) and o.valid for o in ground)
+    climb = next(o for o in outs if o.phase == "takeoff")
     refs = ctl.references
-    assert refs is not None
-    t0 = outs[0].t_s
-    for i, o in enumerate(outs):
-        p, v_reported = INPUTS[id(o)]
-        if i == 0:
-            raw.reset(o.t_s, p, np.zeros(3), refs.takeoff.sample(0.0))
-        since = o.t_s - t0
-        if o.phase == "track" and outs[i - 1].phase == "settle":
-            raw.restart_envelope(o.t_s)
-            t_track = o.t_s
-        ref = refs.takeoff.sample(since) if since < 3.5 else refs.track.sample(o.t_s - t_track)
-        assert np.array_equal(ref.p_ned_m, o.reference.p_ned_m)
-        y = raw.step(o.t_s, p, vc.update(o.t_s, p, v_reported), ref)
-        assert np.array_equal(y.accel_sp_ned_mps2, o.accel_sp_ned_mps2), (i, o.phase)
-        assert np.array_equal(y.upper, o.upper)
+    assert refs is not None and np.allclose(refs.start_ned_m, [1.0, 2.0, 0.0])
+    half = np.array([e.th0 for e in ctl.takeoff_envelopes])  # constant half-widths while climbing
+    assert np.allclose(climb.upper, half) and np.allclose(climb.lower, -half)
+    track = next(o for o in outs if o.phase == "track")
+    assert np.allclose(track.upper, [e.th0 * e.l_up for e in ctl.track_envelopes])
 
 
 def test_outputs_are_copies_and_a_step_output() -> None:
-    ctl = Controller.from_plan(FLIGHTS / "hover.toml")
+    ctl = Controller.from_plan(_short("hover", ground_hold_s=0.0))
     a = ctl.step(1.0, np.zeros(3), np.zeros(3))
     kept = a.accel_sp_ned_mps2.copy(), a.e_p_m.copy()
     b = ctl.step(1.02, np.array([0.1, 0.0, 0.0]), np.zeros(3))
     assert isinstance(a, StepOutput) and isinstance(a, ControllerStep)
     assert np.array_equal(a.accel_sp_ned_mps2, kept[0]) and np.array_equal(a.e_p_m, kept[1])
     assert not np.array_equal(a.e_p_m, b.e_p_m)
-    assert a.phase == "takeoff" and a.t_s == 1.0 and a.reference is not None
+    assert a.phase == "takeoff" and a.t_s == 1.0 and a.reference is not None  # (no ground hold)
 
 
 def test_non_finite_input_holds_the_setpoint_as_contract_2_says() -> None:
-    ctl = Controller.from_plan(FLIGHTS / "hover.toml")
+    ctl = Controller.from_plan(_short("hover", ground_hold_s=0.0))
     good = ctl.step(1.0, np.zeros(3), np.zeros(3))
     bad = ctl.step(1.02, np.array([np.nan, 0.0, 0.0]), np.zeros(3))
     assert good.valid and not bad.valid
@@ -155,7 +159,7 @@ def test_variants_and_bad_input() -> None:
         Controller.from_plan(FLIGHTS / "square.toml", "lqr")
     with pytest.raises(ConfigError, match=r"nope\.toml"):
         Controller.from_plan(ROOT / "nope.toml")
-    px4 = Controller.from_plan(FLIGHTS / "square.toml", "px4").step(0.0, np.zeros(3), np.zeros(3))
+    px4 = Controller.from_plan(_short("square", ground_hold_s=0.0), "px4").step(0.0, np.zeros(3), np.zeros(3))
     assert px4.pos_sp_ned_m is not None  # PX4's own controller flies the reference (type_mask 3072)
 
 

@@ -1,11 +1,13 @@
 """offboard.Controller keeps the flight runner's schedule: a real in-process flight (FlightRunner, the flight
-machine, sim_bridge's Simulation) records every call the runner makes on its controller; the library's
-Controller, given the same positions and velocities at the same vehicle times, makes the same calls
-(reset, envelope restart) and returns the same setpoints, bit for bit."""
+machine, sim_bridge's Simulation) is logged to MCAP and every call the runner makes on its controller is
+written down; the library's Controller, given the logged positions and velocities from the arming step on,
+makes the same calls (reset, take-off and plan envelopes, envelope restart) at the same vehicle times and
+sends the same setpoints, ground hold included, bit for bit."""
 
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -16,6 +18,7 @@ from offboard.config import load_plan
 from offboard.control import make_position_controller
 from offboard.flight.runner import FlightRunner
 from offboard.flight.setup import controller_config
+from offboard.recording.reader import read_log
 from offboard.transport.inprocess import InProcessLink
 from sim_bridge.simulation import SimConfig, Simulation
 from tests.helpers.paths import FLIGHTS
@@ -33,24 +36,43 @@ class Recorded:
         self.calls.append(("reset", t_s))
         self._inner.reset(t_s, p, v, ref)
 
+    def set_envelopes(self, envelopes: Any) -> None:
+        self.calls.append(("set_envelopes", tuple(envelopes)))
+        self._inner.set_envelopes(envelopes)
+
     def restart_envelope(self, t_s: float) -> None:
         self.calls.append(("restart_envelope", t_s))
         self._inner.restart_envelope(t_s)
 
     def step(self, t_s: float, p: np.ndarray, v: np.ndarray, ref: Any) -> Any:
-        out = self._inner.step(t_s, p, v, ref)
-        self.calls.append(("step", t_s, p.copy(), v.copy(), ref.p_ned_m.copy(), out.accel_sp_ned_mps2.copy()))
-        return out
+        self.calls.append(("step", t_s))
+        return self._inner.step(t_s, p, v, ref)
+
+
+class Mirror:
+    """The library's Controller with its calls on the inner controller written down the same way."""
+
+    def __init__(self, lib: Controller) -> None:
+        self.calls: list[tuple[Any, ...]] = []
+        inner = lib._controller
+        for name in ("reset", "set_envelopes", "restart_envelope", "step"):
+            setattr(inner, name, self._wrap(name, getattr(inner, name)))
+
+    def _wrap(self, name: str, fn: Any) -> Any:
+        def call(*args: Any) -> Any:
+            self.calls.append((name, tuple(args[0])) if name == "set_envelopes" else (name, args[0]))
+            return fn(*args)
+
+        return call
 
 
 @pytest.mark.parametrize("name", ["square", "figure8"])
-def test_the_library_controller_replays_the_runners_flight_exactly(name: str) -> None:
+def test_the_library_controller_replays_the_runners_flight_exactly(name: str, tmp_path: Path) -> None:
     plan = load_plan(FLIGHTS / f"{name}.toml")
-    plan = dataclasses.replace(
-        plan, plan=dataclasses.replace(plan.plan, takeoff_duration_s=3.0, settle_s=0.5)
-    )
-    # the runner filters the velocity outside the controller: off here, so the recorded v is what both see
-    cfg = dataclasses.replace(controller_config(plan), velocity_consistency_tau_s=0.0)
+    short = dataclasses.replace(plan.plan, takeoff_duration_s=3.0, settle_s=0.5)
+    plan = dataclasses.replace(plan, plan=short)
+    # the runner filters the velocity outside the controller; the library inside: both see the logged samples
+    cfg = controller_config(plan)
     made: list[Recorded] = []
 
     def factory(c: Any) -> Recorded:
@@ -59,25 +81,37 @@ def test_the_library_controller_replays_the_runners_flight_exactly(name: str) ->
 
     sim = Simulation(SimConfig(seed=5))
     link = InProcessLink(sim, position_rate_hz=plan.controller.rate_hz)
-    res = FlightRunner(plan, link, controller_cfg=cfg, controller_factory=factory, record_raw=False).run()
+    log_path = tmp_path / "flight.mcap"
+    runner = FlightRunner(plan, link, log_path=log_path, controller_cfg=cfg, controller_factory=factory)
+    res = runner.run()
     assert res.outcome in ("completed", "completed_with_breach"), res.reason
-    calls = made[0].calls
-    steps = [c for c in calls if c[0] == "step"]
-    assert len(steps) > 500
+    log = read_log(log_path)
+    t_arm = next(m["t_s"] for m in log.messages("/flight/phase") if m["phase"] == "takeoff")
+    positions = log.messages("/vehicle/local_position")
+    sent = {m["t_s"]: m["acceleration_ned_mps2"] for m in log.messages("/setpoint")}
+    last_step = max(c[1] for c in made[0].calls if c[0] == "step")
 
     lib = Controller(plan, cfg)
-    mine: list[tuple[Any, ...]] = []
-    for _, t_s, p, v, ref_p, accel in steps:
-        out = lib.step(t_s, p, v)
-        mine.append(("step", t_s, ref_p, accel, out))
-    # the same reset and envelope restart, at the same vehicle times
-    assert [c[:2] for c in calls if c[0] != "step"] == [
-        ("reset", steps[0][1]),
-        ("restart_envelope", next(o[1] for o in mine if o[4].phase == "track")),
+    assert lib.ground_hold_s > 0  # (the shipped default: the ground hold is part of the replay)
+    mirror = Mirror(lib)
+    phases = []
+    for m in positions:
+        if m["t_s"] > last_step:
+            break
+        p, v = np.array(m["position_ned_m"]), np.array(m["velocity_ned_mps"])
+        if m["t_s"] < t_arm:  # streaming before OFFBOARD and arming: the velocity filter learns
+            lib.observe(m["t_s"], p, v)
+            continue
+        out = lib.step(m["t_s"], p, v)
+        phases.append(out.phase)
+        assert out.accel_sp_ned_mps2.tolist() == sent[m["t_s"]], (m["t_s"], out.phase)
+    assert phases[0] == "ground" and {"takeoff", "settle", "track"} <= set(phases)
+    assert mirror.calls == made[0].calls  # reset, envelopes, restart, steps: the same, at the same times
+    assert [c[0] for c in mirror.calls if c[0] != "step"] == [
+        "reset",
+        "set_envelopes",
+        "set_envelopes",
+        "restart_envelope",
     ]
-    for _, t_s, ref_p, accel, out in mine:
-        assert np.array_equal(out.reference.p_ned_m, ref_p), t_s
-        assert np.array_equal(out.accel_sp_ned_mps2, accel), t_s
-    # the runner stopped stepping where the library says done (it lands then)
-    assert not mine[-1][4].done
-    assert mine[-1][4].t_s - lib.track_start_t_s >= lib.track_s - 1.5 / plan.controller.rate_hz
+    # the runner landed where the library says done
+    assert not lib.done and last_step - lib.track_start_t_s >= lib.track_s - 1.5 / plan.controller.rate_hz
