@@ -2,12 +2,16 @@
 SIH_WIND_E during the flight, and records ``/wind`` (commanded, echoed, felt) into the flight's log.
 
 I/O only: one UDP socket to PX4's GCS link (18570+N; PX4 latches the first peer that speaks to it, so its
-PARAM_VALUE echoes come back here) and one thread. Every ``1 / rate_hz`` it takes the schedule's value at
-the schedule's time (wall time since ``start`` times the simulation's speed factor), rounded to 0.01 m/s,
+PARAM_VALUE echoes come back here) and one thread. Every ``1 / rate_hz`` (10 Hz) it takes the schedule's value
+at the schedule's time (wall time since ``start`` times the simulation's speed factor), rounded to 0.02 m/s,
 and sends a PARAM_SET (REAL32, to sysid N+1, compid 1) for each component that changed, or that PX4 has not
-echoed within ``RESEND_S``. PX4 echoes in about 1 ms and applies a change at its next 4 ms SIH step; 40 sets/s
-are sustained (docs/px4.md), so 20 Hz with changes only is well inside. The GCS link's telemetry stream is
-read and skipped by its MAVLink header (only PARAM_VALUE frames are decoded).
+echoed within ``RESEND_S``: at most 20 sets/s. PX4 echoes in about 1 ms and applies a change at its next 4 ms
+SIH step. The archive's README measured 40 sets/s as sustained on an idle machine; but every set makes each
+PX4 module reload its parameters, and on a loaded machine (campaigns at 20 sets/s per instance, load 12-16
+on 2 cores) PX4's streams then came at half rate in some runs, so the player stays at 10 Hz (gusts with
+time constants of 1-2 s and the paper's d_v up to 4 rad/s are still sampled 15 times per period or more).
+The GCS link's telemetry stream is read and skipped by its MAVLink header (only PARAM_VALUE frames are
+decoded).
 
 The felt wind: ``tap(recorder)`` returns the sink to give the ground truth (offboard/transport/truth.py): it
 passes every sample on to the recorder and feeds ``FeltWind``.
@@ -40,6 +44,7 @@ OUR_SYSID = 246
 OUR_COMPID = 193  # beside the vehicle link (191) and the ground truth (192)
 PARAM_VALUE_ID = 22
 REAL32 = mavlink2.MAV_PARAM_TYPE_REAL32
+RATE_HZ = 10.0
 RESEND_S = 0.25
 CALM_WAIT_S = 1.0
 NAMES = ("SIH_WIND_N", "SIH_WIND_E")
@@ -77,7 +82,7 @@ class WindPlayer:
         gcs_port: int,
         mass_kg: float,
         kdv_n_per_mps: float,
-        rate_hz: float = 20.0,
+        rate_hz: float = RATE_HZ,
         speed: float = 1.0,
         host: str = "127.0.0.1",
         description: str = "",

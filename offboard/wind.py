@@ -33,7 +33,7 @@ G_MPS2 = 9.80665
 SIH_MASS_KG = 1.0  # PX4 1.16 SIH's sihsim_quadx defaults: SIH_MASS
 SIH_KDV = 1.0  # SIH_KDV, N/(m/s)
 AIRBORNE_M = 0.3  # FeltWind: this far above the first altitude seen, the vehicle is off the ground
-STEP_MPS = 0.01  # commanded values are rounded to this (a new PARAM_SET only when the rounded value changes)
+STEP_MPS = 0.02  # commanded values are rounded to this (a new PARAM_SET only when the rounded value changes)
 SPEC_HELP = (
     "none, or '+'-joined parts: wind=N[,E] (steady wind in m/s, the direction it blows FROM as PX4's "
     "SIH_WIND_N/E), gusts[=SIGMA] (m/s, default 1), paper[=SCALE] (the paper's d_v, default 1)"

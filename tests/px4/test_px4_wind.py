@@ -82,7 +82,7 @@ def test_px4_flies_in_wind_from_the_player_and_ends_in_calm_air(
         return [m for m, ns in zip(data.messages, data.log_time_ns, strict=True) if t0_ns <= ns <= t1_ns]
 
     w = held("/wind")
-    assert len(w) > 20 * 4  # 20 Hz
+    assert len(w) > 10 * 4  # 10 Hz
     assert all(m["commanded_from_ne_mps"] == [0.0, 3.0] for m in w)
     assert all(m["echoed_from_ne_mps"] == [0.0, 3.0] for m in w)  # PX4 said it has it
     felt = np.array([m["felt_from_ne_mps"] for m in w], dtype=float)

@@ -84,7 +84,7 @@ def test_campaign_conditions_keep_the_air_direction_of_sim_bridge() -> None:
 
 
 def test_rounded_and_the_message() -> None:
-    assert rounded((1.234, -0.004)) == (1.23, 0.0)
+    assert rounded((1.234, -0.004)) == (1.24, 0.0)  # 0.02 m/s steps
     m = wind_message(1.5, (3.0, 0.0), None, None, 4, 3)
     assert m["air_ned_mps"] == [-3.0, 0.0, 0.0]
     assert all(math.isnan(x) for x in m["felt_from_ne_mps"])  # type: ignore[attr-defined]
