@@ -210,11 +210,15 @@ def main(argv: list[str] | None = None) -> int:
         "--ground-hold", type=float, default=None, help="[takeoff] ground_hold_s (default: plan's)"
     )
     ap.add_argument("--profile", default=None, help="a vehicle profile for the plan (e.g. px4_sih)")
+    ap.add_argument("--usde-k", type=float, default=None, help="[controller] usde_k_s for the whole flight")
     ap.add_argument("--no-px4", action="store_true")
     ap.add_argument("--no-sim", action="store_true")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     plan = hover_plan(args.variant, args.ground_hold, args.profile)
+    if args.usde_k is not None:
+        ctrl = dataclasses.replace(plan.controller, usde_k_s=args.usde_k)
+        plan = dataclasses.replace(plan, controller=ctrl)
     rows: list[dict[str, Any]] = []
     root = None
     if not args.no_px4:
