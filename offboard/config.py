@@ -35,6 +35,8 @@ A plan file has these tables (every key optional unless marked; units in the key
                   resume_on_link (default true), link_loss_action: "hold" | "land" (default) | "return".
 ``[takeoff]``     the take-off (docs/takeoff.md): ground_hold_s (on the ground after arming before the climb,
                   while PX4's take-off ramp keeps the tilt at MPC_TILTMAX_LND; default 6, 0 climbs at once);
+                  usde_k_s (the USDE constant of the climb and settle, default 0.08 s; the controller's
+                  own from the trajectory's start);
                   ``[takeoff.envelope.<ch>]``: the envelope flown from the climb's start to the trajectory's,
                   the keys of ``[envelope.<ch>]``; a channel not given is constant, 0.3 m (px py pz) and
                   0.8 m/s (vx vy vz) either side.
@@ -288,6 +290,8 @@ TAKEOFF_POSITION_HALF_WIDTH_M = 0.3
 TAKEOFF_VELOCITY_HALF_WIDTH_MPS = 0.8
 # the take-off ground hold: PX4 spool-up 1 s + ramp 3 s + 2 s of tilt-limit slew (docs/takeoff.md)
 GROUND_HOLD_S = 6.0
+# the USDE constant of the climb and settle: the wind's full force arrives at lift-off (docs/takeoff.md)
+TAKEOFF_USDE_K_S = 0.08
 
 
 def constant_envelope(half_width: float) -> Envelope:
@@ -297,6 +301,7 @@ def constant_envelope(half_width: float) -> Envelope:
 @dataclass(frozen=True)
 class TakeoffSection:
     ground_hold_s: float = GROUND_HOLD_S
+    usde_k_s: float | None = TAKEOFF_USDE_K_S  # None: the controller's
     channels: Mapping[str, Envelope] = field(default_factory=dict)  # missing -> constant_envelope
 
     def __post_init__(self) -> None:
@@ -305,6 +310,12 @@ class TakeoffSection:
             "ground_hold_s",
             f"must be in [0, 30] s, got {self.ground_hold_s}",
         )
+        if self.usde_k_s is not None:
+            _req(
+                _finite(self.usde_k_s) and 1e-4 <= self.usde_k_s <= 10.0,
+                "usde_k_s",
+                f"must be in [1e-4, 10] s, got {self.usde_k_s}",
+            )
 
     @property
     def envelopes(self) -> tuple[Envelope, ...]:
@@ -359,6 +370,7 @@ class FlightPlan:
                     out[f"{sec_name}.{f.name}"] = str(v)
         out.update(_flat_envelopes("envelope", self.envelope.channels))
         out["takeoff.ground_hold_s"] = str(self.takeoff.ground_hold_s)
+        out["takeoff.usde_k_s"] = str(self.takeoff.usde_k_s)
         out.update(
             _flat_envelopes("takeoff.envelope", dict(zip(CHANNELS, self.takeoff.envelopes, strict=True)))
         )
@@ -499,7 +511,7 @@ def _takeoff(ld: TableReader, tbl: object) -> TakeoffSection:
         raise ld.fail("takeoff", None, f"expected a table, got {type_name(tbl)}")
     rest = dict(tbl)
     channels = _channels(ld, "takeoff.envelope", rest.pop("envelope", {}))
-    kw = ld.table("takeoff", rest, {"ground_hold_s": "float"})
+    kw = ld.table("takeoff", rest, {"ground_hold_s": "float", "usde_k_s": "float"})
     section: TakeoffSection = ld.build("takeoff", TakeoffSection, {**kw, "channels": channels})
     return section
 

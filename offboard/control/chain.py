@@ -334,6 +334,20 @@ class ChainPositionController(KernelController):
         self.cfg = replace(self.cfg, envelopes=tuple(envelopes))
         self._par[:] = self._par_values(self.cfg)
 
+    def set_usde_k(self, usde_k_s: float) -> None:
+        """The new constant k' keeps delta_hat continuous: (x - xf)/k is the USDE's derivative estimate,
+        eq. (9), so each filter state moves to x - (k'/k)(x - xf); the gain ceilings follow k'."""
+        k_old, k_new = self.cfg.usde_k_s, float(usde_k_s)
+        if k_new == k_old:
+            return
+        st = self._st
+        for i in range(3):
+            so = _l.SAX + i * _l.NST
+            for x, xf in ((_l.X_XA, _l.X_XAF), (_l.X_XB, _l.X_XBF)):
+                st[so + xf] = st[so + x] - (k_new / k_old) * (st[so + x] - st[so + xf])
+        self.cfg = replace(self.cfg, usde_k_s=k_new)
+        self._par[:] = self._par_values(self.cfg)
+
     @property
     def states(self) -> tuple[AxisState, ...]:
         """A snapshot of the three axes' state."""

@@ -159,6 +159,9 @@ class PaperPositionController:
     def restart_envelope(self, t_s: float) -> None:
         self._t0 = float(t_s)
 
+    def set_usde_k(self, usde_k_s: float) -> None:
+        """No take-off USDE constant here (the controller's own, if any, stays)."""
+
     def set_envelopes(self, envelopes: tuple[Envelope, ...]) -> None:
         self.params = replace(self.params, envelopes=EnvelopeSet.of(list(envelopes)))
 

@@ -60,6 +60,12 @@ class PositionController(Protocol):
         runner switches them, docs/takeoff.md)."""
         ...
 
+    def set_usde_k(self, usde_k_s: float) -> None:
+        """Estimate the disturbance with this USDE filter constant from the next step on, the estimate
+        itself continuous (the take-off flies a faster one, docs/takeoff.md); a variant without a USDE
+        ignores it."""
+        ...
+
     def step(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray, ref: RefSample) -> StepOutput: ...
 
 

@@ -79,6 +79,9 @@ class PidPositionController(KernelController):
         self._n_weights = 0  # no critic
         self._hold = NonFiniteHold()
 
+    def set_usde_k(self, usde_k_s: float) -> None:
+        """No take-off USDE constant here (the controller's own, if any, stays)."""
+
     def set_envelopes(self, envelopes: tuple[Envelope, ...]) -> None:
         self.cfg = replace(self.cfg, envelopes=tuple(envelopes))
         self._par[:] = pid_params_values(self.cfg)

@@ -83,6 +83,9 @@ class LoopState:
     # the controller's own
     takeoff_envelopes: tuple[Envelope, ...] = ()
     track_envelopes: tuple[Envelope, ...] = ()
+    # the USDE constant of the climb and settle, and from the trajectory's start; None: the controller's
+    takeoff_usde_k_s: float | None = None
+    track_usde_k_s: float | None = None
     hold_steps: int = 0  # setpoints sent in the take-off's ground hold so far
 
 
@@ -247,13 +250,22 @@ class ControlLoop(FlightLogging):
                     "info", f"references relative to the start position {np.round(p, 3).tolist()}", t_s
                 )
             controller.reset(t_s, p, loop.v, self._reference(loop.refs, d.reference, t_s, loop.machine))
-            if d.reference in ("takeoff", "settle") and loop.takeoff_envelopes:
-                controller.set_envelopes(loop.takeoff_envelopes)
+            if d.reference in ("takeoff", "settle"):
+                self._fly_phase(controller, loop.takeoff_envelopes, loop.takeoff_usde_k_s)
             loop.last_t = None
         if d.restart_envelope:
-            if loop.track_envelopes:
-                controller.set_envelopes(loop.track_envelopes)
+            self._fly_phase(controller, loop.track_envelopes, loop.track_usde_k_s)
             controller.restart_envelope(t_s)
+
+    @staticmethod
+    def _fly_phase(
+        controller: PositionController, envelopes: tuple[Envelope, ...], usde_k_s: float | None
+    ) -> None:
+        """The take-off's or the trajectory's envelopes and USDE constant (docs/takeoff.md)."""
+        if envelopes:
+            controller.set_envelopes(envelopes)
+        if usde_k_s is not None:
+            controller.set_usde_k(usde_k_s)
 
     def _setpoint(
         self, loop: LoopState, d: Decision, t_s: float

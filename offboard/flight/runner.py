@@ -273,6 +273,9 @@ class FlightRunner(ControlLoop):
         machine = self._machine = FlightMachine(mcfg)
         cfg = self.controller_cfg if self.controller_cfg is not None else controller_config(plan)
         controller = (self.controller_factory or make_position_controller)(cfg)
+        if plan.takeoff.usde_k_s is not None:  # the gain ceilings of both constants now (~4 s the first
+            controller.set_usde_k(plan.takeoff.usde_k_s)  # time), never in flight at the climb's start
+            controller.set_usde_k(cfg.usde_k_s)
         vclock = VehicleClock()
         link = self.link
         self._phase_event(Phase.CONNECT, "connecting", None)
@@ -313,6 +316,8 @@ class FlightRunner(ControlLoop):
             input_pending=getattr(link, "input_pending", None),
             takeoff_envelopes=plan.takeoff.envelopes,
             track_envelopes=tuple(cfg.envelopes),
+            takeoff_usde_k_s=plan.takeoff.usde_k_s,
+            track_usde_k_s=cfg.usde_k_s if plan.takeoff.usde_k_s is not None else None,
             velocity_filter=(
                 VelocityConsistency(cfg.velocity_consistency_tau_s)
                 if cfg.velocity_consistency_tau_s > 0

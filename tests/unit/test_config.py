@@ -89,6 +89,7 @@ def test_minimal_plan_takes_defaults_and_the_file_stem_as_name(tmp_path: Path) -
         ("[trajectory\nkind = 1\n", "invalid TOML"),
         (MIN + "[takeoff]\nground_hold_s = -1\n", "[takeoff] ground_hold_s: must be in [0, 30] s"),
         (MIN + "[takeoff]\nhold = 1\n", "[takeoff] hold: unknown key"),
+        (MIN + "[takeoff]\nusde_k_s = 0\n", "[takeoff] usde_k_s: must be in [1e-4, 10] s"),
         (MIN + "[takeoff.envelope.qx]\nl_low = 1\n", "[takeoff.envelope.qx]: unknown channel"),
         (
             MIN + "[takeoff.envelope.px]\nl_low = 1\nl_up = 1\nth0 = 0.1\nthinf = 0.2\na_per_s = 1\n",
@@ -262,7 +263,7 @@ def test_takeoff_table_defaults_and_overrides(tmp_path: Path) -> None:
     """[takeoff]: the ground hold (default 6 s) and the take-off envelope (constant 0.3 m / 0.8 m/s where
     a channel is not given), flattened into the log's config record."""
     plan = load_plan(_write(tmp_path, MIN))
-    assert plan.takeoff.ground_hold_s == 6.0
+    assert plan.takeoff.ground_hold_s == 6.0 and plan.takeoff.usde_k_s == 0.08
     assert [e.th0 for e in plan.takeoff.envelopes] == [0.3] * 3 + [0.8] * 3
     assert all(e.th0 == e.thinf for e in plan.takeoff.envelopes)
     text = MIN + "[takeoff]\nground_hold_s = 0\n[takeoff.envelope.py]\n"

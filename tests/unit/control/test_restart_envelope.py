@@ -86,3 +86,28 @@ def test_set_envelopes_switches_the_bounds_and_keeps_what_was_learnt(variant: st
     ya = a.step(t + 0.02, p, v, TRAJ.sample(t + 0.02))
     yb = b.step(t + 0.02, p, v, TRAJ.sample(t + 0.02))
     assert np.allclose(yb.upper, ya.upper) and np.allclose(yb.lower, ya.lower)
+
+
+@pytest.mark.parametrize("variant", ["ppc", "wppc"])
+def test_set_usde_k_keeps_the_estimate_continuous_and_then_estimates_with_the_new_constant(
+    variant: str,
+) -> None:
+    """The take-off's faster USDE, then the plan's (offboard/flight/loop.py): at the switch the filter
+    state is rescaled so that delta_hat does not jump; afterwards the estimate converges as before."""
+    cfg = PositionControllerConfig(variant=variant, actuator_tau_s=0.0)
+    a, b = make_position_controller(cfg), make_position_controller(cfg)
+    p0, v0 = np.array([2.0, 0.0, -2.0]), np.zeros(3)
+    for c in (a, b):
+        c.reset(0.0, p0, v0, TRAJ.sample(0.0))
+    _, t, p, v = _fly(a, 0.0, p0, v0, 30)  # still converging: x - xf is far from 0
+    _fly(b, 0.0, p0, v0, 30)
+    a.step(t, p, v, TRAJ.sample(t))
+    b.step(t, p, v, TRAJ.sample(t))
+    b.set_usde_k(cfg.usde_k_s / 2.0)
+    assert b.cfg.usde_k_s == cfg.usde_k_s / 2.0
+    # the same sample again (dt = 0: no filter update): the estimate the filters hold, old k and new k
+    before = a.step(t, p, v, TRAJ.sample(t)).delta_hat_mps2
+    after = b.step(t, p, v, TRAJ.sample(t)).delta_hat_mps2
+    assert np.max(np.abs(before)) > 0.1 and np.allclose(after, before, atol=1e-9)
+    out, *_ = _fly(b, t + 0.02, p, v, 150)
+    assert np.allclose(out.delta_hat_mps2, DIST, atol=0.05)
