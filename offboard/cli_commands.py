@@ -156,6 +156,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
     plan = load_plan(args.plan)
     report = check_plan(plan, disturbance=args.disturbance)
+    verdict = report.verdict
     if args.json:
         print(json.dumps({"plan": str(args.plan), "ok": True, "warnings": report.warnings, **report.info}))
         return 0
@@ -168,6 +169,23 @@ def cmd_check(args: argparse.Namespace) -> int:
         f"{i['peak_accel_mps2']:.2f} m/s^2; "
         f"{len(report.warnings)} warning(s))"
     )
+    if verdict is not None:
+        print(f"{verdict.summary()}, vehicle {i['vehicle']}")
+    return 0
+
+
+def cmd_plans(args: argparse.Namespace) -> int:
+    import json
+
+    from offboard import plans
+
+    found = plans.listing()
+    if args.json:
+        out = {kind: {"dir": str(plans.data_dir(kind)), "names": names} for kind, names in found.items()}
+        print(json.dumps(out))
+        return 0
+    for kind, names in found.items():
+        print(f"{kind}s ({plans.data_dir(kind)}): {', '.join(names) or '-'}")
     return 0
 
 
@@ -198,6 +216,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
             truth=args.truth,
             signing_key=_signing_key(args),
             live=live,
+            disturbance=args.disturbance,
         )
 
 
@@ -213,6 +232,16 @@ def _demo_faults(tokens: Sequence[str]) -> list[str]:
     return list(tokens)
 
 
+def _px4_disturbance(text: str, seed: int) -> Any:
+    """``--disturbance`` with ``--px4``: the wind PX4 SIH flies (offboard/wind.py), one line if bad."""
+    from offboard.wind import parse_wind_spec
+
+    try:
+        return parse_wind_spec(text, seed)
+    except ValueError as exc:
+        raise OffboardError(f"--disturbance {text}: {exc}") from None
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from offboard.config import load_plan
     from offboard.flight.session import default_demo_plan, demo_session, live_view, px4_demo_session
@@ -225,8 +254,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if args.px4 is not None and faults:
         raise OffboardError(f"--fault {faults[0]}: not with --px4 (faults are sim_bridge's; drop --px4)")
     if args.px4 is not None:
-        if args.disturbance not in (None, "none"):
-            raise OffboardError(f"--disturbance {args.disturbance}: PX4 SITL (SIH) has none (drop it)")
+        wind = _px4_disturbance(args.disturbance or "none", args.seed)
         with live_view(args.live, args.no_log, "demo") as live:
             return px4_demo_session(
                 plan,
@@ -238,9 +266,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
                 json_out=args.json,
                 realtime=not args.no_realtime,
                 live=live,
+                disturbance=wind,
             )
     if args.px4_instance is not None:
         raise OffboardError("--px4-instance: only with --px4")
+    if args.disturbance is not None and "=" in args.disturbance:
+        _px4_disturbance(args.disturbance, args.seed)  # the wind spec PX4 flies: checked here, one line
     with live_view(args.live, args.no_log, "demo") as live:
         return demo_session(
             plan,

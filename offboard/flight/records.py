@@ -17,6 +17,7 @@ import numpy as np
 from offboard import __version__
 from offboard.config import FlightPlan
 from offboard.control import StepOutput
+from offboard.flight.breach import BreachCounter
 from offboard.trajectory import RefSample
 from offboard.transport.link import (
     MAV_FRAME_LOCAL_NED,
@@ -58,7 +59,13 @@ class FlightResult:
     extra: dict[str, Any] = field(default_factory=dict)
     vehicle_left: str = ""  # the state the vehicle was left in ("landed, disarmed", ...; docs/safety.md)
     tracking_violations: int = 0  # envelope violations while tracking (completed_with_breach if > 0)
-    steps_outside_takeoff: int = 0  # control steps outside the take-off envelope (climb and settle)
+    # the breach vocabulary (flight/breach.py BREACH_KEYS): steps_outside (= tracking_violations), ...
+    breach: dict[str, Any] = field(default_factory=lambda: BreachCounter().to_json())
+
+    @property
+    def steps_outside_takeoff(self) -> int:
+        """Control steps outside the take-off envelope (the climb and the settle)."""
+        return int(self.breach.get("steps_outside_takeoff", 0))
 
     @property
     def flown(self) -> bool:
@@ -71,11 +78,11 @@ class FlightResult:
             "reason": self.reason,
             "vehicle_left": self.vehicle_left,
             "tracking_violations": self.tracking_violations,
-            "steps_outside_takeoff": self.steps_outside_takeoff,
             "log": self.log,
             "duration_s": round(self.duration_s, 3),
             "rms_position_m": [round(x, 4) for x in self.rms_position_m],
             "max_position_m": [round(x, 4) for x in self.max_position_m],
+            **self.breach,
             "envelope_violations": self.envelope_violations,
             "samples": self.samples,
         }
@@ -238,8 +245,12 @@ def result_of(outcome: str, reason: str, stats: Mapping[str, Any]) -> FlightResu
             "invalid_telemetry": stats.get("bad_telemetry", 0),
         },
         tracking_violations=int(stats.get("track_viol", 0)),
-        steps_outside_takeoff=int(stats.get("takeoff_viol", 0)),
+        breach=_breach_json(stats.get("breach") or BreachCounter()),
     )
+
+
+def _breach_json(c: BreachCounter) -> dict[str, Any]:
+    return {**c.to_json(), "outside_by_channel_s": c.by_channel()}
 
 
 def run_info(plan: FlightPlan, connection: str) -> dict[str, str]:
