@@ -90,6 +90,15 @@ def flown_disturbance(spec: str | FlownDisturbance) -> FlownDisturbance:
         raise ConfigError(f"--disturbance {spec}: {exc}") from None
 
 
+def flown_of_wind(spec: Any) -> FlownDisturbance:
+    """offboard/wind.py's WindSpec (what ``demo --px4`` plays on PX4 SIH; None: no wind) as the flown
+    disturbance (the wind blows FROM wind_from_ne_mps: the air moves the other way)."""
+    if spec is None:
+        return FlownDisturbance()
+    n, e = spec.wind_from_ne_mps
+    return FlownDisturbance(spec.paper_scale, (-n + 0.0, -e + 0.0, 0.0), spec.gust_sigma_mps)
+
+
 # --- the vehicle -----------------------------------------------------------------------------------------
 
 

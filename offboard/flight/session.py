@@ -18,6 +18,7 @@ from typing import IO, TYPE_CHECKING, Any
 
 from offboard.config import FlightPlan
 from offboard.control import PositionControllerConfig
+from offboard.control.feasibility import FlownDisturbance
 from offboard.errors import NoVehicle, OffboardError
 from offboard.flight.runner import FlightResult, FlightRunner
 from offboard.flight.setup import controller_config
@@ -67,8 +68,18 @@ def _log_path(plan: FlightPlan, log: str | None, no_log: bool) -> Path | None:
     return Path(default_log_path(plan.name))
 
 
+def _flown_of_wind(spec: Any) -> FlownDisturbance:
+    """A PX4 demo's wind (offboard/wind.py WindSpec, or None) as the disturbance the verdict assumes."""
+    from offboard.flight.check import flown_of_wind
+
+    return flown_of_wind(spec)
+
+
 def warn_plan(
-    plan: FlightPlan, cfg: PositionControllerConfig, command: str, disturbance: str = "none"
+    plan: FlightPlan,
+    cfg: PositionControllerConfig,
+    command: str,
+    disturbance: str | FlownDisturbance = "none",
 ) -> None:
     """The warnings of ``offboard check PLAN``, on stderr before flying (the plan is valid; they say where
     it asks for more than the loop or the vehicle can give), and its feasibility verdict in one line,
@@ -251,7 +262,7 @@ def _bound_link(
     sysid: int | None = None,
     cfg: PositionControllerConfig | None = None,
     signing_key: bytes | None = None,
-    disturbance: str = "none",
+    disturbance: str | FlownDisturbance = "none",
 ) -> tuple[MavlinkLink, PositionControllerConfig]:
     """What fly and demo check before anything starts (the controller config, --speed, the plan's
     warnings on stderr), then their MAVLink link, bound: a bad URL, an address that cannot be bound or a
@@ -559,6 +570,7 @@ def px4_demo_session(
                 realtime=realtime,
                 sysid=sitl.sysid,
                 cfg=cfg,
+                disturbance=_flown_of_wind(disturbance),
             )
         except BaseException:
             for other in (gt, wind):
