@@ -67,7 +67,7 @@ def test_fly_json_log_summary_and_review_agree(tmp_path: Path, capsys: pytest.Ca
         )
     finally:
         child.stop()
-    assert res.returncode == 3, res.stderr  # completed_with_breach
+    assert res.returncode == 3, (res.stdout, res.stderr)  # completed_with_breach
     assert "feasibility under none: " in res.stderr  # the verdict before take-off, with what it assumed
     fly = json.loads(res.stdout.strip().splitlines()[-1])
     got = _breach(fly)
@@ -80,6 +80,7 @@ def test_fly_json_log_summary_and_review_agree(tmp_path: Path, capsys: pytest.Ca
     assert "time outside" in res.stderr + res.stdout or "outside the envelope while tracking" in res.stderr
     assert _summary_numbers(log) == got
     review = _review(log, capsys)
+    assert review["dropped"] == 0, "the recorder dropped messages: the log cannot show every step"
     assert _breach(review) == got, (review["breach"], got)
 
 
