@@ -418,15 +418,15 @@ def accel_needed(
 # --- the verdict ----------------------------------------------------------------------------------------
 
 
-MARGINAL_BAND = 0.05  # (F8): within this fraction of the half-width below it, the verdict is "marginal"
+MARGINAL_BAND = 0.05  # (F8): within this fraction of the half-width of the bound, either side: "marginal"
 
 
 def _classify(half: float, e_barrier: float, saturated: str) -> tuple[str, str]:
     if saturated:
         return NOT_KEEPABLE, saturated
-    if e_barrier >= half:
+    if e_barrier >= (1.0 + MARGINAL_BAND) * half:
         return NOT_KEEPABLE, "even the barrier at the gain ceiling leaves errors beyond the envelope"
-    if e_barrier >= (1.0 - MARGINAL_BAND) * half:
+    if e_barrier > (1.0 - MARGINAL_BAND) * half:
         return MARGINAL, f"within {100 * MARGINAL_BAND:g} % of the bound: the outcome is not certain"
     return KEEPABLE, ""
 

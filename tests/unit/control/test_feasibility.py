@@ -67,9 +67,9 @@ def test_classes_follow_where_the_barrier_settles() -> None:
             x = ch.error_barrier / ch.half_width
             want = (
                 NOT_KEEPABLE
-                if x >= 1.0 or ch.cause.startswith("needs")
+                if x >= 1.0 + MARGINAL_BAND or ch.cause.startswith("needs")
                 else MARGINAL
-                if x >= 1.0 - MARGINAL_BAND
+                if x > 1.0 - MARGINAL_BAND
                 else KEEPABLE
             )
             assert ch.verdict == want, ch
