@@ -418,7 +418,7 @@ def accel_needed(
 # --- the verdict ----------------------------------------------------------------------------------------
 
 
-MARGINAL_BAND = 0.05  # (F8): within this fraction of the half-width of the bound, either side: "marginal"
+MARGINAL_BAND = 0.10  # (F8): within this fraction of the half-width of the bound, either side: "marginal"
 
 
 def _classify(half: float, e_barrier: float, saturated: str) -> tuple[str, str]:

@@ -228,9 +228,11 @@ def test_check_warns_when_the_envelope_is_tighter_than_the_lag_and_disturbance_a
     hover = load_plan(FLIGHTS / "hover.toml")
     calm = check_plan(hover, disturbance="none")
     assert calm.warnings == [] and calm.verdict is not None and calm.verdict.verdict == "keepable"
-    # +-0.3 m against the paper's d_v(t): kept only with the barrier's added gain
+    # +-0.3 m, +-0.6 m/s against the paper's d_v(t): px kept only with the barrier's added gain, vy within
+    # the model's accuracy of its bound
     rep = check_plan(hover)  # the default: what demo flies
-    assert rep.verdict is not None and rep.verdict.verdict == "keepable", rep.warnings
+    assert rep.verdict is not None and rep.verdict.verdict == "marginal", rep.warnings
+    assert [c.channel for c in rep.verdict.worst()] == ["vy"]
     px = rep.info["feasibility"]["channels"]["px"]
     assert px["margin_nominal"] < 0.0 < px["margin"] < 0.5
     assert rep.info["disturbance"] == "paper d_v"
