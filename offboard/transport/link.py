@@ -54,6 +54,7 @@ class CommandResult:
     result: MavResult
     texts: tuple[str, ...] = ()  # the vehicle's STATUSTEXTs around the command (its reasons)
     tries: int = 1
+    hint: str = ""  # after a timeout: what probably happened (e.g. signing), or ""
 
     @property
     def accepted(self) -> bool:
@@ -64,7 +65,7 @@ class CommandResult:
         if self.accepted:
             return ""
         if self.result is MavResult.TIMEOUT:
-            return f"no COMMAND_ACK after {self.tries} tries"
+            return f"no COMMAND_ACK after {self.tries} tries" + (f" ({self.hint})" if self.hint else "")
         said = "; ".join(self.texts)
         return f"{self.result.name}" + (f" ({said})" if said else "")
 

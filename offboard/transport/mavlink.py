@@ -573,7 +573,8 @@ class MavlinkLink:
             with self._lock:
                 self._pending.pop(command, None)
         if pend.result is None:
-            return CommandResult(command, MavResult.TIMEOUT, self._texts_since(t0), tries)
+            hint = self._signing.timeout_hint() if self._signing is not None else ""
+            return CommandResult(command, MavResult.TIMEOUT, self._texts_since(t0), tries, hint)
         result = MavResult(pend.result) if pend.result in MavResult._value2member_map_ else MavResult.FAILED
         if result is not MavResult.ACCEPTED:
             # PX4 sends its reason as STATUSTEXT around the ACK; give it a moment to arrive.

@@ -9,6 +9,11 @@ The signatures, timestamps and replay table are pymavlink's (``mavfile.setup_sig
   the stream's old timestamp back (the MAVLink C library records only frames that verified).
 - the check runs under the link's send lock: it raises the signing timestamp the sender increments, and an
   increment lost to that race would send two frames with one timestamp (the vehicle drops the second).
+- one replay table per remote system across link ids: a frame that would open a new stream (a link id
+  not seen before from that system) is accepted only when it is newer than the newest frame verified
+  from that system on any link. The MAVLink rule alone lets a new link id's stream start anywhere within
+  a minute behind, so frames recorded on the vehicle's other link (its GCS link) and replayed into ours
+  would be taken as fresh telemetry.
 
 A key file holds one line: 64 hex digits (the 32 key bytes) or a passphrase, whose SHA-256 is the key
 (the MAVLink signing guide's, and MAVProxy's ``signing setup``). It is the same format sim-bridge reads.
@@ -17,6 +22,7 @@ A key file holds one line: 64 hex digits (the 32 key bytes) or a passphrase, who
 from __future__ import annotations
 
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +32,8 @@ from offboard.errors import OffboardError
 UNSIGNED_ACCEPT = frozenset({109, 246, 247})  # RADIO_STATUS, ADSB_VEHICLE, COLLISION
 MSG_HEARTBEAT = 0
 REFUSE_AFTER = 2  # the vehicle's HEARTBEATs turned away before the connect gives up with the reason
+EPOCH_2015_UNIX_S = 1420070400  # signing timestamps: 10 us units since 2015-01-01 00:00 UTC
+FAR_AHEAD_S = 60.0  # the vehicle's signing clock this far ahead of ours: named in a command timeout
 
 
 class SigningError(OffboardError):
@@ -51,6 +59,9 @@ class ClientSigning:
         self.key = key
         self.vehicle_signs = False  # a HEARTBEAT from the vehicle carried a signature
         self.turned_away = {"unsigned": 0, "bad_signature": 0}  # the vehicle's HEARTBEATs we rejected
+        self.cross_link_replays = 0  # signed frames refused: a new link id's stream older than the newest
+        self.newest: dict[int, int] = {}  # remote sysid -> newest verified signing timestamp, any link
+        self.ahead_s = 0.0  # how far the vehicle's newest verified timestamp is ahead of our clock
         if key is None:
             return
         conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=_accept_unsigned)
@@ -60,17 +71,44 @@ class ClientSigning:
         def guarded(msgbuf: bytearray, src_system: int, src_component: int) -> bool:
             streams = mav.signing.stream_timestamps
             stream = (msgbuf[-13], src_system, src_component)
+            stamp = int.from_bytes(msgbuf[-12:-6], "little")
             with send_lock:
                 before = streams.get(stream)
+                top = self.newest.get(src_system)
+                new_link = before is None and not any(k[:2] == stream[:2] for k in streams)
+                if new_link and top is not None and stamp <= top:
+                    self.cross_link_replays += 1  # recorded on another link, replayed into this one
+                    return False
                 ok = bool(check(msgbuf, src_system, src_component))
                 if not ok:
                     if before is None:
                         streams.pop(stream, None)
                     else:
                         streams[stream] = before
+                elif top is None or stamp > top:
+                    self.newest[src_system] = stamp
+                    self.ahead_s = max(self.ahead_s, stamp * 1e-5 - (time.time() - EPOCH_2015_UNIX_S))
             return ok
 
         mav.check_signature = guarded
+
+    def timeout_hint(self) -> str:
+        """Why a command probably got no COMMAND_ACK on a signed link whose telemetry does arrive: the
+        vehicle turns our frames away as old ("" without a key)."""
+        if self.key is None:
+            return ""
+        if self.ahead_s > FAR_AHEAD_S:
+            days = self.ahead_s / 86400.0
+            return (
+                f"the vehicle's signing timestamp is {days:.1f} days ahead of this computer's clock (a "
+                "signed frame stamped in the future reached it): it takes our frames for old ones; "
+                "restarting the vehicle clears it (docs/signing.md)"
+            )
+        return (
+            "signed link: the vehicle probably turns our frames away as old (its signing timestamp for us "
+            "is ahead of this computer's clock, e.g. after a signed frame stamped in the future reached "
+            "it); restarting the vehicle clears it (docs/signing.md)"
+        )
 
     def heartbeat(self, msg: Any) -> None:
         """A HEARTBEAT got through: note whether the vehicle signs (unchecked without a key)."""
