@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import os
+import stat
 import string
 import threading
 import time
@@ -44,6 +46,7 @@ SETUP_SIGNING = 256
 UNSIGNED_ACCEPT = frozenset({109, 246, 247})  # RADIO_STATUS, ADSB_VEHICLE, COLLISION
 # MAVLink signing timestamps: units of 10 us since 2015-01-01 00:00 UTC
 EPOCH_2015_S = 1420070400
+MAX_KEY_FILE_BYTES = 4096  # a key line is 64 hex digits or a passphrase: far less
 REJECT_KINDS = ("unsigned", "bad_signature", "replayed", "stale")
 
 
@@ -76,9 +79,18 @@ def read_key_file(path: str | Path, where: str | None = None) -> bytes:
     file PATH") when it cannot be read or holds no key. offboard's ``--signing-key`` reads keys with it."""
     where = where or f"signing key file {path}"
     try:
-        raw = Path(path).read_bytes()
+        # O_NONBLOCK: a FIFO with no writer must not hang the open; only regular files are read
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+        try:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                raise ValueError(f"{where}: not a regular file (a key file holds one line)")
+            raw = os.read(fd, MAX_KEY_FILE_BYTES + 1)
+        finally:
+            os.close(fd)
     except OSError as exc:
         raise ValueError(f"{where}: {exc.strerror or exc}") from None
+    if len(raw) > MAX_KEY_FILE_BYTES:
+        raise ValueError(f"{where}: over {MAX_KEY_FILE_BYTES} bytes: a key file holds one line")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:

@@ -48,3 +48,25 @@ def test_bad_key_files_name_the_file_and_the_fault(tmp_path: Path, content: byte
     assert str(path) in str(exc.value) and "\n" not in str(exc.value)
     with pytest.raises(ValueError, match=why):
         read_key_file(path)
+
+
+@pytest.mark.parametrize("kind", ["fifo", "dev_zero", "huge", "directory"])
+def test_a_key_path_that_is_no_small_regular_file_is_one_line_not_a_hang(tmp_path: Path, kind: str) -> None:
+    """A FIFO with no writer used to hang the open, /dev/zero to end in a MemoryError traceback."""
+    import os
+
+    path = tmp_path / "k"
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "dev_zero":
+        path = Path("/dev/zero")
+    elif kind == "huge":
+        path.write_bytes(b"x" * 100_000)
+    else:
+        path.mkdir()
+    with pytest.raises(SigningError) as exc:
+        load_key(path)
+    msg = str(exc.value)
+    assert msg.startswith(f"--signing-key {path}: ") and "\n" not in msg, msg
+    assert ("not a regular file" in msg) if kind in ("fifo", "dev_zero") else True, msg
+    assert ("over 4096 bytes" in msg) if kind == "huge" else True, msg
