@@ -26,6 +26,19 @@ def run_key(row: Mapping[str, Any]) -> tuple[str, str, int]:
     return (str(row["plan_name"]), str(row["variant"]), int(row["run"]))
 
 
+def _usable_row(raw: bytes) -> dict[str, Any] | None:
+    try:
+        row = json.loads(raw.decode("utf-8"))
+        if not isinstance(row, dict):
+            return None
+        run_key(row)
+    except (ValueError, KeyError, TypeError, OverflowError):  # UnicodeDecodeError is a ValueError
+        return None
+    if not isinstance(row.get("log"), str | None):
+        return None
+    return row
+
+
 def _finite(v: Any) -> Any:
     if isinstance(v, float) and not math.isfinite(v):
         return None
@@ -83,18 +96,18 @@ class ResultsDir:
                 f.write(b"\n")
 
     def rows(self) -> list[dict[str, Any]]:
-        """Every complete row of runs.jsonl (a line cut short by a kill is skipped: that run flies again)."""
+        """Every complete, usable row of runs.jsonl. A line cut short by a kill, or damaged (not UTF-8,
+        not a JSON object, a key that is no plan/variant/run, a log that is no path) is skipped: that
+        run flies again."""
         path = self.out / RUNS
         if not path.exists():
             return []
         rows: dict[tuple[str, str, int], dict[str, Any]] = {}
-        with path.open("r", encoding="utf-8") as f:
-            for line in f:
-                try:
-                    row = json.loads(line)
+        with path.open("rb") as f:
+            for raw in f:
+                row = _usable_row(raw)
+                if row is not None:
                     rows[run_key(row)] = row  # a re-flown run (a worst-run log) replaces its row
-                except (ValueError, KeyError, TypeError):
-                    continue
         return list(rows.values())
 
     def _claim(self) -> None:
