@@ -47,7 +47,9 @@ def sample_conditions(spec: CampaignSpec, run: int) -> dict[str, float]:
     for table, keys in CONDITION_KEYS.items():
         for key in keys:
             name = f"{table}.{key}"
-            out[name] = draw(spec.dist(table, key), _rng(spec.seed, run, name))
+            dist = spec.dist(table, key)
+            # a constant draws nothing: no stream to seed (the costly part, about 20 us each)
+            out[name] = dist.args[0] if dist.kind == "constant" else draw(dist, _rng(spec.seed, run, name))
     out["wind_dir_rad"] = float(_rng(spec.seed, run, "wind_dir_rad").uniform(-math.pi, math.pi))
     out["offset_dir_rad"] = float(_rng(spec.seed, run, "offset_dir_rad").uniform(-math.pi, math.pi))
     out["sim_seed"] = float(_rng(spec.seed, run, "sim_seed").integers(0, 2**31 - 1))

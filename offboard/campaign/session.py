@@ -27,6 +27,7 @@ if TYPE_CHECKING:
     from offboard.campaign.execute import Outcome
 
 LOGS = ("worst", "all", "none")
+MANY_RUNS = 10_000  # a campaign this big says it is preparing its runs before it samples them
 DEFAULT_OUT = Path(__file__).resolve().parents[2] / "flights" / "logs" / "campaigns"
 
 
@@ -222,6 +223,10 @@ def campaign_session(
     px4_root, instances = _px4_instances(px4, dask, n_workers) if veh == "px4" else (None, [])
     out_dir = Path(out) if out else DEFAULT_OUT / f"{spec.name}_{veh}"
     results = ResultsDir(out_dir)
+    n_tasks = n_runs * len(spec.plans) * len(spec.variants)
+    if n_tasks >= MANY_RUNS:  # sampling takes a while: not in silence
+        print(f"offboard campaign: preparing {n_tasks} runs (sampling their conditions)", file=err)
+        err.flush()
     tasks = make_tasks(spec, n_runs, veh, out=out_dir, logs=logs, px4=px4_root)
     _check_first(spec, tasks, veh)
     with CtrlC() as ctrl_c:

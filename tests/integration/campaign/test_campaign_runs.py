@@ -310,3 +310,35 @@ def test_ctrl_c_at_any_instant_exits_130_keeps_every_finished_run_and_resumes(tm
     rows = _rows(tmp_path / "at3")
     assert len(rows) == 12 and len({(r["variant"], r["run"]) for r in rows}) == 12
     assert json.loads(done.stdout.strip().splitlines()[-1])["runs"] == 6
+
+
+def test_a_million_run_campaign_says_it_is_preparing_and_ctrl_c_stops_it(tmp_path: Path) -> None:
+    """--runs 1000000 (2 million runs): a line on stderr at once, not minutes of silence while the
+    conditions are sampled; Ctrl-C then (the signal follows that line: an event) exits 130, claiming
+    nothing."""
+    spec, out = _spec(tmp_path), tmp_path / "big"
+    argv = [
+        sys.executable,
+        "-m",
+        "offboard.cli",
+        "campaign",
+        str(spec),
+        "--runs",
+        "1000000",
+        "--out",
+        str(out),
+    ]
+    env = {**os.environ, "PYTHONPATH": str(FLIGHTS.parent)}
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stderr is not None
+        first = proc.stderr.readline()
+        proc.send_signal(signal.SIGINT)
+        _, rest = proc.communicate(timeout=120.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert first == "offboard campaign: preparing 2000000 runs (sampling their conditions)\n", first + rest
+    assert proc.returncode == 130 and "Traceback" not in rest, rest
+    assert not (out / "campaign.json").exists()
