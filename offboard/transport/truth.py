@@ -77,8 +77,9 @@ class GroundTruth:
         self._sink: Sink | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
-        self._peer: tuple[str, int] | None = None
+        self._peer: tuple[str, int] | None = None  # latched: the sender of the first autopilot frame
         self._vehicle: tuple[int, int] | None = None
+        self.foreign = 0  # datagrams from other senders once the peer is latched (dropped)
         self.origin: tuple[float, float, float] | None = None  # lat deg, lon deg, alt m AMSL
         self.samples = 0
         self.last: dict[str, Any] | None = None
@@ -149,12 +150,16 @@ class GroundTruth:
                     if self._stop.is_set():
                         return
                     break
-                self._peer = peer
+                if self._peer is not None and peer != self._peer:
+                    self.foreign += 1  # not the vehicle's display link: dropped unread
+                    continue
                 try:
                     msgs = self._mav.parse_buffer(data) or []
                 except Exception as exc:  # a malformed datagram must never stop the reader
                     log.debug("bad frame on %s: %s", self.url, exc)
                     continue
+                if self._peer is None and any(_from_autopilot(m) for m in msgs):
+                    self._peer = peer  # the first autopilot frame's sender: the one peer from now on
                 for msg in msgs:
                     self._handle(msg, time.time_ns())
 
@@ -209,3 +214,7 @@ class GroundTruth:
         sink = self._sink
         if sink is not None:
             sink.event(now_ns, "info", text)
+
+
+def _from_autopilot(msg: Any) -> bool:
+    return bool(msg.get_type() != "BAD_DATA" and msg.get_srcComponent() == 1)

@@ -184,3 +184,65 @@ def test_a_second_client_on_a_taken_port_is_refused_not_silently_bound() -> None
         assert "another offboard" in str(exc.value)
     finally:
         first.close()
+
+
+def test_the_truth_link_keeps_to_the_vehicle_too() -> None:
+    """The ground-truth link (--truth) latches the sender of the first autopilot frame: 300 other
+    sockets sending it forged HIL_STATE_QUATERNIONs (a point 1000 km away) are dropped, never recorded,
+    and hear none of its origin requests."""
+    from pymavlink.dialects.v20 import development as mavlink
+
+    from offboard.transport.truth import GroundTruth
+
+    gt = GroundTruth("udpin://127.0.0.1:0")
+    gt.bind()
+    sim = Simulation(SimConfig(seed=5, speed_factor=SPEED))
+    cfg = ServerConfig(
+        bind_host="127.0.0.1",
+        api_port=0,
+        api_remote_port=9,
+        gcs_port=None,
+        truth_port=gt.local_port,
+        speed=SPEED,
+    )
+    server = SimServer(sim, cfg)
+    forger = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    forged = forger.hil_state_quaternion_encode(
+        0, [1.0, 0, 0, 0], 0, 0, 0, 560000000, 85000000, 500000, 0, 0, 0, 0, 0, 0, 0, 0
+    ).pack(forger)
+    foreign: list[socket.socket] = []
+    recorded: list[dict[str, Any]] = []
+
+    class Sink:
+        def write(self, topic: str, log_time_ns: int, msg: dict[str, Any]) -> None:
+            recorded.append(msg)
+
+        def event(self, log_time_ns: int, level: str, text: str, *, t_s: float | None = None) -> None:
+            pass
+
+    server.start()
+    gt.start(Sink())
+    try:
+        hang_guard = time.monotonic() + 30.0
+        while gt.samples < 5:
+            assert time.monotonic() < hang_guard
+            time.sleep(0.01)
+        for _ in range(FOREIGN):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", 0))
+            s.setblocking(False)
+            s.sendto(forged, ("127.0.0.1", gt.local_port))
+            foreign.append(s)
+        after = gt.samples + 25  # a second of the vehicle's 25 Hz stream after them
+        while gt.samples < after:
+            assert time.monotonic() < hang_guard
+            time.sleep(0.01)
+        forged_seen = [m for m in recorded if abs(m["lat_deg"] - 56.0) < 1.0]
+        assert not forged_seen and len(recorded) == gt.samples  # only the sim's were recorded
+        assert 0.5 * FOREIGN <= gt.foreign <= FOREIGN
+    finally:
+        gt.stop()
+        server.stop()
+    assert _received(foreign) == 0
+    for s in foreign:
+        s.close()
