@@ -28,7 +28,7 @@ if TYPE_CHECKING:
 
 LOGS = ("worst", "all", "none")
 MANY_RUNS = 10_000  # a campaign this big says it is preparing its runs before it samples them
-DEFAULT_OUT = Path(__file__).resolve().parents[2] / "flights" / "logs" / "campaigns"
+DEFAULT_OUT = Path("flights") / "logs" / "campaigns"  # relative to the working directory, as flight logs
 
 
 class ProgressBar:

@@ -169,6 +169,7 @@ class FlightRunner(ControlLoop):
             "err": ErrorStats(),
             "viol": 0,
             "track_viol": 0,
+            "takeoff_viol": 0,  # steps outside the take-off envelope (the climb and the settle)
             "bad_telemetry": 0,
             "first_t": None,
             "last_t": None,
@@ -255,6 +256,7 @@ class FlightRunner(ControlLoop):
         rate = plan.controller.rate_hz
         mcfg = MachineConfig(
             prestream_s=1.0,
+            ground_hold_s=plan.takeoff.ground_hold_s,
             takeoff_s=plan.plan.takeoff_duration_s,
             settle_s=plan.plan.settle_s,
             track_s=track_duration_s(plan),
@@ -309,6 +311,8 @@ class FlightRunner(ControlLoop):
             t_wall0=t_wall0,
             rate_hz=rate,
             input_pending=getattr(link, "input_pending", None),
+            takeoff_envelopes=plan.takeoff.envelopes,
+            track_envelopes=tuple(cfg.envelopes),
             velocity_filter=(
                 VelocityConsistency(cfg.velocity_consistency_tau_s)
                 if cfg.velocity_consistency_tau_s > 0
