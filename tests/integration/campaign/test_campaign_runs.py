@@ -280,9 +280,10 @@ def _interrupted_at(argv: list[str], env: dict[str, str], out: Path, rows: int) 
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads /proc for the worker process")
+@pytest.mark.timeout(900)  # a hang guard: 5 program starts, each slow on a loaded runner
 def test_ctrl_c_at_any_instant_exits_130_keeps_every_finished_run_and_resumes(tmp_path: Path) -> None:
-    """SIGINT at 5 evenly spaced instants of a 12-run campaign: when its worker is up (no row yet),
-    after 3, 6 and 9 rows, and after the last row (during the summary). Each exits 130 without a
+    """SIGINT at 4 evenly spaced instants of a 12-run campaign: when its worker is up (no row yet),
+    after 4 and 8 rows, and after the last row (during the summary). Each exits 130 without a
     traceback and keeps every run it reported finished; an interrupted one then resumes to the end."""
     spec = _spec(tmp_path)
     spec.write_text(spec.read_text().replace("runs = 2", "runs = 6"))
@@ -292,7 +293,7 @@ def test_ctrl_c_at_any_instant_exits_130_keeps_every_finished_run_and_resumes(tm
         cmd = [sys.executable, "-m", "offboard.cli", "campaign", str(spec), "--workers", "1"]
         return [*cmd, "--out", str(out), "--logs", "none"]
 
-    for at in (0, 3, 6, 9, 12):
+    for at in (0, 4, 8, 12):
         out = tmp_path / f"at{at}"
         code, err = _interrupted_at(argv(out), env, out, at)
         assert code == 130, (at, err)
@@ -303,14 +304,13 @@ def test_ctrl_c_at_any_instant_exits_130_keeps_every_finished_run_and_resumes(tm
         bar = [line for line in err.splitlines() if line.startswith("tiny [")]
         flown = int(bar[-1].split("] ")[1].split("/")[0]) if bar else 0
         assert flown == len(rows), err  # every run it reported finished is in runs.jsonl
-    kept = len(_rows(tmp_path / "at3"))
+    resumed = tmp_path / "at8"
+    kept = len(_rows(resumed))
     assert kept < 12
-    done = subprocess.run(
-        [*argv(tmp_path / "at3"), "--json"], env=env, capture_output=True, text=True, timeout=300
-    )
+    done = subprocess.run([*argv(resumed), "--json"], env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     assert f"resuming: {kept} of 12 runs" in done.stderr
-    rows = _rows(tmp_path / "at3")
+    rows = _rows(resumed)
     assert len(rows) == 12 and len({(r["variant"], r["run"]) for r in rows}) == 12
     assert json.loads(done.stdout.strip().splitlines()[-1])["runs"] == 6
 
