@@ -36,6 +36,12 @@ def _heartbeat(mav: Any, custom_mode: int) -> bytes:
     return bytes(mav.heartbeat_encode(2, 12, 129, custom_mode, 4).pack(mav))
 
 
+def _our_stream_ahead(streams: dict[tuple[int, int, int], int]) -> bool:
+    """The vehicle's replay table holds our stream (246/191) more than a day ahead of now."""
+    day_ahead = signing_timestamp(time.time() + 86400.0)
+    return any(k[1:] == (246, 191) and v > day_ahead for k, v in streams.items())
+
+
 def _wait_mode(link: MavlinkLink, custom_mode: int) -> Any:
     hang_guard = time.monotonic() + 10.0
     while link.snapshot().custom_mode != custom_mode:
@@ -96,3 +102,45 @@ def test_a_vehicle_signing_a_year_ahead_names_it_when_a_command_is_not_acked() -
         res.reason
     )
     assert "days ahead of this computer's clock" in res.reason
+
+
+def test_a_future_frame_that_locked_the_vehicle_out_is_named_in_the_timeout() -> None:
+    """A correctly signed frame stamped a year ahead, with our ids, reaches sim_bridge (signing
+    required) after the client connected: the vehicle's replay table now holds our stream a year ahead,
+    so every frame we send after it is turned away as a replay, and the vehicle's own frames (stamped by
+    its clock) show nothing wrong. The command's timeout says what probably happened."""
+    from sim_bridge.server import ServerConfig, SimServer
+    from sim_bridge.simulation import SimConfig, Simulation
+
+    link = MavlinkLink("udpin://127.0.0.1:0", signing_key=KEY, command_timeout_s=0.1, command_retries=1)
+    link.bind()
+    sim = Simulation(SimConfig(seed=1))
+    sim.params.set("MAV_SIGN_CFG", 2.0)
+    cfg = ServerConfig(
+        bind_host="127.0.0.1", api_port=0, api_remote_port=link.local_port, gcs_port=None, signing_key=KEY
+    )
+    server = SimServer(sim, cfg)
+    attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    server.start()
+    try:
+        link.open(10.0)
+        assert link.command(400, [0.0]).result is not MavResult.TIMEOUT  # answered: a refusal or not
+        ours = mavlink.MAVLink(None, srcSystem=246, srcComponent=191)  # our ids and link id 0
+        ours.signing.secret_key, ours.signing.sign_outgoing = KEY, True
+        ours.signing.timestamp = signing_timestamp(time.time() + 365 * 86400.0)
+        attacker.sendto(
+            bytes(ours.heartbeat_encode(6, 8, 0, 0, 4).pack(ours)), ("127.0.0.1", server.api_port)
+        )
+        hang_guard = time.monotonic() + 10.0
+        while not _our_stream_ahead(server.signing._streams):  # the vehicle took it: an event
+            assert time.monotonic() < hang_guard
+            time.sleep(0.01)
+        res = link.command(400, [0.0])
+    finally:
+        server.stop()
+        link.close()
+        attacker.close()
+    assert res.result is MavResult.TIMEOUT
+    assert res.reason.startswith("no COMMAND_ACK after 2 tries (signed link: the vehicle probably turns"), (
+        res.reason
+    )
