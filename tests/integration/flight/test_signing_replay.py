@@ -125,8 +125,9 @@ def test_a_future_frame_that_locked_the_vehicle_out_is_named_in_the_timeout() ->
     try:
         link.open(10.0)
         assert link.command(400, [0.0]).result is not MavResult.TIMEOUT  # answered: a refusal or not
-        ours = mavlink.MAVLink(None, srcSystem=246, srcComponent=191)  # our ids and link id 0
+        ours = mavlink.MAVLink(None, srcSystem=246, srcComponent=191)  # our ids and our link id
         ours.signing.secret_key, ours.signing.sign_outgoing = KEY, True
+        ours.signing.link_id = link._conn.mav.signing.link_id  # (pymavlink numbers links per process)
         ours.signing.timestamp = signing_timestamp(time.time() + 365 * 86400.0)
         attacker.sendto(
             bytes(ours.heartbeat_encode(6, 8, 0, 0, 4).pack(ours)), ("127.0.0.1", server.api_port)
