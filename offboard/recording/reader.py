@@ -51,6 +51,7 @@ from mcap.records import (
     Schema,
 )
 from mcap.stream_reader import CRCValidationError, StreamReader
+from mcap.summary import Summary
 
 from offboard.errors import LogError
 from offboard.recording.stream import (
@@ -158,6 +159,19 @@ def check_log_path(path: str | Path) -> Path:
 # --- streaming (truncation-tolerant) -------------------------------------------------------------------
 
 
+def _index_inside(record: MessageIndex, index: ChunkIndex) -> bool:
+    """A message index's times and offsets lie inside its chunk, which ends before MAX_LOG_TIME_NS."""
+    t = [r[0] for r in record.records]
+    off = [r[1] for r in record.records]
+    return not (
+        min(t) < index.message_start_time
+        or max(t) > index.message_end_time
+        or min(off) < 0
+        or max(off) >= index.uncompressed_size
+        or index.message_end_time > MAX_LOG_TIME_NS
+    )
+
+
 class _Collector:
     def __init__(self, decode: Callable[[str], bool]) -> None:
         self.decode = decode
@@ -201,33 +215,9 @@ class _Collector:
         data section CRC, which would cover the message indexes and compressed chunks): check that the
         message indexes stay inside the chunk, and decompress and CRC-check the chunk even when nothing
         in it is decoded."""
-        indexes: list[MessageIndex] = []
-        for cid, offset in sorted(index.message_index_offsets.items(), key=lambda item: item[1]):
-            f.seek(offset)
-            record = next(StreamReader(f, skip_magic=True).records)
-            if not isinstance(record, MessageIndex) or record.channel_id != cid:
-                raise IntegrityError(f"no message index for channel {cid} at byte {offset}")
-            if verify_crc and record.records:
-                t = [r[0] for r in record.records]
-                off = [r[1] for r in record.records]
-                if (
-                    min(t) < index.message_start_time
-                    or max(t) > index.message_end_time
-                    or min(off) < 0
-                    or max(off) >= index.uncompressed_size
-                    or index.message_end_time > MAX_LOG_TIME_NS
-                ):
-                    raise IntegrityError(
-                        f"message index of channel {cid} at byte {offset} points outside its chunk"
-                    )
-            indexes.append(record)
+        indexes = self._message_indexes(f, index, verify_crc)
         if not indexes:  # a writer that wrote no message index: read the whole chunk
-            chunk = self._chunk(f, index)
-            for record in chunk_records(decompress_chunk(chunk), exact=not chunk.uncompressed_crc):
-                if isinstance(record, Message):
-                    if record.channel_id not in self.channels:
-                        raise McapError(f"message on unknown channel {record.channel_id}")
-                    self.message(record)
+            self._whole_chunk(f, index)
             return
         for mi in indexes:
             times = self._times_of(mi.channel_id)
@@ -239,6 +229,35 @@ class _Collector:
             if verify_crc:
                 decompress_chunk(self._chunk(f, index))
             return  # nothing to decode: the chunk itself is not even read
+        self._decode_indexed(f, index, decoded)
+
+    @staticmethod
+    def _message_indexes(f: IO[bytes], index: ChunkIndex, verify_crc: bool) -> list[MessageIndex]:
+        """The chunk's MessageIndex records in file order, each checked to be the channel's (and, with
+        ``verify_crc``, to point inside the chunk)."""
+        indexes: list[MessageIndex] = []
+        for cid, offset in sorted(index.message_index_offsets.items(), key=lambda item: item[1]):
+            f.seek(offset)
+            record = next(StreamReader(f, skip_magic=True).records)
+            if not isinstance(record, MessageIndex) or record.channel_id != cid:
+                raise IntegrityError(f"no message index for channel {cid} at byte {offset}")
+            if verify_crc and record.records and not _index_inside(record, index):
+                raise IntegrityError(
+                    f"message index of channel {cid} at byte {offset} points outside its chunk"
+                )
+            indexes.append(record)
+        return indexes
+
+    def _whole_chunk(self, f: IO[bytes], index: ChunkIndex) -> None:
+        chunk = self._chunk(f, index)
+        for record in chunk_records(decompress_chunk(chunk), exact=not chunk.uncompressed_crc):
+            if isinstance(record, Message):
+                if record.channel_id not in self.channels:
+                    raise McapError(f"message on unknown channel {record.channel_id}")
+                self.message(record)
+
+    def _decode_indexed(self, f: IO[bytes], index: ChunkIndex, decoded: list[MessageIndex]) -> None:
+        """The messages of the decoded channels, read at their indexed offsets in the decompressed chunk."""
         buf = io.BytesIO(decompress_chunk(self._chunk(f, index)))  # CRC-checked; offsets checked below
         records = StreamReader(buf, skip_magic=True, emit_chunks=True).records
         for mi in decoded:
@@ -356,9 +375,9 @@ def read_log(
         raise LogError(f"{p}: cannot read: {exc.strerror or exc}") from None
 
 
-def _read_indexed(
-    p: Path, f: IO[bytes], decide: Callable[[str], bool], attachments: bool, progress: Progress | None
-) -> FlightLog:
+def _summary(f: IO[bytes]) -> tuple[SeekingReader, Summary, Footer, int]:
+    """The footer, closing magic and summary of a finished file, each checked: (reader, summary, footer,
+    file size)."""
     size = f.seek(0, io.SEEK_END)
     if size < 2 * len(MCAP_MAGIC) + FOOTER_BYTES:
         raise McapError("too short for a footer")
@@ -377,6 +396,30 @@ def _read_indexed(
     summary = reader.get_summary()
     if summary is None or not summary.chunk_indexes or summary.statistics is None:
         raise McapError("no summary")
+    return reader, summary, footer, size
+
+
+def _check_counts(summary: Summary, col: _Collector) -> None:
+    """The indexes hold as many messages as the statistics say, per channel (when kept) and in all."""
+    stats = summary.statistics
+    if stats is None:  # _summary refused it already
+        raise McapError("no summary")
+    counts = stats.channel_message_counts  # per-topic counts, when the writer kept them
+    for cid in (set(counts) | set(col.times)) if counts else ():
+        if counts.get(cid, 0) != len(col.times.get(cid, ())):
+            raise IntegrityError(
+                f"statistics say {counts.get(cid, 0)} messages on channel {cid}, the index has "
+                f"{len(col.times.get(cid, ()))}"
+            )
+    got = sum(len(v) for v in col.times.values())
+    if got != stats.message_count:
+        raise IntegrityError(f"summary says {stats.message_count} messages, chunks hold {got}")
+
+
+def _read_indexed(
+    p: Path, f: IO[bytes], decide: Callable[[str], bool], attachments: bool, progress: Progress | None
+) -> FlightLog:
+    reader, summary, footer, size = _summary(f)
     library = reader.get_header().library
     data_crc = check_data_section_crc(f, footer)
     col = _Collector(decide)
@@ -387,16 +430,7 @@ def _read_indexed(
         col.indexed_chunk(f, index, verify_crc=not data_crc)
         if progress is not None:
             progress(index.chunk_start_offset + index.chunk_length + index.message_index_length, size)
-    counts = summary.statistics.channel_message_counts  # per-topic counts, when the writer kept them
-    for cid in (set(counts) | set(col.times)) if counts else ():
-        if counts.get(cid, 0) != len(col.times.get(cid, ())):
-            raise IntegrityError(
-                f"statistics say {counts.get(cid, 0)} messages on channel {cid}, the index has "
-                f"{len(col.times.get(cid, ()))}"
-            )
-    got = sum(len(v) for v in col.times.values())
-    if got != summary.statistics.message_count:
-        raise IntegrityError(f"summary says {summary.statistics.message_count} messages, chunks hold {got}")
+    _check_counts(summary, col)
     for record in reader.iter_metadata():
         col.metadata[record.name] = dict(record.metadata)
     if attachments:

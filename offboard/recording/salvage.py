@@ -39,6 +39,71 @@ def recovered_path(path: Path) -> Path:
     return path.with_name(f"{name}.recovered.mcap")
 
 
+class _Copier:
+    """Copies readable records into a new MCAP writer: schemas and channels renumbered, a channel written
+    on its first message (or at the end when it has none), messages whose channel record was lost dropped."""
+
+    def __init__(self, writer: Writer) -> None:
+        self.writer = writer
+        self.schema_ids: dict[int, int] = {}
+        self.channel_ids: dict[int, int] = {}
+        self.pending_channels: dict[int, Channel] = {}
+        self.n_msg = self.n_meta = self.n_att = 0
+
+    def copy(self, record: object) -> None:
+        writer = self.writer
+        if isinstance(record, Message):
+            self._message(record)
+        elif isinstance(record, Schema):
+            if record.id not in self.schema_ids and record.id != 0:
+                self.schema_ids[record.id] = writer.register_schema(record.name, record.encoding, record.data)
+        elif isinstance(record, Channel):
+            if record.id not in self.channel_ids:
+                # registered on first message, so channels repeated in the summary are not doubled
+                # and empty channels are still kept (finish)
+                self.pending_channels.setdefault(record.id, record)
+        elif isinstance(record, Metadata):
+            writer.add_metadata(record.name, dict(record.metadata))
+            self.n_meta += 1
+        elif isinstance(record, Attachment):
+            writer.add_attachment(
+                record.create_time, record.log_time, record.name, record.media_type, record.data
+            )
+            self.n_att += 1
+
+    def _message(self, record: Message) -> None:
+        cid = self.channel_ids.get(record.channel_id)
+        if cid is None and record.channel_id in self.pending_channels:
+            cid = _register_channel(
+                self.writer, self.pending_channels.pop(record.channel_id), self.schema_ids
+            )
+            self.channel_ids[record.channel_id] = cid
+        if cid is None:
+            return  # a message whose channel record was lost: nothing can decode it
+        self.writer.add_message(cid, record.log_time, record.data, record.publish_time, record.sequence)
+        self.n_msg += 1
+
+    def finish(self, src: Path, state: StreamState) -> None:
+        """The channels that had no message, the recovery metadata, the summary."""
+        for old_id, channel in list(self.pending_channels.items()):
+            self.channel_ids[old_id] = _register_channel(self.writer, channel, self.schema_ids)
+        if state.records == 0:
+            raise LogError(f"{src}: no data (no readable MCAP record: {state.error})")
+        self.writer.add_metadata(
+            "recovery",
+            {
+                "source": str(src),
+                "recovered_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+                "source_finished": "true" if state.status == "finished" else "false",
+                "source_status": state.status,
+                "break": state.error or "",
+                "messages": str(self.n_msg),
+                "partial_chunk_messages": str(state.partial_chunk_messages),
+            },
+        )
+        self.writer.finish()
+
+
 def salvage(
     path: str | Path, output: str | Path | None = None, progress: Progress | None = None
 ) -> SalvageResult:
@@ -47,63 +112,16 @@ def salvage(
     if out.resolve() == src.resolve():
         raise LogError(f"{out}: refusing to overwrite the log being recovered")
     state = StreamState()
-    schema_ids: dict[int, int] = {}
-    channel_ids: dict[int, int] = {}
-    pending_channels: dict[int, Channel] = {}
-    n_msg = n_meta = n_att = 0
     try:
         with open(src, "rb") as f_in, open(out, "wb") as f_out:
             writer = Writer(
                 f_out, chunk_size=CHUNK_SIZE_BYTES, compression=CompressionType.ZSTD, enable_data_crcs=True
             )
             writer.start(profile="", library="offboard-recover")
+            copier = _Copier(writer)
             for record in stream_records(f_in, state, progress):
-                if isinstance(record, Message):
-                    cid = channel_ids.get(record.channel_id)
-                    if cid is None and record.channel_id in pending_channels:
-                        cid = _register_channel(writer, pending_channels.pop(record.channel_id), schema_ids)
-                        channel_ids[record.channel_id] = cid
-                    if cid is None:
-                        continue  # a message whose channel record was lost: nothing can decode it
-                    writer.add_message(
-                        cid, record.log_time, record.data, record.publish_time, record.sequence
-                    )
-                    n_msg += 1
-                elif isinstance(record, Schema):
-                    if record.id not in schema_ids and record.id != 0:
-                        schema_ids[record.id] = writer.register_schema(
-                            record.name, record.encoding, record.data
-                        )
-                elif isinstance(record, Channel):
-                    if record.id not in channel_ids:
-                        # registered on first message, so channels repeated in the summary are not doubled
-                        # and empty channels are still kept (below)
-                        pending_channels.setdefault(record.id, record)
-                elif isinstance(record, Metadata):
-                    writer.add_metadata(record.name, dict(record.metadata))
-                    n_meta += 1
-                elif isinstance(record, Attachment):
-                    writer.add_attachment(
-                        record.create_time, record.log_time, record.name, record.media_type, record.data
-                    )
-                    n_att += 1
-            for old_id, channel in list(pending_channels.items()):
-                channel_ids[old_id] = _register_channel(writer, channel, schema_ids)
-            if state.records == 0:
-                raise LogError(f"{src}: no data (no readable MCAP record: {state.error})")
-            writer.add_metadata(
-                "recovery",
-                {
-                    "source": str(src),
-                    "recovered_utc": datetime.now(UTC).isoformat(timespec="seconds"),
-                    "source_finished": "true" if state.status == "finished" else "false",
-                    "source_status": state.status,
-                    "break": state.error or "",
-                    "messages": str(n_msg),
-                    "partial_chunk_messages": str(state.partial_chunk_messages),
-                },
-            )
-            writer.finish()
+                copier.copy(record)
+            copier.finish(src, state)
     except OSError as exc:
         raise LogError(f"{out}: cannot write the recovered log: {exc.strerror or exc}") from None
     except LogError:
@@ -115,11 +133,11 @@ def salvage(
         was_finished=state.status == "finished",
         error=state.error,
         status=state.status,
-        messages=n_msg,
+        messages=copier.n_msg,
         partial_chunk_messages=state.partial_chunk_messages,
-        metadata=n_meta,
-        attachments=n_att,
-        channels=len(channel_ids),
+        metadata=copier.n_meta,
+        attachments=copier.n_att,
+        channels=len(copier.channel_ids),
     )
 
 

@@ -150,6 +150,40 @@ def _count_messages(records: list[Schema | Channel | Message]) -> int:
     return sum(isinstance(r, Message) for r in records)
 
 
+def _note_break(state: StreamState, exc: Exception, start: int, size: int, closed: bool) -> None:
+    """What an unreadable record at byte ``start`` means: the writer did not finish, or (after a footer or
+    in a file the writer closed) damage."""
+    state.error = _describe(exc)
+    if size == start:
+        state.error = "the file ends after a complete record, without a footer (writer did not finish)"
+    if state.footer and size - start >= len(MCAP_MAGIC):  # a closing magic, but a wrong one
+        state.damaged = True
+        state.error = f"after the footer: {state.error}"
+    elif closed:
+        state.damaged = True
+        state.error = f"unreadable record at byte {start} ({state.error})"
+
+
+def _chunk_contents(record: Chunk, start: int, state: StreamState) -> list[Schema | Channel | Message]:
+    """A chunk's records; a damaged chunk inside the file gives what it holds up to the damage."""
+    try:
+        return list(chunk_records(decompress_chunk(record), exact=not record.uncompressed_crc))
+    except Exception as exc:  # a damaged chunk inside the file: keep what it holds, go on
+        inner = _partial_chunk(record)
+        state.partial_chunk_messages += _count_messages(inner)
+        state.damage(f"damaged chunk at byte {start} ({_describe(exc)})")
+        return inner
+
+
+def _check_footer(stream: IO[bytes], record: Footer, start: int, state: StreamState) -> None:
+    state.footer = True
+    here = stream.tell()
+    problem = summary_crc_problem(stream, record, start)
+    stream.seek(here)
+    if problem:
+        state.damage(problem)
+
+
 def stream_records(
     stream: IO[bytes], state: StreamState, progress: Progress | None = None
 ) -> Iterator[McapRecord]:
@@ -175,17 +209,7 @@ def stream_records(
             state.damage(_describe(exc))
             break
         except Exception as exc:  # EndOfFile, struct.error on a short read, bad opcode lengths, ...
-            state.error = _describe(exc)
-            if size == start:
-                state.error = (
-                    "the file ends after a complete record, without a footer (writer did not finish)"
-                )
-            if state.footer and size - start >= len(MCAP_MAGIC):  # a closing magic, but a wrong one
-                state.damaged = True
-                state.error = f"after the footer: {state.error}"
-            elif closed:
-                state.damaged = True
-                state.error = f"unreadable record at byte {start} ({state.error})"
+            _note_break(state, exc, start, size, closed)
             cut = reader.last
             if isinstance(cut, Chunk) and cut is not yielded:  # the chunk the file ends inside
                 inner = _partial_chunk(cut)
@@ -197,21 +221,10 @@ def stream_records(
         if isinstance(record, Chunk):
             if progress is not None:
                 progress(stream.tell(), size)
-            try:
-                inner = list(chunk_records(decompress_chunk(record), exact=not record.uncompressed_crc))
-            except Exception as exc:  # a damaged chunk inside the file: keep what it holds, go on
-                inner = _partial_chunk(record)
-                state.partial_chunk_messages += _count_messages(inner)
-                state.damage(f"damaged chunk at byte {start} ({_describe(exc)})")
-            yield from inner
+            yield from _chunk_contents(record, start, state)
             continue
         if isinstance(record, Footer):
-            state.footer = True
-            here = stream.tell()
-            problem = summary_crc_problem(stream, record, start)
-            stream.seek(here)
-            if problem:
-                state.damage(problem)
+            _check_footer(stream, record, start, state)
         yield record
     if progress is not None:
         progress(size, size)
