@@ -63,6 +63,11 @@ class FlightResult:
     breach: dict[str, Any] = field(default_factory=lambda: BreachCounter().to_json())
 
     @property
+    def steps_outside_takeoff(self) -> int:
+        """Control steps outside the take-off envelope (the climb and the settle)."""
+        return int(self.breach.get("steps_outside_takeoff", 0))
+
+    @property
     def flown(self) -> bool:
         """The plan was flown to its end (completed, with or without a breach)."""
         return self.outcome in ("completed", "completed_with_breach")
