@@ -35,6 +35,7 @@ from typing import Any
 from offboard.clock import VehicleClock
 from offboard.config import FlightPlan
 from offboard.control import PositionControllerConfig, make_position_controller
+from offboard.control.output import PositionController
 from offboard.control.velocity import VelocityConsistency
 from offboard.errors import NoVehicle, OffboardError
 from offboard.flight import records
@@ -49,6 +50,7 @@ from offboard.transport.link import (
     MAV_CMD_REQUEST_MESSAGE,
     MSG_LOCAL_POSITION_NED,
     PositionHandler,
+    Telemetry,
     VehicleLink,
 )
 
@@ -251,10 +253,41 @@ class FlightRunner(ControlLoop):
             self._write("/vehicle/parameters", params.record())
 
     def _fly(self, t_wall0: float) -> None:
+        """Connect, hand-shake, then step the loop until the machine is done (the stages below)."""
+        plan = self.plan
+        machine = self._machine = FlightMachine(self._machine_config())
+        cfg = self.controller_cfg if self.controller_cfg is not None else controller_config(plan)
+        controller = self._make_controller(cfg)
+        self._phase_event(Phase.CONNECT, "connecting", None)
+        tel = self._connect(machine)
+        self._handshake(tel)
+        loop = self._loop = LoopState(
+            machine=machine,
+            controller=controller,
+            vclock=VehicleClock(),
+            t_wall0=t_wall0,
+            rate_hz=plan.controller.rate_hz,
+            input_pending=getattr(self.link, "input_pending", None),
+            takeoff_envelopes=plan.takeoff.envelopes,
+            track_envelopes=tuple(cfg.envelopes),
+            takeoff_usde_k_s=plan.takeoff.usde_k_s,
+            track_usde_k_s=cfg.usde_k_s if plan.takeoff.usde_k_s is not None else None,
+            velocity_filter=(
+                VelocityConsistency(cfg.velocity_consistency_tau_s)
+                if cfg.velocity_consistency_tau_s > 0
+                else None
+            ),
+        )
+        self._supervise(loop)
+        if loop.error is not None:
+            raise loop.error
+        if loop.final is not None:  # the abort's Hold: sent now, synchronously (its ACK comes via the reader)
+            self._send_final(loop)
+
+    def _machine_config(self) -> MachineConfig:
         plan = self.plan
         fs = plan.failsafe
-        rate = plan.controller.rate_hz
-        mcfg = MachineConfig(
+        return MachineConfig(
             prestream_s=1.0,
             ground_hold_s=plan.takeoff.ground_hold_s,
             takeoff_s=plan.plan.takeoff_duration_s,
@@ -270,30 +303,36 @@ class FlightRunner(ControlLoop):
             resume_on_link=fs.resume_on_link,
             link_loss_action=fs.link_loss_action,
         )
-        machine = self._machine = FlightMachine(mcfg)
-        cfg = self.controller_cfg if self.controller_cfg is not None else controller_config(plan)
+
+    def _make_controller(self, cfg: PositionControllerConfig) -> PositionController:
         controller = (self.controller_factory or make_position_controller)(cfg)
-        if plan.takeoff.usde_k_s is not None:  # the gain ceilings of both constants now (~4 s the first
-            controller.set_usde_k(plan.takeoff.usde_k_s)  # time), never in flight at the climb's start
+        takeoff_k_s = self.plan.takeoff.usde_k_s
+        if takeoff_k_s is not None:  # the gain ceilings of both constants now (~4 s the first
+            controller.set_usde_k(takeoff_k_s)  # time), never in flight at the climb's start
             controller.set_usde_k(cfg.usde_k_s)
-        vclock = VehicleClock()
-        link = self.link
-        self._phase_event(Phase.CONNECT, "connecting", None)
-        deadline = time.monotonic() + fs.connect_timeout_s
-        while True:  # in short slices, so that Ctrl-C while waiting for the vehicle stops at once
+        return controller
+
+    def _connect(self, machine: FlightMachine) -> Telemetry:
+        """The vehicle's first heartbeat, waited for in short slices (Ctrl-C while waiting stops at once)."""
+        timeout_s = self.plan.failsafe.connect_timeout_s
+        deadline = time.monotonic() + timeout_s
+        while True:
             try:
-                tel = link.open(max(0.01, min(0.25, deadline - time.monotonic())))
-                break
+                return self.link.open(max(0.01, min(0.25, deadline - time.monotonic())))
             except NoVehicle:
                 if self.interrupts:
                     raise OffboardError(
                         f"interrupted while waiting for a vehicle on {self.connection}"
                     ) from None
                 if time.monotonic() >= deadline:
-                    machine.decide(Observation(wall_s=fs.connect_timeout_s + 1.0))  # CONNECT -> ABORTED
+                    machine.decide(Observation(wall_s=timeout_s + 1.0))  # CONNECT -> ABORTED
                     raise NoVehicle(
-                        f"no PX4 autopilot heartbeat on {self.connection} within {fs.connect_timeout_s:g} s"
+                        f"no PX4 autopilot heartbeat on {self.connection} within {timeout_s:g} s"
                     ) from None
+
+    def _handshake(self, tel: Telemetry) -> None:
+        """What a ground station asks first: the autopilot's version, its parameters, the position rate."""
+        link = self.link
         self._event("info", f"autopilot heartbeat from sysid {tel.sysid} ({tel.mode})")
         self._scheduling = str(getattr(link, "scheduling", ""))
         if self._scheduling:
@@ -303,31 +342,18 @@ class FlightRunner(ControlLoop):
         if self._autopilot_version:
             self._event("info", f"autopilot version {self._autopilot_version}")
         self._read_parameters()
+        rate = self.plan.controller.rate_hz
         res = link.set_message_interval(MSG_LOCAL_POSITION_NED, rate)
         if not res.accepted:
             self._event("warning", f"SET_MESSAGE_INTERVAL LOCAL_POSITION_NED {rate:g} Hz: {res.reason}")
 
-        loop = self._loop = LoopState(
-            machine=machine,
-            controller=controller,
-            vclock=vclock,
-            t_wall0=t_wall0,
-            rate_hz=rate,
-            input_pending=getattr(link, "input_pending", None),
-            takeoff_envelopes=plan.takeoff.envelopes,
-            track_envelopes=tuple(cfg.envelopes),
-            takeoff_usde_k_s=plan.takeoff.usde_k_s,
-            track_usde_k_s=cfg.usde_k_s if plan.takeoff.usde_k_s is not None else None,
-            velocity_filter=(
-                VelocityConsistency(cfg.velocity_consistency_tau_s)
-                if cfg.velocity_consistency_tau_s > 0
-                else None
-            ),
-        )
-        period_wall_s = 1.0 / rate / self.speed
-        # A link with a reader thread steps the loop on that thread (recv -> decode -> step -> send, no
-        # hand-off); this thread then only supervises: silence (re-send, stale telemetry), progress, and
-        # the abort's synchronous command. A link without one (in-process) is stepped from here.
+    def _supervise(self, loop: LoopState) -> None:
+        """Step the loop until done. A link with a reader thread steps the loop on that thread (recv ->
+        decode -> step -> send, no hand-off); this thread then only supervises: silence (re-send, stale
+        telemetry), progress, and the abort's synchronous command. A link without one (in-process) is
+        stepped from here."""
+        link = self.link
+        period_wall_s = 1.0 / loop.rate_hz / self.speed
         set_handler: Callable[[PositionHandler | None], None] | None = getattr(
             link, "set_position_handler", None
         )
@@ -355,15 +381,16 @@ class FlightRunner(ControlLoop):
         finally:
             if set_handler is not None:
                 set_handler(None)
-        if loop.error is not None:
-            raise loop.error
-        if loop.final is not None:  # the abort's Hold: sent now, synchronously (its ACK comes via the reader)
-            cmd, armed = loop.final
-            r = link.command(*self._command_args(cmd, armed))
-            self._event(
-                "info" if r.accepted else "error",
-                f"{cmd.value}: {'accepted' if r.accepted else r.reason}",
-                loop.t_s,
-            )
-            if r.accepted and not self._watch.await_mode(CMD_MODE[cmd], loop.rate_hz):
-                self._event("warning", f"{cmd.value} accepted but the vehicle does not show {CMD_MODE[cmd]}")
+
+    def _send_final(self, loop: LoopState) -> None:
+        """The abort's Hold (or Land), sent synchronously; warn when the vehicle does not show its mode."""
+        assert loop.final is not None
+        cmd, armed = loop.final
+        r = self.link.command(*self._command_args(cmd, armed))
+        self._event(
+            "info" if r.accepted else "error",
+            f"{cmd.value}: {'accepted' if r.accepted else r.reason}",
+            loop.t_s,
+        )
+        if r.accepted and not self._watch.await_mode(CMD_MODE[cmd], loop.rate_hz):
+            self._event("warning", f"{cmd.value} accepted but the vehicle does not show {CMD_MODE[cmd]}")
