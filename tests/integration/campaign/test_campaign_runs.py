@@ -345,3 +345,22 @@ def test_a_million_run_campaign_says_it_is_preparing_and_ctrl_c_stops_it(tmp_pat
     assert first == "offboard campaign: preparing 2000000 runs (sampling their conditions)\n", first + rest
     assert proc.returncode == 130 and "Traceback" not in rest, rest
     assert not (out / "campaign.json").exists()
+
+
+def test_a_ctrl_c_after_the_command_ended_still_exits_130_without_a_traceback(tmp_path: Path) -> None:
+    """The program's last instant: the command has returned (here an error, exit 2) and a SIGINT
+    arrives before the interpreter is gone. It turns the exit status into 130; no "Exception ignored"
+    or traceback from the interpreter's exit."""
+    code = (
+        "import os, signal, sys\n"
+        "from offboard.cli import main\n"
+        f"sys.argv = ['offboard', 'campaign', {str(tmp_path / 'none.toml')!r}]\n"
+        "status = main()\n"
+        "os.kill(os.getpid(), signal.SIGINT)\n"
+        "sys.exit(status)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(FLIGHTS.parent)}
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 130, r.stderr
+    assert "offboard campaign: error:" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert "Exception ignored" not in r.stderr and "KeyboardInterrupt" not in r.stderr, r.stderr
