@@ -89,6 +89,7 @@ def test_minimal_plan_takes_defaults_and_the_file_stem_as_name(tmp_path: Path) -
         ("[trajectory\nkind = 1\n", "invalid TOML"),
         (MIN + "[takeoff]\nground_hold_s = -1\n", "[takeoff] ground_hold_s: must be in [0, 30] s"),
         (MIN + "[takeoff]\nhold = 1\n", "[takeoff] hold: unknown key"),
+        (MIN + "[takeoff]\nusde_k_s = 0\n", "[takeoff] usde_k_s: must be in [1e-4, 10] s"),
         (MIN + "[takeoff.envelope.qx]\nl_low = 1\n", "[takeoff.envelope.qx]: unknown channel"),
         (
             MIN + "[takeoff.envelope.px]\nl_low = 1\nl_up = 1\nth0 = 0.1\nthinf = 0.2\na_per_s = 1\n",
@@ -228,9 +229,11 @@ def test_check_warns_when_the_envelope_is_tighter_than_the_lag_and_disturbance_a
     hover = load_plan(FLIGHTS / "hover.toml")
     calm = check_plan(hover, disturbance="none")
     assert calm.warnings == [] and calm.verdict is not None and calm.verdict.verdict == "keepable"
-    # +-0.3 m against the paper's d_v(t): kept only with the barrier's added gain
+    # +-0.3 m, +-0.6 m/s against the paper's d_v(t): px kept only with the barrier's added gain, vy within
+    # the model's accuracy of its bound
     rep = check_plan(hover)  # the default: what demo flies
-    assert rep.verdict is not None and rep.verdict.verdict == "keepable", rep.warnings
+    assert rep.verdict is not None and rep.verdict.verdict == "marginal", rep.warnings
+    assert [c.channel for c in rep.verdict.worst()] == ["vy"]
     px = rep.info["feasibility"]["channels"]["px"]
     assert px["margin_nominal"] < 0.0 < px["margin"] < 0.5
     assert rep.info["disturbance"] == "paper d_v"
@@ -270,7 +273,7 @@ def test_takeoff_table_defaults_and_overrides(tmp_path: Path) -> None:
     """[takeoff]: the ground hold (default 6 s) and the take-off envelope (constant 0.3 m / 0.8 m/s where
     a channel is not given), flattened into the log's config record."""
     plan = load_plan(_write(tmp_path, MIN))
-    assert plan.takeoff.ground_hold_s == 6.0
+    assert plan.takeoff.ground_hold_s == 6.0 and plan.takeoff.usde_k_s == 0.08
     assert [e.th0 for e in plan.takeoff.envelopes] == [0.3] * 3 + [0.8] * 3
     assert all(e.th0 == e.thinf for e in plan.takeoff.envelopes)
     text = MIN + "[takeoff]\nground_hold_s = 0\n[takeoff.envelope.py]\n"
