@@ -259,6 +259,10 @@ def _interrupted_at(argv: list[str], env: dict[str, str], out: Path, rows: int) 
     r, w = _full_pipe()
     proc = subprocess.Popen(argv, env=env, stdout=w, stderr=subprocess.PIPE, text=True)
     os.close(w)
+    lines: list[str] = []  # its stderr, read as it comes (the progress bar: a line per run)
+    assert proc.stderr is not None
+    err_reader = threading.Thread(target=lambda: lines.extend(proc.stderr or ()), daemon=True)
+    err_reader.start()
     try:
         deadline = time.monotonic() + 300.0  # a hang guard only: the signal follows an event
         while time.monotonic() < deadline and proc.poll() is None:
@@ -266,17 +270,20 @@ def _interrupted_at(argv: list[str], env: dict[str, str], out: Path, rows: int) 
                 break
             if rows and (out / "runs.jsonl").exists() and len(_rows(out)) >= rows:
                 break
+            if any(" 12/12 runs" in line for line in lines):  # all done, rows or not: no use waiting
+                break
             time.sleep(0.02)
-        assert proc.poll() is None, proc.communicate()
+        assert proc.poll() is None, "".join(lines)
         proc.send_signal(signal.SIGINT)
         reader = _drain(r)
-        _, err = proc.communicate(timeout=120.0)
+        proc.wait(timeout=120.0)
+        err_reader.join(timeout=10.0)
         reader.join(timeout=10.0)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    return proc.returncode, err
+    return proc.returncode, "".join(lines)
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads /proc for the worker process")
