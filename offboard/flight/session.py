@@ -81,20 +81,19 @@ def warn_plan(
     cfg: PositionControllerConfig,
     command: str,
     disturbance: str | FlownDisturbance = "none",
+    json_out: bool = False,
 ) -> None:
     """The warnings of ``offboard check PLAN``, on stderr before flying (the plan is valid; they say where
-    it asks for more than the loop or the vehicle can give), and its feasibility verdict in one line,
-    under ``disturbance`` (what the flight flies or, for ``fly``, what the user says it will)."""
+    it asks for more than the loop or the vehicle can give), and its feasibility verdict in one line on
+    stdout (not with ``--json``: stdout holds the result's JSON only, and ``offboard check --json`` gives
+    the verdict), under ``disturbance`` (what the flight flies or, for ``fly``, what the user says)."""
     from offboard.flight.check import check_plan
 
     report = check_plan(plan, cfg, disturbance=disturbance)
     for w in report.warnings:
         print(f"offboard {command}: warning: {w}", file=sys.stderr)
-    if report.verdict is not None:
-        print(
-            f"offboard {command}: {report.verdict.summary()}, vehicle {report.info['vehicle']}",
-            file=sys.stderr,
-        )
+    if report.verdict is not None and not json_out:
+        print(f"{command}: {report.verdict.summary()}, vehicle {report.info['vehicle']}", flush=True)
 
 
 EXIT_COMPLETED = 0
@@ -274,6 +273,7 @@ def _bound_link(
     cfg: PositionControllerConfig | None = None,
     signing_key: bytes | None = None,
     disturbance: str | FlownDisturbance = "none",
+    json_out: bool = False,
 ) -> tuple[MavlinkLink, PositionControllerConfig]:
     """What fly and demo check before anything starts (the controller config, --speed, the plan's
     warnings on stderr), then their MAVLink link, bound: a bad URL, an address that cannot be bound or a
@@ -282,8 +282,13 @@ def _bound_link(
     if cfg is None:
         cfg = controller_config(plan)  # a bad gain is a ConfigError before anything starts
     check_speed(speed)
-    warn_plan(plan, cfg, command, disturbance)
-    return plan_link(plan, url, realtime=realtime, sysid=sysid, signing_key=signing_key), cfg
+    link = plan_link(plan, url, realtime=realtime, sysid=sysid, signing_key=signing_key)
+    try:
+        warn_plan(plan, cfg, command, disturbance, json_out)
+    except BaseException:
+        link.close()
+        raise
+    return link, cfg
 
 
 def fly_session(
@@ -311,6 +316,7 @@ def fly_session(
             realtime=realtime,
             signing_key=signing_key,
             disturbance=disturbance,
+            json_out=json_out,
         )
     except BaseException:
         if gt is not None:
@@ -500,6 +506,7 @@ def demo_session(
         realtime=realtime,
         signing_key=signing_key,
         disturbance=disturbance,
+        json_out=json_out,
     )
     port = link.local_port
     # the ground truth (sim_bridge's display link, as PX4 SIH's) goes into the log beside the estimate
@@ -582,6 +589,7 @@ def px4_demo_session(
                 sysid=sitl.sysid,
                 cfg=cfg,
                 disturbance=_flown_of_wind(disturbance),
+                json_out=json_out,
             )
         except BaseException:
             for other in (gt, wind):

@@ -266,6 +266,7 @@ def test_fly_prints_the_plan_check_warnings_before_flying(tmp_path: Path, free_u
     assert len(lines) == 2, r.stderr
     assert lines[0].startswith("offboard fly: warning: ") and "tilt_max_deg = 50" in lines[0]
     assert url in lines[1] and "heartbeat" in lines[1]
+    assert "fly: feasibility under none: keepable" in r.stdout  # the verdict before take-off, on stdout
 
 
 def test_position_handler_runs_on_the_reader_thread_for_every_position_in_order(vehicle: Vehicle) -> None:

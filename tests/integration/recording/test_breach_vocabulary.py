@@ -68,7 +68,7 @@ def test_fly_json_log_summary_and_review_agree(tmp_path: Path, capsys: pytest.Ca
     finally:
         child.stop()
     assert res.returncode == 3, (res.stdout, res.stderr)  # completed_with_breach
-    assert "feasibility under none: " in res.stderr  # the verdict before take-off, with what it assumed
+    assert "feasibility under" not in res.stdout + res.stderr  # --json: stdout holds the result only
     fly = json.loads(res.stdout.strip().splitlines()[-1])
     got = _breach(fly)
     assert (
