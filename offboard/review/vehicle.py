@@ -95,97 +95,134 @@ def _minmax(values: list[float]) -> dict[str, float | None]:
     return {"min": min(v), "max": max(v), "first": v[0], "last": v[-1]}
 
 
-def health(log: FlightLog) -> dict[str, Any] | None:
-    """Vehicle health from the raw frames of the autopilot (compid 1); None without any of them."""
-    vib: list[tuple[float, float, float]] = []
-    clipping = [0, 0, 0]
-    est_flags: list[int] = []
-    est_t: list[Any] = []
-    ratios: dict[str, float] = {}
-    states: list[dict[str, Any]] = []
-    unhealthy = 0
-    load: list[float] = []
-    sys_v: list[float] = []
-    sys_rem: list[float] = []
-    bat_v: list[float] = []
-    bat_a: list[float] = []
-    bat_rem: list[float] = []
-    bat_faults = 0
-    for d in decoded_frames(log, HEALTH_MSGIDS):
-        m = d.msg
-        if m.get_srcComponent() != 1:
-            continue
-        mid = m.get_msgId()
-        if mid == MSG_VIBRATION:
-            vib.append((m.vibration_x, m.vibration_y, m.vibration_z))
-            clipping = [
-                max(c, int(x))
-                for c, x in zip(clipping, (m.clipping_0, m.clipping_1, m.clipping_2), strict=True)
-            ]
-        elif mid == MSG_ESTIMATOR_STATUS:
-            est_flags.append(int(m.flags))
-            est_t.append(d.t_s)
-            for r in _RATIOS:
-                v = float(getattr(m, r))
-                if math.isfinite(v):
-                    ratios[r] = max(ratios.get(r, 0.0), v)
-        elif mid == MSG_HEARTBEAT:
-            if m.autopilot == 8:  # not an autopilot's heartbeat
-                continue
-            if not states or states[-1]["state"] != _state_name(m.system_status):
-                states.append({"t_s": d.t_s, "state": _state_name(m.system_status)})
-        elif mid == MSG_SYS_STATUS:
-            unhealthy |= int(m.onboard_control_sensors_enabled) & ~int(m.onboard_control_sensors_health)
-            load.append(m.load / 10.0)
-            sys_v.append(m.voltage_battery / 1000.0 if m.voltage_battery != 65535 else math.nan)
-            sys_rem.append(float(m.battery_remaining) if m.battery_remaining >= 0 else math.nan)
-        elif mid == MSG_BATTERY_STATUS:
-            cells = [c for c in m.voltages if c != 65535]
-            bat_v.append(sum(cells) / 1000.0 if cells else math.nan)
-            bat_a.append(m.current_battery / 100.0 if m.current_battery >= 0 else math.nan)
-            bat_rem.append(float(m.battery_remaining) if m.battery_remaining >= 0 else math.nan)
-            bat_faults |= int(getattr(m, "fault_bitmask", 0) or 0)
-    if not (vib or est_flags or states or load or bat_v):
-        return None
-    out: dict[str, Any] = {}
-    if vib:
-        axes = list(zip(*vib, strict=True))
-        out["vibration"] = {
-            "samples": len(vib),
+class _Health:
+    """What ``health`` gathers from the autopilot's frames, one method per message (the table below)."""
+
+    def __init__(self) -> None:
+        self.vib: list[tuple[float, float, float]] = []
+        self.clipping = [0, 0, 0]
+        self.est_flags: list[int] = []
+        self.est_t: list[Any] = []
+        self.ratios: dict[str, float] = {}
+        self.states: list[dict[str, Any]] = []
+        self.unhealthy = 0
+        self.load: list[float] = []
+        self.sys_v: list[float] = []
+        self.sys_rem: list[float] = []
+        self.bat_v: list[float] = []
+        self.bat_a: list[float] = []
+        self.bat_rem: list[float] = []
+        self.bat_faults = 0
+
+    def vibration(self, m: Any, t_s: Any) -> None:
+        self.vib.append((m.vibration_x, m.vibration_y, m.vibration_z))
+        clips = (m.clipping_0, m.clipping_1, m.clipping_2)
+        self.clipping = [max(c, int(x)) for c, x in zip(self.clipping, clips, strict=True)]
+
+    def estimator(self, m: Any, t_s: Any) -> None:
+        self.est_flags.append(int(m.flags))
+        self.est_t.append(t_s)
+        for r in _RATIOS:
+            v = float(getattr(m, r))
+            if math.isfinite(v):
+                self.ratios[r] = max(self.ratios.get(r, 0.0), v)
+
+    def heartbeat(self, m: Any, t_s: Any) -> None:
+        if m.autopilot == 8:  # not an autopilot's heartbeat
+            return
+        state = _state_name(m.system_status)
+        if not self.states or self.states[-1]["state"] != state:
+            self.states.append({"t_s": t_s, "state": state})
+
+    def sys_status(self, m: Any, t_s: Any) -> None:
+        self.unhealthy |= int(m.onboard_control_sensors_enabled) & ~int(m.onboard_control_sensors_health)
+        self.load.append(m.load / 10.0)
+        self.sys_v.append(m.voltage_battery / 1000.0 if m.voltage_battery != 65535 else math.nan)
+        self.sys_rem.append(float(m.battery_remaining) if m.battery_remaining >= 0 else math.nan)
+
+    def battery(self, m: Any, t_s: Any) -> None:
+        cells = [c for c in m.voltages if c != 65535]
+        self.bat_v.append(sum(cells) / 1000.0 if cells else math.nan)
+        self.bat_a.append(m.current_battery / 100.0 if m.current_battery >= 0 else math.nan)
+        self.bat_rem.append(float(m.battery_remaining) if m.battery_remaining >= 0 else math.nan)
+        self.bat_faults |= int(getattr(m, "fault_bitmask", 0) or 0)
+
+    def empty(self) -> bool:
+        return not (self.vib or self.est_flags or self.states or self.load or self.bat_v)
+
+    def vibration_json(self) -> dict[str, Any]:
+        axes = list(zip(*self.vib, strict=True))
+        return {
+            "samples": len(self.vib),
             "max_mps2": [max(a) for a in axes],
             "mean_mps2": [sum(a) / len(a) for a in axes],
-            "clipping": clipping,
+            "clipping": self.clipping,
             "marginal": max(max(a) for a in axes) > VIBRATION_MARGINAL_MPS2,
         }
-    if est_flags:
-        always, ever = est_flags[0], 0
-        for f in est_flags:
+
+    def estimator_json(self) -> dict[str, Any]:
+        always, ever = self.est_flags[0], 0
+        for f in self.est_flags:
             always &= f
             ever |= f
-        bad_at = [t for f, t in zip(est_flags, est_t, strict=True) if f & ESTIMATOR_BAD_FLAGS]
-        out["estimator"] = {
-            "samples": len(est_flags),
+        bad_at = [t for f, t in zip(self.est_flags, self.est_t, strict=True) if f & ESTIMATOR_BAD_FLAGS]
+        return {
+            "samples": len(self.est_flags),
             "flags_always": _flag_names("ESTIMATOR_STATUS_FLAGS", always),
             "flags_sometimes": _flag_names("ESTIMATOR_STATUS_FLAGS", ever & ~always),
             "bad_samples": len(bad_at),
             "first_bad_t_s": bad_at[0] if bad_at else None,
-            "max_test_ratio": ratios,
+            "max_test_ratio": self.ratios,
         }
-    if states or load:
-        out["system"] = {
-            "states": states,
-            "failsafe": any(s["state"] in ("CRITICAL", "EMERGENCY", "FLIGHT_TERMINATION") for s in states),
-            "unhealthy_sensors": _flag_names("MAV_SYS_STATUS_SENSOR", unhealthy),
-            "max_load_percent": max(load) if load else None,
+
+    def system_json(self) -> dict[str, Any]:
+        return {
+            "states": self.states,
+            "failsafe": any(
+                s["state"] in ("CRITICAL", "EMERGENCY", "FLIGHT_TERMINATION") for s in self.states
+            ),
+            "unhealthy_sensors": _flag_names("MAV_SYS_STATUS_SENSOR", self.unhealthy),
+            "max_load_percent": max(self.load) if self.load else None,
         }
-    if sys_v or bat_v:
-        out["battery"] = {
-            "voltage_v": _minmax(bat_v if bat_v else sys_v),
-            "current_a": _minmax(bat_a),
-            "remaining_percent": _minmax(bat_rem if bat_rem else sys_rem),
-            "fault_bitmask": bat_faults,
-            "source": "BATTERY_STATUS" if bat_v else "SYS_STATUS",
+
+    def battery_json(self) -> dict[str, Any]:
+        return {
+            "voltage_v": _minmax(self.bat_v if self.bat_v else self.sys_v),
+            "current_a": _minmax(self.bat_a),
+            "remaining_percent": _minmax(self.bat_rem if self.bat_rem else self.sys_rem),
+            "fault_bitmask": self.bat_faults,
+            "source": "BATTERY_STATUS" if self.bat_v else "SYS_STATUS",
         }
+
+
+_HEALTH_HANDLERS = {
+    MSG_VIBRATION: _Health.vibration,
+    MSG_ESTIMATOR_STATUS: _Health.estimator,
+    MSG_HEARTBEAT: _Health.heartbeat,
+    MSG_SYS_STATUS: _Health.sys_status,
+    MSG_BATTERY_STATUS: _Health.battery,
+}
+
+
+def health(log: FlightLog) -> dict[str, Any] | None:
+    """Vehicle health from the raw frames of the autopilot (compid 1); None without any of them."""
+    h = _Health()
+    for d in decoded_frames(log, HEALTH_MSGIDS):
+        m = d.msg
+        handler = _HEALTH_HANDLERS.get(m.get_msgId())
+        if handler is not None and m.get_srcComponent() == 1:
+            handler(h, m, d.t_s)
+    if h.empty():
+        return None
+    out: dict[str, Any] = {}
+    if h.vib:
+        out["vibration"] = h.vibration_json()
+    if h.est_flags:
+        out["estimator"] = h.estimator_json()
+    if h.states or h.load:
+        out["system"] = h.system_json()
+    if h.sys_v or h.bat_v:
+        out["battery"] = h.battery_json()
     return out
 
 
