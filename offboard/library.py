@@ -33,6 +33,7 @@ from offboard.control import (
     StepOutput,
     make_position_controller,
 )
+from offboard.control.envelope import Envelope
 from offboard.control.velocity import VelocityConsistency
 from offboard.errors import ConfigError
 from offboard.flight.reference import FlightReferences, ground_hold_accel, references_at, track_duration_s
@@ -112,6 +113,13 @@ class Controller:
         self.track_envelopes = tuple(self.config.envelopes)  # the plan's, from the trajectory on
         self.track_s = float(track_duration_s(plan))
         self._controller: PositionController = make_position_controller(self.config)
+        # the climb's USDE constant, then the plan's from the trajectory on (docs/takeoff.md); both gain
+        # ceilings computed now, as the runner does, never in flight
+        self.takeoff_usde_k_s = plan.takeoff.usde_k_s
+        self.track_usde_k_s = self.config.usde_k_s if self.takeoff_usde_k_s is not None else None
+        if self.takeoff_usde_k_s is not None:
+            self._controller.set_usde_k(self.takeoff_usde_k_s)
+            self._controller.set_usde_k(self.config.usde_k_s)
         tau = self.config.velocity_consistency_tau_s  # one filter for the whole flight, as the runner's
         self._velocity = VelocityConsistency(tau) if tau > 0 else None
         self._refs: FlightReferences | None = None
@@ -207,7 +215,14 @@ class Controller:
         self._refs = references_at(self.plan, p)
         self._phase = TAKEOFF
         self._controller.reset(t_s, p, v, self._reference(t_s))
-        self._controller.set_envelopes(self.takeoff_envelopes)
+        self._fly_phase(self.takeoff_envelopes, self.takeoff_usde_k_s)
+
+    def _fly_phase(self, envelopes: tuple[Envelope, ...], usde_k_s: float | None) -> None:
+        """The take-off's or the trajectory's envelopes and USDE constant (as flight/loop.py's)."""
+        if envelopes:
+            self._controller.set_envelopes(envelopes)
+        if usde_k_s is not None:
+            self._controller.set_usde_k(usde_k_s)
 
     def resume(self, t_s: float, p_ned_m: np.ndarray, v_ned_mps: np.ndarray) -> None:
         """Go on after a pause without control (a lost link, another mode meanwhile), as the runner does: the
@@ -223,7 +238,7 @@ class Controller:
         v = np.asarray(v_ned_mps, dtype=float)
         self._controller.reset(float(t_s), p, v, self._reference(float(t_s)))
         if self._phase in (TAKEOFF, SETTLE):
-            self._controller.set_envelopes(self.takeoff_envelopes)
+            self._fly_phase(self.takeoff_envelopes, self.takeoff_usde_k_s)
         self._last_t_s = math.nan
 
     def _advance(self, t_s: float, p: np.ndarray, v: np.ndarray) -> None:
@@ -238,7 +253,7 @@ class Controller:
                 self._phase = TRACK
                 self._track_t_s = t_s
                 # mid-air: the estimate and the critic's weights stay, the plan's envelopes start now
-                self._controller.set_envelopes(self.track_envelopes)
+                self._fly_phase(self.track_envelopes, self.track_usde_k_s)
                 self._controller.restart_envelope(t_s)
             elif since >= self.takeoff_s:
                 self._phase = SETTLE

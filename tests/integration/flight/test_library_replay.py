@@ -44,6 +44,9 @@ class Recorded:
         self.calls.append(("restart_envelope", t_s))
         self._inner.restart_envelope(t_s)
 
+    def set_usde_k(self, k_s: float) -> None:  # (its effect shows in every step's output)
+        self._inner.set_usde_k(k_s)
+
     def step(self, t_s: float, p: np.ndarray, v: np.ndarray, ref: Any) -> Any:
         self.calls.append(("step", t_s))
         return self._inner.step(t_s, p, v, ref)

@@ -178,7 +178,7 @@ def test_signing_key_file_errors_are_one_line_errors_naming_the_file(tmp_path: P
         (["demo", hover], empty, "empty"),
         (["identify", "--connect", "udpin://127.0.0.1:0"], zero, "all-zero key"),
         (["fly", hover], two, "2 lines"),
-        (["demo", hover], tmp_path, "Is a directory"),
+        (["demo", hover], tmp_path, "not a regular file"),
     ]
     for argv, path, why in cases:
         r, _ = _offboard(*argv, "--signing-key", str(path), timeout=60.0)

@@ -295,7 +295,7 @@ def test_cli_binds_loopback_and_warns_on_other_interfaces_without_signing(tmp_pa
 def test_cli_key_file_errors_are_one_line(tmp_path: Path) -> None:
     empty = tmp_path / "empty.key"
     empty.write_text("\n")
-    cases = [(tmp_path / "nope.key", "No such file"), (empty, "empty"), (tmp_path, "Is a directory")]
+    cases = [(tmp_path / "nope.key", "No such file"), (empty, "empty"), (tmp_path, "not a regular file")]
     for path, why in cases:
         proc = _sim_bridge("--signing-key", str(path))
         _, err = proc.communicate(timeout=30)
