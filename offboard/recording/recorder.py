@@ -168,9 +168,10 @@ class LogClock:
         """The log time of a message received or sent at ``wall_ns`` with flight time ``t_s``."""
         if self.clock != "flight":
             return wall_ns
-        if math.isfinite(t_s):
-            base_ns, base_t = self._base
-            self._last = min(max(base_ns + round((t_s - base_t) * 1e9), 0), MAX_LOG_TIME_NS)
+        if math.isfinite(t_s):  # never back: a frame derived ahead of the next step's t_s (the wall clock
+            base_ns, base_t = self._base  # scaled by a measured speed) must not let later ones sort before
+            mapped = min(max(base_ns + round((t_s - base_t) * 1e9), 0), MAX_LOG_TIME_NS)
+            self._last = max(self._last, mapped)  # it: log-time order stays the order of arrival
         return self._last
 
     def describe(self) -> str:
