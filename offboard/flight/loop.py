@@ -282,8 +282,6 @@ class ControlLoop(FlightLogging):
                 else (out.pos_sp_ned_m, out.vel_sp_ned_mps)
             )
             loop.inside = bool(out.inside)
-            if not loop.inside and out.valid and d.phase is Phase.TAKEOFF:
-                self._stats["takeoff_viol"] += 1
             self._note_validity(bool(out.valid), t_s, loop.p, loop.v, accel)
             return accel, pos_vel, (ref, out)
         loop.inside = True

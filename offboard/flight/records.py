@@ -245,17 +245,13 @@ def result_of(outcome: str, reason: str, stats: Mapping[str, Any]) -> FlightResu
             "invalid_telemetry": stats.get("bad_telemetry", 0),
         },
         tracking_violations=int(stats.get("track_viol", 0)),
-        breach=_breach_json(stats.get("breach") or BreachCounter(), stats.get("takeoff_viol")),
+        breach=_breach_json(stats.get("breach") or BreachCounter()),
     )
 
 
-def _breach_json(c: BreachCounter, takeoff_steps: Any = None) -> dict[str, Any]:
-    """The breach keys; the take-off's count is the loop's own (``takeoff_viol``) where it keeps one (the
-    same steps: valid, in the take-off, outside)."""
-    out = {**c.to_json(), "outside_by_channel_s": c.by_channel()}
-    if takeoff_steps is not None:
-        out["steps_outside_takeoff"] = int(takeoff_steps)
-    return out
+def _breach_json(c: BreachCounter) -> dict[str, Any]:
+    """The breach keys (flight/breach.py), counted step by step by the flight log's control record."""
+    return {**c.to_json(), "outside_by_channel_s": c.by_channel()}
 
 
 def run_info(plan: FlightPlan, connection: str) -> dict[str, str]:

@@ -171,7 +171,6 @@ class FlightRunner(ControlLoop):
             "err": ErrorStats(),
             "viol": 0,
             "track_viol": 0,
-            "takeoff_viol": 0,  # steps outside the take-off envelope (the climb and the settle)
             "bad_telemetry": 0,
             "first_t": None,
             "last_t": None,
